@@ -1,0 +1,1 @@
+"""The DK-MPC controller node, reference trajectories and the paper's experiments."""

@@ -1,0 +1,54 @@
+"""Test helper (not a package entry point): counts the talker's messages of each type, calls
+/dkmpc/encode and /dkmpc/decode, and prints one JSON line with what it saw."""
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+
+from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
+from dkmpc_msgs.srv import Decode, Encode
+from geometry_msgs.msg import Point
+
+N = int(sys.argv[1]) if len(sys.argv) > 1 else 20
+TIMEOUT = 30.0
+
+
+def main():
+    rclpy.init()
+    node = rclpy.create_node('interfaces_listener')
+    qos = QoSProfile(depth=N, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+    seen = {'cmd': [], 'state': [], 'status': []}
+    node.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+                             lambda m: seen['cmd'].append(list(m.pressures_kpa)), qos)
+    node.create_subscription(PressureState, '/chordata/pressure_state',
+                             lambda m: seen['state'].append([m.status, m.vented, list(m.setpoints_kpa)]), qos)
+    node.create_subscription(ControllerStatus, '/dkmpc/status',
+                             lambda m: seen['status'].append([m.controller, m.qp_iterations]), qos)
+    enc = node.create_client(Encode, '/dkmpc/encode')
+    dec = node.create_client(Decode, '/dkmpc/decode')
+    out = {}
+    deadline = time.monotonic() + TIMEOUT
+    while time.monotonic() < deadline and min(len(v) for v in seen.values()) < N:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    out['counts'] = {k: len(v) for k, v in seen.items()}
+    out['first_cmd'] = seen['cmd'][0] if seen['cmd'] else None
+    out['last_status'] = seen['status'][-1] if seen['status'] else None
+    if enc.wait_for_service(timeout_sec=10.0):
+        req = Encode.Request(points=[Point(x=1.0, y=2.0, z=3.0), Point(x=-1.0, y=0.5, z=0.0)])
+        fut = enc.call_async(req)
+        rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
+        r = fut.result()
+        out['encode'] = {'success': r.success, 'latent': list(r.latent), 'dim': r.latent_dim, 'model_id': r.model_id}
+        dfut = dec.call_async(Decode.Request(latent=list(r.latent), latent_dim=r.latent_dim))
+        rclpy.spin_until_future_complete(node, dfut, timeout_sec=10.0)
+        d = dfut.result()
+        out['decode'] = {'success': d.success, 'points': [[p.x, p.y, p.z] for p in d.points]}
+    print(json.dumps(out), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+if __name__ == '__main__':
+    main()
