@@ -1,36 +1,101 @@
-"""./dkmpc demo: the main job on the simulator.
+"""./dkmpc demo: the paper on the simulator, end to end.
 
-The full pipeline (collect the paper's dataset, train DK-MPC and K-MPC, run the experiments,
-a live run over DDS) is assembled here as the packages that provide each stage land.  Until a
-stage's executables exist, it is listed as missing, never faked.
+1. collect the paper's dataset (45,607 tuples) from the simulator in-process (collect_sim)
+2. train DK-MPC (deep Koopman) and K-MPC (RBF Koopman) on it (train)
+3. run the trajectory experiments O, T, H, U, targets and print Table I (evaluate)
+4. bring up the real node graph (sim, reference, mpc) for a short live run of "O" over DDS
+   and print its error (evaluate --graph)
+
+The dataset and the models are cached under runs/cache/ (keyed by seed and size), so a second
+run skips steps 1-2 unless --fresh.  Every run writes into a new folder runs/<time>/.
 """
-import sys
-
-from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+import argparse
+import json
 import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
 
-STAGES = [
-    ('collect the training data in-process', 'dkmpc_model', 'collect_sim'),
-    ('train DK-MPC and K-MPC', 'dkmpc_model', 'train'),
-    ('run the trajectory experiments (Table I)', 'dkmpc_controller', 'evaluate'),
-    ('live run over DDS (sim, reference, mpc)', 'chordata_sim', 'sim'),
-]
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_TUPLES = 45607
 
 
-def available(pkg, exe):
+def exe(pkg, name):
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
     try:
-        return os.access(os.path.join(get_package_prefix(pkg), 'lib', pkg, exe), os.X_OK)
+        path = Path(get_package_prefix(pkg)) / 'lib' / pkg / name
     except PackageNotFoundError:
-        return False
+        path = None
+    if path is None or not os.access(path, os.X_OK):
+        sys.exit(f'demo: {pkg} {name} is not built (run ./dkmpc build)')
+    return str(path)
+
+
+def run(title, cmd, log=None):
+    print(f'\n=== {title}\n$ {" ".join(Path(c).name if i == 0 else c for i, c in enumerate(cmd))}', flush=True)
+    t0 = time.monotonic()
+    r = subprocess.run(cmd)
+    dt = time.monotonic() - t0
+    if r.returncode != 0:
+        sys.exit(f'demo: FAILED at "{title}" (exit code {r.returncode})')
+    print(f'--- {title}: {dt:.1f} s', flush=True)
+    return dt
 
 
 def main():
-    missing = [(what, pkg, exe) for what, pkg, exe in STAGES if not available(pkg, exe)]
-    for what, pkg, exe in STAGES:
-        print(f"  [{'ready' if (what, pkg, exe) not in missing else 'missing'}] {what} ({pkg} {exe})")
-    if missing:
-        print('demo: not every stage is built yet; nothing was run.', file=sys.stderr)
-        return 1
+    ap = argparse.ArgumentParser(prog='./dkmpc demo', description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--fresh', action='store_true', help='collect and train again even if cached')
+    ap.add_argument('--seed', type=int, default=0, help='seed of collection, training and experiments')
+    ap.add_argument('--tuples', type=int, default=PAPER_TUPLES, help='dataset size (the paper: 45607)')
+    ap.add_argument('--trajectories', default='O,T,H,U,targets')
+    ap.add_argument('--no-live', action='store_true', help='skip the live run over DDS')
+    ap.add_argument('--out', type=Path, default=None, help='run folder (default runs/<time>)')
+    args = ap.parse_args()
+
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ.setdefault('ROS_DOMAIN_ID', '42')
+    t_start = time.monotonic()
+    run_dir = args.out or ROOT / 'runs' / time.strftime('%Y%m%d-%H%M%S')
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cache = ROOT / 'runs' / 'cache' / f'seed{args.seed}-n{args.tuples}'
+    if args.fresh and cache.exists():
+        shutil.rmtree(cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    bag = cache / 'sim_dataset'
+    models = {'dkmpc': cache / 'dkmpc.npz', 'kmpc': cache / 'kmpc.npz'}
+    timings = {}
+
+    if (bag / 'metadata.yaml').exists():
+        print(f'=== dataset: cached {bag} (use --fresh to collect again)')
+    else:
+        shutil.rmtree(bag, ignore_errors=True)
+        timings['collect_s'] = run(f'collect {args.tuples} tuples from the simulator',
+                                   [exe('dkmpc_model', 'collect_sim'), '--tuples', str(args.tuples),
+                                    '--out', str(bag), '--seed', str(args.seed)])
+    for name, kind in (('dkmpc', 'deep'), ('kmpc', 'rbf')):
+        if models[name].exists():
+            print(f'=== model {name}: cached {models[name]}')
+            continue
+        timings[f'train_{name}_s'] = run(f'train {name} ({kind})',
+                                         [exe('dkmpc_model', 'train'), str(bag), '--kind', kind,
+                                          '--out', str(models[name]), '--seed', str(args.seed)])
+
+    model_args = [a for name in ('dkmpc', 'kmpc') for a in ('--model', str(models[name]))]
+    timings['evaluate_s'] = run('trajectory experiments (Table I)',
+                                [exe('dkmpc_controller', 'evaluate'), *model_args,
+                                 '--trajectory', args.trajectories, '--out', str(run_dir),
+                                 '--seed', str(args.seed)])
+    if not args.no_live:
+        timings['live_s'] = run('live run of "O" over DDS (sim, reference, mpc as processes)',
+                                [exe('dkmpc_controller', 'evaluate'), '--model', str(models['dkmpc']),
+                                 '--trajectory', 'O', '--graph', '--out', str(run_dir / 'live'),
+                                 '--seed', str(args.seed)])
+    timings['total_s'] = time.monotonic() - t_start
+    (run_dir / 'demo_timings.json').write_text(json.dumps(timings, indent=2) + '\n')
+    print(f'\ndemo: done in {timings["total_s"]:.0f} s; results, plots and results.json in {run_dir}')
     return 0
 
 
