@@ -1,0 +1,336 @@
+"""The model artifact: one .npz file, loadable and evaluated with numpy only (no torch).
+
+File format (``FORMAT_VERSION`` 1)
+----------------------------------
+A numpy ``.npz`` archive, read with ``allow_pickle=False``, holding
+
+``meta``
+    a 0-d unicode array with a JSON object: ``format`` (``'dkmpc-koopman'``),
+    ``format_version``, ``kind`` (``'deep'`` | ``'rbf'``), ``model_id``, ``n_x``, ``n_u``, ``n_z``,
+    ``activation`` (deep: ``'relu'``), ``rbf_kernel`` / ``rbf_width`` (rbf), and free-form
+    entries written by training: ``options``, ``bags`` (names), ``bags_hash``, ``metrics``,
+    ``dt``, ``created``.
+``A`` (n_z, n_z), ``B`` (n_z, n_u)
+    latent dynamics in normalised units: ``z+ = A z + B u_n``.
+``x_lo``, ``x_hi`` (n_x,), ``u_lo``, ``u_hi`` (n_u,)
+    min-max normalisation ranges (paper Eq. 12): ``v_n = 2 (v - lo) / (hi - lo) - 1``.
+deep: ``enc_W0, enc_b0, ..., dec_W0, dec_b0, ...``
+    MLP layers in torch layout (W: (out, in)); ReLU between layers, none after the last.
+rbf: ``centers`` (n_c, n_x) in normalised units, ``C`` (n_x, n_z)
+    lifted state ``z = [x_n; exp(-|x_n - c_i|^2 / (2 w^2))]``, ``x_n = C z``.
+
+The model id is ``<kind>-<12 hex digits>``: a SHA-256 over the names, shapes and bytes of all
+arrays except ``meta``; loading recomputes it, so a damaged archive is reported as such.
+"""
+import hashlib
+import json
+import os
+import zipfile
+
+import numpy as np
+
+FORMAT = 'dkmpc-koopman'
+FORMAT_VERSION = 1
+KINDS = ('deep', 'rbf')
+
+
+class ArtifactError(Exception):
+    """A model file cannot be used; the message says why (missing, truncated, version, dims)."""
+
+
+def _span(lo, hi):
+    span = np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)
+    return np.where(span > 0.0, span, 1.0)   # a constant feature maps to -1, not to NaN
+
+
+def model_id_for(kind, arrays):
+    """The id of a model: kind plus a hash of its arrays (names, shapes, float64 bytes)."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        if name == 'meta':
+            continue
+        a = np.ascontiguousarray(arrays[name], dtype=np.float64)
+        h.update(name.encode())
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return f'{kind}-{h.hexdigest()[:12]}'
+
+
+def _layers(arrays, prefix):
+    layers = []
+    i = 0
+    while f'{prefix}_W{i}' in arrays:
+        if f'{prefix}_b{i}' not in arrays:
+            raise ArtifactError(f'mismatched dimensions: {prefix}_W{i} has no {prefix}_b{i}')
+        layers.append((np.asarray(arrays[f'{prefix}_W{i}'], dtype=np.float64),
+                       np.asarray(arrays[f'{prefix}_b{i}'], dtype=np.float64)))
+        i += 1
+    if not layers:
+        raise ArtifactError(f'mismatched dimensions: no {prefix}_W0 layer in a deep model')
+    return layers
+
+
+def _check_chain(layers, prefix, n_in, n_out):
+    width = n_in
+    for i, (W, b) in enumerate(layers):
+        if W.ndim != 2 or W.shape[1] != width or b.shape != (W.shape[0],):
+            raise ArtifactError(
+                f'mismatched dimensions: {prefix} layer {i} has W {W.shape} and b {b.shape}, '
+                f'expected W (*, {width}) and b (W rows,)')
+        width = W.shape[0]
+    if width != n_out:
+        raise ArtifactError(f'mismatched dimensions: {prefix} ends at width {width}, expected {n_out}')
+
+
+class KoopmanModel:
+    """A lifted linear model of the tip: encode, linear latent dynamics, decode.
+
+    Build one with :meth:`deep` or :meth:`rbf`, save it with :meth:`save`, read it with
+    :func:`load_model`. All inputs accept leading batch dimensions; results are float64.
+    """
+
+    def __init__(self, kind, arrays, meta=None):
+        if kind not in KINDS:
+            raise ArtifactError(f'unknown model kind {kind!r} (known: {", ".join(KINDS)})')
+        self.kind = kind
+        self._arrays = {k: np.array(v, dtype=np.float64) for k, v in arrays.items() if k != 'meta'}
+        a = self._arrays
+        for name in ('A', 'B', 'x_lo', 'x_hi', 'u_lo', 'u_hi'):
+            if name not in a:
+                raise ArtifactError(f'mismatched dimensions: the model has no {name} array')
+        self.A, self.B = a['A'], a['B']
+        if self.A.ndim != 2 or self.A.shape[0] != self.A.shape[1]:
+            raise ArtifactError(f'mismatched dimensions: A is {self.A.shape}, expected square')
+        self.n_z = self.A.shape[0]
+        if self.B.ndim != 2 or self.B.shape[0] != self.n_z:
+            raise ArtifactError(f'mismatched dimensions: B is {self.B.shape}, expected ({self.n_z}, n_u)')
+        self.n_u = self.B.shape[1]
+        self.n_x = a['x_lo'].shape[0] if a['x_lo'].ndim == 1 else -1
+        for name, n in (('x_lo', self.n_x), ('x_hi', self.n_x), ('u_lo', self.n_u), ('u_hi', self.n_u)):
+            if a[name].shape != (n,) or n <= 0:
+                raise ArtifactError(f'mismatched dimensions: {name} is {a[name].shape}, expected ({n},)')
+        self._x_lo, self._x_span = a['x_lo'], _span(a['x_lo'], a['x_hi'])
+        self._u_lo, self._u_span = a['u_lo'], _span(a['u_lo'], a['u_hi'])
+        self._x_scale = 2.0 / self._x_span                  # x_n = (x - lo) * scale - 1
+        self._x_half = self._x_span / 2.0
+        self._u_scale = 2.0 / self._u_span
+        self._u_half = self._u_span / 2.0
+        self.C = None
+        if kind == 'deep':
+            self._enc = _layers(a, 'enc')
+            self._dec = _layers(a, 'dec')
+            _check_chain(self._enc, 'encoder', self.n_x, self.n_z)
+            _check_chain(self._dec, 'decoder', self.n_z, self.n_x)
+            # Inference layout: h @ W.T as a contiguous (in, out) matrix.
+            self._enc_t = [(np.ascontiguousarray(W.T), b) for W, b in self._enc]
+            self._dec_t = [(np.ascontiguousarray(W.T), b) for W, b in self._dec]
+        else:
+            if 'centers' not in a or 'C' not in a:
+                raise ArtifactError('mismatched dimensions: an rbf model needs centers and C arrays')
+            self.centers = a['centers']
+            if self.centers.ndim != 2 or self.centers.shape[1] != self.n_x:
+                raise ArtifactError(
+                    f'mismatched dimensions: centers is {self.centers.shape}, expected (n_c, {self.n_x})')
+            if self.n_z != self.n_x + self.centers.shape[0]:
+                raise ArtifactError(
+                    f'mismatched dimensions: n_z = {self.n_z} but n_x + centres = '
+                    f'{self.n_x} + {self.centers.shape[0]}')
+            self.C = a['C']
+            if self.C.shape != (self.n_x, self.n_z):
+                raise ArtifactError(f'mismatched dimensions: C is {self.C.shape}, expected ({self.n_x}, {self.n_z})')
+            self._C_t = np.ascontiguousarray(self.C.T)
+            self._c_t = np.ascontiguousarray(self.centers.T)
+            self._c_sq = np.sum(self.centers ** 2, axis=1)
+        self.model_id = model_id_for(kind, self._arrays)
+        self.metadata = dict(meta or {})
+        if kind == 'rbf':
+            width = self.metadata.get('rbf_width')
+            if not isinstance(width, (int, float)) or not width > 0:
+                raise ArtifactError(f'an rbf model needs a positive rbf_width in its metadata, got {width!r}')
+            self._gamma = 1.0 / (2.0 * float(width) ** 2)
+        for key, val in (('n_x', self.n_x), ('n_u', self.n_u), ('n_z', self.n_z)):
+            if key in self.metadata and self.metadata[key] != val:
+                raise ArtifactError(
+                    f'mismatched dimensions: metadata says {key} = {self.metadata[key]}, arrays give {val}')
+        self.metadata.update(format=FORMAT, format_version=FORMAT_VERSION, kind=kind,
+                             model_id=self.model_id, n_x=self.n_x, n_u=self.n_u, n_z=self.n_z)
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def deep(cls, encoder, decoder, A, B, x_range, u_range, meta=None):
+        """encoder/decoder: lists of (W (out, in), b (out,)); x_range/u_range: (lo, hi)."""
+        arrays = {'A': A, 'B': B, 'x_lo': x_range[0], 'x_hi': x_range[1],
+                  'u_lo': u_range[0], 'u_hi': u_range[1]}
+        for prefix, layers in (('enc', encoder), ('dec', decoder)):
+            for i, (W, b) in enumerate(layers):
+                arrays[f'{prefix}_W{i}'], arrays[f'{prefix}_b{i}'] = W, b
+        return cls('deep', arrays, dict(meta or {}, activation='relu'))
+
+    @classmethod
+    def rbf(cls, centers, width, A, B, C, x_range, u_range, meta=None):
+        """centers (n_c, n_x) normalised; width: Gaussian sigma in normalised units."""
+        arrays = {'A': A, 'B': B, 'C': C, 'centers': centers, 'x_lo': x_range[0],
+                  'x_hi': x_range[1], 'u_lo': u_range[0], 'u_hi': u_range[1]}
+        return cls('rbf', arrays, dict(meta or {}, rbf_kernel='gaussian', rbf_width=float(width)))
+
+    def arrays(self):
+        """A copy of the model's arrays (what the file holds besides meta)."""
+        return {k: v.copy() for k, v in self._arrays.items()}
+
+    def save(self, path):
+        """Write the model to `path` (an .npz file; written whole, then renamed into place)."""
+        path = os.fspath(path)
+        tmp = path + '.tmp'
+        meta = json.dumps(self.metadata, sort_keys=True, default=_json_default)
+        with open(tmp, 'wb') as f:
+            np.savez(f, meta=np.array(meta), **self._arrays)
+        os.replace(tmp, path)
+        return path
+
+    # ---------------------------------------------------------------- normalisation
+    def normalize_x(self, x):
+        return (np.asarray(x, dtype=np.float64) - self._x_lo) * self._x_scale - 1.0
+
+    def denormalize_x(self, xn):
+        return (np.asarray(xn, dtype=np.float64) + 1.0) * self._x_half + self._x_lo
+
+    def normalize_u(self, u_kpa):
+        return (np.asarray(u_kpa, dtype=np.float64) - self._u_lo) * self._u_scale - 1.0
+
+    def denormalize_u(self, u_n):
+        return (np.asarray(u_n, dtype=np.float64) + 1.0) * self._u_half + self._u_lo
+
+    # ---------------------------------------------------------------- lifting
+    def _check_last(self, v, n, what):
+        v = np.asarray(v, dtype=np.float64)
+        if v.ndim == 0 or v.shape[-1] != n:
+            raise ValueError(f'{what} must have last dimension {n}, got shape {v.shape}')
+        return v
+
+    def encode_normalized(self, xn):
+        """Normalised state (..., n_x) -> z (..., n_z)."""
+        if self.kind == 'deep':
+            h = xn
+            last = len(self._enc_t) - 1
+            for i, (Wt, b) in enumerate(self._enc_t):
+                h = h @ Wt
+                h += b
+                if i < last:
+                    np.maximum(h, 0.0, out=h)
+            return h
+        d2 = np.sum(xn * xn, axis=-1, keepdims=True) - 2.0 * (xn @ self._c_t) + self._c_sq
+        np.maximum(d2, 0.0, out=d2)
+        d2 *= -self._gamma
+        return np.concatenate([xn, np.exp(d2, out=d2)], axis=-1)
+
+    def decode_normalized(self, z):
+        """z (..., n_z) -> normalised state (..., n_x)."""
+        if self.kind == 'deep':
+            h = z
+            last = len(self._dec_t) - 1
+            for i, (Wt, b) in enumerate(self._dec_t):
+                h = h @ Wt
+                h += b
+                if i < last:
+                    np.maximum(h, 0.0, out=h)
+            return h
+        return z @ self._C_t
+
+    def encode(self, x):
+        """x in metres (..., n_x) -> z (..., n_z) (normalisation included)."""
+        x = self._check_last(x, self.n_x, 'x')
+        return self.encode_normalized(self.normalize_x(x))
+
+    def decode(self, z):
+        """z (..., n_z) -> x in metres (..., n_x)."""
+        z = self._check_last(z, self.n_z, 'z')
+        return self.denormalize_x(self.decode_normalized(z))
+
+    # ---------------------------------------------------------------- prediction
+    def rollout(self, x0, U_kpa):
+        """Batched open-loop prediction: x0 (..., n_x), U (..., H, n_u) kPa -> (..., H, n_x) m.
+
+        The rollout stays in the lifted space (z+ = A z + B u_n) and decodes each step.
+        """
+        x0 = self._check_last(x0, self.n_x, 'x0')
+        U = self._check_last(U_kpa, self.n_u, 'U_kpa')
+        if U.ndim < 2 or U.shape[:-2] != x0.shape[:-1]:
+            raise ValueError(f'U_kpa must be (..., H, {self.n_u}) matching x0 {x0.shape}, got {U.shape}')
+        Bu = self.normalize_u(U) @ self.B.T                     # (..., H, n_z)
+        At = self.A.T
+        z = self.encode(x0)
+        Z = np.empty(Bu.shape)
+        for k in range(U.shape[-2]):
+            z = z @ At + Bu[..., k, :]
+            Z[..., k, :] = z
+        return self.decode(Z)
+
+    def predict(self, x0, U_kpa):
+        """x0 (n_x,) m, U (H, n_u) kPa -> predicted tip positions (H, n_x) m after each input."""
+        x0 = self._check_last(x0, self.n_x, 'x0')
+        U = np.asarray(U_kpa, dtype=np.float64)
+        if x0.ndim != 1 or U.ndim != 2:
+            raise ValueError(f'predict takes x0 (n_x,) and U (H, n_u); got {x0.shape} and {U.shape} '
+                             '(use rollout() for batches)')
+        return self.rollout(x0, U)
+
+    def __repr__(self):
+        return (f'KoopmanModel(kind={self.kind!r}, id={self.model_id!r}, n_x={self.n_x}, '
+                f'n_u={self.n_u}, n_z={self.n_z})')
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f'{type(o).__name__} is not JSON serialisable')
+
+
+def load_model(path, n_x=None, n_u=None):
+    """Read a model file. Optional n_x / n_u: the dimensions the caller needs.
+
+    Raises ArtifactError naming the problem: the file is missing, truncated or not a model
+    file, of another format version, or of mismatched dimensions.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise ArtifactError(f'model file {path} is missing (no such file)')
+    if os.path.isdir(path):
+        raise ArtifactError(f'model file {path} is a directory, not a model file')
+    with open(path, 'rb') as f:
+        head = f.read(4)
+    if head != b'PK\x03\x04':
+        if not head:
+            raise ArtifactError(f'model file {path} is truncated (empty file)')
+        raise ArtifactError(f'model file {path} is not a dkmpc model (not an .npz archive)')
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as e:
+        raise ArtifactError(f'model file {path} is truncated or corrupt ({type(e).__name__}: {e})') from e
+    if 'meta' not in arrays:
+        raise ArtifactError(f'model file {path} is not a dkmpc model (no meta entry)')
+    try:
+        meta = json.loads(str(arrays.pop('meta')))
+    except ValueError as e:
+        raise ArtifactError(f'model file {path} is corrupt (meta is not JSON: {e})') from e
+    if not isinstance(meta, dict) or meta.get('format') != FORMAT:
+        raise ArtifactError(f'model file {path} is not a dkmpc model (format {meta.get("format")!r})'
+                            if isinstance(meta, dict) else f'model file {path} is not a dkmpc model')
+    version = meta.get('format_version')
+    if version != FORMAT_VERSION:
+        raise ArtifactError(f'model file {path} has format version {version}; this code reads '
+                            f'version {FORMAT_VERSION} (retrain or convert the model)')
+    try:
+        model = KoopmanModel(meta.get('kind'), arrays, meta)
+    except ArtifactError as e:
+        raise ArtifactError(f'model file {path}: {e}') from None
+    if meta.get('model_id') and meta['model_id'] != model.model_id:
+        raise ArtifactError(f'model file {path} is corrupt: its arrays hash to {model.model_id}, '
+                            f'the file says {meta["model_id"]}')
+    for name, want, got in (('n_x', n_x, model.n_x), ('n_u', n_u, model.n_u)):
+        if want is not None and want != got:
+            raise ArtifactError(f'model file {path} has mismatched dimensions: {name} = {got}, '
+                                f'expected {want}')
+    return model
