@@ -1,0 +1,218 @@
+"""Koopman MPC (the paper's Eq. 11) over a model artifact: encode, QP, clip.  No rclpy.
+
+    from dkmpc_model.artifact import load_model
+    mpc = KoopmanMPC(load_model('runs/dk.npz'), MPCConfig(horizon=20))
+    u_kpa, info = mpc.step(x_tip, ref_points)     # x_tip (n_x,) m, ref_points (H, n_x) m
+
+Per step: z0 = phi(x_tip) (optionally predicted forward over the measurement latency with the
+inputs already sent), z_ref = phi(ref_points) (optionally shifted by an integral of the tracking
+error), one QP solve warm-started with the shifted previous plan, the first input clipped to
+the bounds and returned in kPa.  A failed or late solve returns the shifted previous plan
+(clipped) with info['status'] starting 'fallback:'.
+
+Works with any object exposing the artifact API (kind, model_id, n_x, n_u, n_z, A, B,
+encode, normalize_u, denormalize_u, normalize_x).
+"""
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field, fields
+from typing import Sequence, Union
+
+import numpy as np
+
+from .condense import Condensed, MPCProblem, as_diag
+from .solvers import BACKENDS, SolverSettings, make_solver
+
+Weights = Union[float, Sequence[float]]
+OFFSET_FREE = ('none', 'integral', 'latent')
+
+
+@dataclass
+class MPCConfig:
+    horizon: int = 20                  # H, control steps
+    q: Weights = 1.0                   # Q: latent tracking weight (scalar or n_z diagonal)
+    r: Weights = 1e-3                  # R: input weight, normalised units (scalar or n_u diagonal)
+    r_rate: Weights = 0.0              # S: input-rate weight on u_k - u_{k-1} (normalised units)
+    terminal_weight: float = 1.0       # Q_H = terminal_weight * Q
+    solver: str = 'daqp'               # one of solvers.BACKENDS
+    eps_abs: float = 1e-4              # OSQP tolerances
+    eps_rel: float = 1e-4
+    max_iter: int = 4000
+    time_limit_s: float = 0.0          # a solve longer than this falls back (0 = no limit)
+    u_min_kpa: float = 0.0
+    u_max_kpa: float = 40.0
+    u_init_kpa: float = 0.0            # the input assumed applied before the first step
+    warm_start: bool = True            # shifted previous plan as the solver's warm start
+    delay_steps: int = 0               # measurement latency to predict over, in control steps
+    offset_free: str = 'none'          # 'none' | 'integral' (reference shift) | 'latent' (disturbance)
+    integral_gain: float = 0.1         # per step, on the tip error (integral mode)
+    integral_limit_m: float = 0.02     # bound of the reference shift per axis, m
+    disturbance_gain: float = 0.2      # first-order filter gain of the latent disturbance (latent mode)
+    reach_margin: float = 0.05         # normalised: a reference further than 1 + margin outside the
+    #                                    training data's range counts as unreachable
+
+    @classmethod
+    def from_dict(cls, d):
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - known)
+        if bad:
+            raise ValueError(f'MPCConfig: unknown option(s) {bad}; known: {sorted(known)}')
+        return cls(**d)
+
+    def to_dict(self):
+        return asdict(self)
+
+
+@dataclass
+class _State:
+    plan: np.ndarray = None            # (H, n_u) last plan, normalised, clipped
+    u_hist: deque = field(default_factory=deque)   # applied inputs, normalised, newest last
+    integral: np.ndarray = None        # (n_x,) reference shift, m
+    d: np.ndarray = None               # (n_z,) latent disturbance
+    z_prev: np.ndarray = None          # latent of the previous measurement
+    steps: int = 0
+    fallbacks: int = 0
+
+
+class KoopmanMPC:
+    def __init__(self, model, config: MPCConfig = None):
+        self.model = model
+        self.cfg = cfg = config or MPCConfig()
+        if cfg.solver not in BACKENDS:
+            raise ValueError(f'MPCConfig.solver={cfg.solver!r}: choose one of {", ".join(BACKENDS)}')
+        if cfg.offset_free not in OFFSET_FREE:
+            raise ValueError(f'MPCConfig.offset_free={cfg.offset_free!r}: choose one of {OFFSET_FREE}')
+        if not cfg.u_min_kpa < cfg.u_max_kpa:
+            raise ValueError(f'MPCConfig: u_min_kpa ({cfg.u_min_kpa}) must be < u_max_kpa ({cfg.u_max_kpa})')
+        if cfg.delay_steps < 0:
+            raise ValueError(f'MPCConfig.delay_steps must be >= 0, got {cfg.delay_steps}')
+        self.n_x, self.n_u, self.n_z = int(model.n_x), int(model.n_u), int(model.n_z)
+        A, B = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
+        if A.shape != (self.n_z, self.n_z) or B.shape != (self.n_z, self.n_u):
+            raise ValueError(f'model {model.model_id}: A {A.shape} / B {B.shape} do not match '
+                             f'n_z={self.n_z}, n_u={self.n_u}')
+        a = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_min_kpa)), dtype=float)
+        b = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_max_kpa)), dtype=float)
+        self.lo, self.hi = np.minimum(a, b), np.maximum(a, b)
+        self.problem = MPCProblem(A, B, as_diag(cfg.q, self.n_z, 'q'), as_diag(cfg.r, self.n_u, 'r'),
+                                  as_diag(cfg.r_rate, self.n_u, 'r_rate'), cfg.horizon,
+                                  self.lo, self.hi, cfg.terminal_weight)
+        self.condensed = Condensed(self.problem)
+        self.solver = make_solver(cfg.solver, self.problem,
+                                  SolverSettings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
+                                                 max_iter=cfg.max_iter, time_limit_s=cfg.time_limit_s),
+                                  self.condensed)
+        self.u_init_n = np.clip(np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_init_kpa)), float),
+                                self.lo, self.hi)
+        self.reset()
+
+    @property
+    def horizon(self):
+        return self.cfg.horizon
+
+    def reset(self):
+        """Forget the plan, the input history and the offset-free states."""
+        self.state = _State(u_hist=deque([self.u_init_n.copy()], maxlen=max(1, self.cfg.delay_steps + 1)),
+                            integral=np.zeros(self.n_x), d=np.zeros(self.n_z))
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def _refs(self, ref_points):
+        R = np.asarray(ref_points, dtype=float)
+        if R.ndim == 1:
+            R = R[None, :]
+        if R.ndim != 2 or R.shape[1] != self.n_x or R.shape[0] not in (1, self.horizon):
+            raise ValueError(f'ref_points: expected ({self.horizon}, {self.n_x}) or ({self.n_x},), '
+                             f'got {np.shape(ref_points)}')
+        if R.shape[0] == 1:
+            R = np.repeat(R, self.horizon, axis=0)
+        if not np.all(np.isfinite(R)):
+            raise ValueError('ref_points contain NaN or inf')
+        return R
+
+    def _to_kpa(self, u_n):
+        u = np.asarray(self.model.denormalize_u(np.clip(u_n, self.lo, self.hi)), dtype=float)
+        return np.clip(u, self.cfg.u_min_kpa, self.cfg.u_max_kpa)
+
+    def _shifted_plan(self):
+        s = self.state
+        if s.plan is None:
+            return np.repeat(s.u_hist[-1][None, :], self.horizon, axis=0)
+        return np.vstack([s.plan[1:], s.plan[-1:]])
+
+    def reachable(self, points):
+        """True where points (m, (..., n_x)) lie within the training data's range (+ margin)."""
+        xn = np.asarray(self.model.normalize_x(np.asarray(points, dtype=float)))
+        return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
+
+    def notify_applied(self, u_kpa):
+        """Tell the controller what was really sent when it was not the step's output (hold, vent)."""
+        u_n = np.clip(np.asarray(self.model.normalize_u(np.asarray(u_kpa, float)), float), self.lo, self.hi)
+        self.state.u_hist.append(u_n)
+        self.state.plan = None
+
+    # -- the control step ------------------------------------------------------------------------
+    def step(self, x_tip, ref_points, ref_now=None):
+        """One control step -> (u_kpa (n_u,), info dict).
+
+        x_tip: measured tip (n_x,) m.  ref_points: the references for z_1..z_H, (H, n_x) m, or one
+        point (a set-point).  ref_now: the reference at the measurement's time (for the tracking
+        error and the integral); default ref_points[0].
+        """
+        t0 = time.perf_counter()
+        cfg, s = self.cfg, self.state
+        R = self._refs(ref_points)
+        x = np.asarray(x_tip, dtype=float).reshape(-1)
+        if x.shape != (self.n_x,):
+            raise ValueError(f'x_tip: expected ({self.n_x},), got {np.shape(x_tip)}')
+        r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_x)
+        err = float(np.linalg.norm(x - r_now)) if np.all(np.isfinite(x)) else float('nan')
+        reach = bool(np.all(self.reachable(R)))
+        u_prev = s.u_hist[-1]
+        warm = self._shifted_plan()
+        info = {'tracking_error_m': err, 'reference_reachable': reach, 'iterations': 0,
+                'solve_time_s': 0.0, 'cost': float('nan'), 'fallback': False}
+
+        if not np.all(np.isfinite(x)):
+            plan, status = warm, 'fallback: non-finite tip'
+        else:
+            if cfg.offset_free == 'integral':
+                if reach:          # anti-windup: no integration towards an unreachable reference
+                    s.integral = np.clip(s.integral + cfg.integral_gain * (r_now - x),
+                                         -cfg.integral_limit_m, cfg.integral_limit_m)
+                R = R + s.integral
+            Zall = np.asarray(self.model.encode(np.vstack([x[None, :], R])), dtype=float)
+            z_meas, Zr = Zall[0], Zall[1:]
+            d = None
+            if cfg.offset_free == 'latent':
+                if s.z_prev is not None and len(s.u_hist) >= 1:
+                    resid = z_meas - (self.problem.A @ s.z_prev + self.problem.B @ s.u_hist[-1])
+                    s.d = (1 - cfg.disturbance_gain) * s.d + cfg.disturbance_gain * resid
+                s.z_prev = z_meas
+                d = s.d
+            z0 = z_meas
+            if cfg.delay_steps > 0:   # inputs sent after the measurement was taken, oldest first
+                hist = list(s.u_hist)[-cfg.delay_steps:]
+                for u in hist:
+                    z0 = self.problem.A @ z0 + self.problem.B @ u + (0 if d is None else d)
+            res = self.solver.solve(z0, Zr, u_prev, d, warm if cfg.warm_start else None)
+            info['iterations'] = res.iterations
+            info['solve_time_s'] = res.solve_time_s
+            if res.ok:
+                plan, status = np.clip(res.U, self.lo, self.hi), res.status
+                info['cost'] = self.condensed.cost(plan, z0, Zr, u_prev, d)
+            else:
+                plan, status = np.clip(warm, self.lo, self.hi), f'fallback: {res.status}'
+        if status.startswith('fallback'):
+            info['fallback'] = True
+            s.fallbacks += 1
+        s.plan = plan
+        s.u_hist.append(plan[0].copy())
+        s.steps += 1
+        u_kpa = self._to_kpa(plan[0])
+        info['status'] = status
+        info['step_time_s'] = time.perf_counter() - t0
+        return u_kpa, info
+
+    def plan_kpa(self):
+        """The last plan (H, n_u) in kPa, or None before the first step."""
+        return None if self.state.plan is None else self._to_kpa(self.state.plan)

@@ -1,0 +1,149 @@
+"""KoopmanMPC over an object with the artifact API: bounds, warm start, fallback, offset-free."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from dkmpc_controller.fake_model import FakeKoopmanModel
+from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
+from dkmpc_controller.solvers import BACKENDS
+
+
+def ref_line(model, H, seed=0):
+    rng = np.random.default_rng(seed)
+    return model.denormalize_x(rng.uniform(-1, 1, (H, model.n_x)))
+
+
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_step_returns_bounded_kpa_and_status(backend):
+    m = FakeKoopmanModel(seed=1)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=10, solver=backend, r=1e-4))
+    u, info = mpc.step(m.denormalize_x(np.zeros(3)), ref_line(m, 10))
+    assert u.shape == (9,)
+    assert np.all(u >= 0.0) and np.all(u <= 40.0)
+    assert info['status'] == 'solved' and not info['fallback']
+    assert info['iterations'] > 0 and info['step_time_s'] >= info['solve_time_s'] > 0
+    assert np.isfinite(info['cost'])
+    assert mpc.plan_kpa().shape == (10, 9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.floats(0.1, 50.0), backend=st.sampled_from(BACKENDS))
+def test_bounds_are_never_violated(seed, scale, backend):
+    """Even for references far outside anything reachable (saturating every input)."""
+    m = FakeKoopmanModel(seed=seed % 7)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0))
+    rng = np.random.default_rng(seed)
+    x = m.denormalize_x(rng.uniform(-1, 1, 3))
+    for _ in range(3):
+        u, info = mpc.step(x, m.denormalize_x(scale * rng.standard_normal((5, 3))))
+        assert np.all(u >= 2.0) and np.all(u <= 35.0), (u, info['status'])
+        assert np.all(mpc.plan_kpa() >= 2.0) and np.all(mpc.plan_kpa() <= 35.0)
+
+
+def test_set_point_broadcast_and_bad_inputs_are_named():
+    m = FakeKoopmanModel()
+    mpc = KoopmanMPC(m, MPCConfig(horizon=4))
+    u1, _ = mpc.step(np.array([0, 0, 0.4]), np.array([0.02, 0, 0.4]))
+    mpc.reset()
+    u2, _ = mpc.step(np.array([0, 0, 0.4]), np.tile([0.02, 0, 0.4], (4, 1)))
+    np.testing.assert_allclose(u1, u2)
+    with pytest.raises(ValueError, match=r'ref_points: expected \(4, 3\)'):
+        mpc.step(np.zeros(3), np.zeros((3, 3)))
+    with pytest.raises(ValueError, match='x_tip'):
+        mpc.step(np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError, match='MPCConfig.solver'):
+        KoopmanMPC(m, MPCConfig(solver='nope'))
+    with pytest.raises(ValueError, match='unknown option'):
+        MPCConfig.from_dict({'horizon': 3, 'hoirzon': 4})
+
+
+def receding(mpc, m, steps=25, seed=0):
+    """A moving reference, the plant = the model's own latent dynamics read out as x."""
+    iters = []
+    rng = np.random.default_rng(seed)
+    x = m.denormalize_x(np.zeros(3))
+    t = np.arange(steps + mpc.horizon)
+    path = m.denormalize_x(np.stack([0.8 * np.cos(0.15 * t), 0.8 * np.sin(0.15 * t), 0 * t], 1))
+    for k in range(steps):
+        u, info = mpc.step(x, path[k + 1:k + 1 + mpc.horizon])
+        iters.append(info['iterations'])
+        z = m.A @ m.encode(x) + m.B @ m.normalize_u(u)
+        x = m.decode(z) + 1e-4 * rng.standard_normal(3)
+    return np.array(iters)
+
+
+@pytest.mark.parametrize('backend', ['daqp', 'osqp'])
+def test_shifted_warm_start_saves_iterations(backend):
+    m = FakeKoopmanModel(seed=2)
+    warm = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=True, r=1e-4)), m)
+    cold = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=False, r=1e-4)), m)
+    assert warm[5:].sum() < cold[5:].sum(), (warm, cold)
+
+
+def test_a_late_solve_falls_back_to_the_shifted_plan():
+    m = FakeKoopmanModel(seed=3)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=6, solver='osqp', r=1e-4))
+    x = m.denormalize_x(np.zeros(3))
+    refs = ref_line(m, 6)
+    mpc.step(x, refs)
+    plan = mpc.plan_kpa()
+    mpc.solver.settings.time_limit_s = 1e-9       # every solve is now late
+    u, info = mpc.step(x, refs)
+    assert info['fallback'] and info['status'].startswith('fallback:')
+    np.testing.assert_allclose(u, plan[1])
+    np.testing.assert_allclose(mpc.plan_kpa(), np.vstack([plan[1:], plan[-1:]]))
+    assert mpc.state.fallbacks == 1
+
+
+def test_non_finite_tip_falls_back_and_first_step_holds_the_initial_input():
+    m = FakeKoopmanModel(seed=4)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=12.0))
+    u, info = mpc.step(np.array([np.nan, 0, 0.4]), ref_line(m, 5))
+    assert info['status'] == 'fallback: non-finite tip'
+    np.testing.assert_allclose(u, 12.0)
+
+
+def test_unreachable_reference_is_reported_and_commands_stay_bounded():
+    m = FakeKoopmanModel(seed=5)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=5, offset_free='integral'))
+    far = np.array([5.0, 5.0, 5.0])
+    u, info = mpc.step(m.denormalize_x(np.zeros(3)), far)
+    assert info['reference_reachable'] is False
+    assert np.all((u >= 0) & (u <= 40))
+    assert np.all(mpc.state.integral == 0)        # no wind-up towards it
+    _, info = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.zeros(3)))
+    assert info['reference_reachable'] is True
+
+
+def set_point_run(mpc, m, gain_error=0.6, steps=150):
+    """Plant: the model with B scaled (a model mismatch); x read from the linear latent."""
+    z = np.zeros(m.n_z)
+    target = m.denormalize_x(np.array([0.3, -0.2, 0.1]))
+    for _ in range(steps):
+        x = m.decode(z)
+        u, _ = mpc.step(x, target)
+        z = m.A @ z + gain_error * m.B @ m.normalize_u(u) + 0.02
+    return float(np.linalg.norm(m.decode(z) - target))
+
+
+def test_offset_free_modes_remove_a_steady_state_offset():
+    m = FakeKoopmanModel(n_z=3, seed=6, rho=0.8)     # z = x_n: the encoding is exact
+    base = dict(horizon=10, r=1e-4)
+    plain = set_point_run(KoopmanMPC(m, MPCConfig(**base)), m)
+    integ = set_point_run(KoopmanMPC(m, MPCConfig(**base, offset_free='integral', integral_gain=0.2, integral_limit_m=0.1)), m)
+    latent = set_point_run(KoopmanMPC(m, MPCConfig(**base, offset_free='latent', disturbance_gain=0.3)), m)
+    assert plain > 1e-3
+    assert integ < 0.1 * plain and latent < 0.1 * plain, (plain, integ, latent)
+
+
+def test_delay_compensation_predicts_over_the_sent_inputs():
+    m = FakeKoopmanModel(n_z=3, seed=7)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=4, delay_steps=2))
+    x = m.denormalize_x(np.zeros(3))
+    for _ in range(3):
+        mpc.step(x, x)
+    hist = list(mpc.state.u_hist)
+    assert len(hist) == 3        # delay_steps + 1 inputs remembered
+    mpc.notify_applied(np.zeros(9))
+    assert mpc.state.plan is None
+    np.testing.assert_allclose(mpc.state.u_hist[-1], m.normalize_u(np.zeros(9)))
