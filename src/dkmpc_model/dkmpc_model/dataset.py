@@ -1,0 +1,474 @@
+"""Training data from rosbag2 bags: tip samples and pressure commands aligned into (x_k, u_k, x_{k+1}).
+
+No rclpy, no torch.  See the README section "Data collection" for the full rule set.
+
+Alignment rule (by header stamps, in integer nanoseconds):
+    x_k   = the tip at tracker sample k (stamp t_k = measurement time);
+    u_k   = the LAST command whose stamp is strictly before t_{k+1}, i.e. the command in effect at
+            the end of the interval (t_k, t_{k+1}) and thus the newest input the plant saw before
+            x_{k+1} was measured;
+    x_k+1 = the next tracker sample.
+Why: in closed loop the controller receives x_k at t_k + latency, solves, and publishes its
+command u_k at once; with latency + solve time shorter than the tracker period that command is
+stamped inside (t_k, t_{k+1}), so this rule pairs x_k with exactly the command the controller
+decides from x_k, and the model's x_{k+1} = f(x_k, u_k) is the relation the MPC uses.  (The
+rule "last command stamped <= t_k" would pair x_k with the command decided from x_{k-1}: the
+model would then learn an input the controller can no longer change.)  ``align='at_sample'``
+selects that older rule for comparison.
+
+Dropouts: a gap between consecutive sample stamps above ``gap_factor`` times the bag's median
+period (default 1.5) is a dropout; the pair across it is dropped, never interpolated.  Pairs
+with no command stamped before t_{k+1} are dropped too.  Tip samples are sorted by stamp
+(messages can arrive out of order); a repeated stamp keeps the first sample received.
+Segments are the maximal runs of kept pairs; they never span a dropout or a bag boundary.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dkmpc_model import conversions as cv
+
+ALIGN_RULES = ('before_next', 'at_sample')
+
+
+class DatasetError(ValueError):
+    """Bad or insufficient training data; the message names the bag, topic, or count at fault."""
+
+
+class DatasetWarning(UserWarning):
+    """Something in the data worth knowing that does not stop training (e.g. a constant feature)."""
+
+
+@dataclass
+class Segment:
+    """A run of consecutive tracker samples with the commands in effect between them.
+
+    x (T+1, n_x) tip positions; u (T, n_u) commands (u[k] acts between x[k] and x[k+1]);
+    t (T+1,) sample stamps in s; bag: the bag it came from.
+    """
+    x: np.ndarray
+    u: np.ndarray
+    t: np.ndarray
+    bag: str
+
+    def __post_init__(self):
+        self.x = np.asarray(self.x, dtype=np.float64)
+        self.u = np.asarray(self.u, dtype=np.float64)
+        self.t = np.asarray(self.t, dtype=np.float64)
+        if self.x.ndim != 2 or self.u.ndim != 2 or self.t.ndim != 1:
+            raise DatasetError(f'segment of {self.bag}: x must be (T+1, n_x), u (T, n_u), t (T+1,); '
+                               f'got {self.x.shape}, {self.u.shape}, {self.t.shape}')
+        if not (len(self.x) == len(self.t) == len(self.u) + 1):
+            raise DatasetError(f'segment of {self.bag}: lengths disagree: x {len(self.x)}, '
+                               f'u {len(self.u)}, t {len(self.t)} (need T+1, T, T+1)')
+
+    @property
+    def n_tuples(self) -> int:
+        return len(self.u)
+
+    def slice(self, a: int, b: int) -> 'Segment':
+        """The tuples a..b-1 (samples a..b)."""
+        return Segment(self.x[a:b + 1], self.u[a:b], self.t[a:b + 1], self.bag)
+
+
+@dataclass
+class Trajectories:
+    """Segments from one or more bags, plus what they are (topics, feature names, sources)."""
+    segments: list
+    n_x: int
+    n_u: int
+    dt: float
+    tip_topic: str = ''
+    command_topic: str = ''
+    x_names: list = field(default_factory=list)
+    u_names: list = field(default_factory=list)
+    sources: list = field(default_factory=list)     # one dict per bag: path, counts, dropouts, ...
+
+    @property
+    def n_tuples(self) -> int:
+        return int(sum(s.n_tuples for s in self.segments))
+
+    @property
+    def bags(self) -> list:
+        return [s['path'] for s in self.sources]
+
+    def tuples(self):
+        """X (N, n_x), U (N, n_u), Xn (N, n_x): every (x_k, u_k, x_{k+1}) in time order."""
+        if not self.segments:
+            return (np.zeros((0, self.n_x)), np.zeros((0, self.n_u)), np.zeros((0, self.n_x)))
+        X = np.concatenate([s.x[:-1] for s in self.segments])
+        U = np.concatenate([s.u for s in self.segments])
+        Xn = np.concatenate([s.x[1:] for s in self.segments])
+        return X, U, Xn
+
+    def windows(self, m: int):
+        """Xw (M, m+1, n_x), Uw (M, m, n_u): every run of m+1 samples inside one segment (stride 1).
+
+        Empty arrays (M = 0) when no segment holds m tuples.
+        """
+        m = int(m)
+        if m < 1:
+            raise DatasetError(f'window length m must be >= 1, got {m}')
+        xs, us = [], []
+        for s in self.segments:
+            if s.n_tuples < m:
+                continue
+            xw = np.lib.stride_tricks.sliding_window_view(s.x, m + 1, axis=0)   # (T+1-m, n_x, m+1)
+            uw = np.lib.stride_tricks.sliding_window_view(s.u, m, axis=0)       # (T+1-m, n_u, m)
+            xs.append(np.moveaxis(xw, -1, 1))
+            us.append(np.moveaxis(uw, -1, 1))
+        if not xs:
+            return np.zeros((0, m + 1, self.n_x)), np.zeros((0, m, self.n_u))
+        return np.ascontiguousarray(np.concatenate(xs)), np.ascontiguousarray(np.concatenate(us))
+
+    def subset(self, segments) -> 'Trajectories':
+        return Trajectories(list(segments), self.n_x, self.n_u, self.dt, self.tip_topic,
+                            self.command_topic, list(self.x_names), list(self.u_names),
+                            list(self.sources))
+
+    def fingerprint(self) -> str:
+        """sha256 over the data (x, u, t of every segment): identifies the training set."""
+        h = hashlib.sha256()
+        for s in self.segments:
+            for a in (s.x, s.u, s.t):
+                h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()
+
+    def summary(self) -> str:
+        lines = [f'{self.n_tuples} tuples in {len(self.segments)} segments from {len(self.sources)} bag(s); '
+                 f'n_x={self.n_x} ({self.tip_topic}), n_u={self.n_u} ({self.command_topic}), '
+                 f'dt={self.dt * 1e3:.1f} ms']
+        for src in self.sources:
+            lines.append(f"  {src['path']}: {src['n_tip']} tip samples, {src['n_command']} commands, "
+                         f"{src['n_tuples']} tuples, {src['dropouts']} dropouts, "
+                         f"{src['duplicates']} repeated stamps, {src['out_of_order']} out of order")
+        return '\n'.join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+def _read_topics(path: Path, topics: dict, fields: dict):
+    """Read the messages of ``topics`` {key: topic name} from one bag.
+
+    Returns {key: (stamps_ns (n,), values (n, d), names, from_log_time)}.
+    """
+    from rosbags.highlevel import AnyReader
+
+    from dkmpc_model.bag_io import typestore
+
+    if not path.exists():
+        raise DatasetError(f'bag {path} does not exist')
+    if path.is_file() and path.suffix in ('.mcap', '.db3'):
+        path = path.parent
+    try:
+        default_ts = typestore()
+    except Exception:     # noqa: BLE001 - without dkmpc_msgs installed the bag's own definitions do
+        default_ts = None
+    try:
+        reader = AnyReader([path], default_typestore=default_ts)
+        reader.open()
+    except Exception as err:   # noqa: BLE001 - rosbags raises several unrelated types
+        raise DatasetError(f'cannot read bag {path}: {err}') from err
+    try:
+        have = {c.topic: c.msgtype for c in reader.connections}
+        for key, topic in topics.items():
+            if topic not in have:
+                listing = ', '.join(f'{t} ({ty})' for t, ty in sorted(have.items())) or 'none'
+                raise DatasetError(f"bag {path} has no topic '{topic}' (the {key} topic); "
+                                   f'its topics: {listing}')
+        out = {}
+        for key, topic in topics.items():
+            conns = [c for c in reader.connections if c.topic == topic]
+            stamps, rows, paths, from_log = [], [], None, False
+            try:
+                for conn, log_ns, raw in reader.messages(connections=conns):
+                    msg = reader.deserialize(raw, conn.msgtype)
+                    if paths is None:
+                        paths = _field_paths(msg, fields.get(key), path, topic, conn.msgtype)
+                    st = cv.stamp_ns(msg)
+                    if st is None:
+                        st, from_log = int(log_ns), True
+                    try:
+                        rows.append(cv.extract(msg, paths))
+                    except ValueError as err:
+                        raise DatasetError(f"bag {path}, topic '{topic}', message {len(rows)}: {err}") from err
+                    stamps.append(st)
+            except DatasetError:
+                raise
+            except Exception as err:   # noqa: BLE001
+                raise DatasetError(f"cannot read topic '{topic}' of bag {path}: {err}") from err
+            d = sum(1 if n is None else n for _, n in paths) if paths else 0
+            vals = np.array(rows, dtype=np.float64).reshape(len(rows), d)
+            out[key] = (np.array(stamps, dtype=np.int64), vals,
+                        cv.feature_names(paths) if paths else [], from_log)
+        return out
+    finally:
+        reader.close()
+
+
+def _field_paths(msg, wanted, bag, topic, msgtype):
+    available = cv.float_field_paths(msg)
+    if wanted is None:
+        if not available:
+            raise DatasetError(f"bag {bag}, topic '{topic}' ({msgtype}) has no float fields to use")
+        return available
+    by_path = dict(available)
+    paths = []
+    for w in wanted:
+        if w not in by_path:
+            raise DatasetError(f"bag {bag}, topic '{topic}' ({msgtype}) has no float field '{w}'; "
+                               f"it has: {', '.join(p for p, _ in available)}")
+        paths.append((w, by_path[w]))
+    return paths
+
+
+def _check_finite(vals, stamps, bag, topic, on_nan):
+    bad = ~np.isfinite(vals).all(axis=1)
+    nbad = int(bad.sum())
+    if nbad == 0:
+        return np.ones(len(vals), dtype=bool)
+    if on_nan == 'drop':
+        return ~bad
+    idx = np.flatnonzero(bad)
+    where = ', '.join(f'#{i} (stamp {stamps[i] / 1e9:.3f} s)' for i in idx[:5])
+    raise DatasetError(f"bag {bag}, topic '{topic}': {nbad} of {len(vals)} messages hold NaN or inf "
+                       f"(first at {where}{', ...' if nbad > 5 else ''}); pass on_nan='drop' to treat "
+                       'them as dropouts')
+
+
+def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_next', max_gap=None):
+    """Segments from sample stamps/values and command stamps/values of one bag (the rule above).
+
+    Returns (segments, info) where info counts dropouts, repeated stamps, out-of-order samples.
+    """
+    if align not in ALIGN_RULES:
+        raise DatasetError(f"unknown align rule '{align}': choose one of {', '.join(ALIGN_RULES)}")
+    tip_ns = np.asarray(tip_ns, dtype=np.int64)
+    cmd_ns = np.asarray(cmd_ns, dtype=np.int64)
+    X = np.asarray(X, dtype=np.float64).reshape(len(tip_ns), -1)
+    U = np.asarray(U, dtype=np.float64).reshape(len(cmd_ns), -1)
+    info = {'out_of_order': int(np.sum(np.diff(tip_ns) < 0)), 'duplicates': 0, 'dropouts': 0,
+            'no_command': 0}
+    order = np.argsort(tip_ns, kind='stable')
+    tip_ns, X = tip_ns[order], X[order]
+    keep = np.ones(len(tip_ns), dtype=bool)
+    keep[1:] = np.diff(tip_ns) != 0
+    info['duplicates'] = int((~keep).sum())
+    tip_ns, X = tip_ns[keep], X[keep]
+    corder = np.argsort(cmd_ns, kind='stable')
+    cmd_ns, U = cmd_ns[corder], U[corder]
+    if len(tip_ns) < 2:
+        return [], dict(info, period=math.nan)
+    gaps = np.diff(tip_ns)
+    period = float(np.median(gaps))
+    limit = max_gap * 1e9 if max_gap is not None else gap_factor * period
+    gap_ok = gaps <= limit
+    info['dropouts'] = int((~gap_ok).sum())
+    when = tip_ns[1:] if align == 'before_next' else tip_ns[:-1]
+    side = 'left' if align == 'before_next' else 'right'    # stamp < t_{k+1}  |  stamp <= t_k
+    cidx = np.searchsorted(cmd_ns, when, side=side) - 1
+    has_cmd = cidx >= 0
+    info['no_command'] = int((gap_ok & ~has_cmd).sum())
+    valid = gap_ok & has_cmd
+    segments = []
+    k, n = 0, len(valid)
+    while k < n:
+        if not valid[k]:
+            k += 1
+            continue
+        a = k
+        while k < n and valid[k]:
+            k += 1
+        segments.append(Segment(X[a:k + 1], U[cidx[a:k]], tip_ns[a:k + 1] / 1e9, str(bag)))
+    info['period'] = period / 1e9
+    return segments, info
+
+
+def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressure_cmd', *,
+              tip_fields=None, command_fields=None, gap_factor=1.5, max_gap=None,
+              align='before_next', on_nan='raise', min_tuples=1) -> Trajectories:
+    """Load one or more bags (folders, or a str) into Trajectories, by the module's alignment rule.
+
+    tip_fields / command_fields: dotted float fields to use (default: every float field but the
+    header, e.g. point.x/y/z of a PointStamped, or pressures_kpa of a PressureCommand), so n_x
+    and n_u come from the data.  gap_factor: a sample gap above this times the median period is
+    a dropout (or max_gap in s).  on_nan: 'raise' (default) or 'drop' (treat as dropouts).
+    Raises DatasetError naming the bag and topic for every problem.
+    """
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise DatasetError('no bags given')
+    if on_nan not in ('raise', 'drop'):
+        raise DatasetError(f"on_nan must be 'raise' or 'drop', got {on_nan!r}")
+    segments, sources, periods = [], [], []
+    dims = None
+    fields = {'tip': tip_fields, 'command': command_fields}
+    for path in paths:
+        data = _read_topics(path, {'tip': tip_topic, 'command': command_topic}, fields)
+        tip_ns, X, x_names, _ = data['tip']
+        cmd_ns, U, u_names, _ = data['command']
+        if len(tip_ns) < 2:
+            raise DatasetError(f"bag {path}: topic '{tip_topic}' has {len(tip_ns)} message(s); "
+                               'at least 2 samples are needed')
+        if len(cmd_ns) == 0:
+            raise DatasetError(f"bag {path}: topic '{command_topic}' has no messages")
+        ok = _check_finite(X, tip_ns, path, tip_topic, on_nan)
+        tip_ns, X = tip_ns[ok], X[ok]
+        okc = _check_finite(U, cmd_ns, path, command_topic, on_nan)
+        cmd_ns, U = cmd_ns[okc], U[okc]
+        if dims is None:
+            dims = (X.shape[1], U.shape[1], x_names, u_names)
+        elif (X.shape[1], U.shape[1]) != dims[:2]:
+            raise DatasetError(f'bag {path} has n_x={X.shape[1]}, n_u={U.shape[1]}; the bags before it '
+                               f'had n_x={dims[0]}, n_u={dims[1]}')
+        segs, info = align_samples(tip_ns, X, cmd_ns, U, bag=str(path), gap_factor=gap_factor,
+                                   align=align, max_gap=max_gap)
+        if not math.isnan(info['period']):
+            periods.append(np.diff(np.sort(np.unique(tip_ns))) / 1e9)
+        segments.extend(segs)
+        sources.append(dict(path=str(path), n_tip=int(len(tip_ns)), n_command=int(len(cmd_ns)),
+                            n_tuples=int(sum(s.n_tuples for s in segs)), nan_dropped=int((~ok).sum()
+                            + (~okc).sum()), **info))
+    trajs = Trajectories(segments, dims[0], dims[1],
+                         float(np.median(np.concatenate(periods))) if periods else math.nan,
+                         tip_topic, command_topic, list(dims[2]), list(dims[3]), sources)
+    if trajs.n_tuples < min_tuples:
+        raise DatasetError(f'{trajs.n_tuples} usable tuples in {", ".join(map(str, paths))} '
+                           f'(fewer than {min_tuples}):\n{trajs.summary()}')
+    return trajs
+
+
+# ---------------------------------------------------------------------------------------------
+def _split_counts(fractions, n_blocks):
+    f = np.asarray(fractions, dtype=np.float64)
+    if f.shape != (3,) or not np.isfinite(f).all() or (f < 0).any() or f.sum() <= 0:
+        raise DatasetError(f'fractions must be three non-negative numbers (train, val, test), got {fractions}')
+    if abs(f.sum() - 1.0) > 1e-6:
+        raise DatasetError(f'fractions must sum to 1, got {fractions} (sum {f.sum():g})')
+    counts = np.floor(f * n_blocks).astype(int)
+    counts[(f > 0) & (counts == 0)] = 1
+    while counts.sum() < n_blocks:
+        counts[int(np.argmax(f * n_blocks - counts))] += 1
+    while counts.sum() > n_blocks:
+        i = int(np.argmax(np.where(counts > 1, counts - f * n_blocks, -np.inf)))
+        counts[i] -= 1
+    return counts
+
+
+def split_blocks(trajs: Trajectories, fractions=(0.7, 0.15, 0.15), seed=0, n_blocks=20, guard=1):
+    """Train / val / test Trajectories from contiguous time blocks, assigned at random (seeded).
+
+    The tuples, in time order, are cut into ``n_blocks`` blocks of (nearly) equal size; a seeded
+    permutation gives round(fraction * n_blocks) blocks to each split (at least one to each
+    non-zero fraction).  Where consecutive tuples fall in different splits the segment is cut and
+    the first ``guard`` tuple(s) after the cut are dropped, so no sample is in two splits and no
+    window crosses a split.  Raises DatasetError when the data are too few for the blocks.
+    """
+    n_blocks = int(n_blocks)
+    if n_blocks < 1:
+        raise DatasetError(f'n_blocks must be >= 1, got {n_blocks}')
+    counts = _split_counts(fractions, n_blocks)
+    if n_blocks < int((counts > 0).sum()):
+        raise DatasetError(f'{n_blocks} block(s) cannot feed {int((counts > 0).sum())} splits')
+    N = trajs.n_tuples
+    need = n_blocks * (2 + int(guard))
+    if N < need:
+        raise DatasetError(f'too few samples for the split: {N} tuples, need at least {need} '
+                           f'({n_blocks} blocks of >= {2 + int(guard)}); record more data or pass a '
+                           'smaller n_blocks')
+    rng = np.random.default_rng(seed)
+    owner = np.repeat(np.arange(3), counts)[rng.permutation(n_blocks)]    # block -> split
+    edges = np.round(np.linspace(0, N, n_blocks + 1)).astype(int)
+    parts = ([], [], [])
+    g0 = 0
+    for seg in trajs.segments:
+        g = g0 + np.arange(seg.n_tuples)
+        split_of = owner[np.searchsorted(edges, g, side='right') - 1]
+        a = 0
+        while a < seg.n_tuples:
+            b = a
+            while b < seg.n_tuples and split_of[b] == split_of[a]:
+                b += 1
+            start = a + (guard if a > 0 else 0)        # after a cut, skip the guard tuples
+            if start < b:
+                parts[split_of[a]].append(seg.slice(start, b))
+            a = b
+        g0 += seg.n_tuples
+    return tuple(trajs.subset(p) for p in parts)
+
+
+# ---------------------------------------------------------------------------------------------
+class MinMaxScaler:
+    """Per-feature min-max scaling to [-1, 1] (paper Eq. 12): x_s = 2 (x - lo) / (hi - lo) - 1.
+
+    A feature constant in the fitted data (hi - lo <= tol) maps to 0 (and back to lo), with a
+    DatasetWarning, so no NaN ever appears.
+    """
+
+    def __init__(self, lo, hi, names=None, tol=1e-12):
+        self.lo = np.asarray(lo, dtype=np.float64).ravel()
+        self.hi = np.asarray(hi, dtype=np.float64).ravel()
+        if self.lo.shape != self.hi.shape:
+            raise DatasetError(f'scaler lo and hi differ in length: {self.lo.size} vs {self.hi.size}')
+        if not (np.isfinite(self.lo).all() and np.isfinite(self.hi).all()) or (self.hi < self.lo).any():
+            raise DatasetError('scaler ranges must be finite with hi >= lo')
+        self.names = list(names) if names is not None else [f'feature {i}' for i in range(self.lo.size)]
+        self.constant = (self.hi - self.lo) <= tol * np.maximum(1.0, np.abs(self.lo))
+        self._half = np.where(self.constant, 1.0, (self.hi - self.lo) / 2.0)
+        self._mid = (self.hi + self.lo) / 2.0
+
+    @property
+    def n(self) -> int:
+        return int(self.lo.size)
+
+    @classmethod
+    def fit(cls, X, names=None, tol=1e-12) -> 'MinMaxScaler':
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim == 0 or X.size == 0:
+            raise DatasetError('cannot fit a scaler on no data')
+        X = X.reshape(-1, X.shape[-1])
+        bad = ~np.isfinite(X)
+        if bad.any():
+            rows = np.flatnonzero(bad.any(axis=1))
+            raise DatasetError(f'cannot fit a scaler: {int(bad.sum())} NaN/inf values in {rows.size} rows '
+                               f'(first rows {rows[:5].tolist()})')
+        sc = cls(X.min(axis=0), X.max(axis=0), names, tol)
+        if sc.constant.any():
+            which = ', '.join(f'{sc.names[i]} = {sc.lo[i]:g}' for i in np.flatnonzero(sc.constant))
+            warnings.warn(f'constant feature(s) in the data: {which}; they are scaled to 0',
+                          DatasetWarning, stacklevel=2)
+        return sc
+
+    def _check(self, X):
+        X = np.asarray(X, dtype=np.float64)
+        if X.shape[-1:] != (self.n,):
+            raise DatasetError(f'expected {self.n} features in the last axis, got shape {X.shape}')
+        return X
+
+    def transform(self, X):
+        X = self._check(X)
+        return np.where(self.constant, 0.0, (X - self._mid) / self._half)
+
+    def inverse_transform(self, Xs):
+        Xs = self._check(Xs)
+        return np.where(self.constant, self.lo, Xs * self._half + self._mid)
+
+    def to_dict(self) -> dict:
+        return {'lo': self.lo.tolist(), 'hi': self.hi.tolist(), 'names': list(self.names)}
+
+    @classmethod
+    def from_dict(cls, d) -> 'MinMaxScaler':
+        try:
+            return cls(d['lo'], d['hi'], d.get('names'))
+        except (KeyError, TypeError) as err:
+            raise DatasetError(f'not a MinMaxScaler dict (need lo, hi): {err}') from err
+
+    def __repr__(self):
+        return f'MinMaxScaler(lo={self.lo.tolist()}, hi={self.hi.tolist()})'
