@@ -1,0 +1,156 @@
+"""The paper's reference trajectories: "O", "T", "H", "U" as pen strokes, "targets", or a CSV.
+
+    t, xyz = make_trajectory('O')                     # t (N,) s from 0, xyz (N, 3) m
+    t, xyz = make_trajectory('H', size=0.04, duration=30.0, plane='xy')
+    t, xyz = make_trajectory('path.csv')              # columns t,x,y,z (s, m), header row
+
+Letters are drawn in a plane through `centre` ('xy' horizontal; 'xz', 'yz' vertical), inside a
+square of side `size`, at constant speed along the stroke (`duration` s for the whole letter, or
+`speed` m/s).  "targets" is five set-points on a square of side `size` (its four corners, then
+the first one again), each held `dwell` s, as in the paper's moving-target experiment.
+
+The defaults sit inside the simulator's workspace (DEFAULTS; the package README says how they
+were measured with Simulator.static_tip).  No rclpy here.
+"""
+import csv
+import os
+
+import numpy as np
+
+NAMES = ('O', 'T', 'H', 'U', 'targets')
+
+# Measured on chordata_sim defaults (see README "Workspace"): centre = the tip's steady state at
+# 20 kPa on every channel; letters of 40 mm drawn over 25 s; targets on a 60 mm square.
+DEFAULTS = {
+    'centre': (0.0, 0.0, 0.42),
+    'size': 0.04,
+    'targets_size': 0.06,
+    'plane': 'xy',
+    'duration': 25.0,
+    'dwell': 8.0,
+    'dt': 0.05,
+}
+
+# Strokes in the unit square [-0.5, 0.5]^2 (u to the right, v up), one continuous pen path each.
+_LETTERS = {
+    'T': [(-0.5, 0.5), (0.5, 0.5), (0.0, 0.5), (0.0, -0.5)],
+    'H': [(-0.5, 0.5), (-0.5, -0.5), (-0.5, 0.0), (0.5, 0.0), (0.5, 0.5), (0.5, -0.5)],
+}
+
+
+def _u_letter(n_arc=40):
+    r = 0.5
+    arc = [(r * np.cos(a), -0.5 + r + r * np.sin(a)) for a in np.linspace(np.pi, 2 * np.pi, n_arc)]
+    return [(-0.5, 0.5)] + arc + [(0.5, 0.5)]
+
+
+def _o_letter(n=200):
+    # Start at the top, counter-clockwise when seen with u right, v up: one full lap.
+    a = np.linspace(0.0, 2 * np.pi, n) + np.pi / 2
+    return list(zip(0.5 * np.cos(a), 0.5 * np.sin(a)))
+
+
+def letter_polyline(name):
+    """The unit-square pen path of a letter, (K, 2)."""
+    if name == 'O':
+        return np.array(_o_letter())
+    if name == 'U':
+        return np.array(_u_letter())
+    if name in _LETTERS:
+        return np.array(_LETTERS[name], dtype=float)
+    raise ValueError(f'unknown letter {name!r}; letters are O, T, H, U')
+
+
+def _plane_axes(plane):
+    axes = {'xy': (0, 1), 'xz': (0, 2), 'yz': (1, 2)}
+    if plane not in axes:
+        raise ValueError(f'plane {plane!r}: choose one of {", ".join(axes)}')
+    return axes[plane]
+
+
+def _embed(uv, centre, size, plane):
+    i, j = _plane_axes(plane)
+    xyz = np.tile(np.asarray(centre, dtype=float), (len(uv), 1))
+    xyz[:, i] += size * uv[:, 0]
+    xyz[:, j] += size * uv[:, 1]
+    return xyz
+
+
+def resample_constant_speed(points, duration, dt):
+    """A polyline (K, d) -> (t, (N, d)) at constant speed over `duration` s, sampled every dt."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    n = max(2, int(round(duration / dt)) + 1)
+    t = np.linspace(0.0, duration, n)
+    si = t / duration * s[-1]
+    out = np.stack([np.interp(si, s, points[:, k]) for k in range(points.shape[1])], axis=1)
+    return t, out
+
+
+def load_csv(path):
+    """CSV with a header naming t,x,y,z (seconds, metres) -> (t, xyz); errors name file and row."""
+    if not os.path.isfile(path):
+        raise ValueError(f'trajectory file {path!r} does not exist')
+    with open(path, newline='') as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise ValueError(f'{path}: empty file; expected a header t,x,y,z and rows')
+    header = [h.strip().lower() for h in rows[0]]
+    need = ['t', 'x', 'y', 'z']
+    if not all(h in header for h in need):
+        raise ValueError(f'{path}: header {rows[0]} must name the columns t,x,y,z')
+    idx = [header.index(h) for h in need]
+    data = []
+    for n, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        try:
+            data.append([float(row[i]) for i in idx])
+        except (ValueError, IndexError):
+            raise ValueError(f'{path}:{n}: expected numbers in columns t,x,y,z, got {row}') from None
+    a = np.array(data, dtype=float)
+    if len(a) == 0:
+        raise ValueError(f'{path}: no data rows')
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f'{path}: non-finite values')
+    if np.any(np.diff(a[:, 0]) < 0):
+        raise ValueError(f'{path}: column t must not decrease')
+    return a[:, 0] - a[0, 0], a[:, 1:4]
+
+
+def make_trajectory(name, size=None, centre=None, plane=None, duration=None, speed=None,
+                    dwell=None, dt=None):
+    """A trajectory by name (O, T, H, U, targets) or CSV path -> (t (N,) s from 0, xyz (N, 3) m)."""
+    d = DEFAULTS
+    centre = np.asarray(d['centre'] if centre is None else centre, dtype=float)
+    if centre.shape != (3,):
+        raise ValueError(f'centre must be 3 numbers (m), got {centre.tolist()}')
+    plane = plane or d['plane']
+    dt = float(d['dt'] if dt is None else dt)
+    if str(name).lower().endswith('.csv') or os.sep in str(name):
+        return load_csv(str(name))
+    if name == 'targets':
+        size = float(d['targets_size'] if size is None else size)
+        dwell = float(d['dwell'] if dwell is None else dwell)
+        if dwell <= 0 or size <= 0:
+            raise ValueError(f'targets: size ({size}) and dwell ({dwell}) must be > 0')
+        corners = np.array([(-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5), (-0.5, 0.5)])
+        pts = _embed(corners, centre, size, plane)
+        # step changes under interpolation by time: each set-point held until 10 ms before the next
+        t = np.ravel([[k * dwell, (k + 1) * dwell - 0.01] for k in range(len(pts))])
+        return t, np.repeat(pts, 2, axis=0)
+    if name not in ('O', 'T', 'H', 'U'):
+        raise ValueError(f'unknown trajectory {name!r}: use one of {", ".join(NAMES)} or a .csv path')
+    size = float(d['size'] if size is None else size)
+    if size <= 0:
+        raise ValueError(f'size must be > 0 m, got {size}')
+    xyz = _embed(letter_polyline(name), centre, size, plane)
+    length = float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1)))
+    if speed is not None:
+        if speed <= 0:
+            raise ValueError(f'speed must be > 0 m/s, got {speed}')
+        duration = length / float(speed)
+    duration = float(d['duration'] if duration is None else duration)
+    if duration <= 0:
+        raise ValueError(f'duration must be > 0 s, got {duration}')
+    return resample_constant_speed(xyz, duration, dt)

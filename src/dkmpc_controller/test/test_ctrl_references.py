@@ -1,0 +1,85 @@
+"""Reference trajectories and their interpolation by time."""
+import numpy as np
+import pytest
+
+from dkmpc_controller.reference_track import ReferenceTrack
+from dkmpc_controller.references import DEFAULTS, NAMES, load_csv, make_trajectory
+
+
+def test_interpolates_holds_before_and_after():
+    tr = ReferenceTrack([1.0, 2.0, 4.0], [[0, 0, 0], [1, 0, 0], [1, 2, 0]])
+    np.testing.assert_allclose(tr.sample([0.0, 1.0, 1.5, 3.0, 4.0, 9.0]),
+                               [[0, 0, 0], [0, 0, 0], [0.5, 0, 0], [1, 1, 0], [1, 2, 0], [1, 2, 0]])
+    np.testing.assert_allclose(tr.horizon(1.0, 0.5, 3), [[0.5, 0, 0], [1, 0, 0], [1, 0.5, 0]])
+    assert tr.shifted(10).start == 11.0
+
+
+def test_one_pose_is_a_set_point():
+    tr = ReferenceTrack([5.0], [[0.1, 0.2, 0.3]])
+    assert tr.is_set_point
+    np.testing.assert_allclose(tr.horizon(0.0, 0.05, 4), np.tile([0.1, 0.2, 0.3], (4, 1)))
+
+
+def test_bad_tracks_are_rejected():
+    with pytest.raises(ValueError, match='must not decrease'):
+        ReferenceTrack([0, 2, 1], np.zeros((3, 3)))
+    with pytest.raises(ValueError, match='non-finite'):
+        ReferenceTrack([0, 1], [[0, 0, np.nan], [0, 0, 0]])
+    with pytest.raises(ValueError, match='N >= 1'):
+        ReferenceTrack([], np.zeros((0, 3)))
+
+
+@pytest.mark.parametrize('name', ['O', 'T', 'H', 'U'])
+def test_letters_fit_the_square_and_run_at_constant_speed(name):
+    t, xyz = make_trajectory(name, size=0.04, centre=(0.01, -0.02, 0.4), duration=20.0, dt=0.05)
+    assert t[0] == 0 and t[-1] == pytest.approx(20.0)
+    assert np.all(np.abs(xyz[:, 0] - 0.01) <= 0.02 + 1e-12)
+    assert np.all(np.abs(xyz[:, 1] + 0.02) <= 0.02 + 1e-12)
+    np.testing.assert_allclose(xyz[:, 2], 0.4)               # plane 'xy' keeps z
+    v = np.linalg.norm(np.diff(xyz, axis=0), axis=1) / np.diff(t)
+    assert v.max() < 1.05 * v.mean() + 1e-6 and v.min() > 0.3 * v.mean()
+    assert np.ptp(xyz[:, 0]) == pytest.approx(0.04, rel=0.01)
+
+
+def test_circle_is_a_closed_circle_and_speed_sets_duration():
+    t, xyz = make_trajectory('O', size=0.04, centre=(0, 0, 0.4), speed=0.005, plane='xz')
+    r = np.hypot(xyz[:, 0], xyz[:, 2] - 0.4)
+    np.testing.assert_allclose(r, 0.02, atol=1e-4)
+    np.testing.assert_allclose(xyz[0], xyz[-1], atol=1e-9)
+    assert t[-1] == pytest.approx(np.pi * 0.04 / 0.005, rel=0.01)
+    np.testing.assert_allclose(xyz[:, 1], 0.0)
+
+
+def test_targets_are_five_held_corners():
+    t, xyz = make_trajectory('targets', size=0.06, centre=(0, 0, 0.4), dwell=5.0)
+    tr = ReferenceTrack(t, xyz)
+    mids = tr.sample(np.arange(5) * 5.0 + 2.5)
+    np.testing.assert_allclose(np.abs(mids[:, :2]), 0.03)
+    np.testing.assert_allclose(mids[0], mids[4])
+    assert len({tuple(p) for p in mids[:4].round(6)}) == 4
+    np.testing.assert_allclose(tr.sample([4.98]), tr.sample([0.0]))   # a step, not a ramp
+
+
+def test_csv_round_trip_and_errors(tmp_path):
+    p = tmp_path / 'path.csv'
+    p.write_text('t,x,y,z\n10,0,0,0.4\n11,0.01,0,0.4\n')
+    t, xyz = make_trajectory(str(p))
+    np.testing.assert_allclose(t, [0, 1])
+    np.testing.assert_allclose(xyz[1], [0.01, 0, 0.4])
+    bad = tmp_path / 'bad.csv'
+    bad.write_text('t,x,y,z\n0,0,0,0\n1,0,oops,0\n')
+    with pytest.raises(ValueError, match='bad.csv:3'):
+        load_csv(str(bad))
+    (tmp_path / 'hdr.csv').write_text('a,b\n1,2\n')
+    with pytest.raises(ValueError, match='t,x,y,z'):
+        load_csv(str(tmp_path / 'hdr.csv'))
+    with pytest.raises(ValueError, match='does not exist'):
+        make_trajectory(str(tmp_path / 'none.csv'))
+
+
+def test_unknown_names_and_options_are_named():
+    with pytest.raises(ValueError, match='unknown trajectory'):
+        make_trajectory('W')
+    with pytest.raises(ValueError, match='plane'):
+        make_trajectory('O', plane='ab')
+    assert set(NAMES) == {'O', 'T', 'H', 'U', 'targets'} and DEFAULTS['size'] > 0
