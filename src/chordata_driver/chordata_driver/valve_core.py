@@ -1,0 +1,234 @@
+"""The valve driver's safety core and its driver loop (no rclpy).
+
+ValveSafetyCore decides what goes on the wire; ValveDriver ties it to a ValveTransport.
+Safety behaviour (the package README repeats it):
+- a command with the wrong channel count, or any NaN/inf, is rejected whole and counted; the last
+  good command stays in force (the driver starts vented, so with no good command it stays vented);
+- finite values are clamped per channel to [lo, hi] (default 0-40 kPa), clamped channels counted;
+- setpoints move towards the target by at most max_rate_kpa_s * dt per step (dt capped at
+  max_step_dt_s, so a stalled loop cannot make a jump); venting (all channels to 0 kPa) is the
+  only change that skips the rate limit;
+- the watchdog vents when no valid command arrived for watchdog_timeout_s; the next valid command
+  resumes, ramping up from 0 kPa under the rate limit;
+- while inactive (lifecycle not active) the output is vented.
+"""
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class ValveLimits:
+    """Per-channel limits and timing of the safety core."""
+    lo_kpa: np.ndarray
+    hi_kpa: np.ndarray
+    max_rate_kpa_s: float = 200.0
+    watchdog_timeout_s: float = 0.25
+    max_step_dt_s: float = 0.1
+
+    @classmethod
+    def uniform(cls, n_channels=9, lo=0.0, hi=40.0, **kw):
+        return cls(np.full(n_channels, float(lo)), np.full(n_channels, float(hi)), **kw)
+
+    def __post_init__(self):
+        self.lo_kpa = np.asarray(self.lo_kpa, dtype=float).reshape(-1)
+        self.hi_kpa = np.asarray(self.hi_kpa, dtype=float).reshape(-1)
+        n = self.lo_kpa.size
+        if n == 0 or self.hi_kpa.size != n:
+            raise ValueError(f'limits: lo has {n} channels, hi has {self.hi_kpa.size}; both need the channel count')
+        if not (np.all(np.isfinite(self.lo_kpa)) and np.all(np.isfinite(self.hi_kpa))):
+            raise ValueError('limits: every channel limit must be finite')
+        bad = np.flatnonzero((self.lo_kpa < 0) | (self.hi_kpa < self.lo_kpa))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f'limits: channel {i} has lo={self.lo_kpa[i]} hi={self.hi_kpa[i]} kPa; '
+                             'need 0 <= lo <= hi')
+        for name in ('max_rate_kpa_s', 'watchdog_timeout_s', 'max_step_dt_s'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f'limits: {name} must be a positive number, got {v!r}')
+
+    @property
+    def n_channels(self):
+        return self.lo_kpa.size
+
+
+@dataclass
+class Verdict:
+    accepted: bool
+    reason: str = 'ok'
+    clamped: int = 0
+
+
+class ValveSafetyCore:
+    """Validate, clamp, rate-limit and watchdog pressure setpoints; times are seconds (any clock)."""
+
+    def __init__(self, limits: ValveLimits):
+        self.limits = limits
+        n = limits.n_channels
+        self.target = np.zeros(n)
+        self.setpoints = np.zeros(n)
+        self.vented = True
+        self.status = 'vented: no command yet'
+        self._last_cmd_t = None
+        self._last_step_t = None
+        self.counters = dict(received=0, accepted=0, rejected=0, clamped=0, watchdog_trips=0)
+
+    @property
+    def n_channels(self):
+        return self.limits.n_channels
+
+    def command(self, pressures_kpa, now) -> Verdict:
+        """Offer a command; returns whether it was accepted and why not."""
+        self.counters['received'] += 1
+        n = self.n_channels
+        try:
+            p = np.asarray(pressures_kpa, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            return self._reject('rejected: not a list of numbers')
+        if p.size != n:
+            return self._reject(f'rejected: {p.size} channels, expected {n}')
+        bad = np.flatnonzero(~np.isfinite(p))
+        if bad.size:
+            return self._reject(f'rejected: channel {int(bad[0])} is {p[bad[0]]}')
+        clipped = np.clip(p, self.limits.lo_kpa, self.limits.hi_kpa)
+        n_clamped = int(np.count_nonzero(clipped != p))
+        self.counters['accepted'] += 1
+        self.counters['clamped'] += n_clamped
+        self.target = clipped
+        self._last_cmd_t = float(now)
+        if self.vented:
+            self.vented = False
+        self.status = f'ok (clamped {n_clamped} channels)' if n_clamped else 'ok'
+        return Verdict(True, self.status, n_clamped)
+
+    def _reject(self, reason):
+        self.counters['rejected'] += 1
+        if not self.vented:
+            self.status = reason + ' (keeping the last good command)'
+        else:
+            self.status = reason + ' (vented: no good command)'
+        return Verdict(False, reason)
+
+    def vent(self, reason):
+        """Go to the safe state now: all setpoints 0 kPa until the next valid command."""
+        self.vented = True
+        self.target = np.zeros(self.n_channels)
+        self.setpoints = np.zeros(self.n_channels)
+        self._last_cmd_t = None
+        self.status = 'vented: ' + reason
+
+    def step(self, now) -> np.ndarray:
+        """The setpoints to send at time `now` (a copy)."""
+        now = float(now)
+        if not self.vented and self._last_cmd_t is not None:
+            age = now - self._last_cmd_t
+            if age > self.limits.watchdog_timeout_s:
+                self.counters['watchdog_trips'] += 1
+                self.vent(f'watchdog: no valid command for {age:.2f} s')
+        if self.vented:
+            self.setpoints = np.zeros(self.n_channels)
+        else:
+            dt = 0.0 if self._last_step_t is None else now - self._last_step_t
+            dt = min(max(dt, 0.0), self.limits.max_step_dt_s)
+            max_delta = self.limits.max_rate_kpa_s * dt
+            delta = np.clip(self.target - self.setpoints, -max_delta, max_delta)
+            self.setpoints = np.clip(self.setpoints + delta, self.limits.lo_kpa, self.limits.hi_kpa)
+        self._last_step_t = now
+        return self.setpoints.copy()
+
+
+@dataclass
+class DriverState:
+    """What one driver step did: the setpoints written, what the device measured."""
+    stamp: float
+    setpoints_kpa: np.ndarray
+    measured_kpa: np.ndarray = None      # None when the device did not answer (or has no sensors)
+    vented: bool = True
+    status: str = ''
+    active: bool = False
+
+
+class ValveDriver:
+    """The safety core in front of a transport; the lifecycle node calls these methods.
+
+    open() (configure), activate(), deactivate() / close() vent; tick(now) writes one step.
+    """
+
+    def __init__(self, core: ValveSafetyCore, transport):
+        self.core = core
+        self.transport = transport
+        self.active = False
+        self.opened = False
+        self.counters = dict(writes=0, no_answer=0, transport_errors=0)
+        self.last_error = ''
+        self.last_measured = None
+
+    def open(self):
+        self.transport.open()
+        self.opened = True
+        self._vent_device('configured')
+
+    def activate(self):
+        if not self.opened:
+            raise RuntimeError('valve driver: activate() before open()')
+        self.core.vent('activated: waiting for a command')
+        self.active = True
+
+    def deactivate(self, reason='deactivated'):
+        self.active = False
+        self.core.vent(reason)
+        if self.opened:
+            self._vent_device(reason)
+
+    def close(self, reason='closed'):
+        if self.opened:
+            self.deactivate(reason)
+            self.transport.close()
+            self.opened = False
+
+    def command(self, pressures_kpa, now) -> Verdict:
+        if not self.active:
+            self.core.counters['received'] += 1
+            self.core.counters['rejected'] += 1
+            return Verdict(False, 'rejected: driver not active')
+        return self.core.command(pressures_kpa, now)
+
+    def tick(self, now) -> DriverState:
+        if not self.active and not self.core.vented:
+            self.core.vent('inactive')
+        sp = self.core.step(now)
+        measured = None
+        if self.opened and self.active:
+            try:
+                measured = self.transport.write_setpoints(sp)
+                self.counters['writes'] += 1
+                if measured is None:
+                    self.counters['no_answer'] += 1
+            except Exception as e:  # the link failed: report, keep trying next tick
+                self.counters['transport_errors'] += 1
+                self.last_error = f'{type(e).__name__}: {e}'
+        if measured is not None:
+            self.last_measured = np.asarray(measured, dtype=float)
+        status = self.core.status if self.active else 'inactive (vented)'
+        return DriverState(float(now), sp, None if measured is None else np.asarray(measured, float),
+                           self.core.vented or not self.active, status, self.active)
+
+    def _vent_device(self, reason):
+        try:
+            self.transport.vent()
+        except Exception as e:
+            self.counters['transport_errors'] += 1
+            self.last_error = f'vent on {reason}: {type(e).__name__}: {e}'
+
+    def diagnostics(self):
+        """Flat key -> value for /diagnostics."""
+        d = {k: v for k, v in self.core.counters.items()}
+        d.update(self.counters)
+        d.update(getattr(self.transport, 'stats', {}))
+        d['active'] = self.active
+        d['vented'] = self.core.vented
+        d['status'] = self.core.status
+        d['last_error'] = self.last_error
+        return d
