@@ -279,6 +279,29 @@ class KoopmanModel:
                 f'n_u={self.n_u}, n_z={self.n_z})')
 
 
+def identity_model(x_range, u_range, meta=None):
+    """z = x_n, A = I, B = 0: the persistence predictor x_{k+j} = x_k, and a normaliser with the
+    artifact's scaling (training normalises its data through this, so both always agree)."""
+    lo = np.asarray(x_range[0], dtype=np.float64)
+    n_x, n_u = lo.size, np.asarray(u_range[0]).size
+    return KoopmanModel.rbf(np.zeros((0, n_x)), 1.0, np.eye(n_x), np.zeros((n_x, n_u)),
+                            np.eye(n_x), x_range, u_range, meta=dict(meta or {}, persistence=True))
+
+
+def ranges_from_data(X, pad=0.0):
+    """(lo, hi) per feature of X (..., n): min and max; a constant feature gets lo - 1, hi + 1 so
+    it maps to 0 (as dataset.MinMaxScaler does). pad widens every range by that fraction."""
+    X = np.asarray(X, dtype=np.float64)
+    X = X.reshape(-1, X.shape[-1])
+    if not np.isfinite(X).all():
+        raise ValueError('cannot take normalisation ranges of data with NaN or inf')
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    span = hi - lo
+    const = span <= 1e-12 * np.maximum(1.0, np.abs(lo))
+    lo, hi = lo - pad * span, hi + pad * span
+    return np.where(const, lo - 1.0, lo), np.where(const, hi + 1.0, hi)
+
+
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()

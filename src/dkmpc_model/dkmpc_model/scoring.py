@@ -1,0 +1,84 @@
+"""Open-loop prediction error of a model on recorded trajectories (numpy only).
+
+For every start k of every segment with k + N samples after it, the model is rolled forward in
+the lifted space from the *true* state x_k with the recorded commands u_k..u_{k+N-1}
+(KoopmanModel.rollout) and its predictions x_hat_{k+1..k+N} are compared with the recorded tip.
+All figures use the same starts, so `samples` is the number of (start, N-step window) pairs.
+
+- ``one_step_rmse_mm``: sqrt(mean |x_hat_{k+1} - x_{k+1}|^2), Euclidean tip error, mm;
+- ``n_step_rmse_mm`` / ``n_step_mean_mm``: RMSE / mean of |x_hat_{k+N} - x_{k+N}|, mm;
+- ``rmse_by_step_mm``: the RMSE at each horizon j = 1..N;
+- ``persistence_*``: the same for the trivial predictor x_hat_{k+j} = x_k.
+"""
+import numpy as np
+
+
+class ScoringError(ValueError):
+    pass
+
+
+def windows(segments, steps):
+    """Stack every N-step window: X0 (M, n_x), U (M, N, n_u), X_true (M, N, n_x)."""
+    X0, U, Xt = [], [], []
+    for seg in segments:
+        x, u = np.asarray(seg.x, dtype=np.float64), np.asarray(seg.u, dtype=np.float64)
+        T = len(u)
+        n = T - steps + 1
+        if n <= 0:
+            continue
+        idx = np.arange(n)[:, None] + np.arange(steps)[None, :]     # (n, N)
+        X0.append(x[:n])
+        U.append(u[idx])
+        Xt.append(x[idx + 1])
+    if not X0:
+        raise ScoringError(f'no segment is longer than {steps} steps: nothing to score')
+    return np.concatenate(X0), np.concatenate(U), np.concatenate(Xt)
+
+
+def _rmse_mm(err):
+    return float(np.sqrt(np.mean(np.sum(err ** 2, axis=-1))) * 1e3)
+
+
+def score(model, segments, steps=10, chunk=4096):
+    """The prediction-error figures (dict, JSON-ready) of `model` on `segments`."""
+    if steps < 1:
+        raise ScoringError(f'steps must be >= 1, got {steps}')
+    segments = list(getattr(segments, 'segments', segments))
+    X0, U, Xt = windows(segments, steps)
+    if X0.shape[1] != model.n_x or U.shape[2] != model.n_u:
+        raise ScoringError(f'the data has n_x = {X0.shape[1]}, n_u = {U.shape[2]}; the model '
+                           f'{model.model_id} has n_x = {model.n_x}, n_u = {model.n_u}')
+    pred = np.empty_like(Xt)
+    for s in range(0, len(X0), chunk):
+        pred[s:s + chunk] = model.rollout(X0[s:s + chunk], U[s:s + chunk])
+    err = pred - Xt
+    pers = X0[:, None, :] - Xt
+    norm_n = np.linalg.norm(err[:, -1], axis=-1)
+    return {
+        'model_id': model.model_id,
+        'kind': model.kind,
+        'samples': int(len(X0)),
+        'steps': int(steps),
+        'one_step_rmse_mm': _rmse_mm(err[:, 0]),
+        'n_step_rmse_mm': _rmse_mm(err[:, -1]),
+        'n_step_mean_mm': float(np.mean(norm_n) * 1e3),
+        'n_step_max_mm': float(np.max(norm_n) * 1e3),
+        'rmse_by_step_mm': [_rmse_mm(err[:, j]) for j in range(steps)],
+        'persistence_one_step_rmse_mm': _rmse_mm(pers[:, 0]),
+        'persistence_n_step_rmse_mm': _rmse_mm(pers[:, -1]),
+        'persistence_n_step_mean_mm': float(np.mean(np.linalg.norm(pers[:, -1], axis=-1)) * 1e3),
+    }
+
+
+def format_table(result):
+    """A short text table of a score() result."""
+    n = result['steps']
+    lines = [f"model {result['model_id']} ({result['kind']}), {result['samples']} windows of {n} steps",
+             f"{'':22s}{'model':>10s}{'persistence':>13s}",
+             f"{'1-step RMSE [mm]':22s}{result['one_step_rmse_mm']:10.3f}"
+             f"{result['persistence_one_step_rmse_mm']:13.3f}",
+             f"{f'{n}-step RMSE [mm]':22s}{result['n_step_rmse_mm']:10.3f}"
+             f"{result['persistence_n_step_rmse_mm']:13.3f}",
+             f"{f'{n}-step mean [mm]':22s}{result['n_step_mean_mm']:10.3f}"
+             f"{result['persistence_n_step_mean_mm']:13.3f}"]
+    return '\n'.join(lines)

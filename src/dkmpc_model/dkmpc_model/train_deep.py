@@ -1,0 +1,183 @@
+"""Training the deep Koopman model: Adam, mini-batches of m-step windows, early stopping.
+
+``train_deep(train, val, config)`` takes Trajectories (dkmpc_model.dataset) or any objects
+with ``windows(m)``, normalises with the ranges it is given (fitted on the training split),
+trains seeded with Adam (Table II: lr 1e-3, batch 64), evaluates the validation loss after
+every epoch, stops after ``patience`` epochs without improvement (or at ``epochs``, or at
+``time_limit_s``), and returns the network with the best validation weights.
+"""
+import copy
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+
+from .koopman_net import DeepKoopman, NetConfig
+from .losses import LossWeights, koopman_losses
+
+TERMS = ('total', 'recon', 'linear', 'pred', 'decoded', 'l2')
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 60
+    batch_size: int = 64
+    lr: float = 1e-3
+    m: int = 10
+    patience: int = 6
+    min_rel_improvement: float = 1e-3
+    lr_decay_patience: int = 3      # halve the learning rate after this many epochs without progress
+    seed: int = 0
+    threads: int = 2
+    time_limit_s: float = 270.0
+    weights: LossWeights = field(default_factory=LossWeights)
+    net: NetConfig = field(default_factory=NetConfig)
+
+    def to_dict(self):
+        d = asdict(self)
+        d['net'] = self.net.to_dict()
+        return d
+
+
+@dataclass
+class TrainResult:
+    net: DeepKoopman
+    history: list                 # one dict per epoch: epoch, time_s, lr, train_*, val_*
+    best_epoch: int
+    stopped: str                  # why training ended
+    seconds: float
+
+
+def _windows(trajs, m):
+    Xw, Uw = trajs.windows(m)
+    if len(Xw) == 0:
+        raise ValueError(f'no window of {m + 1} samples in the data: record longer segments or lower m')
+    return Xw, Uw
+
+
+def normalise_windows(model_like, Xw, Uw):
+    """Windows in physical units -> float32 tensors in normalised units (the artifact's scaling)."""
+    return (torch.from_numpy(model_like.normalize_x(Xw).astype(np.float32)),
+            torch.from_numpy(model_like.normalize_u(Uw).astype(np.float32)))
+
+
+@torch.no_grad()
+def evaluate(net, Xw, Uw, weights, batch=4096):
+    """Mean of every loss term over windows (tensors), weighted by batch size."""
+    net.eval()
+    sums = dict.fromkeys(TERMS, 0.0)
+    n = len(Xw)
+    for s in range(0, n, batch):
+        out = koopman_losses(net, Xw[s:s + batch], Uw[s:s + batch], weights)
+        k = len(Xw[s:s + batch])
+        for t in TERMS:
+            sums[t] += float(out[t]) * k
+    return {t: v / n for t, v in sums.items()}
+
+
+def _progress(iterable, enabled, **kw):
+    if not enabled:
+        return iterable
+    from tqdm import tqdm
+    return tqdm(iterable, **kw)
+
+
+def train_deep(train, val, scaling, config=None, progress=True, log=print):
+    """Train on `train`, early-stop on `val`. scaling: any object with normalize_x/normalize_u
+    (artifact.identity_model(training ranges)). Returns TrainResult."""
+    cfg = copy.deepcopy(config or TrainConfig())
+    torch.manual_seed(cfg.seed)
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    Xtr, Utr = normalise_windows(scaling, *_windows(train, cfg.m))
+    Xva, Uva = normalise_windows(scaling, *_windows(val, cfg.m))
+    net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
+    cfg.net = net_cfg
+    net = DeepKoopman(net_cfg)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    n = len(Xtr)
+    n_batches = math.ceil(n / cfg.batch_size)
+    history, best, best_state, best_epoch = [], math.inf, None, 0
+    since_best, since_progress = 0, 0
+    t0 = time.monotonic()
+    stopped = f'reached {cfg.epochs} epochs'
+    log(f'training the deep Koopman model: {n} training windows, {len(Xva)} validation windows '
+        f'of m = {cfg.m} steps, batch {cfg.batch_size}, {n_batches} batches per epoch')
+    for epoch in range(1, cfg.epochs + 1):
+        net.train()
+        perm = torch.randperm(n, generator=gen)
+        running = dict.fromkeys(TERMS, 0.0)
+        bar = _progress(range(n_batches), progress, desc=f'epoch {epoch:3d}', leave=False,
+                        mininterval=0.5, unit='batch')
+        for i in bar:
+            idx = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
+            out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights)
+            opt.zero_grad(set_to_none=True)
+            out['total'].backward()
+            opt.step()
+            for t in TERMS:
+                running[t] += float(out[t].detach())
+            if progress and (i % 25 == 0 or i == n_batches - 1):
+                k = i + 1
+                bar.set_postfix(loss=f"{running['total'] / k:.2e}", rec=f"{running['recon'] / k:.1e}",
+                                pred=f"{running['pred'] / k:.1e}", dec=f"{running['decoded'] / k:.1e}",
+                                refresh=False)
+        train_terms = {t: v / n_batches for t, v in running.items()}
+        val_terms = evaluate(net, Xva, Uva, cfg.weights)
+        score = val_terms['total'] - cfg.weights.l2 * val_terms['l2']   # the data terms
+        elapsed = time.monotonic() - t0
+        history.append({'epoch': epoch, 'time_s': elapsed, 'lr': opt.param_groups[0]['lr'],
+                        'val_score': score,
+                        **{f'train_{t}': v for t, v in train_terms.items()},
+                        **{f'val_{t}': v for t, v in val_terms.items()}})
+        improved = score < best * (1.0 - cfg.min_rel_improvement)
+        if score < best:
+            best, best_state, best_epoch = score, copy.deepcopy(net.state_dict()), epoch
+        since_best = 0 if improved else since_best + 1
+        since_progress = 0 if improved else since_progress + 1
+        log(f'epoch {epoch:3d}  {elapsed:6.1f} s  train {train_terms["total"]:.3e}  '
+            f'val {score:.3e} (recon {val_terms["recon"]:.2e}, linear {val_terms["linear"]:.2e}, '
+            f'pred {val_terms["pred"]:.2e}, decoded {val_terms["decoded"]:.2e})'
+            f'{"  *" if best_epoch == epoch else ""}')
+        if since_best >= cfg.patience:
+            stopped = f'early stop: no validation improvement for {cfg.patience} epochs'
+            break
+        if cfg.lr_decay_patience and since_progress >= cfg.lr_decay_patience:
+            for g in opt.param_groups:
+                g['lr'] *= 0.5
+            since_progress = 0
+        if elapsed > cfg.time_limit_s:
+            stopped = f'time limit {cfg.time_limit_s:.0f} s reached'
+            break
+    net.load_state_dict(best_state)
+    net.eval()
+    return TrainResult(net, history, best_epoch, stopped, time.monotonic() - t0)
+
+
+def plot_history(history, path, title='deep Koopman training'):
+    """The training curve (train and validation loss per epoch, log scale) as a PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    ep = [h['epoch'] for h in history]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    axes[0].semilogy(ep, [h['train_total'] for h in history], label='train total')
+    axes[0].semilogy(ep, [h['val_score'] for h in history], label='validation (data terms)')
+    axes[0].set_xlabel('epoch')
+    axes[0].set_ylabel('loss')
+    axes[0].legend()
+    axes[0].set_title(title)
+    for t in ('recon', 'linear', 'pred', 'decoded'):
+        vals = [h[f'val_{t}'] for h in history]
+        if any(v > 0 for v in vals):
+            axes[1].semilogy(ep, vals, label=f'val {t}')
+    axes[1].set_xlabel('epoch')
+    axes[1].set_title('validation terms')
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,96 @@
+"""The RBF EDMDc baseline: exact recovery of a linear system, stability check, artifact."""
+import numpy as np
+import pytest
+
+from dkmpc_model.artifact import identity_model, load_model, ranges_from_data
+from dkmpc_model.rbf import (RBFConfig, RBFFitError, choose_centers, fit_edmdc, fit_rbf, lift,
+                             spectral_radius)
+
+
+def linear_data(n=2000, seed=0):
+    rng = np.random.default_rng(seed)
+    A = np.array([[0.9, 0.1, 0.0], [-0.1, 0.9, 0.05], [0.0, 0.0, 0.8]])
+    B = rng.normal(size=(3, 4)) * 0.1
+    X = np.zeros((n + 1, 3))
+    U = rng.uniform(-1, 1, size=(n, 4))
+    for k in range(n):
+        X[k + 1] = A @ X[k] + B @ U[k]
+    return A, B, X[:-1], U, X[1:]
+
+
+def test_edmdc_recovers_a_linear_system_exactly():
+    A, B, X, U, Xn = linear_data()
+    centers = choose_centers(X, 15, 'kmeans', seed=0)
+    Z, Zn = lift(X, centers, 0.5), lift(Xn, centers, 0.5)
+    Ah, Bh = fit_edmdc(Z, U, Zn, ridge=0.0)
+    # The x rows of the lifted model are the true system, with nothing from the RBFs.
+    assert np.allclose(Ah[:3, :3], A, atol=1e-8)
+    assert np.allclose(Ah[:3, 3:], 0.0, atol=1e-8)
+    assert np.allclose(Bh[:3], B, atol=1e-8)
+
+
+def test_fit_rbf_predicts_a_linear_system_in_physical_units():
+    A, B, X, U, Xn = linear_data()
+    # Symmetric ranges: normalisation is a pure scaling, so the system stays linear.
+    r = np.abs(np.concatenate([X, Xn])).max(axis=0)
+    x_range, u_range = (-r, r), (-np.ones(4), np.ones(4))
+    model = fit_rbf(X * 1e-2, U, Xn * 1e-2, (x_range[0] * 1e-2, x_range[1] * 1e-2), u_range,
+                    RBFConfig(n_centers=10, ridge=0.0))
+    x0 = X[100] * 1e-2
+    want, x = [], X[100]
+    for u in U[100:120]:
+        x = A @ x + B @ u
+        want.append(x * 1e-2)
+    assert np.allclose(model.predict(x0, U[100:120]), want, atol=1e-9)
+    assert model.kind == 'rbf' and model.n_z == 13
+    assert model.metadata['fit']['stable']
+
+
+def test_lift_matches_artifact_encoding(tmp_path):
+    rng = np.random.default_rng(1)
+    X = rng.uniform(0, 1, size=(500, 3))
+    U = rng.uniform(0, 40, size=(500, 9))
+    model = fit_rbf(X, U, X + 0.01, ranges_from_data(X), ranges_from_data(U), RBFConfig(n_centers=20))
+    back = load_model(model.save(tmp_path / 'rbf.npz'))
+    xn = back.normalize_x(X[:5])
+    assert np.allclose(back.encode(X[:5]), lift(xn, back.centers, 0.5))
+    assert back.centers.shape == (20, 3)
+
+
+def test_unstable_fit_raises_the_ridge():
+    # A noisy random walk with narrow kernels: the plain least-squares A is not stable.
+    rng = np.random.default_rng(2)
+    X = np.cumsum(rng.normal(size=(3000, 3)) * 0.05, axis=0)
+    X[:, 2] = np.clip(X[:, 2], -1, 1)
+    U = rng.uniform(0, 1, size=(2999, 2))
+    Xk, Xn = X[:-1], X[1:] * 1.02
+    rng_x = ranges_from_data(X)
+    cfg = RBFConfig(n_centers=150, width=0.05, ridge=0.0, ridge_tries=8)
+    plain = fit_rbf(Xk, U, Xn, rng_x, ranges_from_data(U), RBFConfig(n_centers=150, width=0.05,
+                                                                        ridge=0.0, ridge_tries=0))
+    assert spectral_radius(plain.A) > 1.0
+    fixed = fit_rbf(Xk, U, Xn, rng_x, ranges_from_data(U), cfg)
+    info = fixed.metadata['fit']
+    assert info['ridge_used'] > 0.0
+    assert info['spectral_radius'] == pytest.approx(spectral_radius(fixed.A))
+    assert info['stable'] == (info['spectral_radius'] <= cfg.max_radius)
+    assert info['spectral_radius'] < spectral_radius(plain.A)
+
+
+def test_centres_and_bad_options():
+    X = np.random.default_rng(0).uniform(-1, 1, size=(100, 3))
+    s = choose_centers(X, 10, 'sample', seed=4)
+    assert s.shape == (10, 3) and all(any(np.allclose(c, x) for x in X) for c in s)
+    assert np.array_equal(choose_centers(X, 10, 'kmeans', 1), choose_centers(X, 10, 'kmeans', 1))
+    with pytest.raises(RBFFitError, match='n_centers'):
+        choose_centers(X, 101)
+    with pytest.raises(RBFFitError, match='centre method'):
+        choose_centers(X, 3, 'grid')
+    with pytest.raises(RBFFitError, match='width'):
+        fit_rbf(X, X, X, ranges_from_data(X), ranges_from_data(X), RBFConfig(width=0.0))
+
+
+def test_identity_model_is_persistence():
+    m = identity_model((np.zeros(3), np.ones(3)), (np.zeros(9), np.full(9, 40.0)))
+    x0 = np.array([0.2, 0.5, 0.9])
+    assert np.allclose(m.predict(x0, np.full((4, 9), 13.0)), np.tile(x0, (4, 1)))
