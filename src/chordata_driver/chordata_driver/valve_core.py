@@ -9,7 +9,7 @@ Safety behaviour (the package README repeats it):
   max_step_dt_s, so a stalled loop cannot make a jump); venting (all channels to 0 kPa) is the
   only change that skips the rate limit;
 - the watchdog vents when no valid command arrived for watchdog_timeout_s; the next valid command
-  resumes, ramping up from 0 kPa under the rate limit;
+  resumes, ramping up from 0 kPa under the rate limit (passing below a channel's lo on the way);
 - while inactive (lifecycle not active) the output is vented.
 """
 import math
@@ -134,7 +134,8 @@ class ValveSafetyCore:
             dt = min(max(dt, 0.0), self.limits.max_step_dt_s)
             max_delta = self.limits.max_rate_kpa_s * dt
             delta = np.clip(self.target - self.setpoints, -max_delta, max_delta)
-            self.setpoints = np.clip(self.setpoints + delta, self.limits.lo_kpa, self.limits.hi_kpa)
+            # never above hi; below lo only while ramping up from a vent towards a target >= lo
+            self.setpoints = np.clip(self.setpoints + delta, 0.0, self.limits.hi_kpa)
         self._last_step_t = now
         return self.setpoints.copy()
 
