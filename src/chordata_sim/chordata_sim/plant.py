@@ -1,0 +1,214 @@
+"""The arm's dynamics: pneumatics (dead time, first-order lag, saturation), bellows hysteresis,
+and the mechanics M q'' + C q' + f(q) = tau(p) with lightly damped modes.
+
+Integration: a fixed step h (``integrator.substep_s``) on a global time grid, split only where a
+delayed command takes effect.  Per channel the pressure follows its (delayed, clamped)
+setpoint in closed form, p(t+h) = s + (p - s) exp(-h/tau), with tau_fill or tau_vent by
+direction (constant within a step, so exact).  The hysteresis is a Prandtl-Ishlinskii sum of
+play operators on that pressure.  The mechanics are split as
+
+    M q'' + C q' + K0 (q - q0) = tau_act(p_eff) + [g(q) - f_el(q, p_eff) + K0 (q - q0)]
+
+with M and K0 the mass and stiffness matrices at the zero-pressure rest pose q0 and C modal
+damping.  The left side is discretised exactly (matrix exponential, cached per step length);
+tau_act enters with a first-order hold between the step ends, the bracket (the nonlinear
+remainder: gravity, stiffening) is held at its value at the start of the step.  Time is kept in
+integer nanoseconds so that grids and stamps are exact.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict, deque
+
+import numpy as np
+import scipy.linalg
+
+from .config import N_CHANNELS, SimConfig
+from .model import ArmModel
+
+NS = 1_000_000_000
+
+
+def to_ns(seconds):
+    return int(round(float(seconds) * NS))
+
+
+def check_pressures(pressures_kpa, where='pressures_kpa'):
+    """(9,) float array, or ValueError naming what is wrong."""
+    try:
+        p = np.array(pressures_kpa, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f'{where}: not an array of numbers ({e})') from None
+    if p.shape != (N_CHANNELS,):
+        raise ValueError(f'{where}: expected {N_CHANNELS} channels (shape ({N_CHANNELS},)), '
+                         f'got shape {p.shape}')
+    bad = np.flatnonzero(~np.isfinite(p))
+    if bad.size:
+        raise ValueError(f'{where}: non-finite value(s) {p[bad].tolist()} on channel(s) {bad.tolist()}')
+    return p
+
+
+class ChordataPlant:
+    """The arm without the tracker.  ``step(pressures_kpa, dt)`` is the low-level entry point."""
+
+    def __init__(self, config: SimConfig | None = None, seed: int | None = 0):
+        self.config = config if config is not None else SimConfig()
+        self.config.validate()
+        self.model = ArmModel(self.config)
+        pn = self.config.pneumatics
+        self.p_lo, self.p_hi = float(pn.pressure_min_kpa), float(pn.pressure_max_kpa)
+        self.tau_fill, self.tau_vent = float(pn.tau_fill_s), float(pn.tau_vent_s)
+        self.dead_ns = to_ns(pn.dead_time_s)
+        self.h_ns = to_ns(self.config.integrator.substep_s)
+        self.play_r = np.asarray(pn.hysteresis_widths_kpa, float)
+        self.play_w = np.asarray(pn.hysteresis_weights, float)
+        self.sensor_noise = float(pn.sensor_noise_kpa)
+        # linearisation at the zero-pressure rest pose
+        self.q_rest = self.model.equilibrium(np.zeros(N_CHANNELS))
+        self.M = self.model.mass_matrix(self.q_rest)
+        K0 = self.model.stiffness(self.q_rest, np.zeros(N_CHANNELS))
+        self.K0 = 0.5 * (K0 + K0.T)
+        w2, V = scipy.linalg.eigh(self.K0, self.M)          # V^T M V = I
+        if np.any(w2 <= 0):
+            raise ValueError('the rest pose is not stable (check stiffness, masses, mount tilt)')
+        self.mode_freqs_hz = np.sqrt(w2) / (2 * np.pi)
+        zeta = float(self.config.arm.damping_ratio)
+        MV = self.M @ V
+        self.C = MV @ np.diag(2 * zeta * np.sqrt(w2)) @ MV.T
+        Minv = np.linalg.inv(self.M)
+        self._A = np.block([[np.zeros((6, 6)), np.eye(6)], [-Minv @ self.K0, -Minv @ self.C]])
+        self._B = np.vstack([np.zeros((6, 6)), Minv])
+        self._disc = OrderedDict()
+        self._B_act_pa = self.model.B_act * 1e3            # N m per kPa
+        self.reset(seed)
+
+    # -- state --------------------------------------------------------------------------------
+    def reset(self, seed=None):
+        """Back to the rest pose, zero pressures, t = 0; ``seed`` reseeds the pressure sensors."""
+        if seed is not None or not hasattr(self, '_rng'):
+            self.seed = seed
+            self._rng = np.random.default_rng(np.random.SeedSequence(
+                [0 if seed is None else int(seed), 1]))
+        self.t_ns = 0
+        self._x = np.zeros(12)                       # [q - q_rest, q']
+        self._p = np.zeros(N_CHANNELS)               # pneumatic state (true pressure), kPa
+        self._play = np.zeros((N_CHANNELS, self.play_r.size))
+        self._peff = np.zeros(N_CHANNELS)
+        self._target = np.zeros(N_CHANNELS)          # setpoint acting on the valves now
+        self._setpoint = np.zeros(N_CHANNELS)        # last commanded (clamped) setpoint
+        self._queue = deque()                        # (activation ns, setpoint) in time order
+        self.n_steps = 0
+
+    @property
+    def t(self):
+        return self.t_ns / NS
+
+    @property
+    def q(self):
+        return self._x[:6] + self.q_rest
+
+    @property
+    def qd(self):
+        return self._x[6:].copy()
+
+    def tip(self):
+        """(3,) m, the true tip position."""
+        return self.model.tip(self.q)
+
+    def true_pressures_kpa(self):
+        return self._p.copy()
+
+    def effective_pressures_kpa(self):
+        """The pressures after the hysteresis (what bends the arm)."""
+        return self._peff.copy()
+
+    def pressures_kpa(self):
+        """(9,) measured pressures: the lagged pressure plus sensor noise."""
+        if self.sensor_noise > 0:
+            return self._p + self.sensor_noise * self._rng.standard_normal(N_CHANNELS)
+        return self._p.copy()
+
+    def setpoints_kpa(self):
+        return self._setpoint.copy()
+
+    # -- commands and stepping ----------------------------------------------------------------
+    def clamp(self, pressures_kpa, where='pressures_kpa'):
+        """(clamped array, number of clamped channels); ValueError on bad input."""
+        p = check_pressures(pressures_kpa, where)
+        c = np.clip(p, self.p_lo, self.p_hi)
+        return c, int(np.count_nonzero(c != p))
+
+    def command(self, pressures_kpa):
+        """Set the setpoints from now on (they reach the valves after the dead time)."""
+        p, _ = self.clamp(pressures_kpa)
+        self._setpoint = p
+        if self.dead_ns == 0:
+            self._target = p
+        else:
+            self._queue.append((self.t_ns + self.dead_ns, p))
+        return p.copy()
+
+    def step(self, pressures_kpa, dt):
+        """Command ``pressures_kpa`` and advance ``dt`` seconds; returns the tip (3,)."""
+        self.command(pressures_kpa)
+        self.advance_to(self.t_ns + to_ns(dt))
+        return self.tip()
+
+    def advance_to(self, t_end_ns):
+        """Integrate up to t_end_ns (integer ns), on the global step grid."""
+        t_end_ns = int(t_end_ns)
+        if t_end_ns < self.t_ns:
+            raise ValueError(f'cannot step back in time (t = {self.t_ns} ns, asked {t_end_ns} ns)')
+        h = self.h_ns
+        while self.t_ns < t_end_ns:
+            stop = min(t_end_ns, (self.t_ns // h + 1) * h)
+            if self._queue and self._queue[0][0] < stop:
+                stop = max(self._queue[0][0], self.t_ns)
+            if stop > self.t_ns:
+                self._integrate(stop - self.t_ns)
+                self.t_ns = stop
+            while self._queue and self._queue[0][0] <= self.t_ns:
+                self._target = self._queue.popleft()[1]
+
+    def _discretisation(self, step_ns):
+        d = self._disc.get(step_ns)
+        if d is None:
+            h = step_ns / NS
+            n = 12
+            big = np.zeros((n + 12, n + 12))
+            big[:n, :n] = self._A * h
+            big[:n, n:n + 6] = self._B * h
+            big[n:n + 6, n + 6:] = np.eye(6)
+            F = scipy.linalg.expm(big)
+            # x+ = Phi x + Ga g0 + Gb (tau1 - tau0): one (12, 24) matrix
+            G = np.hstack([F[:n, :n], F[:n, n:n + 6], F[:n, n + 6:]])
+            decay = (np.exp(-h / self.tau_fill), np.exp(-h / self.tau_vent))
+            d = (G, decay)
+            self._disc[step_ns] = d
+            if len(self._disc) > 64:
+                self._disc.popitem(last=False)
+        return d
+
+    def _integrate(self, step_ns):
+        G, (dec_fill, dec_vent) = self._discretisation(step_ns)
+        tgt, p0 = self._target, self._p
+        p1 = tgt + (p0 - tgt) * np.where(tgt > p0, dec_fill, dec_vent)
+        play = np.clip(self._play, p1[:, None] - self.play_r, p1[:, None] + self.play_r)
+        peff1 = play @ self.play_w
+        peff0 = self._peff
+        x = self._x
+        q = x[:6] + self.q_rest
+        model = self.model
+        g0 = (self._B_act_pa @ peff0 + model.gravity_force(q) - model.elastic_force(q, peff0)
+              + self.K0 @ x[:6])
+        self._x = G @ np.concatenate([x, g0, self._B_act_pa @ (peff1 - peff0)])
+        self._p, self._play, self._peff = p1, play, peff1
+        self.n_steps += 1
+
+    # -- statics ------------------------------------------------------------------------------
+    def static_q(self, pressures_kpa):
+        """Steady-state configuration for constant pressures (..., 9), hysteresis-free."""
+        p = np.clip(np.asarray(pressures_kpa, float), self.p_lo, self.p_hi)
+        return self.model.equilibrium(p, q0=np.broadcast_to(self.q_rest, p.shape[:-1] + (6,)))
+
+    def static_tip(self, pressures_kpa):
+        return self.model.tip(self.static_q(pressures_kpa))

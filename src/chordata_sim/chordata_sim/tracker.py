@@ -1,0 +1,55 @@
+"""The stereo tracker: samples the tip at a fixed rate with noise, latency and dropouts."""
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from .config import TrackerConfig
+
+
+class TipSample(NamedTuple):
+    """One tracker frame: ``stamp`` = measurement time (s, the header stamp), ``available`` =
+    when the tracker delivers it (stamp + latency, the publish time), ``position`` (3,) m."""
+    stamp: float
+    available: float
+    position: np.ndarray
+
+
+class Tracker:
+    """``sample(t)`` measures ``source()`` (the true tip) now, stamped t.
+
+    Every frame draws its noise and its dropout decision from the tracker's own random streams,
+    whether or not it is dropped, so one seed gives the same noise sequence whatever happens.
+    Dropouts: a frame starts one with probability ``dropout_rate``; a dropout lasts a
+    geometric number of frames with mean ``dropout_mean_frames``.
+    """
+
+    def __init__(self, config: TrackerConfig, source: Callable[[], np.ndarray], seed=0):
+        self.config = config
+        self.source = source
+        self.period = 1.0 / config.rate_hz
+        self.noise = float(config.noise_std_m)
+        self.latency = float(config.latency_s)
+        self.p_start = float(config.dropout_rate)
+        self.p_continue = 1.0 - 1.0 / float(config.dropout_mean_frames)
+        self.reset(seed)
+
+    def reset(self, seed=None):
+        if seed is not None or not hasattr(self, '_rng'):
+            self._rng = np.random.default_rng(np.random.SeedSequence(
+                [0 if seed is None else int(seed), 2]))
+        self._in_dropout = False
+        self.frames = 0
+        self.dropouts = 0
+
+    def sample(self, t) -> TipSample | None:
+        """The frame measured at time t, or None if the marker is not seen in it."""
+        u = self._rng.random()
+        n = self._rng.standard_normal(3)
+        self.frames += 1
+        self._in_dropout = u < (self.p_continue if self._in_dropout else self.p_start)
+        if self._in_dropout:
+            self.dropouts += 1
+            return None
+        return TipSample(float(t), float(t) + self.latency, self.source() + self.noise * n)
