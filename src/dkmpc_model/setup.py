@@ -21,6 +21,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         # Executables are registered here by the issue that delivers them (never as stubs).
-        'console_scripts': [],
+        'console_scripts': [
+            'excite = dkmpc_model.excite_node:main',
+            'record = dkmpc_model.record_cli:main',
+        ],
     },
 )
