@@ -21,6 +21,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         # Executables are registered here by the issue that delivers them (never as stubs).
-        'console_scripts': [],
+        'console_scripts': [
+            'mpc = dkmpc_controller.mpc_node:main',
+            'reference = dkmpc_controller.reference_node:main',
+        ],
     },
 )

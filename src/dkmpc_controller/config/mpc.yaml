@@ -1,0 +1,26 @@
+# Parameters of `ros2 run dkmpc_controller mpc --ros-args --params-file config/mpc.yaml -p model:=PATH`.
+# The model path has no default: it is given on the command line.  Values chosen by measurement
+# on the simulator (see the package README, "Tuning").
+mpc:
+  ros__parameters:
+    control_rate_hz: 20.0
+    horizon: 20
+    q: [1.0]
+    r: [0.001]
+    r_rate: [0.0]
+    terminal_weight: 1.0
+    solver: daqp
+    eps_abs: 0.0001
+    eps_rel: 0.0001
+    max_iter: 4000
+    time_limit_s: 0.02
+    u_min_kpa: 0.0
+    u_max_kpa: 40.0
+    delay_steps: 0
+    offset_free: integral
+    integral_gain: 0.1
+    integral_limit_m: 0.02
+    disturbance_gain: 0.2
+    reference_lead_s: 0.0
+    pose_timeout_s: 0.5
+    on_pose_timeout: hold

@@ -1,0 +1,88 @@
+"""The node's per-tick rules without ROS: timeouts, hold/vent, NaN poses, references by time."""
+import numpy as np
+import pytest
+
+from dkmpc_controller.control_loop import ControlLoop
+from dkmpc_controller.fake_model import FakeKoopmanModel
+from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
+from dkmpc_controller.reference_track import ReferenceTrack
+
+
+def make_loop(**kw):
+    m = FakeKoopmanModel(seed=0)
+    return ControlLoop(KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=3.0)), dt=0.05, **kw), m
+
+
+def test_no_pose_yet_holds_the_initial_command():
+    loop, _ = make_loop()
+    u, rep = loop.tick(0.0)
+    np.testing.assert_allclose(u, 3.0)
+    assert rep['status'] == 'hold: no pose yet' and not rep['pose_fresh']
+
+
+def test_no_reference_holds_then_plans():
+    loop, m = make_loop()
+    x = m.denormalize_x(np.zeros(3))
+    loop.on_pose(0.0, x, 0.0)
+    u, rep = loop.tick(0.01)
+    assert rep['status'] == 'hold: no reference' and rep['pose_fresh'] and not rep['reference_fresh']
+    loop.on_reference(ReferenceTrack([0.0, 10.0], [x, x + [0.02, 0, 0]]))
+    u, rep = loop.tick(0.02)
+    assert rep['status'] == 'solved' and rep['reference_fresh']
+    assert np.all((u >= 0) & (u <= 40))
+
+
+@pytest.mark.parametrize('mode', ['hold', 'vent'])
+def test_pose_timeout_holds_or_vents_and_resumes(mode):
+    loop, m = make_loop(pose_timeout_s=0.3, on_pose_timeout=mode)
+    x = m.denormalize_x(np.zeros(3))
+    loop.on_reference(ReferenceTrack([0.0], [x + [0.01, 0, 0]]))
+    loop.on_pose(0.0, x, 0.0)
+    u_plan, rep = loop.tick(0.1)
+    assert rep['status'] == 'solved'
+    u, rep = loop.tick(0.5)
+    assert rep['status'].startswith(f'{mode}: no pose for 0.50 s') and not rep['pose_fresh']
+    np.testing.assert_allclose(u, np.zeros(9) if mode == 'vent' else u_plan)
+    loop.on_pose(0.55, x, 0.55)
+    _, rep = loop.tick(0.6)
+    assert rep['status'] == 'solved'
+
+
+def test_nan_poses_are_ignored_and_counted():
+    loop, m = make_loop()
+    x = m.denormalize_x(np.zeros(3))
+    loop.on_reference(ReferenceTrack([0.0], [x]))
+    assert loop.on_pose(0.0, x, 0.0)
+    assert not loop.on_pose(0.05, [np.nan, 0, 0], 0.05)
+    assert not loop.on_pose(float('nan'), x, 0.06)
+    assert loop.pose[0] == 0.0 and loop.nan_poses == 2
+    _, rep = loop.tick(0.07)
+    assert rep['status'] == 'solved; nan_poses=2'
+
+
+def test_horizon_references_are_sampled_by_time_with_lead():
+    loop, m = make_loop(reference_lead_s=0.1)
+    seen = {}
+    orig = loop.mpc.step
+
+    def spy(x, refs, ref_now=None):
+        seen['refs'], seen['now'] = refs, ref_now
+        return orig(x, refs, ref_now=ref_now)
+    loop.mpc.step = spy
+    x0 = m.denormalize_x(np.zeros(3))
+    loop.on_reference(ReferenceTrack([10.0, 11.0], [x0, x0 + [0.1, 0, 0]]))
+    loop.on_pose(10.2, x0, 10.3)
+    loop.tick(10.3)
+    np.testing.assert_allclose(seen['refs'][:, 0] - x0[0], 0.1 * (0.4 + 0.05 * np.arange(1, 6)))
+    np.testing.assert_allclose(seen['now'][0] - x0[0], 0.02)   # the reference at the pose's stamp
+
+
+def test_unreachable_reference_is_reported():
+    loop, m = make_loop()
+    loop.on_pose(0.0, m.denormalize_x(np.zeros(3)), 0.0)
+    loop.on_reference(ReferenceTrack([0.0], [[3.0, 3.0, 3.0]]))
+    u, rep = loop.tick(0.01)
+    assert 'reference unreachable' in rep['status']
+    assert np.all((u >= 0) & (u <= 40))
+    with pytest.raises(ValueError, match='on_pose_timeout'):
+        make_loop(on_pose_timeout='explode')

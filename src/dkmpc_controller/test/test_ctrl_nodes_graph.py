@@ -1,0 +1,125 @@
+"""The mpc and reference nodes as processes over DDS: timeouts, NaN poses, latched paths, model id."""
+import math
+import time
+
+import numpy as np
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+import dkmpc_testing
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def write_rbf_artifact(path, n_c=5, seed=0):
+    from dkmpc_model.artifact import KoopmanModel
+    rng = np.random.default_rng(seed)
+    nz = 3 + n_c
+    A = rng.standard_normal((nz, nz))
+    A = 0.9 * A / max(abs(np.linalg.eigvals(A)))
+    B = 0.2 * rng.standard_normal((nz, 9))
+    C = np.hstack([np.eye(3), np.zeros((3, n_c))])
+    m = KoopmanModel.rbf(rng.uniform(-1, 1, (n_c, 3)), 0.5, A, B, C,
+                         (np.array([-0.05, -0.05, 0.38]), np.array([0.05, 0.05, 0.45])),
+                         (np.zeros(9), np.full(9, 40.0)))
+    m.save(str(path))
+    return m
+
+
+class Recorder:
+    def __init__(self, node):
+        from dkmpc_msgs.msg import ControllerStatus, PressureCommand
+        self.cmds, self.status = [], []
+        node.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+                                 lambda m: self.cmds.append(np.array(m.pressures_kpa)), RELIABLE)
+        node.create_subscription(ControllerStatus, '/dkmpc/status', lambda m: self.status.append(m), RELIABLE)
+
+
+@pytest.mark.graph
+def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_id(ros_node, launch, tmp_path):
+    from dkmpc_msgs.srv import Encode
+    from geometry_msgs.msg import PointStamped
+    from nav_msgs.msg import Path
+
+    from dkmpc_controller.conversions import s_to_time, track_to_path
+    model = write_rbf_artifact(tmp_path / 'm.npz')
+    # a fake encoder service serving ANOTHER model id: the node must warn
+    ros_node.create_service(Encode, '/dkmpc/encode',
+                            lambda req, res: (setattr(res, 'model_id', 'deep-000000000000'),
+                                              setattr(res, 'success', True), res)[-1])
+    rec = Recorder(ros_node)
+    path_pub = ros_node.create_publisher(Path, '/dkmpc/reference', LATCHED)
+    tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
+    now = lambda: ros_node.get_clock().now().nanoseconds * 1e-9
+    t = now() + np.arange(0, 60, 0.5)
+    xyz = np.tile([0.0, 0.0, 0.42], (len(t), 1))
+    xyz[:, 0] = 0.02 * np.sin(0.3 * (t - t[0]))
+    path_pub.publish(track_to_path(t, xyz, 'chordata_base', now()))
+    proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
+                  '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8')
+
+    def send(p):
+        msg = PointStamped()
+        msg.header.stamp = s_to_time(now())
+        msg.header.frame_id = 'chordata_base'
+        msg.point.x, msg.point.y, msg.point.z = p
+        tip_pub.publish(msg)
+
+    assert dkmpc_testing.spin_until(ros_node, lambda: len(rec.status) > 0, 60), proc.output()
+    assert rec.status[-1].qp_status.startswith('hold: no pose yet')
+    assert dkmpc_testing.wait_for_subscribers(ros_node, tip_pub, timeout=30), proc.output()
+
+    def stream(seconds, point):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            send(point)
+            dkmpc_testing.spin_for(ros_node, 0.05)
+
+    stream(2.0, (0.0, 0.0, 0.42))
+    solved = [s for s in rec.status if s.qp_status == 'solved']
+    assert solved, ([s.qp_status for s in rec.status][-5:], len(rec.status), len(rec.cmds), proc.output())
+    assert all(s.pose_fresh and s.reference_fresh for s in solved)
+    assert all(s.controller.endswith(model.model_id) for s in solved)
+    assert all(np.all((c >= 0) & (c <= 40)) and c.shape == (9,) for c in rec.cmds)
+
+    for _ in range(3):                                   # NaN poses: ignored and counted
+        send((math.nan, 0.0, 0.42))
+        dkmpc_testing.spin_for(ros_node, 0.02)
+    stream(0.5, (0.0, 0.0, 0.42))
+    assert any('nan_poses=3' in s.qp_status for s in rec.status[-5:]), ([s.qp_status for s in rec.status[-5:]], len(rec.status), proc.output())
+
+    n0 = len(rec.status)                                 # poses stop: vent after the timeout
+    assert dkmpc_testing.spin_until(
+        ros_node, lambda: any(s.qp_status.startswith('vent: no pose for') for s in rec.status[n0:]), 10)
+    assert dkmpc_testing.spin_until(ros_node, lambda: np.all(rec.cmds[-1] == 0.0), 5)
+    assert not rec.status[-1].pose_fresh
+
+    n1 = len(rec.status)                                 # poses return: planning resumes
+    stream(1.0, (0.0, 0.0, 0.42))
+    assert any(s.qp_status.startswith('solved') for s in rec.status[n1:])
+    proc.stop()
+    out = proc.output()
+    assert 'the encoder service serves model' in out and 'deep-000000000000' in out, out
+
+
+@pytest.mark.graph
+def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
+    from nav_msgs.msg import Path
+
+    from dkmpc_controller.conversions import path_to_track
+    t_start = ros_node.get_clock().now().nanoseconds * 1e-9
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=T',
+                  '-p', 'duration:=10.0', '-p', 'start_delay_s:=3.0', '-p', 'size:=0.03')
+    got = []
+    # subscribe late: transient-local must still deliver the path
+    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_publishers('/dkmpc/reference') > 0, 60), \
+        proc.output()
+    ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
+    assert dkmpc_testing.spin_until(ros_node, lambda: got, 30), proc.output()
+    track = path_to_track(got[0])
+    assert len(got[0].poses) == 201
+    assert got[0].header.frame_id == 'chordata_base'
+    assert track.end - track.start == pytest.approx(10.0, abs=1e-6)
+    assert t_start + 3.0 - 0.5 < track.start < time.time() + 3.0 + 0.5
+    assert np.ptp(track.xyz[:, 0]) == pytest.approx(0.03, rel=1e-6)
