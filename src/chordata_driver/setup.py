@@ -21,6 +21,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         # Executables are registered here by the issue that delivers them (never as stubs).
-        'console_scripts': [],
+        'console_scripts': [
+            'tracker = chordata_driver.tracker_node:main',
+            'valves = chordata_driver.valves_node:main',
+        ],
     },
 )

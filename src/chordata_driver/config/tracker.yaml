@@ -1,0 +1,30 @@
+# Parameters of `ros2 run chordata_driver tracker` (see the package README for every parameter).
+# Hardware-specific values have no defaults: give them here or on the command line, e.g.
+#   ros2 run chordata_driver tracker --ros-args --params-file config/tracker.yaml \
+#     -p backend:=mtc -p mtc.library:=/usr/lib/libMTC.so \
+#     -p mtc.calibration_dir:=/etc/Claronav/MicronTracker4/CalibrationFiles \
+#     -p mtc.marker_dir:=/etc/Claronav/MicronTracker4/Markers -p mtc.marker_name:=tip \
+#     -p "calibration.translation_m:=[0.0, 0.0, -0.8]" -p "calibration.rotation_xyzw:=[1.0, 0.0, 0.0, 0.0]"
+tracker:
+  ros__parameters:
+    # backend: mtc | udp                        (required)
+    # calibration.translation_m: [x, y, z]      (required: camera origin in chordata_base, m)
+    # calibration.rotation_xyzw: [x, y, z, w]   (required: camera orientation in chordata_base)
+    tip_topic: /chordata/tip
+    pose_topic: /chordata/tip_pose
+    publish_pose: false
+    frame_id: chordata_base
+    tip_offset_m: [0.0, 0.0, 0.0]
+    clock:
+      mode: device
+      latency_s: 0.0
+    read_timeout_s: 0.5
+    stale_after_s: 1.0
+    diagnostics_period_s: 1.0
+    mtc:
+      # library, calibration_dir, marker_dir, marker_name: required for backend mtc
+      streaming_mode: [3, 3, 2]
+      handle_bits: 64
+    udp:
+      host: 127.0.0.1
+      port: 5005
