@@ -81,6 +81,15 @@ def add_topic(writer: Writer, topic: str, msgtype: str, ts=None, qos=()):
     return writer.add_connection(topic, msgtype, typestore=ts, offered_qos_profiles=list(qos))
 
 
+def qos_profile(reliable: bool, transient_local: bool = False, depth: int = 0):
+    """A rosbags Qos as rosbag2 records a discovered publisher (history unknown, depth 0, no deadline)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    inf = QosTime(9223372036, 854775807)
+    return Qos(QosHistory.UNKNOWN, 0, QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+               QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+               inf, inf, QosLiveliness.AUTOMATIC, inf, False)
+
+
 def msg_class(msgtype: str, ts=None):
     """The rosbags dataclass for ``pkg/msg/Name``."""
     ts = ts or typestore()
@@ -140,6 +149,10 @@ class BagWriter:
 
     def write(self, topic: str, msgtype: str, msg, log_ns: int):
         self.write_raw(topic, msgtype, serialize(msg, normalize_type_name(msgtype), self.ts), log_ns)
+
+    def set_custom_data(self, key: str, value: str):
+        """A key/value pair in metadata.yaml's custom_data (rosbag2 keeps it; ros2 bag info shows it)."""
+        self._writer.set_custom_data(key, value)
 
     def close(self):
         if self._writer is not None:

@@ -9,6 +9,7 @@ asked, which is what lets the live node and the in-process simulator collector a
 """
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import asdict, dataclass, field, fields
 
@@ -122,7 +123,7 @@ class Excitation:
     def _stream_value(self, i, t):
         self._extend(i, t)
         times, levels = self._times[i], self._levels[i]
-        j = int(np.searchsorted(times, t, side='right')) - 1       # hold j started at times[j] <= t
+        j = bisect.bisect_right(times, t) - 1          # hold j started at times[j] <= t
         level = levels[j]
         T = self.config.transition_s
         if j == 0 or self.config.mode == 'step' or T <= 0 or t - times[j] >= T:

@@ -1,0 +1,213 @@
+"""`ros2 run dkmpc_model collect_sim --tuples N --out BAG`: a training bag from the simulator, in-process.
+
+Steps the chordata_sim core (no ROS graph) with the same excitation as `excite`, and writes the
+bag a live recording (`sim` + `excite` + `record`) would give: the same topics and types, header
+stamps and log times:
+  * /chordata/tip (PointStamped, frame chordata_base): stamp = measurement time, log time =
+    delivery time (stamp + tracker latency); dropped frames are absent, as live;
+  * /chordata/pressure_cmd (PressureCommand): one every 1/rate_hz s, stamp = log time = the time
+    it takes effect; the excitation starts at a random phase of the tracker frame (a live
+    excite node is not synchronised to the tracker); at the end the final pressure;
+  * /chordata/pressure_state (PressureState): measured pressures and setpoints at --state-rate-hz.
+Stamps are the wall-clock time at the start plus the simulation time.  It stops as soon as the
+bag holds N tuples usable by dkmpc_model.dataset.load_bags (same alignment and dropout rule).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dkmpc_model import bag_io
+from dkmpc_model import conversions as cv
+from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError
+
+TIP, CMD, STATE = '/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'
+NS = 1_000_000_000
+EXCITE_ONLY = ('command_topic', 'final_repeats', 'wait_for_subscriber_s')   # live-node settings
+
+
+def default_excite_yaml():
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory('dkmpc_model')) / 'config' / 'excite.yaml'
+    except Exception:   # noqa: BLE001 - not installed: the built-in defaults
+        return None
+
+
+def load_excite_config(path) -> ExcitationConfig:
+    """ExcitationConfig from an excite parameter file (``excite: ros__parameters:``) or a plain mapping."""
+    import yaml
+    if path is None:
+        return ExcitationConfig()
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise ExcitationError(f'cannot read excitation settings {path}: {err}') from err
+    if isinstance(data, dict):
+        for node in data.values():
+            if isinstance(node, dict) and 'ros__parameters' in node:
+                data = node['ros__parameters'] or {}
+                break
+    if not isinstance(data, dict):
+        raise ExcitationError(f'{path}: expected a mapping of excitation settings')
+    return ExcitationConfig.from_dict({k: v for k, v in data.items() if k not in EXCITE_ONLY},
+                                      where=str(path))
+
+
+class TupleCounter:
+    """Counts the tuples dataset.load_bags will find, as samples arrive (stamps in ns)."""
+
+    def __init__(self, period_ns, gap_factor=1.5):
+        self.limit = gap_factor * period_ns
+        self.prev = None
+        self.first_cmd = None
+        self.n = 0
+
+    def command(self, stamp_ns):
+        if self.first_cmd is None:
+            self.first_cmd = stamp_ns
+
+    def sample(self, stamp_ns):
+        if (self.prev is not None and stamp_ns - self.prev <= self.limit
+                and self.first_cmd is not None and self.first_cmd < stamp_ns):
+            self.n += 1
+        self.prev = stamp_ns
+
+
+def _phase(want_ns, period_ns, substep_ns):
+    """A phase in (0, period) near ``want_ns``, on the integrator's step grid when one fits
+    (stepping to off-grid times costs the simulator extra partial steps)."""
+    k = round(want_ns / substep_ns)
+    k = min(max(k, 1), period_ns // substep_ns - (1 if period_ns % substep_ns == 0 else 0))
+    if 0 < k * substep_ns < period_ns:
+        return int(k * substep_ns)
+    return int(want_ns)
+
+
+def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | None = None,
+            sim_config=None, state_rate_hz=20.0, start_ns=None, progress=True,
+            topics=(TIP, CMD, STATE)):
+    """Write the bag; returns a dict of counts (tuples, messages, sim seconds, wall seconds)."""
+    from chordata_sim.simulator import Simulator
+    from tqdm import tqdm
+
+    if tuples < 1:
+        raise ValueError(f'--tuples must be >= 1, got {tuples}')
+    if not state_rate_hz > 0:
+        raise ValueError(f'--state-rate-hz must be > 0, got {state_rate_hz}')
+    exc_cfg = ExcitationConfig.from_dict({**(excitation or ExcitationConfig()).to_dict(), 'seed': int(seed)})
+    sim = Simulator(sim_config, seed=int(seed))
+    if exc_cfg.n_channels != sim.n_channels:
+        raise ExcitationError(f'the excitation drives {exc_cfg.n_channels} channels, the simulator has '
+                              f'{sim.n_channels}')
+    exc = Excitation(exc_cfg)
+    tip_topic, cmd_topic, state_topic = topics
+    ts = bag_io.typestore()
+    t0 = int(time.time_ns() if start_ns is None else start_ns)
+    period_ns = int(round(sim.tracker_period * NS))
+    rng = np.random.default_rng([int(seed), 7])
+    cmd_dt = int(round(exc.period * NS))
+    next_cmd = _phase(rng.uniform(0.1, 0.9) * period_ns, period_ns,
+                      int(round(sim.config.integrator.substep_s * NS)))   # phase of the excitation
+    state_dt = int(round(NS / state_rate_hz))
+    next_state = 0
+    counter = TupleCounter(period_ns)
+    qos = {tip_topic: [bag_io.qos_profile(reliable=False, depth=10)],
+           cmd_topic: [bag_io.qos_profile(reliable=True, depth=10)],
+           state_topic: [bag_io.qos_profile(reliable=False, depth=10)]}
+    wall = time.perf_counter()
+    k = 0
+    with bag_io.BagWriter(out, storage, ts=ts, qos=qos) as w:
+        w.set_custom_data('dkmpc.collect_sim', json.dumps(
+            {'tuples': int(tuples), 'seed': int(seed), 'state_rate_hz': state_rate_hz,
+             'excitation': exc_cfg.to_dict()}, sort_keys=True))
+        for topic, typ in ((tip_topic, cv.TIP_TYPE), (cmd_topic, cv.COMMAND_TYPE), (state_topic, cv.STATE_TYPE)):
+            w.connection(topic, typ)
+        bar = tqdm(total=int(tuples), unit='tuple', desc='collect_sim', disable=not progress,
+                   mininterval=0.5, file=sys.stderr)
+        now = 0
+        try:
+            while counter.n < tuples:
+                target = min(next_cmd, next_state)
+                if target > now:
+                    samples = sim.advance((target - now) / NS)
+                    for s in samples:                           # delivered in (now, target]
+                        st = int(round(s.stamp * NS))
+                        w.write(tip_topic, cv.TIP_TYPE, cv.point_stamped(t0 + st, s.position, ts=ts),
+                                t0 + int(round(s.available * NS)))
+                        before = counter.n
+                        counter.sample(st)
+                        if counter.n > before:
+                            bar.update(1)
+                        if counter.n >= tuples:
+                            break
+                    now = target
+                    if counter.n >= tuples:
+                        break
+                if next_cmd == now:
+                    applied = sim.command(exc.command(k))
+                    w.write(cmd_topic, cv.COMMAND_TYPE, cv.pressure_command(t0 + now, applied, ts=ts), t0 + now)
+                    counter.command(now)
+                    k += 1
+                    next_cmd += cmd_dt
+                if next_state == now:
+                    w.write(state_topic, cv.STATE_TYPE,
+                            cv.pressure_state(t0 + now, sim.pressures_kpa(), sim.setpoints_kpa(), ts=ts),
+                            t0 + now)
+                    next_state += state_dt
+            # the end of a run: the final pressure, as the excite node leaves it
+            applied = sim.command(exc.final())
+            w.write(cmd_topic, cv.COMMAND_TYPE, cv.pressure_command(t0 + now, applied, ts=ts), t0 + now)
+        finally:
+            bar.close()
+        counts = dict(w.counts)
+    return dict(tuples=counter.n, messages=counts, commands=k + 1, sim_s=now / NS,
+                wall_s=time.perf_counter() - wall, dropouts=int(sim.stats['dropouts']))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(
+        prog='collect_sim', description='Collect a training bag from the chordata_sim simulator in-process: '
+        'the same excitation, topics, types, stamps and log times as a live sim + excite + record run, '
+        'much faster than real time.')
+    ap.add_argument('--tuples', type=int, required=True, help='stop when the bag holds this many usable '
+                    '(x_k, u_k, x_k+1) tuples (the paper: 45607)')
+    ap.add_argument('--out', '-o', required=True, help='output bag folder (must not exist)')
+    ap.add_argument('--seed', type=int, default=0, help='seed of the excitation and of the simulator noise '
+                    '(default 0)')
+    ap.add_argument('--storage', '-s', default='mcap', choices=bag_io.STORAGES, help='default mcap')
+    ap.add_argument('--excite-config', default=None, help='excite parameter file (default: the installed '
+                    'config/excite.yaml); duration_s and count are ignored: the run stops at --tuples')
+    ap.add_argument('--sim-config', default=None, help='chordata_sim parameter file (default: its defaults)')
+    ap.add_argument('--state-rate-hz', type=float, default=20.0, help='pressure state rate (default 20)')
+    ap.add_argument('--no-progress', action='store_true', help='no progress bar')
+    args = ap.parse_args(argv)
+    try:
+        exc_path = args.excite_config if args.excite_config is not None else default_excite_yaml()
+        excitation = load_excite_config(exc_path)
+        sim_config = None
+        if args.sim_config:
+            from chordata_sim.config import SimConfig
+            sim_config = SimConfig.from_yaml(args.sim_config)
+        if Path(args.out).exists():
+            raise ValueError(f'{args.out} exists already: choose a new output folder')
+        res = collect(args.out, args.tuples, args.seed, args.storage, excitation, sim_config,
+                      args.state_rate_hz, progress=not args.no_progress)
+    except (ValueError, ExcitationError, bag_io.BagIOError) as err:
+        print(f'collect_sim: {err}', file=sys.stderr)
+        return 2
+    msgs = ', '.join(f'{t}: {n}' for t, n in res['messages'].items())
+    print(f"collect_sim: {res['tuples']} tuples in {res['sim_s']:.1f} s of simulated time "
+          f"({res['dropouts']} dropped frames) in {res['wall_s']:.1f} s; wrote {args.out} ({msgs})",
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

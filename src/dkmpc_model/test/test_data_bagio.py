@@ -1,0 +1,82 @@
+"""Bags written with rosbags: the metadata ros2 bag info reads, rosidl's type hashes, rclpy-compatible CDR."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from dkmpc_model import bag_io
+from dkmpc_model import conversions as cv
+
+
+def rosidl_hash(pkg, name):
+    """The RIHS01 hash rosidl generated for pkg/msg/name (its installed type description JSON)."""
+    from ament_index_python.packages import get_package_share_directory
+    path = Path(get_package_share_directory(pkg)) / 'msg' / f'{name}.json'
+    hashes = json.loads(path.read_text())['type_hashes']
+    return next(h['hash_string'] for h in hashes if h['type_name'] == f'{pkg}/msg/{name}')
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_metadata_and_type_hashes_match_rosidl(tmp_path, storage):
+    bag = tmp_path / 'bag'
+    with bag_io.BagWriter(bag, storage, qos={'/chordata/tip': [bag_io.qos_profile(reliable=False)]}) as w:
+        w.write('/chordata/tip', cv.TIP_TYPE, cv.point_stamped(10**18, [0.0, 0.1, 0.4]), 10**18 + 5)
+        w.write('/chordata/pressure_cmd', cv.COMMAND_TYPE, cv.pressure_command(10**18 + 7, np.arange(9.0)),
+                10**18 + 7)
+        w.write('/chordata/pressure_state', cv.STATE_TYPE,
+                cv.pressure_state(10**18 + 9, np.ones(9), np.zeros(9), vented=True, status='vented'), 10**18 + 9)
+        w.set_custom_data('dkmpc.test', 'ok 1')
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == storage
+    assert meta['message_count'] == 3 and meta['custom_data'] == {'dkmpc.test': 'ok 1'}
+    assert (bag / meta['relative_file_paths'][0]).exists()
+    topics = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
+    assert set(topics) == {'/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'}
+    for topic, (pkg, name) in {'/chordata/tip': ('geometry_msgs', 'PointStamped'),
+                               '/chordata/pressure_cmd': ('dkmpc_msgs', 'PressureCommand'),
+                               '/chordata/pressure_state': ('dkmpc_msgs', 'PressureState')}.items():
+        md = topics[topic]['topic_metadata']
+        assert md['type'] == f'{pkg}/msg/{name}' and md['serialization_format'] == 'cdr'
+        assert md['type_description_hash'] == rosidl_hash(pkg, name)
+        assert topics[topic]['message_count'] == 1
+    qos = topics['/chordata/tip']['topic_metadata']['offered_qos_profiles']
+    assert qos[0]['reliability'] == 'best_effort'
+
+
+def test_rclpy_reads_what_rosbags_writes_and_back():
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from dkmpc_msgs.msg import PressureState
+    data = bag_io.serialize(cv.pressure_state(1_500_000_123, [1.5] * 9, [2.0] * 9, True, 'vented'),
+                            cv.STATE_TYPE)
+    msg = deserialize_message(data, PressureState)
+    assert list(msg.pressures_kpa) == [1.5] * 9 and msg.vented and msg.status == 'vented'
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1, 500_000_123)
+    back = bag_io.deserialize(serialize_message(msg), cv.STATE_TYPE)
+    assert cv.stamp_ns(back) == 1_500_000_123 and back.setpoints_kpa.tolist() == [2.0] * 9
+
+
+def test_writer_errors_are_clear(tmp_path):
+    (tmp_path / 'exists').mkdir()
+    with pytest.raises(bag_io.BagIOError, match='exists already'):
+        bag_io.BagWriter(tmp_path / 'exists')
+    with pytest.raises(bag_io.BagIOError, match="unknown storage 'zip'"):
+        bag_io.BagWriter(tmp_path / 'new', 'zip')
+    with bag_io.BagWriter(tmp_path / 'b') as w:
+        with pytest.raises(bag_io.BagIOError, match="'nope_msgs/msg/X' of topic '/x' is unknown"):
+            w.write_raw('/x', 'nope_msgs/msg/X', b'', 0)
+        w.write('/tip', 'geometry_msgs/PointStamped', cv.point_stamped(0, [0, 0, 0]), 0)
+        with pytest.raises(bag_io.BagIOError, match="'/tip' is geometry_msgs/msg/PointStamped in this bag"):
+            w.write('/tip', cv.COMMAND_TYPE, cv.pressure_command(0, [0.0]), 0)
+
+
+def test_float_fields_of_messages():
+    assert cv.float_field_paths(cv.point_stamped(0, [1, 2, 3])) == [('point.x', None), ('point.y', None),
+                                                                    ('point.z', None)]
+    st = cv.pressure_state(0, np.ones(9), np.zeros(9))
+    assert cv.float_field_paths(st) == [('pressures_kpa', 9), ('setpoints_kpa', 9)]
+    v = cv.extract(st, [('setpoints_kpa', 9), ('pressures_kpa', 9)])
+    assert v.tolist() == [0.0] * 9 + [1.0] * 9
+    assert cv.feature_names([('a', None), ('b', 2)]) == ['a', 'b[0]', 'b[1]']
