@@ -53,7 +53,7 @@ TRACKER_PARAMS = {
                                'from your MTC.h (MTC 4: Alternating, Dec41, Bpp12); [] skips the call'),
     'mtc.handle_bits': Spec(64, 'width of mtHandle in your libMTC.so: 64 (MTC 4, _LINUX64) or 32', (32, 64)),
     'udp.host': Spec('127.0.0.1', 'address to bind (0.0.0.0: every interface)'),
-    'udp.port': Spec(5005, 'UDP port to bind', (1, 65535)),
+    'udp.port': Spec(5005, 'UDP port to bind (0: a free one, logged at start)', (0, 65535)),
 }
 
 VALVE_PARAMS = {

@@ -43,7 +43,8 @@ class TrackerNode(Node):
         self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
         self._thread = threading.Thread(target=self._read_loop, name='tracker-reader', daemon=True)
         self._thread.start()
-        self.get_logger().info(f'tracker: backend {p["backend"]}, publishing {p["tip_topic"]} '
+        where = f' on udp {self.backend.host}:{self.backend.port}' if p['backend'] == 'udp' else ''
+        self.get_logger().info(f'tracker: backend {p["backend"]}{where}, publishing {p["tip_topic"]} '
                                f'in {p["frame_id"]}')
 
     def now_s(self):

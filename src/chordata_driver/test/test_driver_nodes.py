@@ -1,0 +1,146 @@
+"""The two nodes in-process: parameters, lifecycle transitions, topics (no subprocesses)."""
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped, PoseStamped
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+
+import dkmpc_testing
+from chordata_driver import conversions as conv
+from chordata_driver import serial_protocol as sp
+from chordata_driver.fake_valve_mcu import FakeValveMCU
+from chordata_driver.settings import VALVE_PARAMS, build_valves, check
+from chordata_driver.tracker_node import TrackerNode
+from chordata_driver.udp_backend import format_datagram
+from chordata_driver.valves_node import ValvesNode
+from dkmpc_msgs.msg import PressureCommand, PressureState
+
+
+def params(**kw):
+    return [Parameter(k.replace('__', '.'), value=v) for k, v in kw.items()]
+
+
+def spin_both(ros_node, other, pred, timeout):
+    ex = rclpy.executors.SingleThreadedExecutor(context=ros_node.context)
+    ex.add_node(ros_node)
+    ex.add_node(other)
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline and not pred():
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        ex.remove_node(ros_node)
+        ex.remove_node(other)
+    return pred()
+
+
+def test_valve_settings_name_what_is_wrong():
+    base = {k: s.default for k, s in VALVE_PARAMS.items()}
+    with pytest.raises(ValueError, match='backend is required'):
+        check(VALVE_PARAMS, base)
+    with pytest.raises(ValueError, match="backend = 'can'"):
+        check(VALVE_PARAMS, dict(base, backend='can'))
+    with pytest.raises(ValueError, match='serial.port is required'):
+        build_valves(dict(base, backend='serial'))
+    with pytest.raises(ValueError, match='modbus.host is required'):
+        build_valves(dict(base, backend='modbus'))
+    with pytest.raises(ValueError, match='limits.max_kpa has 2 values'):
+        build_valves(dict(base, backend='null', **{'limits.max_kpa': [40.0, 30.0]}))
+    d = build_valves(dict(base, backend='null', **{'limits.max_kpa': [40.0] * 8 + [20.0]}))
+    assert d.core.limits.hi_kpa[-1] == 20.0 and d.core.limits.lo_kpa.tolist() == [0.0] * 9
+
+
+def test_valves_lifecycle_on_the_fake_device(ros_node):
+    with FakeValveMCU() as dev:
+        node = ValvesNode(context=ros_node.context, parameter_overrides=params(
+            backend='serial', serial__port=dev.port, serial__ack_timeout_s=0.2, rate_hz=50.0,
+            watchdog_timeout_s=0.3, max_rate_kpa_s=1000.0, limits__max_kpa=[30.0]))
+        try:
+            states = []
+            ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append,
+                                         qos_profile_sensor_data)
+            pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', 5)
+            node.trigger_configure()
+            assert node.driver is not None and node.driver.opened
+            assert spin_both(ros_node, node, lambda: dev.snapshot()[0], 5.0)
+            assert dev.snapshot()[0][0].type == sp.VENT                # configure vents
+            node.trigger_activate()
+            assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
+
+            def sent_target():
+                pub.publish(conv.pressure_command([50.0] * 8 + [10.0], time.time()))
+                rec = dev.snapshot()[0]
+                return (rec and rec[-1].kpa[0] == pytest.approx(30.0)
+                        and any(not s.vented and s.setpoints_kpa[0] == 30.0 for s in states))
+            assert spin_both(ros_node, node, sent_target, 10.0)
+            rec = dev.snapshot()[0]
+            assert rec[-1].kpa == pytest.approx((30.0,) * 8 + (10.0,))   # clamped to limits.max_kpa
+            s = next(s for s in states if s.setpoints_kpa[0] == 30.0)
+            assert s.status.startswith('ok') and all(math.isfinite(v) and v >= 0 for v in s.pressures_kpa)
+            # no command: the watchdog vents after 0.3 s
+            assert spin_both(ros_node, node, lambda: states and states[-1].vented
+                             and 'watchdog' in states[-1].status, 5.0)
+            assert dev.snapshot()[0][-1].kpa == (0.0,) * 9
+            node.trigger_deactivate()
+            n = len(dev.snapshot()[0])
+            assert dev.snapshot()[0][-1].type == sp.VENT
+            pub.publish(conv.pressure_command([5.0] * 9, time.time()))
+            spin_both(ros_node, node, lambda: False, 0.3)
+            assert len(dev.snapshot()[0]) == n                           # inactive: nothing written
+            assert node.driver.core.counters['rejected'] >= 1
+            node.trigger_shutdown()
+            assert not node.driver.opened
+        finally:
+            node.safe_stop()
+            node.destroy_node()
+        _, violations, _ = dev.snapshot()
+    assert violations == []
+
+
+def test_valves_configure_fails_cleanly(ros_node):
+    node = ValvesNode(context=ros_node.context, parameter_overrides=params(
+        backend='serial', serial__port='/dev/nonexistent-valves'))
+    try:
+        node.trigger_configure()
+        assert node.driver is None
+    finally:
+        node.destroy_node()
+
+
+def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
+    node = TrackerNode(context=ros_node.context, parameter_overrides=params(
+        backend='udp', udp__port=0, publish_pose=True, diagnostics_period_s=0.1,
+        calibration__translation_m=[0.0, 0.0, 0.5],
+        calibration__rotation_xyzw=[0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]))
+    tips, poses, diags = [], [], []
+    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PoseStamped, '/chordata/tip_pose', poses.append, qos_profile_sensor_data)
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        assert spin_both(ros_node, node, lambda: node.tip_pub.get_subscription_count() > 0, 10.0)
+        t0 = time.time()
+        for k in range(5):
+            tx.sendto(format_datagram(t0 + 0.01 * k, [0.1, 0.0, 0.2], [0, 0, 0, 1]), ('127.0.0.1', node.backend.port))
+        tx.sendto(format_datagram(t0 + 0.06), ('127.0.0.1', node.backend.port))
+        tx.sendto(b'not a frame', ('127.0.0.1', node.backend.port))
+
+        def done():
+            v = diags and conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')
+            return len(tips) >= 5 and v and v['dropouts'] == '1' and v['malformed'] == '1'
+        assert spin_both(ros_node, node, done, 10.0)
+    finally:
+        tx.close()
+        node.close()
+        node.destroy_node()
+    assert conv.point_to_array(tips[0]) == pytest.approx([0.0, 0.1, 0.7])       # rotated +90 about z, shifted
+    assert conv.time_to_s(tips[0].header.stamp) == pytest.approx(t0, abs=1e-6)
+    assert tips[0].header.frame_id == 'chordata_base'
+    assert len(poses) >= 5 and poses[0].pose.orientation.z == pytest.approx(math.sin(math.pi / 4))
+    assert np.isfinite(float(conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
