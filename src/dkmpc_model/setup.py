@@ -25,6 +25,9 @@ setup(
             'excite = dkmpc_model.excite_node:main',
             'record = dkmpc_model.record_cli:main',
             'collect_sim = dkmpc_model.collect_sim:main',
+            'train = dkmpc_model.train_cli:main',
+            'score = dkmpc_model.score_cli:main',
+            'encoder = dkmpc_model.encoder_node:main',
         ],
     },
 )

@@ -1,0 +1,191 @@
+"""ROS glue for the model: `ros2 run dkmpc_model encoder --ros-args -p model:=MODEL.npz`.
+
+Serves /dkmpc/encode (dkmpc_msgs/srv/Encode: tip points -> latent states) and /dkmpc/decode
+(dkmpc_msgs/srv/Decode: latent states -> tip points) for batches, with the numpy model
+(dkmpc_model.artifact). Publishes the model's identity latched (transient-local, reliable,
+depth 1) on /dkmpc/model_info as a std_msgs/String holding JSON:
+    {"model_id", "kind", "n_x", "n_u", "n_z", "path", "format_version", "dt",
+     "metrics": {"steps", "one_step_rmse_mm", "n_step_rmse_mm"}, "loaded": true|false, "error"}
+so other nodes can check they use the same model. A request with NaN/inf values, a wrong
+latent_dim or a ragged latent array, or made while no model is loaded, gets success = false
+and a message saying why; the node keeps serving. Setting the `model` parameter at run time
+loads the new file (rejected, keeping the old model, if it fails to load).
+"""
+import json
+import sys
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from dkmpc_msgs.srv import Decode, Encode
+from geometry_msgs.msg import Point
+from std_msgs.msg import String
+
+from .artifact import ArtifactError, load_model
+
+PARAMS = {
+    'model': ('', 'model file (.npz) written by `train`', None),
+    'encode_service': ('/dkmpc/encode', 'name of the Encode service', None),
+    'decode_service': ('/dkmpc/decode', 'name of the Decode service', None),
+    'info_topic': ('/dkmpc/model_info', 'latched std_msgs/String JSON with the model id and dims', None),
+    'max_batch': (100000, 'largest batch (points or latent rows) served per request',
+                  IntegerRange(from_value=1, to_value=10_000_000)),
+}
+
+
+def points_to_array(points, n_x):
+    """geometry_msgs/Point[] -> (N, n_x) float64 (x, y[, z]); a planar model ignores z."""
+    X = np.array([(p.x, p.y, p.z) for p in points], dtype=np.float64).reshape(len(points), 3)
+    return X[:, :n_x]
+
+
+def array_to_points(X):
+    """(N, 2 or 3) -> geometry_msgs/Point[] (z = 0 for a planar model)."""
+    X = np.asarray(X, dtype=np.float64)
+    return [Point(x=float(r[0]), y=float(r[1]), z=float(r[2]) if len(r) > 2 else 0.0) for r in X]
+
+
+def first_bad_row(A):
+    bad = ~np.isfinite(A).all(axis=-1)
+    return int(np.flatnonzero(bad)[0]) if bad.any() else None
+
+
+class EncoderNode(Node):
+    def __init__(self):
+        super().__init__('encoder')
+        self.p = {}
+        for name, (default, text, rng) in PARAMS.items():
+            desc = ParameterDescriptor(description=text)
+            if rng is not None:
+                desc.integer_range = [rng]
+            self.p[name] = self.declare_parameter(name, default, desc).value
+        self.model, self.error, self.path = None, 'no model parameter given', ''
+        if self.p['model']:
+            self.error = self.try_load(self.p['model']) or ''
+        else:
+            self.get_logger().error('no model: set the parameter `model` to a model file')
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.info_pub = self.create_publisher(String, self.p['info_topic'], latched)
+        self.create_service(Encode, self.p['encode_service'], self.on_encode)
+        self.create_service(Decode, self.p['decode_service'], self.on_decode)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.publish_info()
+
+    def try_load(self, path):
+        try:
+            model = load_model(path)
+        except ArtifactError as e:
+            self.get_logger().error(str(e))
+            return str(e)
+        if model.n_x not in (2, 3):
+            msg = f'model {model.model_id} has n_x = {model.n_x}; the services carry 2-D or 3-D points'
+            self.get_logger().error(msg)
+            return msg
+        self.model, self.error, self.path = model, '', path
+        self.get_logger().info(f'loaded {model.kind} model {model.model_id} from {path}: '
+                               f'n_x={model.n_x}, n_u={model.n_u}, n_z={model.n_z}')
+        return ''
+
+    def on_set_parameters(self, params):
+        for prm in params:
+            if prm.name == 'model':
+                err = self.try_load(prm.value) if prm.value else 'an empty model path'
+                if err:
+                    return SetParametersResult(successful=False, reason=err)
+                self.publish_info()
+            elif prm.name != 'max_batch':
+                return SetParametersResult(successful=False, reason=f'{prm.name} is read at start only')
+        return SetParametersResult(successful=True)
+
+    def info(self):
+        m = self.model
+        if m is None:
+            return {'loaded': False, 'error': self.error, 'model_id': '', 'path': self.p['model']}
+        metrics = m.metadata.get('metrics') or {}
+        return {'loaded': True, 'error': '', 'model_id': m.model_id, 'kind': m.kind, 'n_x': m.n_x,
+                'n_u': m.n_u, 'n_z': m.n_z, 'path': self.path,
+                'format_version': m.metadata.get('format_version'), 'dt': m.metadata.get('dt'),
+                'metrics': {k: metrics[k] for k in ('steps', 'one_step_rmse_mm', 'n_step_rmse_mm')
+                            if k in metrics}}
+
+    def publish_info(self):
+        if hasattr(self, 'info_pub'):
+            self.info_pub.publish(String(data=json.dumps(self.info())))
+
+    def _refuse(self, response, why):
+        response.success, response.message = False, why
+        response.model_id = self.model.model_id if self.model is not None else ''
+        return response
+
+    def _batch_ok(self, n, response):
+        limit = self.get_parameter('max_batch').value
+        if n > limit:
+            self._refuse(response, f'batch of {n} is above max_batch = {limit}')
+            return False
+        return True
+
+    def on_encode(self, request, response):
+        if self.model is None:
+            return self._refuse(response, f'no model loaded ({self.error})')
+        if not self._batch_ok(len(request.points), response):
+            return response
+        X = points_to_array(request.points, self.model.n_x)
+        bad = first_bad_row(X)
+        if bad is not None:
+            return self._refuse(response, f'point {bad} is not finite: {X[bad].tolist()}')
+        Z = self.model.encode(X) if len(X) else np.zeros((0, self.model.n_z))
+        response.success, response.message = True, ''
+        response.latent = Z.ravel().tolist()
+        response.latent_dim = self.model.n_z
+        response.model_id = self.model.model_id
+        return response
+
+    def on_decode(self, request, response):
+        if self.model is None:
+            return self._refuse(response, f'no model loaded ({self.error})')
+        n_z = self.model.n_z
+        if request.latent_dim != n_z:
+            return self._refuse(response, f'latent_dim = {request.latent_dim}, but model '
+                                          f'{self.model.model_id} has n_z = {n_z}')
+        Z = np.asarray(request.latent, dtype=np.float64)
+        if Z.size % n_z:
+            return self._refuse(response, f'{Z.size} latent values are not whole rows of {n_z}')
+        Z = Z.reshape(-1, n_z)
+        if not self._batch_ok(len(Z), response):
+            return response
+        bad = first_bad_row(Z)
+        if bad is not None:
+            return self._refuse(response, f'latent row {bad} is not finite')
+        X = self.model.decode(Z) if len(Z) else np.zeros((0, self.model.n_x))
+        response.success, response.message = True, ''
+        response.points = array_to_points(X)
+        response.model_id = self.model.model_id
+        return response
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = EncoderNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as e:  # noqa: BLE001 - a clear one-line error instead of a traceback
+        print(f'encoder: {type(e).__name__}: {e}', file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""`score --model MODEL BAG... [--steps N] [--json OUT]`: open-loop prediction error of a model.
+
+Loads the model (numpy only), loads and aligns the bags like training does, rolls the model
+forward from the true state N steps earlier with the recorded commands (scoring.score), and
+prints the 1-step and N-step tip errors next to the persistence predictor x_{k+j} = x_k.
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .artifact import ArtifactError, load_model
+from .scoring import ScoringError, format_table, score
+
+
+def build_parser():
+    p = argparse.ArgumentParser(
+        prog='score', description='Score a saved Koopman model on bags: one-step and N-step '
+        'open-loop tip prediction errors (mm), with the persistence predictor for comparison.')
+    p.add_argument('--model', required=True, help='model file (.npz) written by train')
+    p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 folders')
+    p.add_argument('--steps', type=int, default=10, help='prediction horizon N (default 10)')
+    p.add_argument('--json', metavar='OUT', help='write the figures as JSON here')
+    p.add_argument('--tip-topic', default='/chordata/tip')
+    p.add_argument('--command-topic', default='/chordata/pressure_cmd')
+    return p
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    from .dataset import DatasetError, load_bags
+    try:
+        model = load_model(args.model)
+        trajs = load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic)
+        result = score(model, trajs, steps=args.steps)
+    except (ArtifactError, DatasetError, ScoringError) as e:
+        print(f'score: error: {e}', file=sys.stderr)
+        return 2
+    result['bags'] = [str(b) for b in args.bags]
+    print(format_table(result))
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+        print(f'written {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

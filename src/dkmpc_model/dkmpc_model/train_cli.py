@@ -1,0 +1,181 @@
+"""`train BAG... --kind deep|rbf --out MODEL`: fit a Koopman model on bags, score it, save it.
+
+The bags are loaded and aligned by dkmpc_model.dataset, split into train / validation / test
+blocks (split_blocks, seeded), normalised with ranges from the training split, fitted (deep:
+train_deep with early stopping on the validation split; rbf: EDMDc on the training tuples),
+scored on the test split (scoring.score), and written as one artifact file (artifact.py) with
+the options, bag names and hash, split sizes, metrics and a training-curve PNG beside it.
+"""
+import argparse
+import datetime
+import hashlib
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .artifact import identity_model, ranges_from_data
+from .scoring import format_table, score
+
+
+def bags_hash(paths):
+    """sha256 over the files of the bags (names relative to each bag, and bytes), in order."""
+    h = hashlib.sha256()
+    for p in map(Path, paths):
+        files = [p] if p.is_file() else sorted(f for f in p.rglob('*') if f.is_file())
+        for f in files:
+            h.update(str(f.relative_to(p) if f != p else f.name).encode())
+            with open(f, 'rb') as fh:
+                for block in iter(lambda: fh.read(1 << 20), b''):
+                    h.update(block)
+    return h.hexdigest()
+
+
+def training_ranges(train):
+    X, U, Xn = train.tuples()
+    return ranges_from_data(np.concatenate([X, Xn])), ranges_from_data(U)
+
+
+def deep_config(args):
+    from .koopman_net import NetConfig
+    from .losses import LossWeights
+    from .train_deep import TrainConfig
+    weights = LossWeights(recon=args.lambda_recon, pred=args.lambda_pred, linear=args.lambda_linear,
+                          l2=args.lambda_l2, decoded=0.0 if args.paper_loss else args.lambda_decoded)
+    net = NetConfig(n_z=args.latent, encoder_widths=tuple(args.widths),
+                    decoder_widths=tuple(args.decoder_widths or args.widths))
+    return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, m=args.m,
+                       patience=args.patience, seed=args.seed, threads=args.threads,
+                       time_limit_s=args.time_limit, weights=weights, net=net)
+
+
+def rbf_config(args):
+    from .rbf import RBFConfig
+    return RBFConfig(n_centers=args.centers, width=args.width, ridge=args.ridge,
+                     centers=args.center_method, seed=args.seed)
+
+
+def fit(kind, train, val, args, progress=True, log=print):
+    """Fit a model of `kind` on the splits; returns (KoopmanModel, info dict, history or None)."""
+    x_range, u_range = training_ranges(train)
+    t0 = time.monotonic()
+    if kind == 'deep':
+        from .train_deep import train_deep
+        cfg = deep_config(args)
+        result = train_deep(train, val, identity_model(x_range, u_range), cfg, progress, log)
+        info = {'seconds': result.seconds, 'best_epoch': result.best_epoch, 'stopped': result.stopped,
+                'epochs_run': len(result.history), 'config': cfg.to_dict(),
+                'history': [{k: h[k] for k in ('epoch', 'time_s', 'train_total', 'val_score')}
+                            for h in result.history]}
+        model = result.net.to_artifact(x_range, u_range)
+        return model, info, result.history
+    if kind == 'rbf':
+        from .rbf import fit_rbf
+        cfg = rbf_config(args)
+        X, U, Xn = train.tuples()
+        model = fit_rbf(X, U, Xn, x_range, u_range, cfg)
+        info = {'seconds': time.monotonic() - t0, 'config': cfg.to_dict(), **model.metadata['fit']}
+        log(f"RBF EDMDc: {cfg.n_centers} centres ({cfg.centers}), width {cfg.width}, ridge "
+            f"{info['ridge_used']:g}, spectral radius of A {info['spectral_radius']:.5f}"
+            f"{'' if info['stable'] else ' (UNSTABLE: above the limit after every ridge tried)'}")
+        return model, info, None
+    raise ValueError(f"unknown kind {kind!r} (use 'deep' or 'rbf')")
+
+
+def build_parser():
+    p = argparse.ArgumentParser(
+        prog='train', description='Fit a deep Koopman (or RBF Koopman) model on bags; score it on '
+        'the held-out test split; write the model file (numpy .npz, see dkmpc_model.artifact).')
+    p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 folders with tip and command topics')
+    p.add_argument('--kind', choices=('deep', 'rbf'), default='deep', help='model kind (default deep)')
+    p.add_argument('--out', required=True, metavar='MODEL', help='model file to write (.npz)')
+    p.add_argument('--tip-topic', default='/chordata/tip')
+    p.add_argument('--command-topic', default='/chordata/pressure_cmd')
+    p.add_argument('--seed', type=int, default=0, help='seed of the split, the init and the batches')
+    p.add_argument('--steps', type=int, default=10, help='N of the N-step test error (default 10)')
+    p.add_argument('--val-fraction', type=float, default=0.15)
+    p.add_argument('--test-fraction', type=float, default=0.15)
+    p.add_argument('--blocks', type=int, default=20, help='time blocks of the random split (default 20)')
+    p.add_argument('--json', metavar='OUT', help='also write the training report as JSON')
+    p.add_argument('--no-progress', action='store_true', help='no progress bars')
+    d = p.add_argument_group('deep model (defaults: the paper, Table II, plus measured choices)')
+    d.add_argument('--epochs', type=int, default=60, help='epoch limit (default 60; early stopping ends sooner)')
+    d.add_argument('--batch-size', type=int, default=64)
+    d.add_argument('--lr', type=float, default=1e-3)
+    d.add_argument('--m', type=int, default=10, help='prediction steps of the m-step losses (default 10)')
+    d.add_argument('--latent', type=int, default=12, help='latent size n_z (default 12)')
+    d.add_argument('--widths', type=int, nargs='+', default=[128, 256], help='encoder hidden widths')
+    d.add_argument('--decoder-widths', type=int, nargs='+', help='decoder hidden widths (default: --widths)')
+    d.add_argument('--lambda-recon', type=float, default=1.0, help='lambda1, Eq. 7 (default 1)')
+    d.add_argument('--lambda-pred', type=float, default=1.0, help='lambda2, Eq. 9 (default 1)')
+    d.add_argument('--lambda-linear', type=float, default=1.0, help='lambda3, Eq. 8 (default 1)')
+    d.add_argument('--lambda-l2', type=float, default=1e-7, help='lambda4, weight L2 (default 1e-7)')
+    d.add_argument('--lambda-decoded', type=float, default=1.0,
+                   help='decoded m-step prediction term (default 1; 0 = the paper\'s loss)')
+    d.add_argument('--paper-loss', action='store_true', help='the paper\'s loss only (lambda-decoded 0)')
+    d.add_argument('--patience', type=int, default=6, help='early-stopping patience, epochs (default 6)')
+    d.add_argument('--threads', type=int, default=2, help='torch CPU threads (default 2)')
+    d.add_argument('--time-limit', type=float, default=270.0,
+                   help='stop after the epoch that passes this many seconds (default 270)')
+    r = p.add_argument_group('rbf model (K-MPC baseline)')
+    r.add_argument('--centers', type=int, default=100, help='RBF centres (default 100)')
+    r.add_argument('--width', type=float, default=0.5, help='Gaussian sigma, normalised units (default 0.5)')
+    r.add_argument('--ridge', type=float, default=1e-6, help='ridge, per sample (default 1e-6)')
+    r.add_argument('--center-method', choices=('kmeans', 'sample'), default='kmeans')
+    return p
+
+
+def run(args, log=print):
+    """Everything `train` does; returns the report dict."""
+    from .dataset import load_bags, split_blocks
+    trajs = load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic)
+    log(trajs.summary())
+    fr = (1.0 - args.val_fraction - args.test_fraction, args.val_fraction, args.test_fraction)
+    train, val, test = split_blocks(trajs, fractions=fr, seed=args.seed, n_blocks=args.blocks)
+    log(f'split: train {train.n_tuples}, validation {val.n_tuples}, test {test.n_tuples} tuples')
+    model, info, history = fit(args.kind, train, val, args, progress=not args.no_progress, log=log)
+    metrics = score(model, test, steps=args.steps)
+    model.metadata.update(
+        options={k: v for k, v in vars(args).items() if k not in ('bags', 'json', 'no_progress')},
+        bags=[str(b) for b in args.bags], bags_hash=bags_hash(args.bags),
+        data_fingerprint=trajs.fingerprint(), dt=trajs.dt, tip_topic=args.tip_topic,
+        command_topic=args.command_topic,
+        split={'train': train.n_tuples, 'val': val.n_tuples, 'test': test.n_tuples},
+        training=info, metrics=metrics,
+        created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'))
+    out = Path(args.out)
+    if out.parent and not out.parent.exists():
+        out.parent.mkdir(parents=True)
+    model.save(out)
+    curve = None
+    if history:
+        from .train_deep import plot_history
+        curve = plot_history(history, out.with_suffix('.png'), f'deep Koopman {model.model_id}')
+    log(f"\ntrained {model.kind} model {model.model_id} in {info['seconds']:.1f} s"
+        + (f" ({info['epochs_run']} epochs, best {info['best_epoch']}; {info['stopped']})"
+           if args.kind == 'deep' else ''))
+    log('test split:\n' + format_table(metrics))
+    log(f'model written to {out}' + (f', training curve {curve}' if curve else ''))
+    report = {'model': str(out), 'model_id': model.model_id, 'kind': model.kind,
+              'train_seconds': info['seconds'], 'curve': str(curve) if curve else None,
+              'split': model.metadata['split'], 'metrics': metrics}
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2))
+    return report
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    from .dataset import DatasetError
+    try:
+        run(args)
+    except (DatasetError, ValueError, OSError) as e:
+        print(f'train: error: {e}', file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

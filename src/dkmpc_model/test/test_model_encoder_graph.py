@@ -1,0 +1,98 @@
+"""The encoder service over DDS: encode/decode batches, the latched model info, bad requests."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+import dkmpc_testing
+from dkmpc_model.artifact import KoopmanModel
+
+pytestmark = pytest.mark.graph
+
+
+def small_model(tmp_path):
+    rng = np.random.default_rng(5)
+
+    def mlp(sizes):
+        return [(rng.normal(size=(o, i)) / np.sqrt(i), rng.normal(size=o) * 0.1)
+                for i, o in zip(sizes[:-1], sizes[1:])]
+
+    m = KoopmanModel.deep(mlp([3, 16, 12]), mlp([12, 16, 3]), np.eye(12), rng.normal(size=(12, 9)),
+                          (np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.1, 0.45])),
+                          (np.zeros(9), np.full(9, 40.0)))
+    return m, m.save(tmp_path / 'enc_model.npz')
+
+
+def call(node, client, request, timeout=20.0):
+    assert client.wait_for_service(timeout_sec=timeout), f'{client.srv_name} not available'
+    future = client.call_async(request)
+    assert dkmpc_testing.spin_until(node, future.done, timeout), f'{client.srv_name}: no response'
+    return future.result()
+
+
+def latched_info(node, topic, timeout=20.0):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    got = []
+    qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sub = node.create_subscription(String, topic, lambda m: got.append(json.loads(m.data)), qos)
+    assert dkmpc_testing.spin_until(node, lambda: got, timeout), f'no latched message on {topic}'
+    node.destroy_subscription(sub)
+    return got[-1]
+
+
+def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node):
+    from dkmpc_msgs.srv import Decode, Encode
+    from geometry_msgs.msg import Point
+    model, path = small_model(tmp_path)
+    proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}')
+    enc = ros_node.create_client(Encode, '/dkmpc/encode')
+    dec = ros_node.create_client(Decode, '/dkmpc/decode')
+
+    X = np.array([[0.01, -0.02, 0.40], [0.05, 0.03, 0.35], [-0.08, 0.0, 0.44]])
+    req = Encode.Request(points=[Point(x=a, y=b, z=c) for a, b, c in X])
+    res = call(ros_node, enc, req, timeout=30.0)
+    assert res.success, res.message + '\n' + proc.output()
+    assert res.model_id == model.model_id and res.latent_dim == 12
+    Z = np.array(res.latent).reshape(3, 12)
+    assert np.allclose(Z, model.encode(X))
+
+    res = call(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=12))
+    assert res.success, res.message
+    assert np.allclose([[p.x, p.y, p.z] for p in res.points], model.decode(Z))
+
+    # The latched info arrives to a subscriber that joins late.
+    info = latched_info(ros_node, '/dkmpc/model_info')
+    assert info['model_id'] == model.model_id and info['loaded']
+    assert (info['n_x'], info['n_u'], info['n_z'], info['kind']) == (3, 9, 12, 'deep')
+
+    # Bad requests: an error response each, and the node keeps serving.
+    bad = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=math.nan, z=0.4)]))
+    assert not bad.success and 'not finite' in bad.message and not bad.latent
+    bad = call(ros_node, dec, Decode.Request(latent=[0.0] * 12, latent_dim=6))
+    assert not bad.success and 'latent_dim = 6' in bad.message and 'n_z = 12' in bad.message
+    bad = call(ros_node, dec, Decode.Request(latent=[0.0] * 13, latent_dim=12))
+    assert not bad.success and 'whole rows' in bad.message
+    bad = call(ros_node, dec, Decode.Request(latent=[math.inf] + [0.0] * 11, latent_dim=12))
+    assert not bad.success and 'not finite' in bad.message
+    empty = call(ros_node, enc, Encode.Request(points=[]))
+    assert empty.success and list(empty.latent) == []
+    again = call(ros_node, enc, req)
+    assert again.success and np.allclose(np.array(again.latent).reshape(3, 12), Z)
+    assert proc.alive(), proc.output()
+
+
+def test_encoder_without_a_usable_model_answers_with_the_reason(tmp_path, launch, ros_node):
+    from dkmpc_msgs.srv import Encode
+    from geometry_msgs.msg import Point
+    missing = tmp_path / 'nope.npz'
+    proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={missing}',
+                  '-p', 'encode_service:=/enc_test/encode', '-p', 'info_topic:=/enc_test/info')
+    enc = ros_node.create_client(Encode, '/enc_test/encode')
+    res = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)]), timeout=30.0)
+    assert not res.success and 'no model loaded' in res.message and 'missing' in res.message
+    info = latched_info(ros_node, '/enc_test/info')
+    assert not info['loaded'] and 'missing' in info['error']
+    assert proc.alive(), proc.output()

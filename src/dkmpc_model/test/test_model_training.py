@@ -1,0 +1,164 @@
+"""Training on simulator data (small and fast), scoring, and the train / score executables."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from chordata_sim.simulator import Simulator
+from dkmpc_model.artifact import identity_model, load_model
+from dkmpc_model.dataset import Segment, Trajectories, split_blocks
+from dkmpc_model.koopman_net import NetConfig
+from dkmpc_model.losses import LossWeights
+from dkmpc_model.scoring import ScoringError, score, windows
+from dkmpc_model.train_cli import build_parser, fit, training_ranges
+from dkmpc_model.train_deep import TrainConfig, train_deep
+
+
+def sim_run(n, seed=0, hold=(0.3, 1.5)):
+    """n tuples from the simulator in process: random pressure levels held for random times,
+    one command per tracker frame (stamped at the frame), segments cut at dropouts."""
+    sim = Simulator(seed=seed)
+    rng = np.random.default_rng(seed)
+    dt = sim.tracker_period
+    level, until = np.zeros(9), np.zeros(9)
+    cmds, samples = [], []
+    while len(samples) < n + 1:
+        due = until <= sim.t + 1e-9
+        level[due] = rng.uniform(0, 40, size=due.sum())
+        until[due] = sim.t + rng.uniform(*hold, size=due.sum())
+        cmds.append((sim.t, sim.command(level)))
+        samples += sim.advance(dt)
+    return cmds, samples[:n + 1]
+
+
+def sim_trajectories(n, seed=0):
+    cmds, samples = sim_run(n, seed)
+    ct = np.array([c[0] for c in cmds])
+    cu = np.array([c[1] for c in cmds])
+    segs, cur = [], [samples[0]]
+    for s in samples[1:]:
+        if s.stamp - cur[-1].stamp > 1.5 * 0.05:
+            segs.append(cur)
+            cur = []
+        cur.append(s)
+    segs.append(cur)
+    out = []
+    for seg in segs:
+        if len(seg) < 2:
+            continue
+        t = np.array([s.stamp for s in seg])
+        idx = np.searchsorted(ct, t[1:] - 1e-9) - 1       # last command stamped before t_{k+1}
+        out.append(Segment(np.array([s.position for s in seg]), cu[idx], t, 'sim'))
+    return Trajectories(out, 3, 9, 0.05)
+
+
+@pytest.fixture(scope='module')
+def sim_splits():
+    return split_blocks(sim_trajectories(6000, seed=1), fractions=(0.7, 0.15, 0.15), seed=0,
+                        n_blocks=10)
+
+
+def test_scoring_windows_and_persistence_on_hand_made_segments():
+    x = np.arange(12, dtype=float).reshape(4, 3) * 1e-3           # moves (3, 3, 3) mm per step
+    seg = Segment(x, np.zeros((3, 9)), np.arange(4) * 0.05, 'hand')
+    X0, U, Xt = windows([seg], 2)
+    assert X0.shape == (2, 3) and U.shape == (2, 2, 9) and Xt.shape == (2, 2, 3)
+    assert np.allclose(Xt[1, 1], x[3])
+    persist = identity_model((np.zeros(3), np.full(3, 0.02)), (np.zeros(9), np.full(9, 40.0)))
+    r = score(persist, [seg], steps=2)
+    assert r['samples'] == 2 and r['steps'] == 2
+    assert r['one_step_rmse_mm'] == pytest.approx(np.sqrt(27))     # |(3, 3, 3)| mm
+    assert r['n_step_rmse_mm'] == pytest.approx(2 * np.sqrt(27))
+    assert r['n_step_mean_mm'] == pytest.approx(2 * np.sqrt(27))
+    assert r['persistence_one_step_rmse_mm'] == pytest.approx(r['one_step_rmse_mm'])
+    with pytest.raises(ScoringError, match='longer than 5 steps'):
+        score(persist, [seg], steps=5)
+
+
+def test_short_training_lowers_the_loss_and_beats_persistence(sim_splits, tmp_path):
+    train, val, test = sim_splits
+    x_range, u_range = training_ranges(train)
+    cfg = TrainConfig(epochs=4, m=5, batch_size=64, patience=10, threads=1, seed=0,
+                      weights=LossWeights(), net=NetConfig(encoder_widths=(64, 64),
+                                                           decoder_widths=(64, 64)))
+    res = train_deep(train, val, identity_model(x_range, u_range), cfg, progress=False,
+                     log=lambda s: None)
+    hist = res.history
+    assert hist[-1]['train_total'] < 0.5 * hist[0]['train_total']
+    assert min(h['val_score'] for h in hist) < hist[0]['val_score']
+    assert res.best_epoch == min(hist, key=lambda h: h['val_score'])['epoch']
+    model = res.net.to_artifact(x_range, u_range)
+    r = score(model, test, steps=10)
+    assert r['one_step_rmse_mm'] < r['persistence_one_step_rmse_mm']
+    assert r['n_step_rmse_mm'] < 0.6 * r['persistence_n_step_rmse_mm']
+    assert np.isfinite(r['rmse_by_step_mm']).all()
+
+
+def test_rbf_fit_on_simulator_data_beats_persistence(sim_splits):
+    train, val, test = sim_splits
+    args = build_parser().parse_args(['bag', '--out', 'x', '--kind', 'rbf', '--centers', '50'])
+    model, info, _ = fit('rbf', train, val, args, log=lambda s: None)
+    assert info['stable']
+    r = score(model, test, steps=10)
+    assert r['n_step_rmse_mm'] < 0.6 * r['persistence_n_step_rmse_mm']
+
+
+def write_sim_bag(path, n, seed):
+    from dkmpc_model import conversions as cv
+    from dkmpc_model.bag_io import BagWriter
+    cmds, samples = sim_run(n, seed)
+    with BagWriter(path, 'mcap') as w:
+        for t, u in cmds:
+            ns = int(round(t * 1e9))
+            w.write('/chordata/pressure_cmd', cv.COMMAND_TYPE, cv.pressure_command(ns, u), ns)
+        for s in samples:
+            ns = int(round(s.stamp * 1e9))
+            w.write('/chordata/tip', cv.TIP_TYPE, cv.point_stamped(ns, s.position),
+                    int(round(s.available * 1e9)))
+    return path
+
+
+def run_exe(exe, *args):
+    code = f'import sys; from dkmpc_model.{exe} import main; sys.exit(main({list(map(str, args))!r}))'
+    return subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=240)
+
+
+def test_train_and_score_executables_on_bags(tmp_path):
+    bag = write_sim_bag(tmp_path / 'train_bag', 1500, seed=2)
+    other = write_sim_bag(tmp_path / 'other_bag', 400, seed=3)
+    out = tmp_path / 'models' / 'deep.npz'
+    r = run_exe('train_cli', bag, '--kind', 'deep', '--out', out, '--epochs', '2', '--m', '4',
+                '--widths', '32', '32', '--threads', '1', '--blocks', '10', '--no-progress',
+                '--json', tmp_path / 'report.json')
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert 'test split' in r.stdout and 'persistence' in r.stdout
+    model = load_model(out)
+    assert out.with_suffix('.png').stat().st_size > 1000                # the training curve
+    meta = model.metadata
+    assert meta['bags'] == [str(bag)] and len(meta['bags_hash']) == 64
+    assert meta['options']['epochs'] == 2 and meta['options']['m'] == 4
+    assert meta['net']['encoder_widths'] == [32, 32]
+    assert meta['metrics']['steps'] == 10 and meta['metrics']['samples'] > 0
+    assert json.loads((tmp_path / 'report.json').read_text())['model_id'] == model.model_id
+
+    js = tmp_path / 'score.json'
+    r = run_exe('score_cli', '--model', out, other, '--steps', '5', '--json', js)
+    assert r.returncode == 0, r.stderr + r.stdout
+    s = json.loads(js.read_text())
+    for key in ('samples', 'steps', 'one_step_rmse_mm', 'n_step_rmse_mm', 'n_step_mean_mm',
+                'persistence_one_step_rmse_mm', 'persistence_n_step_rmse_mm'):
+        assert key in s, key
+    assert s['steps'] == 5 and s['model_id'] == model.model_id and s['samples'] > 300
+    assert '5-step RMSE' in r.stdout
+
+    rbf = tmp_path / 'rbf.npz'
+    r = run_exe('train_cli', bag, '--kind', 'rbf', '--out', rbf, '--centers', '30', '--blocks', '10')
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert load_model(rbf).kind == 'rbf'
+
+    r = run_exe('score_cli', '--model', tmp_path / 'missing.npz', other)
+    assert r.returncode == 2 and 'missing' in r.stderr
+    r = run_exe('train_cli', tmp_path / 'no_bag', '--out', tmp_path / 'x.npz')
+    assert r.returncode == 2 and 'no_bag' in r.stderr
