@@ -1,0 +1,140 @@
+"""The recorder and the excitation node as real processes over DDS (loopback)."""
+import signal
+import time
+
+import numpy as np
+import pytest
+import yaml
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosbags.highlevel import AnyReader
+
+import dkmpc_testing
+from dkmpc_model import conversions as cv
+from dkmpc_model.excitation import Excitation, ExcitationConfig
+
+pytestmark = pytest.mark.graph
+RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def read_bag(bag):
+    out = {}
+    with AnyReader([bag]) as r:
+        for conn, log, raw in r.messages():
+            out.setdefault(conn.topic, []).append((log, r.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def wait_closed(proc, bag, timeout=20.0):
+    """The recorder exits by itself after a signal, with the bag's metadata written."""
+    proc.wait(timeout)
+    assert proc.popen.returncode == 0, proc.output()
+    assert (bag / 'metadata.yaml').exists(), proc.output()
+    return yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+
+
+def publishers(node, prefix):
+    from dkmpc_msgs.msg import PressureCommand, PressureState
+    from geometry_msgs.msg import PointStamped
+    return {f'{prefix}/tip': node.create_publisher(PointStamped, f'{prefix}/tip', qos_profile_sensor_data),
+            f'{prefix}/cmd': node.create_publisher(PressureCommand, f'{prefix}/cmd', RELIABLE),
+            f'{prefix}/state': node.create_publisher(PressureState, f'{prefix}/state', qos_profile_sensor_data)}
+
+
+def make_msg(topic, k, node):
+    from dkmpc_msgs.msg import PressureCommand, PressureState
+    from geometry_msgs.msg import PointStamped
+    stamp = node.get_clock().now().to_msg()
+    if topic.endswith('tip'):
+        m = PointStamped()
+        m.header.frame_id = 'chordata_base'
+        m.point.x, m.point.z = float(k), 0.45
+    elif topic.endswith('cmd'):
+        m = PressureCommand()
+        m.pressures_kpa = [float(k)] * 9
+    else:
+        m = PressureState()
+        m.pressures_kpa = [float(k)] * 9
+        m.setpoints_kpa = [0.0] * 9
+        m.status = 'ok'
+    m.header.stamp = stamp
+    return m
+
+
+def test_recorder_loses_no_message_at_100_hz_per_topic(ros_node, launch, tmp_path):
+    bag = tmp_path / 'rec'
+    rec = launch('dkmpc_model', 'record', '-o', str(bag), '/t1/tip', '/t1/cmd', '/t1/state', '--storage', 'sqlite3')
+    pubs = publishers(ros_node, '/t1')          # topics appear after the recorder started
+    for topic, pub in pubs.items():
+        assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30.0), (topic, rec.output())
+    n = 300
+    t_next = time.monotonic()
+    for k in range(n):                           # 100 Hz on each of the three topics
+        for topic, pub in pubs.items():
+            pub.publish(make_msg(topic, k, ros_node))
+        t_next += 0.01
+        time.sleep(max(0.0, t_next - time.monotonic()))
+    dkmpc_testing.spin_for(ros_node, 1.0)
+    rec.signal(signal.SIGINT)
+    meta = wait_closed(rec, bag)
+    counts = {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']}
+    assert counts == {topic: n for topic in pubs}, rec.output()
+    msgs = read_bag(bag)
+    assert [m.point.x for _, m in msgs['/t1/tip']] == [float(k) for k in range(n)]
+    assert [m.pressures_kpa[0] for _, m in msgs['/t1/cmd']] == [float(k) for k in range(n)]
+    logs = np.array([log for log, _ in msgs['/t1/cmd']])
+    stamps = np.array([cv.stamp_ns(m) for _, m in msgs['/t1/cmd']])
+    assert np.all(logs >= stamps) and np.median(logs - stamps) < 0.1e9     # log time = receive time
+    md = {t['topic_metadata']['name']: t['topic_metadata'] for t in meta['topics_with_message_count']}
+    assert md['/t1/tip']['offered_qos_profiles'][0]['reliability'] == 'best_effort'
+    assert md['/t1/cmd']['offered_qos_profiles'][0]['reliability'] == 'reliable'
+    assert md['/t1/cmd']['type'] == 'dkmpc_msgs/msg/PressureCommand'
+
+
+def test_sigterm_closes_the_bag_cleanly(ros_node, launch, tmp_path):
+    bag = tmp_path / 'rec'
+    rec = launch('dkmpc_model', 'record', '-o', str(bag), '/t2/cmd')
+    pub = publishers(ros_node, '/t2')['/t2/cmd']
+    assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30.0), rec.output()
+    for k in range(40):
+        pub.publish(make_msg('/t2/cmd', k, ros_node))
+        time.sleep(0.01)
+    dkmpc_testing.spin_for(ros_node, 0.5)
+    rec.signal(signal.SIGTERM)
+    meta = wait_closed(rec, bag)
+    assert meta['message_count'] == 40 and meta['storage_identifier'] == 'mcap'
+    assert len(read_bag(bag)['/t2/cmd']) == 40
+    assert 'closed' in rec.output()
+
+
+def test_recorder_refuses_an_existing_output(launch, tmp_path):
+    (tmp_path / 'exists').mkdir()
+    rec = launch('dkmpc_model', 'record', '-o', str(tmp_path / 'exists'))
+    assert rec.wait(30) == 2
+    assert 'exists already' in rec.output()
+
+
+def test_excite_publishes_its_schedule_then_the_final_pressure(launch, tmp_path):
+    bag = tmp_path / 'exc'
+    rec = launch('dkmpc_model', 'record', '-o', str(bag), '/t3/cmd')
+    exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'command_topic:=/t3/cmd', '-p', 'seed:=4',
+                 '-p', 'count:=30', '-p', 'rate_hz:=50.0', '-p', 'final_kpa:=[2.5]', '-p', 'final_repeats:=3',
+                 '-p', 'n_channels:=3', '-p', 'upper_kpa:=[20.0, 30.0, 40.0]', '-p', 'wait_for_subscriber_s:=30.0')
+    assert exc.wait(60) == 0, exc.output()                # stops by itself
+    time.sleep(0.5)
+    rec.signal(signal.SIGINT)
+    wait_closed(rec, bag)
+    cmds = read_bag(bag)['/t3/cmd']
+    assert len(cmds) == 33, (exc.output(), rec.output())
+    sched = Excitation(ExcitationConfig(n_channels=3, upper_kpa=[20.0, 30.0, 40.0], seed=4, rate_hz=50.0))
+    for k, (_, m) in enumerate(cmds[:30]):
+        np.testing.assert_allclose(m.pressures_kpa, sched.command(k))
+    for _, m in cmds[30:]:
+        np.testing.assert_allclose(m.pressures_kpa, [2.5] * 3)
+    st = np.array([cv.stamp_ns(m) for _, m in cmds[:30]])
+    assert 0.01 < np.median(np.diff(st)) / 1e9 < 0.03      # published at 50 Hz
+
+
+def test_excite_rejects_bad_parameters(launch):
+    exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'hold_min_s:=3.0', '-p', 'hold_max_s:=1.0')
+    assert exc.wait(30) != 0
+    assert 'hold_min_s <= hold_max_s' in exc.output()
