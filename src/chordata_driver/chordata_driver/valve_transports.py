@@ -208,6 +208,14 @@ class ModbusTransport(ValveTransport):
             self._client = None
 
     def write_setpoints(self, kpa):
+        from pymodbus.exceptions import ModbusException
+        try:
+            return self._write(kpa)
+        except ModbusException as e:
+            self.stats['errors'] += 1
+            raise TransportError(f'modbus transport: device {self.device_id}: {e}') from e
+
+    def _write(self, kpa):
         if self._client is None:
             raise TransportError('modbus transport: write before open')
         kpa = np.asarray(kpa, dtype=float)

@@ -1,0 +1,121 @@
+"""The modbus backend against pymodbus's own server on loopback (a stand-in valve controller)."""
+import asyncio
+import socket
+import threading
+
+import numpy as np
+import pytest
+from pymodbus.client import ModbusTcpClient
+from pymodbus.server import ModbusTcpServer
+from pymodbus.simulator import DataType, SimData, SimDevice
+
+from chordata_driver.valve_core import ValveDriver, ValveLimits, ValveSafetyCore
+from chordata_driver.valve_transports import ModbusTransport, TransportError
+
+DEVICE_ID = 3
+SETPOINTS_AT, MEASURED_AT = 10, 40
+MEASURED = [1234 + k for k in range(9)]          # 12.34 kPa .. in input registers
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server():
+    regs = lambda values: [SimData(0, count=100, values=values, datatype=DataType.REGISTERS)]  # noqa: E731
+    ir = [0] * 100
+    ir[MEASURED_AT:MEASURED_AT + 9] = MEASURED
+    device = SimDevice(DEVICE_ID, simdata=([SimData(0, count=16, values=False, datatype=DataType.BITS)],
+                                           [SimData(0, count=16, values=False, datatype=DataType.BITS)],
+                                           regs(0), regs(ir)))
+    port = free_port()
+    loop = asyncio.new_event_loop()
+    ready, holder = threading.Event(), {}
+
+    async def serve():
+        holder['srv'] = ModbusTcpServer(device, address=('127.0.0.1', port))
+        ready.set()
+        await holder['srv'].serve_forever()
+
+    def run():
+        asyncio.set_event_loop(loop)
+        loop.run_until_complete(serve())
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    assert ready.wait(10)
+    client = ModbusTcpClient('127.0.0.1', port=port, timeout=2)
+    for _ in range(100):                     # until the server listens
+        if client.connect():
+            break
+        threading.Event().wait(0.05)
+    yield port, client
+    client.close()
+    asyncio.run_coroutine_threadsafe(holder['srv'].shutdown(), loop).result(timeout=10)
+    th.join(timeout=10)
+
+
+def holding(client, n=9):
+    rr = client.read_holding_registers(SETPOINTS_AT, count=n, device_id=DEVICE_ID)
+    assert not rr.isError(), rr
+    return rr.registers
+
+
+def transport(port, **kw):
+    return ModbusTransport('tcp', '127.0.0.1', port, device_id=kw.pop('device_id', DEVICE_ID),
+                           setpoint_address=SETPOINTS_AT, measured_address=MEASURED_AT, scale=100.0,
+                           timeout_s=kw.pop('timeout_s', 1.0), **kw)
+
+
+def test_setpoints_land_in_holding_registers_and_measured_come_back(server):
+    port, client = server
+    tr = transport(port)
+    tr.open()
+    try:
+        measured = tr.write_setpoints(np.array([0.0, 1.5, 40.0, 12.345, 5, 6, 7, 8, 9]))
+        assert holding(client) == [0, 150, 4000, 1234, 500, 600, 700, 800, 900]
+        assert measured == pytest.approx(np.array(MEASURED) / 100.0)
+        tr.vent()
+        assert holding(client) == [0] * 9
+    finally:
+        tr.close()
+
+
+def test_the_driver_through_modbus_stays_within_limits(server):
+    port, client = server
+    d = ValveDriver(ValveSafetyCore(ValveLimits.uniform(9, 0.0, 25.0, max_rate_kpa_s=1e6)),
+                    transport(port, measured_kind='none'))
+    d.open()
+    d.activate()
+    try:
+        d.command([100.0] * 4 + [float('nan')] * 5, 0.0)               # rejected whole
+        d.tick(0.0)
+        assert holding(client) == [0] * 9
+        d.command([100.0, -5.0, 10.0, 0, 0, 0, 0, 0, 1e9], 0.01)
+        s = d.tick(0.02)
+        assert s.measured_kpa is None
+        assert holding(client) == [2500, 0, 1000, 0, 0, 0, 0, 0, 2500]
+        d.deactivate()
+        assert holding(client) == [0] * 9
+    finally:
+        d.close()
+
+
+def test_modbus_errors_name_the_problem(server):
+    port, _ = server
+    tr = transport(port, device_id=DEVICE_ID + 1, timeout_s=0.3)
+    tr.open()
+    try:
+        with pytest.raises(TransportError, match='modbus transport: (device 4|writing holding registers 10)'):
+            tr.write_setpoints(np.zeros(9))
+    finally:
+        tr.close()
+    with pytest.raises(TransportError, match='cannot connect to 127.0.0.1'):
+        ModbusTransport('tcp', '127.0.0.1', free_port(), timeout_s=0.2).open()
+    with pytest.raises(ValueError, match='modbus.host is required'):
+        ModbusTransport('tcp', '')
+    with pytest.raises(ValueError, match='modbus.serial_port is required'):
+        ModbusTransport('rtu')
