@@ -21,6 +21,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         # Executables are registered here by the issue that delivers them (never as stubs).
-        'console_scripts': [],
+        'console_scripts': [
+            'sim = chordata_sim.sim_node:main',
+        ],
     },
 )

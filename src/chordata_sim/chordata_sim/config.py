@@ -67,7 +67,7 @@ class ArmConfig:
         'are at the maximum pressure (gas-spring effect), linear in their mean pressure',
         0.0, 5.0, '')
     damping_ratio: float = _p(
-        0.12, 'modal damping ratio of the mechanical modes (silicone bellows are lightly '
+        0.15, 'modal damping ratio of the mechanical modes (silicone bellows are lightly '
         'damped)', 0.005, 2.0, '')
     gravity_mps2: float = _p(9.81, 'gravitational acceleration', 0.0, 20.0, 'm/s^2', estimate=False)
     mount_tilt_deg: float = _p(
@@ -87,9 +87,9 @@ class PneumaticsConfig:
                                  'kPa', estimate=False)
     pressure_max_kpa: float = _p(40.0, 'highest pressure the valves can set (gauge)', 0.0, 1000.0,
                                  'kPa', estimate=False)
-    tau_fill_s: float = _p(0.10, 'time constant of the first-order pressure response when a '
+    tau_fill_s: float = _p(0.12, 'time constant of the first-order pressure response when a '
                            'channel fills (valve flow, tube and bellows volume)', 0.001, 5.0, 's')
-    tau_vent_s: float = _p(0.14, 'time constant when a channel vents (slower: less pressure '
+    tau_vent_s: float = _p(0.16, 'time constant when a channel vents (slower: less pressure '
                            'difference to atmosphere)', 0.001, 5.0, 's')
     dead_time_s: float = _p(0.02, 'transport delay from a command to the start of the pressure '
                             'response (valve electronics and tube)', 0.0, 1.0, 's')
@@ -264,3 +264,18 @@ def parameter_table():
             rows.append((f'{sec}.{f.name}', getattr(obj, f.name), m['unit'], m['estimate'],
                          m['lo'], m['hi'], m['desc']))
     return rows
+
+
+def flat_parameters(cfg: SimConfig):
+    """[(ros name 'section.field', value, description, lo, hi, is_list)] for a node to declare."""
+    out = []
+    for sec in SECTIONS:
+        obj = getattr(cfg, sec)
+        for f in dataclasses.fields(obj):
+            m = f.metadata
+            v = getattr(obj, f.name)
+            unit = f' [{m["unit"]}]' if m['unit'] else ''
+            est = ' (estimate)' if m['estimate'] else ''
+            out.append((f'{sec}.{f.name}', v, m['desc'] + unit + est, m['lo'], m['hi'],
+                        isinstance(v, list)))
+    return out

@@ -31,12 +31,11 @@ _FD_STEP = 1e-6   # rad, central differences of the gravitational potential
 
 
 def _ab(th2):
-    """a = sin(t)/t, b = (1-cos t)/t^2 for t^2 = th2 (arrays), exact away from 0, series near."""
-    small = th2 < 1e-6
-    th = np.sqrt(np.where(small, 1.0, th2))
-    a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, np.sin(th) / th)
-    b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - np.cos(th)) / (th * th))
-    return a, b
+    """a = sin(t)/t, b = (1-cos t)/t^2 for t^2 = th2 (arrays), without cancellation:
+    b = 2 sin(t/2)^2 / t^2, and a tiny offset makes t = 0 give the limits 1 and 1/2 exactly."""
+    th = np.sqrt(th2) + 1e-30
+    s = np.sin(0.5 * th) / th
+    return np.sin(th) / th, 2.0 * s * s
 
 
 def segment_transform(w, length):

@@ -78,6 +78,7 @@ class ChordataPlant:
         self._A = np.block([[np.zeros((6, 6)), np.eye(6)], [-Minv @ self.K0, -Minv @ self.C]])
         self._B = np.vstack([np.zeros((6, 6)), Minv])
         self._disc = OrderedDict()
+        self.pec = True
         self._B_act_pa = self.model.B_act * 1e3            # N m per kPa
         self.reset(seed)
 
@@ -96,6 +97,7 @@ class ChordataPlant:
         self._target = np.zeros(N_CHANNELS)          # setpoint acting on the valves now
         self._setpoint = np.zeros(N_CHANNELS)        # last commanded (clamped) setpoint
         self._queue = deque()                        # (activation ns, setpoint) in time order
+        self._r0 = None                              # nonlinear remainder at the step start
         self.n_steps = 0
 
     @property
@@ -174,33 +176,49 @@ class ChordataPlant:
         if d is None:
             h = step_ns / NS
             n = 12
-            big = np.zeros((n + 12, n + 12))
+            big = np.zeros((n + 18, n + 18))
             big[:n, :n] = self._A * h
             big[:n, n:n + 6] = self._B * h
-            big[n:n + 6, n + 6:] = np.eye(6)
+            big[n:n + 6, n + 6:n + 12] = np.eye(6)
+            big[n + 6:n + 12, n + 12:] = np.eye(6)
             F = scipy.linalg.expm(big)
-            # x+ = Phi x + Ga g0 + Gb (tau1 - tau0): one (12, 24) matrix
-            G = np.hstack([F[:n, :n], F[:n, n:n + 6], F[:n, n + 6:]])
-            decay = (np.exp(-h / self.tau_fill), np.exp(-h / self.tau_vent))
-            d = (G, decay)
+            # forcing u(s) = c0 + c1 (s/h) + c2 (s/h)^2 over the step:
+            # x+ = Phi x + G0 c0 + G1 c1 + G2 c2, as one (12, 30) matrix
+            G = np.hstack([F[:n, :n], F[:n, n:n + 6], F[:n, n + 6:n + 12], 2.0 * F[:n, n + 12:]])
+            G1 = np.ascontiguousarray(F[:n, n + 6:n + 12])
+            half = (np.exp(-0.5 * h / self.tau_fill), np.exp(-0.5 * h / self.tau_vent))
+            d = (G, G1, half)
             self._disc[step_ns] = d
             if len(self._disc) > 64:
                 self._disc.popitem(last=False)
         return d
 
-    def _integrate(self, step_ns):
-        G, (dec_fill, dec_vent) = self._discretisation(step_ns)
-        tgt, p0 = self._target, self._p
-        p1 = tgt + (p0 - tgt) * np.where(tgt > p0, dec_fill, dec_vent)
-        play = np.clip(self._play, p1[:, None] - self.play_r, p1[:, None] + self.play_r)
-        peff1 = play @ self.play_w
-        peff0 = self._peff
-        x = self._x
+    def _remainder(self, x, peff):
+        """The nonlinear part of the statics, beyond the rest-pose linearisation (6,)."""
         q = x[:6] + self.q_rest
-        model = self.model
-        g0 = (self._B_act_pa @ peff0 + model.gravity_force(q) - model.elastic_force(q, peff0)
-              + self.K0 @ x[:6])
-        self._x = G @ np.concatenate([x, g0, self._B_act_pa @ (peff1 - peff0)])
+        return self.model.gravity_force(q) - self.model.elastic_force(q, peff) + self.K0 @ x[:6]
+
+    def _integrate(self, step_ns):
+        G, G1, (hf, hv) = self._discretisation(step_ns)
+        tgt, p0 = self._target, self._p
+        # pressures at the middle and the end of the step (closed form, direction is fixed)
+        dec = np.where(tgt > p0, hf, hv)
+        pm = tgt + (p0 - tgt) * dec
+        p1 = tgt + (pm - tgt) * dec
+        r, w = self.play_r, self.play_w
+        play = np.clip(self._play, pm[:, None] - r, pm[:, None] + r)
+        peff_m = play @ w
+        play = np.clip(play, p1[:, None] - r, p1[:, None] + r)
+        peff1 = play @ w
+        # actuation moments at the three points: a quadratic over the step
+        t0, tm, t1 = (self._B_act_pa @ np.stack([self._peff, peff_m, peff1], axis=1)).T
+        x = self._x
+        r0 = self._r0 if self._r0 is not None else self._remainder(x, self._peff)
+        c = np.concatenate([x, t0 + r0, 4.0 * tm - 3.0 * t0 - t1, 2.0 * (t0 + t1) - 4.0 * tm])
+        xp = G @ c                                   # predictor: remainder held
+        r1 = self._remainder(xp, peff1)
+        self._x = xp + G1 @ (r1 - r0)                # corrector: remainder linear over the step
+        self._r0 = r1 if self.pec else None
         self._p, self._play, self._peff = p1, play, peff1
         self.n_steps += 1
 

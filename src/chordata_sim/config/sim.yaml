@@ -11,7 +11,6 @@
     command_topic: /chordata/pressure_cmd
     state_topic: /chordata/pressure_state
     marker_topic: /chordata/backbone
-    state_rate_hz: 20.0          # /chordata/pressure_state rate
     diagnostics_period_s: 1.0
     arm:
       segment_lengths_m: [0.16, 0.15, 0.14]   # m
@@ -23,7 +22,7 @@
       bending_stiffness_nm_per_rad: [4.0, 2.4, 1.3]   # N m/rad
       stiffening_per_rad2: 1.5   # 1/rad^2
       pressure_stiffening: 0.2   # 
-      damping_ratio: 0.12   # 
+      damping_ratio: 0.15   # 
       gravity_mps2: 9.81   # m/s^2
       mount_tilt_deg: 0.0   # deg
       payload_kg: 0.0   # kg
@@ -31,8 +30,8 @@
     pneumatics:
       pressure_min_kpa: 0.0   # kPa
       pressure_max_kpa: 40.0   # kPa
-      tau_fill_s: 0.1   # s
-      tau_vent_s: 0.14   # s
+      tau_fill_s: 0.12   # s
+      tau_vent_s: 0.16   # s
       dead_time_s: 0.02   # s
       hysteresis_widths_kpa: [0.0, 0.5, 1.0, 1.5]   # kPa
       hysteresis_weights: [0.55, 0.15, 0.15, 0.15]   # 
