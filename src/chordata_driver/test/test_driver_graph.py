@@ -1,0 +1,113 @@
+"""Graph test: the valve driver (serial backend, fake MCU on a pty) and the tracker (udp backend)
+as processes, a command publisher and a UDP sender here, checks on what the device received and
+what the tracker published."""
+import math
+import os
+import socket
+import time
+
+import numpy as np
+import pytest
+from ament_index_python.packages import get_package_share_directory
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+import dkmpc_testing
+from chordata_driver import conversions as conv
+from chordata_driver import serial_protocol as sp
+from chordata_driver.fake_valve_mcu import FakeValveMCU, RandomFaults
+from chordata_driver.udp_backend import format_datagram
+from dkmpc_msgs.msg import PressureCommand, PressureState
+
+CONFIG = os.path.join(get_package_share_directory('chordata_driver'), 'config')
+MAX_KPA, RATE, STEP_DT = 30.0, 100.0, 0.1
+Q = 0.01 + 1e-9
+
+
+def free_udp_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.graph
+def test_valves_and_tracker_processes(ros_node, launch):
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    port = free_udp_port()
+    with FakeValveMCU(faults=RandomFaults(7, drop_ack=0.02, corrupt_ack=0.02)) as dev:
+        valves = launch('chordata_driver', 'valves', '--ros-args', '--params-file', f'{CONFIG}/valves.yaml',
+                        '-p', 'backend:=serial', '-p', f'serial.port:={dev.port}', '-p', 'autostart:=true',
+                        '-p', 'serial.ack_timeout_s:=0.1', '-p', f'limits.max_kpa:=[{MAX_KPA}]',
+                        '-p', f'max_rate_kpa_s:={RATE}', '-p', f'max_step_dt_s:={STEP_DT}',
+                        '-p', 'watchdog_timeout_s:=0.5', '-p', 'diagnostics_period_s:=0.2')
+        tracker = launch('chordata_driver', 'tracker', '--ros-args', '--params-file', f'{CONFIG}/tracker.yaml',
+                         '-p', 'backend:=udp', '-p', f'udp.port:={port}', '-p', 'diagnostics_period_s:=0.2',
+                         '-p', 'calibration.translation_m:=[0.0, 0.0, 0.1]',
+                         '-p', 'calibration.rotation_xyzw:=[1.0, 0.0, 0.0, 0.0]')     # 180 deg about x
+        tips, states, diags = [], [], {}
+        ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+        ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append,
+                                     qos_profile_sensor_data)
+        ros_node.create_subscription(DiagnosticArray, '/diagnostics',
+                                     lambda m: diags.update({s.name: m for s in m.status}), 10)
+        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE))
+        assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=60), valves.output()
+        assert dkmpc_testing.wait_for_publishers(ros_node, '/chordata/tip', 1, timeout=60), tracker.output()
+        assert dkmpc_testing.spin_until(ros_node, lambda: 'chordata_driver: tracker' in diags
+                                        and 'chordata_driver: valves' in diags, 30), tracker.output()
+
+        # 1.5 s at 20 Hz: commands (one out of range, one NaN) and tracker frames (two unseen, one malformed)
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sent = {}
+        target = [50.0, 10.0, 20.0, 0.0, 5.0, 30.0, 25.0, 15.0, 1.0]
+        try:
+            for k in range(30):
+                cmd = [math.nan] * 9 if k == 10 else target
+                pub.publish(conv.pressure_command(cmd, time.time()))
+                t = round(time.time(), 6)
+                if k in (5, 6):
+                    tx.sendto(format_datagram(t), ('127.0.0.1', port))
+                elif k == 7:
+                    tx.sendto(b'1.0 2.0 nonsense', ('127.0.0.1', port))
+                else:
+                    p = np.array([0.01 * k, -0.02, 0.3])
+                    sent[t] = p
+                    tx.sendto(format_datagram(t, p), ('127.0.0.1', port))
+                dkmpc_testing.spin_for(ros_node, 0.05)
+        finally:
+            tx.close()
+        # then silence: the driver's watchdog must vent
+        assert dkmpc_testing.spin_until(ros_node, lambda: states and states[-1].vented
+                                        and 'watchdog' in states[-1].status, 20), valves.output()
+
+        def tracker_diag_final():
+            v = conv.diagnostic_values(diags.get('chordata_driver: tracker', DiagnosticArray()),
+                                       'chordata_driver: tracker')
+            return v.get('frames') == '29' and v
+        assert dkmpc_testing.spin_until(ros_node, tracker_diag_final, 20), tracker.output()
+        tv = tracker_diag_final()
+        assert valves.alive() and tracker.alive()
+        received, violations, counts = dev.snapshot()
+        assert valves.stop() == 0 and tracker.stop() == 0            # Ctrl-C
+        assert dev.snapshot()[0][-1].type == sp.VENT                   # the driver vents on exit
+
+    # the device: never above the limit, rises bounded by the rate limit, target reached, vented at the end
+    assert violations == []
+    values = np.array([r.kpa for r in received])
+    assert values.max() <= MAX_KPA
+    assert np.all(np.diff(values, axis=0) <= RATE * STEP_DT + Q)
+    clamped = np.clip(target, 0.0, MAX_KPA)
+    assert np.any(np.all(np.abs(values - clamped) <= Q, axis=1)), values[-5:]
+    assert np.all(values[-1] == 0.0)
+    assert counts['requests'] > 30
+    # the tracker: calibrated tips, stamped with the frame time; dropouts and malformed counted
+    assert tv['dropouts'] == '2' and tv['malformed'] == '1' and tv['published'] == '27'
+    assert len(tips) >= 20
+    for m in tips:
+        t = round(conv.time_to_s(m.header.stamp), 6)
+        assert t in sent, t
+        x, y, z = sent[t]
+        assert conv.point_to_array(m) == pytest.approx([x, 0.02, 0.1 - 0.3], abs=1e-9)
+        assert m.header.frame_id == 'chordata_base'
