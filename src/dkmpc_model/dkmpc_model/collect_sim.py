@@ -8,7 +8,8 @@ stamps and log times:
   * /chordata/pressure_cmd (PressureCommand): one every 1/rate_hz s, stamp = log time = the time
     it takes effect; the excitation starts at a random phase of the tracker frame (a live
     excite node is not synchronised to the tracker); at the end the final pressure;
-  * /chordata/pressure_state (PressureState): measured pressures and setpoints at --state-rate-hz.
+  * /chordata/pressure_state (PressureState): measured pressures and setpoints once per tracker
+    period (or --state-rate-hz), vented and status as the `sim` node reports them.
 Stamps are the wall-clock time at the start plus the simulation time.  It stops as soon as the
 bag holds N tuples usable by dkmpc_model.dataset.load_bags (same alignment and dropout rule).
 """
@@ -91,7 +92,7 @@ def _phase(want_ns, period_ns, substep_ns):
 
 
 def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | None = None,
-            sim_config=None, state_rate_hz=20.0, start_ns=None, progress=True,
+            sim_config=None, state_rate_hz=None, start_ns=None, progress=True,
             topics=(TIP, CMD, STATE)):
     """Write the bag; returns a dict of counts (tuples, messages, sim seconds, wall seconds)."""
     from chordata_sim.simulator import Simulator
@@ -99,7 +100,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
 
     if tuples < 1:
         raise ValueError(f'--tuples must be >= 1, got {tuples}')
-    if not state_rate_hz > 0:
+    if state_rate_hz is not None and not state_rate_hz > 0:
         raise ValueError(f'--state-rate-hz must be > 0, got {state_rate_hz}')
     exc_cfg = ExcitationConfig.from_dict({**(excitation or ExcitationConfig()).to_dict(), 'seed': int(seed)})
     sim = Simulator(sim_config, seed=int(seed))
@@ -115,7 +116,8 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
     cmd_dt = int(round(exc.period * NS))
     next_cmd = _phase(rng.uniform(0.1, 0.9) * period_ns, period_ns,
                       int(round(sim.config.integrator.substep_s * NS)))   # phase of the excitation
-    state_dt = int(round(NS / state_rate_hz))
+    state_dt = period_ns if state_rate_hz is None else int(round(NS / state_rate_hz))
+    status = 'vented: no command yet'
     next_state = 0
     counter = TupleCounter(period_ns)
     qos = {tip_topic: [bag_io.qos_profile(reliable=False, depth=10)],
@@ -125,7 +127,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
     k = 0
     with bag_io.BagWriter(out, storage, ts=ts, qos=qos) as w:
         w.set_custom_data('dkmpc.collect_sim', json.dumps(
-            {'tuples': int(tuples), 'seed': int(seed), 'state_rate_hz': state_rate_hz,
+            {'tuples': int(tuples), 'seed': int(seed), 'state_period_s': state_dt / NS,
              'excitation': exc_cfg.to_dict()}, sort_keys=True))
         for topic, typ in ((tip_topic, cv.TIP_TYPE), (cmd_topic, cv.COMMAND_TYPE), (state_topic, cv.STATE_TYPE)):
             w.connection(topic, typ)
@@ -151,14 +153,18 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
                     if counter.n >= tuples:
                         break
                 if next_cmd == now:
-                    applied = sim.command(exc.command(k))
+                    want = exc.command(k)
+                    applied = sim.command(want)
+                    n_clamped = int(np.sum(applied != want))
+                    status = f'ok (clamped {n_clamped} channels)' if n_clamped else 'ok'
                     w.write(cmd_topic, cv.COMMAND_TYPE, cv.pressure_command(t0 + now, applied, ts=ts), t0 + now)
                     counter.command(now)
                     k += 1
                     next_cmd += cmd_dt
                 if next_state == now:
                     w.write(state_topic, cv.STATE_TYPE,
-                            cv.pressure_state(t0 + now, sim.pressures_kpa(), sim.setpoints_kpa(), ts=ts),
+                            cv.pressure_state(t0 + now, sim.pressures_kpa(), sim.setpoints_kpa(),
+                                              vented=k == 0, status=status, ts=ts),
                             t0 + now)
                     next_state += state_dt
             # the end of a run: the final pressure, as the excite node leaves it
@@ -185,7 +191,8 @@ def main(argv=None):
     ap.add_argument('--excite-config', default=None, help='excite parameter file (default: the installed '
                     'config/excite.yaml); duration_s and count are ignored: the run stops at --tuples')
     ap.add_argument('--sim-config', default=None, help='chordata_sim parameter file (default: its defaults)')
-    ap.add_argument('--state-rate-hz', type=float, default=20.0, help='pressure state rate (default 20)')
+    ap.add_argument('--state-rate-hz', type=float, default=None,
+                    help='pressure state rate (default: the tracker rate, as the sim node)')
     ap.add_argument('--no-progress', action='store_true', help='no progress bar')
     args = ap.parse_args(argv)
     try:

@@ -62,6 +62,10 @@ def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):
     p = np.array([m.pressures_kpa for _, m in states])
     sp = np.array([m.setpoints_kpa for _, m in states])
     assert p.shape[1] == 9 and np.abs(p - sp)[50:].mean() < 8.0          # pressures follow setpoints
+    assert states[0][1].vented and states[0][1].status == 'vented: no command yet'
+    assert not states[-1][1].vented and states[-1][1].status == 'ok'
+    sst = np.array([cv.stamp_ns(m) for _, m in states])
+    np.testing.assert_allclose(np.diff(sst) / 1e9, period, atol=1e-9)    # one per tracker period
     all_logs = [log for topic in msgs.values() for log, _ in topic]
     assert max(all_logs) - min(all_logs) < 15e9
 

@@ -138,3 +138,31 @@ def test_excite_rejects_bad_parameters(launch):
     exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'hold_min_s:=3.0', '-p', 'hold_max_s:=1.0')
     assert exc.wait(30) != 0
     assert 'hold_min_s <= hold_max_s' in exc.output()
+
+
+def test_live_sim_excite_record_gives_the_expected_tuples(launch, tmp_path):
+    from dkmpc_model.dataset import load_bags
+    bag = tmp_path / 'live'
+    sim = launch('chordata_sim', 'sim', '--ros-args', '-p', 'seed:=3')
+    rec = launch('dkmpc_model', 'record', '-o', str(bag))           # the default three topics
+    # excite starts once a subscriber (the sim, the recorder) is there; give both time to discover
+    time.sleep(2.0)
+    exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'duration_s:=4.0', '-p', 'seed:=1',
+                 '-p', 'wait_for_subscriber_s:=30.0')
+    assert exc.wait(60) == 0, exc.output()
+    time.sleep(0.5)
+    rec.signal(signal.SIGINT)
+    wait_closed(rec, bag)
+    assert sim.alive(), sim.output()
+    msgs = read_bag(bag)
+    assert set(msgs) == {'/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'}, rec.output()
+    tips = sorted(cv.stamp_ns(m) for _, m in msgs['/chordata/tip'])
+    first_cmd = min(cv.stamp_ns(m) for _, m in msgs['/chordata/pressure_cmd'])
+    # expected: consecutive samples one tracker period apart, the later one after the first command
+    expected = sum(1 for a, b in zip(tips, tips[1:]) if abs((b - a) - 50_000_000) < 1_000_000 and b > first_cmd)
+    tr = load_bags(bag)
+    assert tr.n_tuples == expected, tr.summary()
+    assert expected >= 0.75 * 4.0 * 20, tr.summary()          # most of the 4 s of excitation
+    assert (tr.n_x, tr.n_u) == (3, 9) and tr.dt == pytest.approx(0.05, abs=1e-3)
+    U = tr.tuples()[1]
+    assert U.std(axis=0).min() > 1.0                          # the excitation is in the inputs
