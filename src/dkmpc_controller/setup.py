@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'mpc = dkmpc_controller.mpc_node:main',
             'reference = dkmpc_controller.reference_node:main',
+            'evaluate = dkmpc_controller.evaluate_cli:main',
         ],
     },
 )

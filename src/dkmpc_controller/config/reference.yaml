@@ -3,8 +3,8 @@
 reference:
   ros__parameters:
     trajectory: O
-    size: 0.0            # 0: 0.04 m for letters, 0.06 m for targets
-    centre: [0.0, 0.0, 0.42]
+    size: 0.0            # 0: 0.04 m for letters, 0.08 m for targets
+    centre: [0.0]        # [0.0]: 0,0,0.4485 m for letters, 0,0,0.4446 m for targets
     plane: xy
     duration: 25.0
     speed: 0.0

@@ -21,7 +21,7 @@ F = FloatingPointRange
 PARAMS = {
     'trajectory': ('O', 'O | T | H | U | targets | path of a CSV with columns t,x,y,z', None),
     'size': (0.0, 'letter / square size, m (0: the default for the trajectory)', F(from_value=0.0, to_value=1.0)),
-    'centre': (list(DEFAULTS['centre']), 'centre of the figure, m (x, y, z)', None),
+    'centre': ([0.0], 'centre of the figure, m (x, y, z); [0.0]: the default for the trajectory', None),
     'plane': (DEFAULTS['plane'], 'plane of the figure: xy | xz | yz', None),
     'duration': (DEFAULTS['duration'], 'letters: time for the whole stroke, s', F(from_value=0.1, to_value=3600.0)),
     'speed': (0.0, 'letters: speed along the stroke, m/s (0: use duration)', F(from_value=0.0, to_value=1.0)),
@@ -44,7 +44,7 @@ class ReferenceNode(Node):
                 desc.floating_point_range = [rng]
             p[name] = self.declare_parameter(name, default, desc).value
         self.p = p
-        self.t, self.xyz = make_trajectory(p['trajectory'], size=p['size'] or None, centre=p['centre'],
+        self.t, self.xyz = make_trajectory(p['trajectory'], size=p['size'] or None, centre=p['centre'] if len(p['centre']) == 3 else None,
                                            plane=p['plane'], duration=p['duration'],
                                            speed=p['speed'] or None, dwell=p['dwell'], dt=p['dt'])
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

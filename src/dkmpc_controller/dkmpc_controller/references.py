@@ -19,12 +19,16 @@ import numpy as np
 
 NAMES = ('O', 'T', 'H', 'U', 'targets')
 
-# Measured on chordata_sim defaults (see README "Workspace"): centre = the tip's steady state at
-# 20 kPa on every channel; letters of 40 mm drawn over 25 s; targets on a 60 mm square.
+# Measured on chordata_sim defaults with Simulator.static_tip (README "Workspace"): the tip
+# reaches radii up to about 85 mm from the axis, on a thin shell z = 0.438-0.450 m; within
+# 30 mm of the axis every z in 0.4479-0.4494 m is reachable, so the letters (40 mm, corners at
+# 28 mm) lie in the plane z = 0.4485 m; the targets' square (80 mm, corners at 57 mm, where
+# z = 0.4424-0.4468 m) in the plane z = 0.4446 m.
 DEFAULTS = {
-    'centre': (0.0, 0.0, 0.42),
+    'centre': (0.0, 0.0, 0.4485),
+    'targets_centre': (0.0, 0.0, 0.4446),
     'size': 0.04,
-    'targets_size': 0.06,
+    'targets_size': 0.08,
     'plane': 'xy',
     'duration': 25.0,
     'dwell': 8.0,
@@ -122,7 +126,9 @@ def make_trajectory(name, size=None, centre=None, plane=None, duration=None, spe
                     dwell=None, dt=None):
     """A trajectory by name (O, T, H, U, targets) or CSV path -> (t (N,) s from 0, xyz (N, 3) m)."""
     d = DEFAULTS
-    centre = np.asarray(d['centre'] if centre is None else centre, dtype=float)
+    if centre is None:
+        centre = d['targets_centre'] if name == 'targets' else d['centre']
+    centre = np.asarray(centre, dtype=float)
     if centre.shape != (3,):
         raise ValueError(f'centre must be 3 numbers (m), got {centre.tolist()}')
     plane = plane or d['plane']

@@ -1,0 +1,94 @@
+"""Closed-loop tracking on the simulator core, in-process, seeded: what `evaluate` runs.
+
+    res = run_closed_loop(model, make_trajectory('O'), MPCConfig(), seed=0)
+    res.metrics()   # {'mean_error_mm', 'rmse_mm', 'p95_error_mm', 'max_error_mm', 'step_p50_us', ...}
+
+It reproduces what the mpc node does over DDS, step for step: every tracker period (the control
+rate) the controller takes the newest tip sample delivered so far (the tracker's latency and
+dropouts included), the references of the horizon by time (ControlLoop), and the command
+takes effect at once in the simulator.  The reference path starts after `settle_s` s of holding
+its first point (the arm starts at rest); the errors are measured over the path only, as the
+paper does: the Euclidean distance between each measured tip sample and the reference at that
+sample's stamp, averaged over the run.  The simulator is used as it is (no tuning of the plant).
+"""
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .control_loop import ControlLoop
+from .mpc import KoopmanMPC, MPCConfig
+from .reference_track import ReferenceTrack
+
+
+@dataclass
+class ClosedLoopResult:
+    t: np.ndarray                 # (N,) sample stamps over the path, s (0 = path start)
+    tip: np.ndarray               # (N, 3) measured tip, m
+    ref: np.ndarray               # (N, 3) reference at those stamps, m
+    true_tip: np.ndarray          # (N, 3) true tip at the control ticks nearest those stamps, m
+    u: np.ndarray                 # (K, 9) commands, kPa, every control tick
+    t_u: np.ndarray               # (K,) control tick times, s (0 = path start)
+    step_s: np.ndarray            # (K_mpc,) wall time of each MPC step, s
+    statuses: dict = field(default_factory=dict)   # status word -> count
+
+    @property
+    def error(self):
+        return np.linalg.norm(self.tip - self.ref, axis=1)
+
+    def metrics(self):
+        e = self.error * 1e3
+        et = np.linalg.norm(self.true_tip - self.ref, axis=1) * 1e3
+        us = self.step_s * 1e6
+        return {
+            'mean_error_mm': float(np.mean(e)),
+            'rmse_mm': float(np.sqrt(np.mean(e ** 2))),
+            'p95_error_mm': float(np.percentile(e, 95)),
+            'max_error_mm': float(np.max(e)),
+            'true_mean_error_mm': float(np.mean(et)),
+            'step_p50_us': float(np.percentile(us, 50)) if us.size else float('nan'),
+            'step_p99_us': float(np.percentile(us, 99)) if us.size else float('nan'),
+            'samples': int(e.size),
+            'fallbacks': int(sum(v for k, v in self.statuses.items() if k.startswith('fallback'))),
+        }
+
+
+def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_config=None,
+                    settle_s=3.0, reference_lead_s=0.0, tail_s=0.0, pose_timeout_s=0.5):
+    """Track (t, xyz) with KoopmanMPC(model, config) on a fresh Simulator(sim_config, seed)."""
+    from chordata_sim.simulator import Simulator
+
+    t_path, xyz = trajectory
+    sim = Simulator(sim_config, seed=seed)
+    dt = sim.tracker_period
+    mpc = KoopmanMPC(model, config or MPCConfig())
+    loop = ControlLoop(mpc, dt, pose_timeout_s=pose_timeout_s, reference_lead_s=reference_lead_s)
+    track = ReferenceTrack(np.asarray(t_path, float) + settle_s, xyz)
+    loop.on_reference(track)
+    t_end = track.end + tail_s
+    n_ticks = int(np.ceil(t_end / dt)) + 1
+    stamps, tips, trues, us, tus, steps = [], [], [], [], [], []
+    statuses = {}
+    true_at = {}
+    for k in range(n_ticks):
+        now = sim.t
+        u, rep = loop.tick(now)
+        word = rep['status'].split(':')[0].split(';')[0]
+        statuses[word] = statuses.get(word, 0) + 1
+        if 'step_time_s' in rep:
+            steps.append(rep['step_time_s'])
+        sim.command(u)
+        us.append(np.asarray(u, float))
+        tus.append(now)
+        true_at[round(now / dt)] = sim.tip()
+        for s in sim.advance(dt):
+            loop.on_pose(s.stamp, s.position, s.available)
+            stamps.append(s.stamp)
+            tips.append(np.asarray(s.position, float))
+    stamps = np.array(stamps)
+    tips = np.array(tips)
+    keep = (stamps >= track.start) & (stamps <= track.end)
+    ref = track.sample(stamps[keep])
+    true_tip = np.array([true_at.get(int(round(s / dt)), np.full(3, np.nan)) for s in stamps[keep]])
+    return ClosedLoopResult(t=stamps[keep] - track.start, tip=tips[keep], ref=ref, true_tip=true_tip,
+                            u=np.array(us), t_u=np.array(tus) - track.start, step_s=np.array(steps),
+                            statuses=statuses)

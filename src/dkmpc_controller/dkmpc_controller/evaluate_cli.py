@@ -1,0 +1,194 @@
+"""`ros2 run dkmpc_controller evaluate`: the paper's tracking experiments (Table I) on the simulator.
+
+    evaluate --model runs/dkmpc.npz --model runs/kmpc.npz --trajectory O,T,H,U --out results/
+
+In-process by default (the chordata_sim core stepped directly: fast, seeded); with --graph the
+same experiment runs through the real nodes (chordata_sim sim, reference, mpc) as processes over
+DDS on loopback.  Prints Table I (mean error, mm) and a detail table (RMSE, p95, max, step time),
+writes OUT/results.json (one row per model and trajectory) and OUT/<trajectory>.png plots like
+the paper's Fig. 7-8 (reference vs actual, error over time).
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .mpc import MPCConfig
+
+CONTROLLER = {'deep': 'DK-MPC', 'rbf': 'K-MPC'}
+NODE_ONLY = ('control_rate_hz', 'pose_timeout_s', 'on_pose_timeout', 'tip_topic', 'reference_topic',
+             'command_topic', 'status_topic', 'encode_service', 'encoder_check_timeout_s', 'model')
+
+
+def default_config_path():
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        p = Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'mpc.yaml'
+        return p if p.exists() else None
+    except Exception:  # noqa: BLE001 - not installed: MPCConfig defaults
+        return None
+
+
+def load_settings(path, overrides=()):
+    """(MPCConfig, reference_lead_s) from a node parameter file or a flat mapping, plus KEY=VALUE overrides."""
+    import yaml
+    data = {}
+    if path is not None:
+        try:
+            data = yaml.safe_load(Path(path).read_text()) or {}
+        except (OSError, yaml.YAMLError) as e:
+            raise SystemExit(f'evaluate: cannot read controller settings {path}: {e}')
+        for v in list(data.values()):
+            if isinstance(v, dict) and 'ros__parameters' in v:
+                data = dict(v['ros__parameters'])
+                break
+    for item in overrides:
+        if '=' not in item:
+            raise SystemExit(f'evaluate: --set expects KEY=VALUE, got {item!r}')
+        k, v = item.split('=', 1)
+        data[k.strip()] = yaml.safe_load(v)
+    for k in ('q', 'r', 'r_rate'):
+        if isinstance(data.get(k), list) and len(data[k]) == 1:
+            data[k] = data[k][0]
+    lead = float(data.pop('reference_lead_s', 0.0))
+    for k in NODE_ONLY:
+        data.pop(k, None)
+    try:
+        return MPCConfig.from_dict(data), lead
+    except (TypeError, ValueError) as e:
+        raise SystemExit(f'evaluate: controller settings: {e}')
+
+
+def parse_trajectories(text):
+    out = [t.strip() for t in text.split(',') if t.strip()]
+    if not out:
+        raise SystemExit('evaluate: --trajectory needs at least one of O,T,H,U,targets or a .csv path')
+    return out
+
+
+def print_tables(rows, trajs, out=sys.stdout):
+    models = list(dict.fromkeys(r['label'] for r in rows))
+    by = {(r['label'], r['trajectory']): r for r in rows}
+    w = max(12, *(len(m) for m in models)) + 2
+    print('\nTable I: mean tracking error (mm): mean Euclidean distance tip-reference over the run', file=out)
+    print('Controller'.ljust(w) + ''.join(f'{t:>10}' for t in trajs) + f'{"Avg.":>10}', file=out)
+    for m in models:
+        vals = [by[(m, t)]['mean_error_mm'] for t in trajs if (m, t) in by]
+        print(m.ljust(w) + ''.join(f'{by[(m, t)]["mean_error_mm"]:>10.2f}' if (m, t) in by else f'{"-":>10}'
+                                   for t in trajs) + f'{np.mean(vals):>10.2f}', file=out)
+    print('\nDetail (mm; step = encode + QP + clip, us)', file=out)
+    print('Controller'.ljust(w) + f'{"traj":>10}{"mean":>8}{"rmse":>8}{"p95":>8}{"max":>8}'
+          f'{"step p50":>10}{"step p99":>10}{"fallbk":>8}', file=out)
+    for r in rows:
+        print(r['label'].ljust(w) + f'{r["trajectory"]:>10}{r["mean_error_mm"]:>8.2f}{r["rmse_mm"]:>8.2f}'
+              f'{r["p95_error_mm"]:>8.2f}{r["max_error_mm"]:>8.2f}{r["step_p50_us"]:>10.0f}'
+              f'{r["step_p99_us"]:>10.0f}{r.get("fallbacks", 0):>8d}', file=out)
+
+
+def plot_trajectory(path, traj_name, runs, plane='xy'):
+    """runs: list of (label, ClosedLoopResult-like with t, tip, ref, error) -> one PNG."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    i, j = {'xy': (0, 1), 'xz': (0, 2), 'yz': (1, 2)}.get(plane, (0, 1))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    ref = runs[0][1].ref * 1e3
+    a1.plot(ref[:, i], ref[:, j], color='tab:purple', lw=2, label='reference')
+    for label, r in runs:
+        a1.plot(r.tip[:, i] * 1e3, r.tip[:, j] * 1e3, lw=1, label=label)
+        a2.plot(r.t, r.error * 1e3, lw=1, label=f'{label} (mean {np.mean(r.error) * 1e3:.2f} mm)')
+    a1.set_xlabel(f'{"xyz"[i]} (mm)')
+    a1.set_ylabel(f'{"xyz"[j]} (mm)')
+    a1.set_aspect('equal', adjustable='datalim')
+    a1.set_title(f'"{traj_name}": reference vs actual')
+    a1.legend(fontsize=8)
+    a2.set_xlabel('time (s)')
+    a2.set_ylabel('error (mm)')
+    a2.set_title('tracking error')
+    a2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def row_for(model, model_path, label, traj_name, res, cfg, lead, seed, mode):
+    m = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in res.metrics().items()}
+    return dict(model=str(model_path), model_id=model.model_id, kind=model.kind, label=label,
+                trajectory=traj_name, mode=mode, seed=seed, reference_lead_s=lead, config=cfg.to_dict(), **m)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog='evaluate', description=__doc__.split('\n\n')[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--model', action='append', required=True, metavar='M',
+                    help='model artifact (.npz); repeat for several (e.g. DK-MPC and K-MPC)')
+    ap.add_argument('--trajectory', default='O,T,H,U', help='comma list of O,T,H,U,targets or CSV paths '
+                    '(default O,T,H,U)')
+    ap.add_argument('--out', default=None, metavar='DIR', help='write results.json and plots here')
+    ap.add_argument('--seed', type=int, default=0, help='simulator seed (default 0)')
+    ap.add_argument('--config', default=None, help='controller settings: an mpc parameter file or a flat '
+                    'YAML mapping (default: the installed config/mpc.yaml)')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override one controller setting, e.g. --set horizon=30 --set offset_free=none')
+    ap.add_argument('--settle', type=float, default=3.0, help='s holding the first point before the path')
+    ap.add_argument('--graph', action='store_true', help='run through the real nodes over DDS instead')
+    ap.add_argument('--no-plots', action='store_true')
+    args = ap.parse_args(argv)
+
+    from dkmpc_model.artifact import ArtifactError, load_model
+
+    from .closed_loop import run_closed_loop
+    from .references import make_trajectory
+    cfg, lead = load_settings(args.config or default_config_path(), args.set)
+    if not args.graph and not any(s.split('=')[0].strip() == 'time_limit_s' for s in args.set):
+        cfg.time_limit_s = 0.0   # in-process: no wall-clock cut-off, so a seed gives one result
+    trajs = parse_trajectories(args.trajectory)
+    models = []
+    for path in args.model:
+        try:
+            models.append((path, load_model(path)))
+        except ArtifactError as e:
+            print(f'evaluate: --model {path}: {e}', file=sys.stderr)
+            return 2
+    labels = {}
+    for path, m in models:
+        base = CONTROLLER.get(m.kind, m.kind)
+        labels[path] = base if sum(CONTROLLER.get(x.kind) == base for _, x in models) == 1 else \
+            f'{base} {m.model_id}'
+    rows, runs = [], {t: [] for t in trajs}
+    for traj_name in trajs:
+        try:
+            traj = make_trajectory(traj_name)
+        except ValueError as e:
+            print(f'evaluate: --trajectory {traj_name}: {e}', file=sys.stderr)
+            return 2
+        for path, m in models:
+            t0 = time.perf_counter()
+            if args.graph:
+                from .graph_run import run_graph
+                res = run_graph(path, m, traj_name, cfg, lead, args.seed, args.settle)
+            else:
+                res = run_closed_loop(m, traj, cfg, seed=args.seed, settle_s=args.settle, reference_lead_s=lead)
+            rows.append(row_for(m, path, labels[path], traj_name, res, cfg, lead, args.seed,
+                                'graph' if args.graph else 'in-process'))
+            runs[traj_name].append((labels[path], res))
+            print(f'{labels[path]} on {traj_name}: mean {rows[-1]["mean_error_mm"]:.2f} mm '
+                  f'({time.perf_counter() - t0:.1f} s)', file=sys.stderr)
+    print_tables(rows, trajs)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'results.json').write_text(json.dumps(rows, indent=1))
+        if not args.no_plots:
+            for traj_name, rr in runs.items():
+                stem = Path(traj_name).stem if traj_name.endswith('.csv') else traj_name
+                plot_trajectory(out / f'{stem}.png', traj_name, rr)
+        print(f'\nwrote {out / "results.json"}' + ('' if args.no_plots else ' and plots'), file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
