@@ -163,6 +163,7 @@ class ValveDriver:
         self.active = False
         self.opened = False
         self.counters = dict(writes=0, no_answer=0, transport_errors=0)
+        self.consecutive_failures = 0      # writes in a row that failed or got no answer
         self.last_error = ''
         self.last_measured = None
 
@@ -205,14 +206,20 @@ class ValveDriver:
             try:
                 measured = self.transport.write_setpoints(sp)
                 self.counters['writes'] += 1
-                if measured is None:
+                if getattr(self.transport, 'last_ok', True):
+                    self.consecutive_failures = 0
+                else:
                     self.counters['no_answer'] += 1
+                    self.consecutive_failures += 1
             except Exception as e:  # the link failed: report, keep trying next tick
                 self.counters['transport_errors'] += 1
+                self.consecutive_failures += 1
                 self.last_error = f'{type(e).__name__}: {e}'
         if measured is not None:
             self.last_measured = np.asarray(measured, dtype=float)
         status = self.core.status if self.active else 'inactive (vented)'
+        if self.active and self.consecutive_failures:
+            status = f'link: {self.consecutive_failures} writes without an answer; ' + status
         return DriverState(float(now), sp, None if measured is None else np.asarray(measured, float),
                            self.core.vented or not self.active, status, self.active)
 
@@ -228,6 +235,7 @@ class ValveDriver:
         d = {k: v for k, v in self.core.counters.items()}
         d.update(self.counters)
         d.update(getattr(self.transport, 'stats', {}))
+        d['consecutive_failures'] = self.consecutive_failures
         d['active'] = self.active
         d['vented'] = self.core.vented
         d['status'] = self.core.status

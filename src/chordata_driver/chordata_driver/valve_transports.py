@@ -18,6 +18,7 @@ class TransportError(RuntimeError):
 
 class ValveTransport:
     name = 'base'
+    last_ok = True          # whether the last write reached the device (False: no answer)
 
     def __init__(self):
         self.stats = {}
@@ -125,8 +126,10 @@ class SerialTransport(ValveTransport):
             if ack is not None:
                 self.stats['acks'] += 1
                 self.device_flags = ack.flags
+                self.last_ok = True
                 return np.asarray(ack.kpa) if ack.counts else None
         self.stats['lost'] += 1
+        self.last_ok = False
         return None
 
     def _wait_ack(self, seq):

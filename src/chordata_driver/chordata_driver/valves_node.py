@@ -113,8 +113,10 @@ class ValvesNode(LifecycleNode):
             level, msg, d = conv.WARN, 'unconfigured', {}
         else:
             d = self.driver.diagnostics()
-            if d['last_error'] or d.get('lost', 0) or d['no_answer']:
-                level, msg = conv.WARN if not d['transport_errors'] else conv.ERROR, 'link problems'
+            if d['consecutive_failures'] >= 5:
+                level, msg = conv.ERROR, f'link down: {d["consecutive_failures"]} writes failed {d["last_error"]}'
+            elif d['consecutive_failures'] or d['transport_errors'] or d['no_answer']:
+                level, msg = conv.WARN, 'link: some writes failed or got no answer'
             elif not d['active']:
                 level, msg = conv.WARN, 'inactive (vented)'
             else:

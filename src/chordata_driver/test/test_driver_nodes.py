@@ -11,7 +11,6 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 
-import dkmpc_testing
 from chordata_driver import conversions as conv
 from chordata_driver import serial_protocol as sp
 from chordata_driver.fake_valve_mcu import FakeValveMCU

@@ -218,3 +218,25 @@ def test_serial_open_names_the_port():
         SerialTransport('/dev/does-not-exist').open()
     with pytest.raises(ValueError, match='serial.port'):
         SerialTransport('')
+
+
+def test_driver_reports_a_silent_link_and_recovers():
+    mode = {'fault': 'ok'}
+    with FakeValveMCU(faults=lambda i: mode['fault']) as dev:
+        d = ValveDriver(core(max_rate_kpa_s=1e6), SerialTransport(dev.port, ack_timeout_s=0.05, retries=0))
+        d.open()
+        d.activate()
+        try:
+            d.command([5.0] * 9, 0.0)
+            assert d.tick(0.0).measured_kpa is not None and d.consecutive_failures == 0
+            mode['fault'] = 'drop_request'
+            for k in range(3):
+                s = d.tick(0.01 * (k + 1))
+            assert s.measured_kpa is None and d.consecutive_failures == 3
+            assert s.status.startswith('link: 3 writes without an answer')
+            assert d.diagnostics()['no_answer'] == 3 and d.diagnostics()['lost'] == 3
+            mode['fault'] = 'ok'
+            s = d.tick(0.05)
+            assert s.measured_kpa is not None and d.consecutive_failures == 0 and s.status == 'ok'
+        finally:
+            d.close()
