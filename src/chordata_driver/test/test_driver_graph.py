@@ -111,3 +111,50 @@ def test_valves_and_tracker_processes(ros_node, launch):
         x, y, z = sent[t]
         assert conv.point_to_array(m) == pytest.approx([x, 0.02, 0.1 - 0.3], abs=1e-9)
         assert m.header.frame_id == 'chordata_base'
+
+
+@pytest.mark.graph
+def test_valves_lifecycle_through_its_services(ros_node, launch):
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetState
+
+    def call(client, request):
+        assert client.wait_for_service(timeout_sec=30), client.srv_name
+        future = client.call_async(request)
+        assert dkmpc_testing.spin_until(ros_node, future.done, 30)
+        return future.result()
+
+    def change(transition_id):
+        return call(change_client, ChangeState.Request(transition=Transition(id=transition_id))).success
+
+    with FakeValveMCU() as dev:
+        valves = launch('chordata_driver', 'valves', '--ros-args', '--params-file', f'{CONFIG}/valves.yaml',
+                        '-p', 'backend:=serial', '-p', f'serial.port:={dev.port}', '-p', 'serial.ack_timeout_s:=0.1')
+        change_client = ros_node.create_client(ChangeState, '/valves/change_state')
+        state_client = ros_node.create_client(GetState, '/valves/get_state')
+        assert call(state_client, GetState.Request()).current_state.label == 'unconfigured', valves.output()
+        assert dev.snapshot()[0] == []                                # nothing opened before configure
+        assert change(Transition.TRANSITION_CONFIGURE)
+        assert [r.type for r in dev.snapshot()[0]] == [sp.VENT]
+        assert change(Transition.TRANSITION_ACTIVATE)
+        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE))
+        assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30)
+
+        def commanded():
+            pub.publish(conv.pressure_command([12.0] * 9, time.time()))
+            dkmpc_testing.spin_for(ros_node, 0.05)
+            rec = dev.snapshot()[0]
+            return rec[-1].kpa == pytest.approx((12.0,) * 9)
+        assert dkmpc_testing.spin_until(ros_node, commanded, 30), valves.output()
+        assert change(Transition.TRANSITION_DEACTIVATE)
+        rec = dev.snapshot()[0]
+        assert rec[-1].type == sp.VENT
+        dkmpc_testing.spin_for(ros_node, 0.3)
+        assert len(dev.snapshot()[0]) == len(rec)                    # inactive: silent
+        assert call(state_client, GetState.Request()).current_state.label == 'inactive'
+        assert change(Transition.TRANSITION_CLEANUP)
+        assert call(state_client, GetState.Request()).current_state.label == 'unconfigured'
+        _, violations, _ = dev.snapshot()
+        assert valves.stop() == 0
+    assert violations == []
