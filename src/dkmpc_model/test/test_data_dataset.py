@@ -177,6 +177,18 @@ def test_dimensions_come_from_the_data(tmp_path):
         load_bags(tmp_path / 'b12', tip_fields=['point.w'])
 
 
+def test_a_tip_without_header_uses_the_log_time(tmp_path):
+    ts = typestore()
+    pose = ts.types['geometry_msgs/msg/Pose2D']
+    with BagWriter(tmp_path / 'b', 'mcap') as w:
+        for k in range(8):
+            w.write('/tip2d', 'geometry_msgs/msg/Pose2D', pose(x=k * 0.01, y=0.0, theta=0.0), T0 + k * P)
+            w.write(CMD, cv.COMMAND_TYPE, cv.pressure_command(T0 + k * P + ms(5), [float(k)]), T0 + k * P + ms(5))
+    tr = load_bags(tmp_path / 'b', tip_topic='/tip2d', tip_fields=['x', 'y'])
+    assert (tr.n_x, tr.n_u, tr.n_tuples) == (2, 1, 7) and tr.dt == pytest.approx(0.05)
+    np.testing.assert_array_equal(tr.tuples()[1][:, 0], np.arange(7.0))
+
+
 def test_bags_with_different_dimensions_are_refused(tmp_path):
     t1, c1 = ramp_data(n=10, n_u=9)
     t2, c2 = ramp_data(n=10, n_u=3)

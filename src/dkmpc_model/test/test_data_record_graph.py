@@ -166,3 +166,23 @@ def test_live_sim_excite_record_gives_the_expected_tuples(launch, tmp_path):
     assert (tr.n_x, tr.n_u) == (3, 9) and tr.dt == pytest.approx(0.05, abs=1e-3)
     U = tr.tuples()[1]
     assert U.std(axis=0).min() > 1.0                          # the excitation is in the inputs
+
+
+def test_excite_stopped_by_a_signal_leaves_the_final_pressure(launch, tmp_path):
+    bag = tmp_path / 'exc'
+    rec = launch('dkmpc_model', 'record', '-o', str(bag), '/t4/cmd')
+    exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'command_topic:=/t4/cmd', '-p', 'duration_s:=0.0',
+                 '-p', 'final_kpa:=1.5', '-p', 'wait_for_subscriber_s:=30.0')
+    deadline = time.monotonic() + 30.0
+    while 'exciting' not in exc.output() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(2.0)
+    exc.signal(signal.SIGTERM)
+    assert exc.wait(20) == 0, exc.output()
+    time.sleep(0.5)
+    rec.signal(signal.SIGINT)
+    wait_closed(rec, bag)
+    cmds = [m.pressures_kpa for _, m in read_bag(bag)['/t4/cmd']]
+    assert len(cmds) > 5, exc.output()
+    np.testing.assert_allclose(cmds[-1], [1.5] * 9)
+    assert np.ptp(np.array(cmds[:-2]), axis=0).max() > 1.0          # it was exciting before
