@@ -4,7 +4,7 @@
 #     -p backend:=mtc -p mtc.library:=/usr/lib/libMTC.so \
 #     -p mtc.calibration_dir:=/etc/Claronav/MicronTracker4/CalibrationFiles \
 #     -p mtc.marker_dir:=/etc/Claronav/MicronTracker4/Markers -p mtc.marker_name:=tip \
-#     -p "calibration.translation_m:=[0.0, 0.0, -0.8]" -p "calibration.rotation_xyzw:=[1.0, 0.0, 0.0, 0.0]"
+#     -p "calibration.translation_m:=[0.0, 0.0, 0.8]" -p "calibration.rotation_xyzw:=[1.0, 0.0, 0.0, 0.0]"
 tracker:
   ros__parameters:
     # backend: mtc | udp                        (required)
