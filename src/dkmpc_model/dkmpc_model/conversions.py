@@ -99,6 +99,23 @@ def extract(msg, paths: list[tuple[str, int | None]]) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
+# --- points (rclpy or rosbags geometry_msgs/Point) --------------------------------------------
+def points_to_array(points) -> np.ndarray:
+    """A sequence of Point-like messages (x, y, z) -> (N, 3) float64 array in m."""
+    return np.array([[p.x, p.y, p.z] for p in points], dtype=np.float64).reshape(-1, 3)
+
+
+def array_to_points(xyz, point_cls) -> list:
+    """(N, 3) or (3,) m -> [point_cls(x=, y=, z=)]; ValueError on another shape or non-finite values."""
+    a = np.asarray(xyz, dtype=np.float64)
+    a = a.reshape(1, 3) if a.shape == (3,) else a
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f'points must be (N, 3), got shape {np.shape(xyz)}')
+    if not np.isfinite(a).all():
+        raise ValueError(f'points hold {int((~np.isfinite(a)).sum())} non-finite values')
+    return [point_cls(x=float(x), y=float(y), z=float(z)) for x, y, z in a]
+
+
 # --- rosbags message builders -----------------------------------------------------------------
 def _types(ts):
     if ts is None:
