@@ -312,8 +312,8 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
     fields = {'tip': tip_fields, 'command': command_fields}
     for path in paths:
         data = _read_topics(path, {'tip': tip_topic, 'command': command_topic}, fields)
-        tip_ns, X, x_names, _ = data['tip']
-        cmd_ns, U, u_names, _ = data['command']
+        tip_ns, X, x_names, tip_log = data['tip']
+        cmd_ns, U, u_names, cmd_log = data['command']
         if len(tip_ns) < 2:
             raise DatasetError(f"bag {path}: topic '{tip_topic}' has {len(tip_ns)} message(s); "
                                'at least 2 samples are needed')
@@ -335,7 +335,8 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
         segments.extend(segs)
         sources.append(dict(path=str(path), n_tip=int(len(tip_ns)), n_command=int(len(cmd_ns)),
                             n_tuples=int(sum(s.n_tuples for s in segs)), nan_dropped=int((~ok).sum()
-                            + (~okc).sum()), **info))
+                            + (~okc).sum()), stamps_from_log_time=[t for t, f in
+                            ((tip_topic, tip_log), (command_topic, cmd_log)) if f], **info))
     trajs = Trajectories(segments, dims[0], dims[1],
                          float(np.median(np.concatenate(periods))) if periods else math.nan,
                          tip_topic, command_topic, list(dims[2]), list(dims[3]), sources)

@@ -186,6 +186,7 @@ def test_a_tip_without_header_uses_the_log_time(tmp_path):
             w.write(CMD, cv.COMMAND_TYPE, cv.pressure_command(T0 + k * P + ms(5), [float(k)]), T0 + k * P + ms(5))
     tr = load_bags(tmp_path / 'b', tip_topic='/tip2d', tip_fields=['x', 'y'])
     assert (tr.n_x, tr.n_u, tr.n_tuples) == (2, 1, 7) and tr.dt == pytest.approx(0.05)
+    assert tr.sources[0]['stamps_from_log_time'] == ['/tip2d']
     np.testing.assert_array_equal(tr.tuples()[1][:, 0], np.arange(7.0))
 
 
