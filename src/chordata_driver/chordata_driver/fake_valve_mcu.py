@@ -67,6 +67,7 @@ class FakeValveMCU:
         self._last_t = time.monotonic()
         self._last_rx = None
         self._flags = 0
+        self._ack_flags = 0
         self._dec = sp.FrameDecoder()
         self._stop = threading.Event()
         self.master, self._slave = os.openpty()
@@ -151,13 +152,14 @@ class FakeValveMCU:
                 with self._lock:
                     self.counts['seq_gaps'] += 1
             self._last_seq = f.seq
+            self._ack_flags = self._flags            # reported once, in the ACK of this request
             self._flags &= ~sp.FLAG_WATCHDOG
             self.setpoints = [c * sp.UNIT_KPA for c in f.counts] if f.type == sp.SETPOINTS \
                 else [0.0] * self.n_channels
             with self._lock:
                 self.received.append(Received(now, f.seq, f.type, tuple(self.setpoints)))
         counts = sp.kpa_to_counts([max(0.0, m) for m in self.measured])
-        self._send(sp.Frame(sp.ACK, f.seq, self._flags, counts), fault)
+        self._send(sp.Frame(sp.ACK, f.seq, self._ack_flags, counts), fault)
 
     def _check(self, f):
         def bad(code, why):

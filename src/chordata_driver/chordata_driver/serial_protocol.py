@@ -8,8 +8,8 @@ Every frame, in both directions (all multi-byte integers little-endian except th
     2       1     TYPE   0x01 SETPOINTS, 0x02 VENT (host -> device); 0x81 ACK, 0x82 NAK (device -> host)
     3       2     SEQ    uint16; the host increments it for every new request (wrapping at 65536)
                          and reuses it when it retries; the device echoes it in its ACK/NAK
-    5       1     FLAGS  host: 0; ACK: bit 0 = device watchdog has vented, bit 1 = device clamped a
-                         value; NAK: the error code (NAK_* below)
+    5       1     FLAGS  host: 0; ACK: bit 0 = the device's own watchdog has vented since the last
+                         new request (other bits 0); NAK: the error code (NAK_* below)
     6       1     N      number of channels that follow (SETPOINTS and ACK: 9 on Chordata; VENT: 0)
     7       2N    VALUES uint16 per channel, units of 0.01 kPa (SETPOINTS: setpoints; ACK: measured)
     7+2N    2     CRC    CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF) over LEN..VALUES, big-endian
@@ -30,7 +30,6 @@ NAK = 0x82
 TYPES = (SETPOINTS, VENT, ACK, NAK)
 
 FLAG_WATCHDOG = 0x01
-FLAG_CLAMPED = 0x02
 
 NAK_BAD_TYPE = 1
 NAK_BAD_COUNT = 2

@@ -160,3 +160,17 @@ def build_valves(values):
     else:
         tr = NullTransport(n)
     return ValveDriver(ValveSafetyCore(limits), tr)
+
+
+def parse_cli(prog, doc, specs, argv):
+    """argparse over the non-ROS arguments: --help prints the node's parameters and exits."""
+    import argparse
+    lines = []
+    for name, s in specs.items():
+        default = 'REQUIRED' if s.default is None else repr(s.default)
+        lines.append(f'  {name} (default {default}): {s.description}')
+    parser = argparse.ArgumentParser(
+        prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='parameters (set with --ros-args -p NAME:=VALUE or --params-file FILE.yaml):\n'
+        + '\n'.join(lines))
+    return parser.parse_args(argv)

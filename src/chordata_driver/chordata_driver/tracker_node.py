@@ -10,6 +10,7 @@ import sys
 import threading
 
 import rclpy
+from rclpy.utilities import remove_ros_args
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.executors import ExternalShutdownException
@@ -18,7 +19,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 from chordata_driver import conversions as conv
 from chordata_driver import ros_params
-from chordata_driver.settings import TRACKER_PARAMS, build_tracker
+from chordata_driver.settings import TRACKER_PARAMS, parse_cli, build_tracker
 
 DIAG_NAME = 'chordata_driver: tracker'
 
@@ -101,6 +102,8 @@ class TrackerNode(Node):
 
 
 def main(args=None):
+    argv = sys.argv if args is None else args
+    parse_cli('ros2 run chordata_driver tracker', __doc__, TRACKER_PARAMS, remove_ros_args(argv)[1:])
     rclpy.init(args=args)
     node = None
     try:

@@ -86,7 +86,7 @@ class SerialTransport(ValveTransport):
         self._seq = 0
         self.device_flags = 0
         self.stats = dict(frames_sent=0, acks=0, retries=0, lost=0, stale_acks=0, naks=0,
-                          rx_crc_errors=0, rx_junk_bytes=0)
+                          rx_crc_errors=0, rx_junk_bytes=0, device_watchdog=False)
 
     def open(self):
         import serial
@@ -126,6 +126,7 @@ class SerialTransport(ValveTransport):
             if ack is not None:
                 self.stats['acks'] += 1
                 self.device_flags = ack.flags
+                self.stats['device_watchdog'] = bool(ack.flags & sp.FLAG_WATCHDOG)
                 self.last_ok = True
                 return np.asarray(ack.kpa) if ack.counts else None
         self.stats['lost'] += 1

@@ -9,6 +9,7 @@ counts rejections, clamps, watchdog trips and link errors.
 import sys
 
 import rclpy
+from rclpy.utilities import remove_ros_args
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import Node as LifecycleNode
@@ -17,7 +18,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 
 from chordata_driver import conversions as conv
 from chordata_driver import ros_params
-from chordata_driver.settings import VALVE_PARAMS, build_valves
+from chordata_driver.settings import VALVE_PARAMS, parse_cli, build_valves
 from dkmpc_msgs.msg import PressureCommand, PressureState
 
 DIAG_NAME = 'chordata_driver: valves'
@@ -130,6 +131,8 @@ class ValvesNode(LifecycleNode):
 
 
 def main(args=None):
+    argv = sys.argv if args is None else args
+    parse_cli('ros2 run chordata_driver valves', __doc__, VALVE_PARAMS, remove_ros_args(argv)[1:])
     rclpy.init(args=args)
     node = None
     try:

@@ -1,4 +1,6 @@
 """The valve safety core, the serial frame format and the serial transport against the fake MCU."""
+import time
+
 import numpy as np
 import pytest
 
@@ -240,3 +242,20 @@ def test_driver_reports_a_silent_link_and_recovers():
             assert s.measured_kpa is not None and d.consecutive_failures == 0 and s.status == 'ok'
         finally:
             d.close()
+
+
+def test_the_device_watchdog_is_reported_once():
+    with FakeValveMCU(watchdog_s=0.1, tau_s=1e-3) as dev:
+        tr = SerialTransport(dev.port, ack_timeout_s=0.5)
+        tr.open()
+        try:
+            tr.write_setpoints(np.full(9, 5.0))
+            assert tr.stats['device_watchdog'] is False
+            time.sleep(0.4)                                       # the host falls silent
+            m = tr.write_setpoints(np.full(9, 5.0))
+            assert tr.stats['device_watchdog'] is True and np.all(m < 1.0)   # the board had vented
+            tr.write_setpoints(np.full(9, 5.0))
+            assert tr.stats['device_watchdog'] is False
+        finally:
+            tr.close()
+        assert dev.snapshot()[2]['watchdog_vents'] == 1
