@@ -145,7 +145,12 @@ class TrackerCore:
         p_cam = p_mm / 1000.0
         q_cam = None
         if frame.quaternion_xyzw is not None:
-            q_cam = quat_normalized(frame.quaternion_xyzw, 'frame orientation')
+            try:
+                q_cam = quat_normalized(frame.quaternion_xyzw, 'frame orientation')
+            except ValueError:
+                self.counters['bad_frames'] += 1
+                self.counters['dropouts'] += 1
+                return None
             p_cam = p_cam + quat_to_matrix(q_cam) @ self.tip_offset
         stamp = self.clock.stamp(frame.time_s, arrival_s)
         self._latencies.append(arrival_s - stamp)

@@ -55,26 +55,28 @@ class TrackerNode(Node):
         timeout = self.p['read_timeout_s']
         while not self._stop.is_set():
             try:
-                frame = self.backend.read_frame(timeout)
+                self._read_one(timeout)
             except Exception as e:          # the device failed: report, wait, try again
                 with self._lock:
                     self.errors += 1
                     self.last_error = f'{type(e).__name__}: {e}'
                 self.get_logger().error(self.last_error, throttle_duration_sec=5.0)
                 self._stop.wait(0.5)
-                continue
-            if frame is None:
-                continue
-            arrival = self.now_s()
-            with self._lock:
-                self._last_arrival = arrival
-                sample = self.core.process(frame, arrival)
-            if sample is None:
-                continue
-            self.tip_pub.publish(conv.point_stamped(sample.position_m, sample.stamp_s, self.p['frame_id']))
-            if self.pose_pub is not None and sample.orientation_xyzw is not None:
-                self.pose_pub.publish(conv.pose_stamped(sample.position_m, sample.orientation_xyzw,
-                                                        sample.stamp_s, self.p['frame_id']))
+
+    def _read_one(self, timeout):
+        frame = self.backend.read_frame(timeout)
+        if frame is None:
+            return
+        arrival = self.now_s()
+        with self._lock:
+            self._last_arrival = arrival
+            sample = self.core.process(frame, arrival)
+        if sample is None:
+            return
+        self.tip_pub.publish(conv.point_stamped(sample.position_m, sample.stamp_s, self.p['frame_id']))
+        if self.pose_pub is not None and sample.orientation_xyzw is not None:
+            self.pose_pub.publish(conv.pose_stamped(sample.position_m, sample.orientation_xyzw,
+                                                    sample.stamp_s, self.p['frame_id']))
 
     def publish_diagnostics(self):
         now = self.now_s()

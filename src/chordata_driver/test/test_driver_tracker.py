@@ -29,10 +29,12 @@ def test_core_applies_calibration_units_and_tip_offset():
     assert s.stamp_s == pytest.approx(1002.5)
     assert s.orientation_xyzw == pytest.approx(Z90)
     assert core.process(Frame(2.55, False), 1002.56) is None
+    assert core.process(Frame(2.6, True, np.array([1.0, 2, 3]), np.zeros(4)), 1002.61) is None
+    assert core.process(Frame(2.65, True, np.array([np.nan, 2, 3])), 1002.66) is None
     d = core.diagnostics()
-    assert d['frames'] == 2 and d['dropouts'] == 1 and d['published'] == 1
+    assert d['frames'] == 4 and d['dropouts'] == 3 and d['published'] == 1 and d['bad_frames'] == 2
     assert d['latency_median_ms'] == pytest.approx(10.0, abs=1e-3)
-    assert d['frame_rate_hz'] == pytest.approx(1 / 0.05)
+    assert d['frame_rate_hz'] == pytest.approx(1 / 0.05, rel=1e-6)
 
 
 def test_clock_modes():
