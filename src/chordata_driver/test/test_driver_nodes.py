@@ -143,3 +143,40 @@ def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
     assert tips[0].header.frame_id == 'chordata_base'
     assert len(poses) >= 5 and poses[0].pose.orientation.z == pytest.approx(math.sin(math.pi / 4))
     assert np.isfinite(float(conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
+
+
+def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path):
+    import shutil
+    import subprocess
+    from pathlib import Path
+    lib = tmp_path / 'libMTC.so'
+    subprocess.run([shutil.which('gcc') or 'cc', '-shared', '-fPIC', '-O1', '-o', str(lib),
+                    str(Path(__file__).parent / 'fake_libmtc.c')], check=True)
+    calib, markers = tmp_path / 'calib', tmp_path / 'markers'
+    calib.mkdir(), markers.mkdir()
+    (calib / 'HXC_1.calib').write_text('')
+    (markers / 'tip').write_text('')
+    rows = [(0.05 * i, 10.0 * i, 0.0, 500.0, 0, 0, 0, 1, 0 if i == 2 else 1) for i in range(10)]
+    (calib / 'fake_path.txt').write_text('\n'.join(' '.join(map(str, r)) for r in rows))
+    node = TrackerNode(context=ros_node.context, parameter_overrides=params(
+        backend='mtc', mtc__library=str(lib), mtc__calibration_dir=str(calib), mtc__marker_dir=str(markers),
+        mtc__marker_name='tip', diagnostics_period_s=0.1,
+        calibration__translation_m=[0.0, 0.0, 0.0], calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
+    tips, diags = [], []
+    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    try:
+        def done():
+            v = diags and conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')
+            return len(tips) >= 12 and v and int(v['dropouts']) >= 1
+        assert spin_both(ros_node, node, done, 20.0)
+        epoch = node.backend.epoch_s
+    finally:
+        node.close()
+        node.destroy_node()
+    by_time = {round(r[0], 6): r for r in rows}
+    for m in tips:
+        t = conv.time_to_s(m.header.stamp) - epoch
+        r = by_time.get(round(t % 0.5, 6)) or by_time.get(round(t % 0.5 - 0.5, 6))
+        assert r is not None and r[8] == 1, t                              # never an unseen frame
+        assert conv.point_to_array(m) == pytest.approx([r[1] / 1000, 0.0, 0.5])
