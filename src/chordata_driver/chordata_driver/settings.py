@@ -67,6 +67,7 @@ VALVE_PARAMS = {
     'watchdog_timeout_s': Spec(0.25, 'vent when no valid command came for this long, s', (0.01, 60.0)),
     'max_step_dt_s': Spec(0.1, 'a loop stall counts at most this long for the rate limit, s', (0.001, 10.0)),
     'rate_hz': Spec(50.0, 'rate at which setpoints are written to the device, Hz', (1.0, 1000.0)),
+    'write_on_command': Spec(True, 'also write at once when a valid command arrives (lower latency)'),
     'command_topic': Spec('/chordata/pressure_cmd', 'PressureCommand input'),
     'state_topic': Spec('/chordata/pressure_state', 'PressureState output'),
     'diagnostics_period_s': Spec(1.0, 'period of /diagnostics, s', (0.05, 60.0)),

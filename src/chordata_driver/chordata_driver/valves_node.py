@@ -100,6 +100,8 @@ class ValvesNode(LifecycleNode):
         verdict = self.driver.command(conv.command_to_array(msg), self.now_s())
         if not verdict.accepted:
             self.get_logger().warn(verdict.reason, throttle_duration_sec=2.0)
+        elif self.p['write_on_command']:
+            self.on_tick()
 
     def on_tick(self):
         self.publish_state(self.driver.tick(self.now_s()))

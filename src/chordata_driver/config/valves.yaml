@@ -14,6 +14,7 @@ valves:
     watchdog_timeout_s: 0.25  # 5 periods of the 20 Hz controller
     max_step_dt_s: 0.1
     rate_hz: 50.0
+    write_on_command: true
     command_topic: /chordata/pressure_cmd
     state_topic: /chordata/pressure_state
     diagnostics_period_s: 1.0

@@ -90,7 +90,10 @@ class ThroughSerial:
         self.driver = None
 
     def command(self, core, c, t):
-        return self.driver.command(c, t)
+        verdict = self.driver.command(c, t)
+        if verdict.accepted:                 # the node's write_on_command: an extra write at once
+            self.tick(core, t)
+        return verdict
 
     def tick(self, core, t):
         state = self.driver.tick(t)
