@@ -4,10 +4,11 @@
 mpc:
   ros__parameters:
     control_rate_hz: 20.0
-    horizon: 20
+    horizon: 10
     q: [1.0]
-    r: [0.001]
-    r_rate: [0.0]
+    q_scaling: latent
+    r: [0.01]
+    r_rate: [3.0]
     terminal_weight: 1.0
     solver: daqp
     eps_abs: 0.0001

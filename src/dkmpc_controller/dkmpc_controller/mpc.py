@@ -29,10 +29,12 @@ OFFSET_FREE = ('none', 'integral', 'latent')
 
 @dataclass
 class MPCConfig:
-    horizon: int = 20                  # H, control steps
+    horizon: int = 10                  # H, control steps
     q: Weights = 1.0                   # Q: latent tracking weight (scalar or n_z diagonal)
-    r: Weights = 1e-3                  # R: input weight, normalised units (scalar or n_u diagonal)
-    r_rate: Weights = 0.0              # S: input-rate weight on u_k - u_{k-1} (normalised units)
+    q_scaling: str = 'latent'          # 'latent': Q divided by the latent's mean variance over the
+    #                                    training box (so q means the same for every model); 'none'
+    r: Weights = 0.01                  # R: input weight, normalised units (scalar or n_u diagonal)
+    r_rate: Weights = 3.0              # S: input-rate weight on u_k - u_{k-1} (normalised units)
     terminal_weight: float = 1.0       # Q_H = terminal_weight * Q
     solver: str = 'daqp'               # one of solvers.BACKENDS
     eps_abs: float = 1e-4              # OSQP tolerances
@@ -44,7 +46,7 @@ class MPCConfig:
     u_init_kpa: float = 0.0            # the input assumed applied before the first step
     warm_start: bool = True            # shifted previous plan as the solver's warm start
     delay_steps: int = 0               # measurement latency to predict over, in control steps
-    offset_free: str = 'none'          # 'none' | 'integral' (reference shift) | 'latent' (disturbance)
+    offset_free: str = 'integral'      # 'none' | 'integral' (reference shift) | 'latent' (disturbance)
     integral_gain: float = 0.1         # per step, on the tip error (integral mode)
     integral_limit_m: float = 0.02     # bound of the reference shift per axis, m
     disturbance_gain: float = 0.2      # first-order filter gain of the latent disturbance (latent mode)
@@ -61,6 +63,17 @@ class MPCConfig:
 
     def to_dict(self):
         return asdict(self)
+
+
+def latent_variance(model, n=512, seed=0):
+    """Mean over latent coordinates of the variance of phi(x), x uniform over the training box."""
+    xn = np.random.default_rng(seed).uniform(-1.0, 1.0, (n, int(model.n_x)))
+    Z = np.asarray(model.encode(np.asarray(model.denormalize_x(xn), dtype=float)), dtype=float)
+    v = float(np.mean(np.var(Z, axis=0)))
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f'model {model.model_id}: the latent does not vary over the training box; '
+                         "use q_scaling='none'")
+    return v
 
 
 @dataclass
@@ -94,7 +107,10 @@ class KoopmanMPC:
         a = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_min_kpa)), dtype=float)
         b = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_max_kpa)), dtype=float)
         self.lo, self.hi = np.minimum(a, b), np.maximum(a, b)
-        self.problem = MPCProblem(A, B, as_diag(cfg.q, self.n_z, 'q'), as_diag(cfg.r, self.n_u, 'r'),
+        if cfg.q_scaling not in ('latent', 'none'):
+            raise ValueError(f"MPCConfig.q_scaling={cfg.q_scaling!r}: choose 'latent' or 'none'")
+        self.latent_scale = latent_variance(model) if cfg.q_scaling == 'latent' else 1.0
+        self.problem = MPCProblem(A, B, as_diag(cfg.q, self.n_z, 'q') / self.latent_scale, as_diag(cfg.r, self.n_u, 'r'),
                                   as_diag(cfg.r_rate, self.n_u, 'r_rate'), cfg.horizon,
                                   self.lo, self.hi, cfg.terminal_weight)
         self.condensed = Condensed(self.problem)

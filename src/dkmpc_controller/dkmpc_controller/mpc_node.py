@@ -28,10 +28,12 @@ F, I = FloatingPointRange, IntegerRange
 PARAMS = {
     'model': ('', 'path of the model artifact (.npz); required', None),
     'control_rate_hz': (20.0, 'control rate (default: the tracker rate)', F(from_value=1.0, to_value=200.0)),
-    'horizon': (20, 'MPC horizon H, steps', I(from_value=1, to_value=200)),
+    'horizon': (10, 'MPC horizon H, steps', I(from_value=1, to_value=200)),
     'q': ([1.0], 'latent weight Q: one value or n_z values', None),
-    'r': ([1e-3], 'input weight R (normalised units): one value or n_u values', None),
-    'r_rate': ([0.0], 'input-rate weight: one value or n_u values', None),
+    'q_scaling': ('latent', "latent: Q divided by the latent's variance over the training box | none",
+                  ('latent', 'none')),
+    'r': ([0.01], 'input weight R (normalised units): one value or n_u values', None),
+    'r_rate': ([3.0], 'input-rate weight: one value or n_u values', None),
     'terminal_weight': (1.0, 'Q_H = terminal_weight * Q', F(from_value=0.0, to_value=1e6)),
     'solver': ('daqp', 'QP backend: daqp | osqp | osqp_condensed', ('daqp', 'osqp', 'osqp_condensed')),
     'eps_abs': (1e-4, 'OSQP absolute tolerance', F(from_value=1e-10, to_value=1.0)),
@@ -59,7 +61,7 @@ PARAMS = {
     'encoder_check_timeout_s': (3.0, 'how long to look for the encoder service at start, s',
                                 F(from_value=0.0, to_value=60.0)),
 }
-MPC_KEYS = ('horizon', 'q', 'r', 'r_rate', 'terminal_weight', 'solver', 'eps_abs', 'eps_rel', 'max_iter',
+MPC_KEYS = ('horizon', 'q', 'q_scaling', 'r', 'r_rate', 'terminal_weight', 'solver', 'eps_abs', 'eps_rel', 'max_iter',
             'time_limit_s', 'u_min_kpa', 'u_max_kpa', 'delay_steps', 'offset_free', 'integral_gain',
             'integral_limit_m', 'disturbance_gain')
 

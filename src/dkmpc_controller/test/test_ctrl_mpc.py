@@ -128,8 +128,8 @@ def set_point_run(mpc, m, gain_error=0.6, steps=150):
 
 def test_offset_free_modes_remove_a_steady_state_offset():
     m = FakeKoopmanModel(n_z=3, seed=6, rho=0.8)     # z = x_n: the encoding is exact
-    base = dict(horizon=10, r=1e-4)
-    plain = set_point_run(KoopmanMPC(m, MPCConfig(**base)), m)
+    base = dict(horizon=10, r=1e-4, r_rate=0.0, q_scaling='none')
+    plain = set_point_run(KoopmanMPC(m, MPCConfig(**base, offset_free='none')), m)
     integ = set_point_run(KoopmanMPC(m, MPCConfig(**base, offset_free='integral', integral_gain=0.2, integral_limit_m=0.1)), m)
     latent = set_point_run(KoopmanMPC(m, MPCConfig(**base, offset_free='latent', disturbance_gain=0.3)), m)
     assert plain > 1e-3
@@ -147,3 +147,32 @@ def test_delay_compensation_predicts_over_the_sent_inputs():
     mpc.notify_applied(np.zeros(9))
     assert mpc.state.plan is None
     np.testing.assert_allclose(mpc.state.u_hist[-1], m.normalize_u(np.zeros(9)))
+
+
+class ScaledLatent:
+    """The same model with its latent multiplied by k: z' = k z (A the same, B times k)."""
+
+    def __init__(self, m, k):
+        self.m, self.k = m, k
+        self.kind, self.model_id, self.n_x, self.n_u, self.n_z = m.kind, m.model_id + 'x', m.n_x, m.n_u, m.n_z
+        self.A, self.B = m.A, k * m.B
+
+    def encode(self, x):
+        return self.k * self.m.encode(x)
+
+    def __getattr__(self, name):
+        return getattr(self.m, name)
+
+
+def test_latent_q_scaling_makes_the_plan_independent_of_the_latent_scale():
+    from dkmpc_controller.mpc import latent_variance
+    m = FakeKoopmanModel(seed=1)
+    big = ScaledLatent(m, 30.0)
+    x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, 6)
+    cfg = dict(horizon=6, q=2.0, r=0.01, r_rate=0.5)
+    a, _ = KoopmanMPC(m, MPCConfig(**cfg)).step(x, refs)
+    b, _ = KoopmanMPC(big, MPCConfig(**cfg)).step(x, refs)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(KoopmanMPC(m, MPCConfig(**cfg)).problem.q, 2.0 / latent_variance(m))
+    c, _ = KoopmanMPC(big, MPCConfig(**cfg, q_scaling='none')).step(x, refs)
+    assert np.max(np.abs(a - c)) > 1e-3          # without scaling the latent's size matters
