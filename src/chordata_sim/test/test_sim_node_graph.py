@@ -1,0 +1,119 @@
+"""The `sim` node over DDS: commands in, tip/state/diagnostics out, bad input rejected."""
+import math
+import os
+
+import numpy as np
+import pytest
+from ament_index_python.packages import get_package_share_directory
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from visualization_msgs.msg import MarkerArray
+
+import dkmpc_testing
+from dkmpc_msgs.msg import PressureCommand, PressureState
+
+from chordata_sim import conversions as cv
+from chordata_sim.config import SimConfig
+from chordata_sim.simulator import Simulator
+
+pytestmark = pytest.mark.graph
+PARAMS = os.path.join(get_package_share_directory('chordata_sim'), 'config', 'sim.yaml')
+NAME = 'chordata_sim: simulator'
+
+
+class Probe:
+    def __init__(self, node):
+        self.node = node
+        self.tips, self.states, self.diags = [], [], []
+        node.create_subscription(PointStamped, '/chordata/tip', self.tips.append, qos_profile_sensor_data)
+        node.create_subscription(PressureState, '/chordata/pressure_state', self.states.append,
+                                 qos_profile_sensor_data)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
+        self.cmd = node.create_publisher(PressureCommand, '/chordata/pressure_cmd',
+                                         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+    def spin_until(self, pred, timeout):
+        return dkmpc_testing.spin_until(self.node, pred, timeout)
+
+    def send(self, values):
+        self.cmd.publish(cv.pressure_command(values))
+
+    def diag(self):
+        return cv.diagnostic_values(self.diags[-1], NAME) if self.diags else {}
+
+    def wait_ready(self, proc):
+        assert self.spin_until(lambda: len(self.tips) >= 5 and self.cmd.get_subscription_count() > 0, 30.0), \
+            f'no tip from the sim node:\n{proc.output()}'
+
+
+def test_tip_moves_as_the_core_predicts(launch, ros_node):
+    proc = launch('chordata_sim', 'sim', '--ros-args', '--params-file', PARAMS,
+                  '-p', 'seed:=3', '-p', 'arm.payload_kg:=0.1')
+    probe = Probe(ros_node)
+    probe.wait_ready(proc)
+    rest = cv.point_to_array(probe.tips[-1])
+    assert probe.tips[-1].header.frame_id == 'chordata_base'
+    assert np.linalg.norm(rest - [0, 0, 0.45]) < 0.002
+    stamps = np.array([cv.time_to_s(m.header.stamp) for m in probe.tips])
+    assert np.all(np.diff(stamps) > 0)
+    assert np.all(np.abs(np.diff(stamps) / 0.05 - np.round(np.diff(stamps) / 0.05)) < 1e-3)
+    p = np.r_[30.0, 0, 0, 0, 0, 30.0, 0, 0, 0]
+    probe.send(p)
+    n0 = len(probe.tips)
+    probe.spin_until(lambda: len(probe.tips) >= n0 + 100, 30.0)   # 5 s of frames: settled
+    got = np.mean([cv.point_to_array(m) for m in probe.tips[-10:]], axis=0)
+    cfg = SimConfig()
+    cfg.arm.payload_kg = 0.1
+    expect = Simulator(cfg).static_tip(p)
+    assert np.linalg.norm(expect - rest) > 0.03                    # the tip really moves ...
+    assert np.linalg.norm(got - expect) < 0.003, (got, expect)    # ... where the core says
+    assert probe.spin_until(lambda: probe.states and probe.states[-1].setpoints_kpa[5] == 30.0, 5.0)
+    st = probe.states[-1]
+    assert not st.vented and st.status == 'ok'
+    assert np.allclose(st.pressures_kpa, p, atol=0.5)
+
+
+def test_bad_commands_rejected_counted_and_node_keeps_publishing(launch, ros_node):
+    proc = launch('chordata_sim', 'sim', '--ros-args', '-p', 'diagnostics_period_s:=0.2')
+    probe = Probe(ros_node)
+    probe.wait_ready(proc)
+    probe.send([20.0] * 9)
+    assert probe.spin_until(lambda: probe.states and list(probe.states[-1].setpoints_kpa) == [20.0] * 9, 10.0)
+    probe.send([20.0] * 8)
+    probe.send([1.0] * 8 + [math.nan])
+    probe.send([math.inf] + [1.0] * 8)
+    assert probe.spin_until(lambda: probe.diag().get('rejected') == '3', 15.0), probe.diag()
+    d = probe.diag()
+    assert d['commands'] == '1' and d['clamped'] == '0'
+    assert 'non-finite' in d['last_rejected']
+    assert probe.diags[-1].status[0].level == bytes([1])            # WARN
+    assert probe.spin_until(lambda: 'rejected' in probe.states[-1].status, 5.0)
+    assert list(probe.states[-1].setpoints_kpa) == [20.0] * 9       # the last good command stays
+    n = len(probe.tips)
+    assert probe.spin_until(lambda: len(probe.tips) >= n + 20, 15.0), 'the node stopped publishing'
+    probe.send([50.0] * 4 + [-3.0] + [10.0] * 4)
+    assert probe.spin_until(lambda: probe.diag().get('clamped') == '1', 15.0), probe.diag()
+    assert probe.diag()['clamped_channels'] == '5'
+    assert probe.spin_until(lambda: list(probe.states[-1].setpoints_kpa) == [40.0] * 4 + [0.0] + [10.0] * 4, 5.0)
+    assert proc.alive()
+
+
+def test_faster_than_real_time_publishes_clock_and_markers(launch, ros_node):
+    proc = launch('chordata_sim', 'sim', '--ros-args', '-p', 'real_time_factor:=4.0',
+                  '-p', 'publish_markers:=true')
+    clocks, markers = [], []
+    ros_node.create_subscription(Clock, '/clock', clocks.append, 10)
+    ros_node.create_subscription(MarkerArray, '/chordata/backbone', markers.append, 1)
+    probe = Probe(ros_node)
+    probe.wait_ready(proc)
+    import time
+    c0, w0 = cv.time_to_s(clocks[-1].clock), time.monotonic()
+    dkmpc_testing.spin_for(ros_node, 2.0)
+    rate = (cv.time_to_s(clocks[-1].clock) - c0) / (time.monotonic() - w0)
+    assert 2.0 < rate < 5.0, rate                                   # about 4 (slack for a loaded host)
+    assert markers, proc.output()
+    line = markers[-1].markers[0]
+    assert len(line.points) == 25 and line.header.frame_id == 'chordata_base'
+    assert line.points[-1].z == pytest.approx(0.45, abs=1e-6)
