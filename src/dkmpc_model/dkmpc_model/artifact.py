@@ -8,6 +8,8 @@ A numpy ``.npz`` archive, read with ``allow_pickle=False``, holding
     a 0-d unicode array with a JSON object: ``format`` (``'dkmpc-koopman'``),
     ``format_version``, ``kind`` (``'deep'`` | ``'rbf'``), ``model_id``, ``n_x``, ``n_u``, ``n_z``,
     ``activation`` (deep: ``'relu'``), ``rbf_kernel`` / ``rbf_width`` (rbf), and free-form
+    ``history`` / ``n_tip`` (the state is the tip now and ``history`` earlier samples, newest
+    first: n_x = n_tip (history + 1); history 0, the paper's model, by default), and free-form
     entries written by training: ``options``, ``bags`` (names), ``bags_hash``, ``metrics``,
     ``dt``, ``created``.
 ``A`` (n_z, n_z), ``B`` (n_z, n_u)
@@ -148,12 +150,18 @@ class KoopmanModel:
             if not isinstance(width, (int, float)) or not width > 0:
                 raise ArtifactError(f'an rbf model needs a positive rbf_width in its metadata, got {width!r}')
             self._gamma = 1.0 / (2.0 * float(width) ** 2)
+        self.history = int(self.metadata.get('history', 0) or 0)
+        self.n_tip = int(self.metadata.get('n_tip', self.n_x // (self.history + 1)))
+        if self.history < 0 or self.n_tip * (self.history + 1) != self.n_x:
+            raise ArtifactError(f'mismatched dimensions: n_x = {self.n_x} is not n_tip = {self.n_tip} '
+                                f'times history + 1 = {self.history + 1}')
         for key, val in (('n_x', self.n_x), ('n_u', self.n_u), ('n_z', self.n_z)):
             if key in self.metadata and self.metadata[key] != val:
                 raise ArtifactError(
                     f'mismatched dimensions: metadata says {key} = {self.metadata[key]}, arrays give {val}')
         self.metadata.update(format=FORMAT, format_version=FORMAT_VERSION, kind=kind,
-                             model_id=self.model_id, n_x=self.n_x, n_u=self.n_u, n_z=self.n_z)
+                             model_id=self.model_id, n_x=self.n_x, n_u=self.n_u, n_z=self.n_z,
+                             history=self.history, n_tip=self.n_tip)
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -186,6 +194,22 @@ class KoopmanModel:
             np.savez(f, meta=np.array(meta), **self._arrays)
         os.replace(tmp, path)
         return path
+
+    # ---------------------------------------------------------------- state with history
+    def stack_history(self, recent):
+        """recent tips (..., history+1, n_tip), newest first -> model state (..., n_x).
+
+        With history 0 (the paper's model: the state is the tip) this is the tip itself.
+        """
+        r = np.asarray(recent, dtype=np.float64)
+        if r.shape[-2:] != (self.history + 1, self.n_tip):
+            raise ValueError(f'recent tips must be (..., {self.history + 1}, {self.n_tip}) newest '
+                             f'first, got shape {r.shape}')
+        return r.reshape(*r.shape[:-2], self.n_x)
+
+    def tip_of(self, x):
+        """The current tip (..., n_tip) of model states (..., n_x)."""
+        return np.asarray(x)[..., :self.n_tip]
 
     # ---------------------------------------------------------------- normalisation
     def normalize_x(self, x):

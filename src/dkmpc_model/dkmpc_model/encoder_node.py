@@ -4,9 +4,11 @@ Serves /dkmpc/encode (dkmpc_msgs/srv/Encode: tip points -> latent states) and /d
 (dkmpc_msgs/srv/Decode: latent states -> tip points) for batches, with the numpy model
 (dkmpc_model.artifact). Publishes the model's identity latched (transient-local, reliable,
 depth 1) on /dkmpc/model_info as a std_msgs/String holding JSON:
-    {"model_id", "kind", "n_x", "n_u", "n_z", "path", "format_version", "dt",
+    {"model_id", "kind", "n_x", "n_u", "n_z", "history", "n_tip", "path", "format_version", "dt",
      "metrics": {"steps", "one_step_rmse_mm", "n_step_rmse_mm"}, "loaded": true|false, "error"}
-so other nodes can check they use the same model. A request with NaN/inf values, a wrong
+so other nodes can check they use the same model. For a model with history D (state = the
+tip now and D earlier samples), Encode takes groups of D + 1 points, newest first, one group
+per latent state, and Decode returns D + 1 points per latent state. A request with NaN/inf values, a wrong
 latent_dim or a ragged latent array, or made while no model is loaded, gets success = false
 and a message saying why; the node keeps serving. Setting the `model` parameter at run time
 loads the new file (rejected, keeping the old model, if it fails to load).
@@ -25,6 +27,7 @@ from dkmpc_msgs.srv import Decode, Encode
 from geometry_msgs.msg import Point
 from std_msgs.msg import String
 
+from . import conversions as cv
 from .artifact import ArtifactError, load_model
 
 PARAMS = {
@@ -35,18 +38,6 @@ PARAMS = {
     'max_batch': (100000, 'largest batch (points or latent rows) served per request',
                   IntegerRange(from_value=1, to_value=10_000_000)),
 }
-
-
-def points_to_array(points, n_x):
-    """geometry_msgs/Point[] -> (N, n_x) float64 (x, y[, z]); a planar model ignores z."""
-    X = np.array([(p.x, p.y, p.z) for p in points], dtype=np.float64).reshape(len(points), 3)
-    return X[:, :n_x]
-
-
-def array_to_points(X):
-    """(N, 2 or 3) -> geometry_msgs/Point[] (z = 0 for a planar model)."""
-    X = np.asarray(X, dtype=np.float64)
-    return [Point(x=float(r[0]), y=float(r[1]), z=float(r[2]) if len(r) > 2 else 0.0) for r in X]
 
 
 def first_bad_row(A):
@@ -82,8 +73,8 @@ class EncoderNode(Node):
         except ArtifactError as e:
             self.get_logger().error(str(e))
             return str(e)
-        if model.n_x not in (2, 3):
-            msg = f'model {model.model_id} has n_x = {model.n_x}; the services carry 2-D or 3-D points'
+        if model.n_tip not in (2, 3):
+            msg = f'model {model.model_id} has a {model.n_tip}-D tip; the services carry 2-D or 3-D points'
             self.get_logger().error(msg)
             return msg
         self.model, self.error, self.path = model, '', path
@@ -108,7 +99,7 @@ class EncoderNode(Node):
             return {'loaded': False, 'error': self.error, 'model_id': '', 'path': self.p['model']}
         metrics = m.metadata.get('metrics') or {}
         return {'loaded': True, 'error': '', 'model_id': m.model_id, 'kind': m.kind, 'n_x': m.n_x,
-                'n_u': m.n_u, 'n_z': m.n_z, 'path': self.path,
+                'n_u': m.n_u, 'n_z': m.n_z, 'history': m.history, 'n_tip': m.n_tip, 'path': self.path,
                 'format_version': m.metadata.get('format_version'), 'dt': m.metadata.get('dt'),
                 'metrics': {k: metrics[k] for k in ('steps', 'one_step_rmse_mm', 'n_step_rmse_mm')
                             if k in metrics}}
@@ -134,11 +125,19 @@ class EncoderNode(Node):
             return self._refuse(response, f'no model loaded ({self.error})')
         if not self._batch_ok(len(request.points), response):
             return response
-        X = points_to_array(request.points, self.model.n_x)
+        m = self.model
+        X = cv.points_to_array(request.points)[:, :m.n_tip]      # a planar model ignores z
+        if m.history:                                             # states of D + 1 points each
+            if len(X) % (m.history + 1):
+                return self._refuse(response, f'model {m.model_id} has history {m.history}: send groups '
+                                              f'of {m.history + 1} points (newest first), got {len(X)}')
+            X = X.reshape(-1, m.n_x)
         bad = first_bad_row(X)
         if bad is not None:
             return self._refuse(response, f'point {bad} is not finite: {X[bad].tolist()}')
         Z = self.model.encode(X) if len(X) else np.zeros((0, self.model.n_z))
+        if not np.isfinite(Z).all():
+            return self._refuse(response, 'the latent states are not finite (points far out of range)')
         response.success, response.message = True, ''
         response.latent = Z.ravel().tolist()
         response.latent_dim = self.model.n_z
@@ -163,7 +162,12 @@ class EncoderNode(Node):
             return self._refuse(response, f'latent row {bad} is not finite')
         X = self.model.decode(Z) if len(Z) else np.zeros((0, self.model.n_x))
         response.success, response.message = True, ''
-        response.points = array_to_points(X)
+        if not np.isfinite(X).all():
+            return self._refuse(response, 'the decoded points are not finite (latent far out of range)')
+        X = X.reshape(-1, self.model.n_tip)                          # with history: D + 1 per state
+        if X.shape[1] == 2:                                          # planar: z = 0
+            X = np.hstack([X, np.zeros((len(X), 1))])
+        response.points = cv.array_to_points(X, Point) if len(X) else []
         response.model_id = self.model.model_id
         return response
 

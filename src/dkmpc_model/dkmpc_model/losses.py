@@ -55,7 +55,7 @@ def l2_penalty(weights):
     return sum((w ** 2).sum() for w in weights)
 
 
-def koopman_losses(net, Xw, Uw, weights=None):
+def koopman_losses(net, Xw, Uw, weights=None, decoded_feature_weights=None):
     """All terms and the weighted total, as a dict of scalar tensors.
 
     Xw: (b, m+1, n_x), Uw: (b, m, n_u), normalised. Terms with weight 0 are still computed
@@ -69,7 +69,10 @@ def koopman_losses(net, Xw, Uw, weights=None):
     Z_hat = net.rollout(Z[:, 0], Uw)                     # (b, m, n_z)
     out['pred'] = pred_loss(Z[:, -1], Z_hat[:, -1])
     if w.decoded:
-        out['decoded'] = mean_sq_norm(Xw[:, 1:], net.decode(Z_hat))
+        err2 = (Xw[:, 1:] - net.decode(Z_hat)) ** 2
+        if decoded_feature_weights is not None:
+            err2 = err2 * decoded_feature_weights
+        out['decoded'] = err2.sum(dim=-1).mean()
     else:
         out['decoded'] = torch.zeros((), dtype=Xw.dtype)
     out['l2'] = l2_penalty(net.weight_matrices())

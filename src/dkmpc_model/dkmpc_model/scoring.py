@@ -9,6 +9,8 @@ All figures use the same starts, so `samples` is the number of (start, N-step wi
 - ``n_step_rmse_mm`` / ``n_step_mean_mm``: RMSE / mean of |x_hat_{k+N} - x_{k+N}|, mm;
 - ``rmse_by_step_mm``: the RMSE at each horizon j = 1..N;
 - ``persistence_*``: the same for the trivial predictor x_hat_{k+j} = x_k.
+For a model with history (its state stacks past tips), plain tip segments are stacked first
+(history.stack_segment) and the errors are those of the current tip, the first n_tip values.
 """
 import numpy as np
 
@@ -44,6 +46,10 @@ def score(model, segments, steps=10, chunk=4096):
     if steps < 1:
         raise ScoringError(f'steps must be >= 1, got {steps}')
     segments = list(getattr(segments, 'segments', segments))
+    n_tip, history = getattr(model, 'n_tip', model.n_x), getattr(model, 'history', 0)
+    if history and segments and np.shape(segments[0].x)[1] == n_tip:
+        from .history import stack_segment
+        segments = [s for s in (stack_segment(seg, history) for seg in segments) if s is not None]
     X0, U, Xt = windows(segments, steps)
     if X0.shape[1] != model.n_x or U.shape[2] != model.n_u:
         raise ScoringError(f'the data has n_x = {X0.shape[1]}, n_u = {U.shape[2]}; the model '
@@ -51,8 +57,8 @@ def score(model, segments, steps=10, chunk=4096):
     pred = np.empty_like(Xt)
     for s in range(0, len(X0), chunk):
         pred[s:s + chunk] = model.rollout(X0[s:s + chunk], U[s:s + chunk])
-    err = pred - Xt
-    pers = X0[:, None, :] - Xt
+    err = pred[..., :n_tip] - Xt[..., :n_tip]
+    pers = X0[:, None, :n_tip] - Xt[..., :n_tip]
     norm_n = np.linalg.norm(err[:, -1], axis=-1)
     return {
         'model_id': model.model_id,

@@ -48,7 +48,8 @@ def deep_config(args):
                     decoder_widths=tuple(args.decoder_widths or args.widths))
     return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, m=args.m,
                        patience=args.patience, seed=args.seed, threads=args.threads,
-                       time_limit_s=args.time_limit, weights=weights, net=net)
+                       time_limit_s=args.time_limit, decoded_metric=args.decoded_metric,
+                       weights=weights, net=net)
 
 
 def rbf_config(args):
@@ -58,8 +59,12 @@ def rbf_config(args):
 
 
 def fit(kind, train, val, args, progress=True, log=print):
-    """Fit a model of `kind` on the splits; returns (KoopmanModel, info dict, history or None)."""
+    """Fit a model of `kind` on the splits; returns (KoopmanModel, info dict, history or None).
+
+    With args.history D > 0 the splits must hold stacked states (history.with_history)."""
     x_range, u_range = training_ranges(train)
+    D = getattr(args, 'history', 0)
+    state = {'history': D, 'n_tip': train.n_x // (D + 1)}
     t0 = time.monotonic()
     if kind == 'deep':
         from .train_deep import train_deep
@@ -69,13 +74,13 @@ def fit(kind, train, val, args, progress=True, log=print):
                 'epochs_run': len(result.history), 'config': cfg.to_dict(),
                 'history': [{k: h[k] for k in ('epoch', 'time_s', 'train_total', 'val_score')}
                             for h in result.history]}
-        model = result.net.to_artifact(x_range, u_range)
+        model = result.net.to_artifact(x_range, u_range, meta=state)
         return model, info, result.history
     if kind == 'rbf':
         from .rbf import fit_rbf
         cfg = rbf_config(args)
         X, U, Xn = train.tuples()
-        model = fit_rbf(X, U, Xn, x_range, u_range, cfg)
+        model = fit_rbf(X, U, Xn, x_range, u_range, cfg, meta=state)
         info = {'seconds': time.monotonic() - t0, 'config': cfg.to_dict(), **model.metadata['fit']}
         log(f"RBF EDMDc: {cfg.n_centers} centres ({cfg.centers}), width {cfg.width}, ridge "
             f"{info['ridge_used']:g}, spectral radius of A {info['spectral_radius']:.5f}"
@@ -98,6 +103,9 @@ def build_parser():
     p.add_argument('--val-fraction', type=float, default=0.15)
     p.add_argument('--test-fraction', type=float, default=0.15)
     p.add_argument('--blocks', type=int, default=20, help='time blocks of the random split (default 20)')
+    p.add_argument('--history', type=int, default=0, metavar='D',
+                   help='state = the tip now and D earlier samples (default 0: the paper\'s state, '
+                   'the tip alone); see the README')
     p.add_argument('--json', metavar='OUT', help='also write the training report as JSON')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
     d = p.add_argument_group('deep model (defaults: the paper, Table II, plus measured choices)')
@@ -114,9 +122,12 @@ def build_parser():
     d.add_argument('--lambda-l2', type=float, default=1e-7, help='lambda4, weight L2 (default 1e-7)')
     d.add_argument('--lambda-decoded', type=float, default=1.0,
                    help='decoded m-step prediction term (default 1; 0 = the paper\'s loss)')
+    d.add_argument('--decoded-metric', choices=('normalised', 'physical'), default='normalised',
+                   help='units of the decoded term: normalised (per-axis min-max) or physical '
+                   '(weighted by the squared axis ranges: the Euclidean tip error)')
     d.add_argument('--paper-loss', action='store_true', help='the paper\'s loss only (lambda-decoded 0)')
     d.add_argument('--patience', type=int, default=6, help='early-stopping patience, epochs (default 6)')
-    d.add_argument('--threads', type=int, default=2, help='torch CPU threads (default 2)')
+    d.add_argument('--threads', type=int, default=1, help='torch CPU threads (default 1: on a shared 2-core machine more threads ran up to 17x slower)')
     d.add_argument('--time-limit', type=float, default=270.0,
                    help='stop after the epoch that passes this many seconds (default 270)')
     r = p.add_argument_group('rbf model (K-MPC baseline)')
@@ -132,6 +143,10 @@ def run(args, log=print):
     from .dataset import load_bags, split_blocks
     trajs = load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic)
     log(trajs.summary())
+    if args.history:
+        from .history import with_history
+        trajs = with_history(trajs, args.history)
+        log(f'state with history {args.history}: n_x = {trajs.n_x}, {trajs.n_tuples} tuples')
     fr = (1.0 - args.val_fraction - args.test_fraction, args.val_fraction, args.test_fraction)
     train, val, test = split_blocks(trajs, fractions=fr, seed=args.seed, n_blocks=args.blocks)
     log(f'split: train {train.n_tuples}, validation {val.n_tuples}, test {test.n_tuples} tuples')

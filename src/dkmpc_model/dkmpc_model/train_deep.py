@@ -30,8 +30,9 @@ class TrainConfig:
     min_rel_improvement: float = 1e-3
     lr_decay_patience: int = 3      # halve the learning rate after this many epochs without progress
     seed: int = 0
-    threads: int = 2
+    threads: int = 1
     time_limit_s: float = 270.0
+    decoded_metric: str = 'normalised'   # 'normalised' | 'physical' (weights by squared ranges)
     weights: LossWeights = field(default_factory=LossWeights)
     net: NetConfig = field(default_factory=NetConfig)
 
@@ -63,14 +64,26 @@ def normalise_windows(model_like, Xw, Uw):
             torch.from_numpy(model_like.normalize_u(Uw).astype(np.float32)))
 
 
+def decoded_weights(metric, scaling):
+    """Per-feature weights of the decoded term: None (normalised units) or, for 'physical', the
+    squared half-ranges over their mean, so the term is the Euclidean tip error (rescaled)."""
+    if metric == 'normalised':
+        return None
+    if metric != 'physical':
+        raise ValueError(f"decoded_metric must be 'normalised' or 'physical', got {metric!r}")
+    zero = scaling.denormalize_x(np.zeros(scaling.n_x))
+    half2 = (scaling.denormalize_x(np.ones(scaling.n_x)) - zero) ** 2
+    return torch.tensor(half2 / half2.mean(), dtype=torch.float32)
+
+
 @torch.no_grad()
-def evaluate(net, Xw, Uw, weights, batch=4096):
+def evaluate(net, Xw, Uw, weights, batch=4096, fw=None):
     """Mean of every loss term over windows (tensors), weighted by batch size."""
     net.eval()
     sums = dict.fromkeys(TERMS, 0.0)
     n = len(Xw)
     for s in range(0, n, batch):
-        out = koopman_losses(net, Xw[s:s + batch], Uw[s:s + batch], weights)
+        out = koopman_losses(net, Xw[s:s + batch], Uw[s:s + batch], weights, fw)
         k = len(Xw[s:s + batch])
         for t in TERMS:
             sums[t] += float(out[t]) * k
@@ -96,6 +109,7 @@ def train_deep(train, val, scaling, config=None, progress=True, log=print):
     net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
     cfg.net = net_cfg
     net = DeepKoopman(net_cfg)
+    fw = decoded_weights(cfg.decoded_metric, scaling)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     n = len(Xtr)
@@ -114,7 +128,7 @@ def train_deep(train, val, scaling, config=None, progress=True, log=print):
                         mininterval=0.5, unit='batch')
         for i in bar:
             idx = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
-            out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights)
+            out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights, fw)
             opt.zero_grad(set_to_none=True)
             out['total'].backward()
             opt.step()
@@ -126,7 +140,7 @@ def train_deep(train, val, scaling, config=None, progress=True, log=print):
                                 pred=f"{running['pred'] / k:.1e}", dec=f"{running['decoded'] / k:.1e}",
                                 refresh=False)
         train_terms = {t: v / n_batches for t, v in running.items()}
-        val_terms = evaluate(net, Xva, Uva, cfg.weights)
+        val_terms = evaluate(net, Xva, Uva, cfg.weights, fw=fw)
         score = val_terms['total'] - cfg.weights.l2 * val_terms['l2']   # the data terms
         elapsed = time.monotonic() - t0
         history.append({'epoch': epoch, 'time_s': elapsed, 'lr': opt.param_groups[0]['lr'],

@@ -96,3 +96,30 @@ def test_encoder_without_a_usable_model_answers_with_the_reason(tmp_path, launch
     info = latched_info(ros_node, '/enc_test/info')
     assert not info['loaded'] and 'missing' in info['error']
     assert proc.alive(), proc.output()
+
+
+def test_encoder_with_a_history_model_takes_groups_of_points(tmp_path, launch, ros_node):
+    from dkmpc_msgs.srv import Decode, Encode
+    from geometry_msgs.msg import Point
+    rng = np.random.default_rng(1)
+    model = KoopmanModel.rbf(rng.uniform(-1, 1, (5, 6)), 0.5, np.eye(11), np.zeros((11, 9)),
+                             np.hstack([np.eye(6), np.zeros((6, 5))]),
+                             (np.full(6, -0.1), np.full(6, 0.45)), (np.zeros(9), np.full(9, 40.0)),
+                             meta={'history': 1, 'n_tip': 3})
+    path = model.save(tmp_path / 'hist.npz')
+    launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}',
+           '-p', 'encode_service:=/hist/encode', '-p', 'decode_service:=/hist/decode',
+           '-p', 'info_topic:=/hist/info')
+    enc = ros_node.create_client(Encode, '/hist/encode')
+    dec = ros_node.create_client(Decode, '/hist/decode')
+    P = np.array([[0.01, 0.0, 0.40], [0.0, 0.0, 0.41], [0.02, 0.01, 0.39], [0.02, 0.0, 0.39]])
+    res = call(ros_node, enc, Encode.Request(points=[Point(x=a, y=b, z=c) for a, b, c in P]), 30.0)
+    assert res.success, res.message
+    Z = np.array(res.latent).reshape(2, 11)
+    assert np.allclose(Z, model.encode(P.reshape(2, 6)))
+    bad = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)] * 3))
+    assert not bad.success and 'groups of 2 points' in bad.message
+    back = call(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=11))
+    assert back.success and np.allclose([[p.x, p.y, p.z] for p in back.points], P)
+    info = latched_info(ros_node, '/hist/info')
+    assert (info['history'], info['n_tip'], info['n_x']) == (1, 3, 6)

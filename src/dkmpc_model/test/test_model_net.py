@@ -83,6 +83,10 @@ def test_each_loss_term_on_a_hand_computed_case():
     # l2: W1 and W2 of both MLPs: 4 ones each -> 16
     assert float(out['l2']) == pytest.approx(16.0)
     assert float(out['total']) == pytest.approx(2 * 7.0625 + 3 * 2.875 + 0.5 * 16 + 4 * 4.15625)
+    # per-feature weights (2, 0) of the decoded term: mean(2 * 0.5^2, 2 * 1.75^2) = 3.3125
+    with torch.no_grad():
+        weighted = koopman_losses(net, Xw, Uw, LossWeights(), torch.tensor([2.0, 0.0]))
+    assert float(weighted['decoded']) == pytest.approx(3.3125)
     assert float(paper['decoded']) == 0.0
     assert float(paper['total']) == pytest.approx(7.0625 + 2.875)
 
@@ -108,3 +112,15 @@ def test_numpy_artifact_matches_torch(tmp_path, dtype, tol):
     assert np.max(np.abs(model.encode(x) - z_t)) < tol
     assert np.max(np.abs(model.normalize_x(model.rollout(x, U)) - xr_t)) < tol
     assert np.max(np.abs(model.encode_normalized(xn.double().numpy()) - z_t)) < tol
+
+
+def test_physical_decoded_weights_follow_the_axis_ranges():
+    from dkmpc_model.artifact import identity_model
+    from dkmpc_model.train_deep import decoded_weights
+    scaling = identity_model((np.zeros(3), np.array([0.2, 0.2, 0.02])), (np.zeros(9), np.ones(9)))
+    assert decoded_weights('normalised', scaling) is None
+    w = decoded_weights('physical', scaling).numpy()
+    assert w[0] == pytest.approx(w[1]) and w[0] / w[2] == pytest.approx(100.0)
+    assert w.mean() == pytest.approx(1.0)
+    with pytest.raises(ValueError, match='decoded_metric'):
+        decoded_weights('mm', scaling)

@@ -154,9 +154,15 @@ def test_train_and_score_executables_on_bags(tmp_path):
     assert '5-step RMSE' in r.stdout
 
     rbf = tmp_path / 'rbf.npz'
-    r = run_exe('train_cli', bag, '--kind', 'rbf', '--out', rbf, '--centers', '30', '--blocks', '10')
+    r = run_exe('train_cli', bag, '--kind', 'rbf', '--out', rbf, '--centers', '30', '--blocks', '10',
+                '--history', '1')
     assert r.returncode == 0, r.stderr + r.stdout
-    assert load_model(rbf).kind == 'rbf'
+    hist = load_model(rbf)
+    assert hist.kind == 'rbf' and (hist.history, hist.n_tip, hist.n_x) == (1, 3, 6)
+    r = run_exe('score_cli', '--model', rbf, other, '--json', js)       # plain bags: stacked
+    assert r.returncode == 0, r.stderr + r.stdout
+    h = json.loads(js.read_text())
+    assert h['one_step_rmse_mm'] < h['persistence_one_step_rmse_mm']
 
     r = run_exe('score_cli', '--model', tmp_path / 'missing.npz', other)
     assert r.returncode == 2 and 'missing' in r.stderr
