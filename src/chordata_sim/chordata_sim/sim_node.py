@@ -6,6 +6,7 @@ others run with use_sim_time:=true) and a MarkerArray of the backbone.  The phys
 chordata_sim.simulator.Simulator; every parameter is declared once below (physical ones from
 SimConfig's documented fields) and is loadable from config/sim.yaml.
 """
+import math
 import time
 
 import rclpy
@@ -41,6 +42,7 @@ NODE_PARAMS = {
     'diagnostics_period_s': (1.0, 'wall seconds between /diagnostics messages', (0.05, 60.0)),
 }
 MAX_CHUNK_S = 0.5   # the most simulated time one tick advances (keeps callbacks short)
+QUANTUM_S = 0.005   # simulated time advances in steps of 5 ms
 
 
 def _descriptor(desc, rng, read_only=True):
@@ -97,7 +99,8 @@ class SimNode(Node):
         if not self.context.ok():                # shutting down (SIGINT/SIGTERM)
             return
         target = (time.monotonic() - self.wall0) * self.rtf
-        dt = min(target - self.sim.t, MAX_CHUNK_S)
+        # whole multiples of QUANTUM_S: the core then reuses a few cached discretisations
+        dt = min(math.floor((target - self.sim.t) / QUANTUM_S + 1e-9) * QUANTUM_S, MAX_CHUNK_S)
         if dt <= 0:
             return
         for s in self.sim.advance(dt):
