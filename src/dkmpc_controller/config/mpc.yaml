@@ -21,6 +21,7 @@ mpc:
     offset_free: integral
     integral_gain: 0.1
     integral_limit_m: 0.02
+    integral_window_m: 0.005
     disturbance_gain: 0.2
     reference_lead_s: 0.0
     pose_timeout_s: 0.5

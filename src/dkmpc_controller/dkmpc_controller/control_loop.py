@@ -33,7 +33,7 @@ class ControlLoop:
 
     def on_pose(self, stamp_s, xyz, now_s):
         xyz = np.asarray(xyz, dtype=float)
-        if xyz.shape != (self.mpc.n_x,) or not np.all(np.isfinite(xyz)) or not np.isfinite(stamp_s):
+        if xyz.shape != (self.mpc.n_tip,) or not np.all(np.isfinite(xyz)) or not np.isfinite(stamp_s):
             self.nan_poses += 1
             return False
         self.pose = (float(stamp_s), xyz, float(now_s))

@@ -49,6 +49,8 @@ class MPCConfig:
     offset_free: str = 'integral'      # 'none' | 'integral' (reference shift) | 'latent' (disturbance)
     integral_gain: float = 0.1         # per step, on the tip error (integral mode)
     integral_limit_m: float = 0.02     # bound of the reference shift per axis, m
+    integral_window_m: float = 0.005   # the error integrated is clipped to this norm (anti-windup in
+    #                                    transients: the start, a target's step); 0 = no clip
     disturbance_gain: float = 0.2      # first-order filter gain of the latent disturbance (latent mode)
     reach_margin: float = 0.05         # normalised: a reference further than 1 + margin outside the
     #                                    training data's range counts as unreachable
@@ -100,6 +102,12 @@ class KoopmanMPC:
         if cfg.delay_steps < 0:
             raise ValueError(f'MPCConfig.delay_steps must be >= 0, got {cfg.delay_steps}')
         self.n_x, self.n_u, self.n_z = int(model.n_x), int(model.n_u), int(model.n_z)
+        # a model whose state is the tip now and `history` earlier samples (newest first)
+        self.history = int(getattr(model, 'history', 0) or 0)
+        self.n_tip = int(getattr(model, 'n_tip', self.n_x // (self.history + 1)))
+        if self.n_tip * (self.history + 1) != self.n_x:
+            raise ValueError(f'model {model.model_id}: n_x={self.n_x} is not n_tip={self.n_tip} times '
+                             f'history+1={self.history + 1}')
         A, B = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
         if A.shape != (self.n_z, self.n_z) or B.shape != (self.n_z, self.n_u):
             raise ValueError(f'model {model.model_id}: A {A.shape} / B {B.shape} do not match '
@@ -129,15 +137,16 @@ class KoopmanMPC:
     def reset(self):
         """Forget the plan, the input history and the offset-free states."""
         self.state = _State(u_hist=deque([self.u_init_n.copy()], maxlen=max(1, self.cfg.delay_steps + 1)),
-                            integral=np.zeros(self.n_x), d=np.zeros(self.n_z))
+                            integral=np.zeros(self.n_tip), d=np.zeros(self.n_z))
+        self._tips = deque(maxlen=self.history + 1)     # newest first
 
     # -- helpers ---------------------------------------------------------------------------------
     def _refs(self, ref_points):
         R = np.asarray(ref_points, dtype=float)
         if R.ndim == 1:
             R = R[None, :]
-        if R.ndim != 2 or R.shape[1] != self.n_x or R.shape[0] not in (1, self.horizon):
-            raise ValueError(f'ref_points: expected ({self.horizon}, {self.n_x}) or ({self.n_x},), '
+        if R.ndim != 2 or R.shape[1] != self.n_tip or R.shape[0] not in (1, self.horizon):
+            raise ValueError(f'ref_points: expected ({self.horizon}, {self.n_tip}) or ({self.n_tip},), '
                              f'got {np.shape(ref_points)}')
         if R.shape[0] == 1:
             R = np.repeat(R, self.horizon, axis=0)
@@ -156,9 +165,26 @@ class KoopmanMPC:
         return np.vstack([s.plan[1:], s.plan[-1:]])
 
     def reachable(self, points):
-        """True where points (m, (..., n_x)) lie within the training data's range (+ margin)."""
-        xn = np.asarray(self.model.normalize_x(np.asarray(points, dtype=float)))
+        """True where tip points (m, (..., n_tip)) lie within the training data's range (+ margin)."""
+        pts = np.asarray(points, dtype=float)
+        xn = np.asarray(self.model.normalize_x(np.concatenate([pts] * (self.history + 1), axis=-1)))
         return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
+
+    def _state_of(self, x):
+        """The model state for the newest tip x (with the history of earlier tips)."""
+        if self.history == 0:
+            return x
+        self._tips.appendleft(x.copy())
+        tips = list(self._tips) + [self._tips[-1]] * (self.history + 1 - len(self._tips))
+        return np.concatenate(tips)
+
+    def _ref_states(self, R, r_now):
+        """Reference tips (H, n_tip) -> reference states (H, n_x): each with its own past points."""
+        if self.history == 0:
+            return R
+        seq = np.vstack([np.repeat(r_now[None, :], self.history + 1, axis=0), R])   # r_{-D}..r_0, r_1..r_H
+        D = self.history
+        return np.stack([np.concatenate([seq[D + k - j] for j in range(D + 1)]) for k in range(1, self.horizon + 1)])
 
     def notify_applied(self, u_kpa):
         """Tell the controller what was really sent when it was not the step's output (hold, vent)."""
@@ -178,9 +204,9 @@ class KoopmanMPC:
         cfg, s = self.cfg, self.state
         R = self._refs(ref_points)
         x = np.asarray(x_tip, dtype=float).reshape(-1)
-        if x.shape != (self.n_x,):
-            raise ValueError(f'x_tip: expected ({self.n_x},), got {np.shape(x_tip)}')
-        r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_x)
+        if x.shape != (self.n_tip,):
+            raise ValueError(f'x_tip: expected ({self.n_tip},), got {np.shape(x_tip)}')
+        r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
         err = float(np.linalg.norm(x - r_now)) if np.all(np.isfinite(x)) else float('nan')
         reach = bool(np.all(self.reachable(R)))
         u_prev = s.u_hist[-1]
@@ -192,11 +218,18 @@ class KoopmanMPC:
             plan, status = warm, 'fallback: non-finite tip'
         else:
             if cfg.offset_free == 'integral':
+                e = r_now - x
+                if cfg.integral_window_m > 0:   # a bounded increment: no wind-up in transients
+                    n = float(np.linalg.norm(e))
+                    if n > cfg.integral_window_m:
+                        e = e * (cfg.integral_window_m / n)
                 if reach:          # anti-windup: no integration towards an unreachable reference
-                    s.integral = np.clip(s.integral + cfg.integral_gain * (r_now - x),
+                    s.integral = np.clip(s.integral + cfg.integral_gain * e,
                                          -cfg.integral_limit_m, cfg.integral_limit_m)
                 R = R + s.integral
-            Zall = np.asarray(self.model.encode(np.vstack([x[None, :], R])), dtype=float)
+            xs = self._state_of(x)
+            Xr = self._ref_states(R, r_now + (s.integral if cfg.offset_free == 'integral' else 0.0))
+            Zall = np.asarray(self.model.encode(np.vstack([xs[None, :], Xr])), dtype=float)
             z_meas, Zr = Zall[0], Zall[1:]
             d = None
             if cfg.offset_free == 'latent':

@@ -49,6 +49,8 @@ PARAMS = {
     'integral_gain': (0.1, 'integral mode: gain per step', F(from_value=0.0, to_value=1.0)),
     'integral_limit_m': (0.02, 'integral mode: bound of the reference shift per axis, m',
                          F(from_value=0.0, to_value=1.0)),
+    'integral_window_m': (0.005, 'integral mode: integrate only while the error is below this, m (0: always)',
+                          F(from_value=0.0, to_value=1.0)),
     'disturbance_gain': (0.2, 'latent mode: filter gain', F(from_value=0.0, to_value=1.0)),
     'reference_lead_s': (0.0, 'references sampled this far ahead of now, s', F(from_value=-5.0, to_value=5.0)),
     'pose_timeout_s': (0.5, 'no pose for longer than this: stop planning', F(from_value=0.01, to_value=60.0)),
@@ -63,7 +65,7 @@ PARAMS = {
 }
 MPC_KEYS = ('horizon', 'q', 'q_scaling', 'r', 'r_rate', 'terminal_weight', 'solver', 'eps_abs', 'eps_rel', 'max_iter',
             'time_limit_s', 'u_min_kpa', 'u_max_kpa', 'delay_steps', 'offset_free', 'integral_gain',
-            'integral_limit_m', 'disturbance_gain')
+            'integral_limit_m', 'integral_window_m', 'disturbance_gain')
 
 
 def declare(node, params):

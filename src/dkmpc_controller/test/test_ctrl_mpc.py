@@ -176,3 +176,22 @@ def test_latent_q_scaling_makes_the_plan_independent_of_the_latent_scale():
     np.testing.assert_allclose(KoopmanMPC(m, MPCConfig(**cfg)).problem.q, 2.0 / latent_variance(m))
     c, _ = KoopmanMPC(big, MPCConfig(**cfg, q_scaling='none')).step(x, refs)
     assert np.max(np.abs(a - c)) > 1e-3          # without scaling the latent's size matters
+
+
+def test_a_model_with_tip_history_gets_stacked_states():
+    m = FakeKoopmanModel(n_x=6, n_z=10, x_lo=(-0.1, -0.1, 0.3) * 2, x_hi=(0.1, 0.1, 0.45) * 2)
+    m.history, m.n_tip = 1, 3
+    seen = []
+    enc = m.encode
+    m.encode = lambda X: (seen.append(np.array(X)), enc(X))[1]
+    mpc = KoopmanMPC(m, MPCConfig(horizon=3, offset_free='none'))
+    a, b = np.array([0.01, 0, 0.4]), np.array([0.02, 0, 0.4])
+    refs = np.array([[0, 0, 0.41], [0, 0, 0.42], [0, 0, 0.43]])
+    mpc.step(a, refs, ref_now=np.array([0, 0, 0.40]))
+    np.testing.assert_allclose(seen[-1][0], np.r_[a, a])          # no earlier tip yet: padded
+    mpc.step(b, refs, ref_now=np.array([0, 0, 0.40]))
+    np.testing.assert_allclose(seen[-1][0], np.r_[b, a])          # newest first
+    np.testing.assert_allclose(seen[-1][1:, 2], [0.41, 0.42, 0.43])
+    np.testing.assert_allclose(seen[-1][1:, 5], [0.40, 0.41, 0.42])   # each reference with its past point
+    with pytest.raises(ValueError, match=r'x_tip: expected \(3,\)'):
+        mpc.step(np.zeros(6), refs)
