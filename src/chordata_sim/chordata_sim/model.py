@@ -46,11 +46,22 @@ def segment_transform(w, length):
     a, b = _ab(th2)
     bxy = b * wx * wy
     aw_x, aw_y = a * wx, a * wy
-    R = np.stack([1.0 + b * (wx * wx - th2), bxy, aw_y,
-                  bxy, 1.0 + b * (wy * wy - th2), -aw_x,
-                  -aw_y, aw_x, 1.0 - b * th2], axis=-1).reshape(w.shape[:-1] + (3, 3))
+    R = np.empty(w.shape[:-1] + (9,))
+    R[..., 0] = 1.0 + b * (wx * wx - th2)
+    R[..., 1] = bxy
+    R[..., 2] = aw_y
+    R[..., 3] = bxy
+    R[..., 4] = 1.0 + b * (wy * wy - th2)
+    R[..., 5] = -aw_x
+    R[..., 6] = -aw_y
+    R[..., 7] = aw_x
+    R[..., 8] = 1.0 - b * th2
+    R = R.reshape(w.shape[:-1] + (3, 3))
     bl = b * length
-    p = np.stack([bl * wy, -bl * wx, a * length + 0.0 * wx], axis=-1)
+    p = np.empty(w.shape[:-1] + (3,))
+    p[..., 0] = bl * wy
+    p[..., 1] = -bl * wx
+    p[..., 2] = a * length
     return R, p
 
 
@@ -85,9 +96,22 @@ class ArmModel:
         self.k0 = np.asarray(arm.bending_stiffness_nm_per_rad, float)
         self.c_stiff = float(arm.stiffening_per_rad2)
         self.beta = float(arm.pressure_stiffening)
+        self._beta_per_kpa = self.beta / pn.pressure_max_kpa
+        self._pair_sum = np.kron(np.eye(N_SEGMENTS), np.ones((2, 1)))          # (6, 3)
+        self._triple_mean = np.kron(np.eye(N_SEGMENTS), np.ones((3, 1))) / 3.0  # (9, 3)
+        self._seg_of_coord = np.repeat(np.arange(N_SEGMENTS), 2)
         # rotational inertia of the lumped bodies about transverse axes (rod, disc)
         self.inertia_mid = np.asarray(arm.segment_mass_kg) * self.lengths ** 2 / 12.0
         self.inertia_end = np.asarray(arm.platform_mass_kg) * np.asarray(arm.bellows_radius_m) ** 2 / 4.0
+        # per segment: the mass at its arc middle, and the mass its end platform carries
+        self._m_mid = self.masses[0:-1:2].copy()
+        self._m_carried = np.array([self.masses[2 * s + 1:].sum() for s in range(N_SEGMENTS)])
+        self._Y_tip = self.masses[-1] * self.tip_offset * np.array([0.0, 0.0, 1.0])
+        self._m_mid3 = self._m_mid[:, None, None]
+        self._m_carried3 = self._m_carried[:, None, None]
+        self._seg_fd = np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], float) * _FD_STEP
+        self._len_var = np.concatenate([np.repeat(self.lengths[:, None], 5, axis=1),
+                                        np.repeat(0.5 * self.lengths[:, None], 5, axis=1)], axis=1)
         # finite-difference perturbations of q for the gravitational generalised force
         self._fd = np.concatenate([np.eye(6), -np.eye(6)]) * _FD_STEP
 
@@ -156,20 +180,58 @@ class ArmModel:
         return -np.einsum('...k,k->...', self.mass_points(q) @ self.gravity, self.masses)
 
     def gravity_force(self, q):
-        """Generalised gravitational force -dU/dq (..., 6) in N m (central differences)."""
+        """Generalised gravitational force -dU/dq (..., 6) in N m."""
+        q = np.asarray(q, float)
+        return self.gravity_force_single(q) if q.ndim == 1 else self.gravity_force_reference(q)
+
+    def gravity_force_reference(self, q):
+        """-dU/dq (..., 6) by central differences of the whole potential (batched)."""
         q = np.asarray(q, float)
         U = self.potential(q[..., None, :] + self._fd)
         return -(U[..., :6] - U[..., 6:]) / (2.0 * _FD_STEP)
 
-    def elastic_force(self, q, p_eff_kpa):
-        """Restoring moment (..., 6) of spine and bellows walls, nonlinear in q and pressure."""
+    def gravity_force_single(self, q):
+        """Generalised gravitational force -dU/dq (6,) in N m for one configuration q (6,).
+
+        Everything distal to segment s rides on its end frame, so only segment s's own
+        transform depends on w_s: dU/dw_s = -d/dw_s [ g_s . (m_mid pm_s(w) + M_s p_s(w) +
+        R_s(w) Y_s) ], with g_s gravity in the base frame of s, M_s the mass carried by the end
+        platform of s and Y_s its first moment in the end frame.  That derivative is taken by
+        central differences of the segment transforms alone (one batched call)."""
         q = np.asarray(q, float)
-        w = q.reshape(q.shape[:-1] + (N_SEGMENTS, 2))
-        th2 = np.sum(w * w, axis=-1)
-        pbar = np.mean(np.asarray(p_eff_kpa, float).reshape(
-            np.shape(p_eff_kpa)[:-1] + (N_SEGMENTS, 3)), axis=-1) * 1e3
-        k = self.k0 * (1.0 + self.beta * pbar / self.p_max_pa) * (1.0 + self.c_stiff * th2)
-        return (k[..., None] * w).reshape(q.shape)
+        w = q.reshape(N_SEGMENTS, 2)
+        # variants per segment: nominal, +x, -x, +y, -y; full arcs then half arcs (midpoints)
+        W = w[:, None, :] + self._seg_fd                                   # (3, 5, 2)
+        R, p = segment_transform(np.concatenate([W, 0.5 * W], axis=1), self._len_var)   # (3, 10, ...)
+        Rn, pn = R[:, 0], p[:, 0]
+        # gravity in each segment's base frame: g_0 = g, g_{s+1} = R_s^T g_s
+        G = np.empty((N_SEGMENTS, 3))
+        G[0] = self.gravity
+        for s in range(N_SEGMENTS - 1):
+            G[s + 1] = G[s] @ Rn[s]                                        # R_s^T g_s
+        # first mass moments Y_s of what the end platform of s carries, in its end frame
+        Yv = np.empty((N_SEGMENTS, 3))
+        Y = self._Y_tip
+        Yv[-1] = Y
+        for s in range(N_SEGMENTS - 1, 0, -1):
+            # about the end of s-1: the midpoint of s, the mass at the end of s and beyond
+            Y = self._m_mid[s] * p[s, 5] + self._m_carried[s] * pn[s] + Rn[s] @ Y
+            Yv[s - 1] = Y
+        X = (self._m_mid3 * p[:, 5:] + self._m_carried3 * p[:, :5]
+             + (R[:, :5] @ Yv[:, None, :, None])[..., 0])                   # (3, 5, 3)
+        f = (X @ G[:, :, None])[..., 0]                                    # (3, 5): g . X
+        dfx = (f[:, 1] - f[:, 2]) / (2.0 * _FD_STEP)
+        dfy = (f[:, 3] - f[:, 4]) / (2.0 * _FD_STEP)
+        return np.stack([dfx, dfy], axis=-1).reshape(6)
+
+    def elastic_force(self, q, p_eff_kpa):
+        """Restoring moment (..., 6) of spine and bellows walls, nonlinear in q and pressure:
+        k0 (1 + beta pbar / pmax)(1 + c theta^2) w per segment (pbar: its mean pressure)."""
+        q = np.asarray(q, float)
+        th2 = (q * q) @ self._pair_sum                        # (..., 3)
+        pbar = np.asarray(p_eff_kpa, float) @ self._triple_mean   # (..., 3) kPa
+        k = self.k0 * (1.0 + self._beta_per_kpa * pbar) * (1.0 + self.c_stiff * th2)
+        return k[..., self._seg_of_coord] * q
 
     def actuation_force(self, p_eff_kpa):
         """Bellows moments (..., 6) in N m for effective pressures (..., 9) in kPa."""

@@ -206,9 +206,10 @@ class ChordataPlant:
         pm = tgt + (p0 - tgt) * dec
         p1 = tgt + (pm - tgt) * dec
         r, w = self.play_r, self.play_w
-        play = np.clip(self._play, pm[:, None] - r, pm[:, None] + r)
+        pm2, p12 = pm[:, None], p1[:, None]
+        play = np.minimum(np.maximum(self._play, pm2 - r), pm2 + r)
         peff_m = play @ w
-        play = np.clip(play, p1[:, None] - r, p1[:, None] + r)
+        play = np.minimum(np.maximum(play, p12 - r), p12 + r)
         peff1 = play @ w
         # actuation moments at the three points: a quadratic over the step
         t0, tm, t1 = (self._B_act_pa @ np.stack([self._peff, peff_m, peff1], axis=1)).T

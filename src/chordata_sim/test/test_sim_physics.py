@@ -210,3 +210,13 @@ def test_tracker_noise_latency_and_dropouts():
     assert np.all(np.abs(errs.mean(axis=0)) < 3e-5)
     frac = (s.stats['dropouts'] - drops0) / (s.stats['frames'] - n_frames0)
     assert 0.003 < frac < 0.04                      # 1 % of frames start a dropout of 1.5 frames
+
+
+def test_fast_gravity_matches_the_potential_gradient():
+    s = make(mount_tilt_deg=37.0, payload_kg=0.15, tip_offset_m=0.02)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        q = rng.normal(0, 0.3, 6)
+        ref = s.model.gravity_force_reference(q)
+        assert np.abs(s.model.gravity_force_single(q) - ref).max() < 1e-8
+        assert np.abs(ref).max() > 0.05
