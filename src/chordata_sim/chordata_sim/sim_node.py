@@ -13,6 +13,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -45,8 +46,9 @@ MAX_CHUNK_S = 0.5   # the most simulated time one tick advances (keeps callbacks
 QUANTUM_S = 0.005   # simulated time advances in steps of 5 ms
 
 
-def _descriptor(desc, rng, read_only=True):
-    d = ParameterDescriptor(description=desc, read_only=read_only)
+def _descriptor(desc, rng, read_only=True, numeric=False):
+    # numeric: 1 is as good as 1.0 (SimConfig validates types and ranges itself)
+    d = ParameterDescriptor(description=desc, read_only=read_only, dynamic_typing=numeric)
     if rng is not None and isinstance(rng[0], int):
         d.integer_range = [IntegerRange(from_value=rng[0], to_value=rng[1], step=1)]
     elif rng is not None and rng[0] is not None:
@@ -62,7 +64,7 @@ class SimNode(Node):
         flat = {}
         for name, value, desc, lo, hi, is_list in flat_parameters(base):
             rng = None if is_list else (lo, hi)
-            flat[name] = self.declare_parameter(name, value, _descriptor(desc, rng)).value
+            flat[name] = self.declare_parameter(name, value, _descriptor(desc, rng, numeric=True)).value
         self.cfg = base.with_overrides({k: list(v) if isinstance(v, (list, tuple)) or hasattr(v, 'tolist')
                                         else v for k, v in flat.items()})
         self.p = p
@@ -165,7 +167,7 @@ def main(args=None):
     try:
         node = SimNode()
         rclpy.spin(node)
-    except ConfigError as e:
+    except (ConfigError, ParameterException) as e:
         print(f'chordata_sim: bad parameters: {e}', flush=True)
         raise SystemExit(2)
     except (KeyboardInterrupt, ExternalShutdownException):

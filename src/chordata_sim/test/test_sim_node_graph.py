@@ -117,3 +117,12 @@ def test_faster_than_real_time_publishes_clock_and_markers(launch, ros_node):
     line = markers[-1].markers[0]
     assert len(line.points) == 25 and line.header.frame_id == 'chordata_base'
     assert line.points[-1].z == pytest.approx(0.45, abs=1e-6)
+
+
+@pytest.mark.parametrize('arg, words', [('tracker.dropout_rate:=2.0', 'tracker.dropout_rate'),
+                                        ('arm.segment_lengths_m:=[0.1,0.2]', 'needs 3 values')])
+def test_bad_parameters_exit_with_a_clear_message(launch, arg, words):
+    proc = launch('chordata_sim', 'sim', '--ros-args', '-p', arg)
+    assert proc.wait(timeout=30) == 2
+    out = proc.output()
+    assert 'bad parameters' in out and words in out
