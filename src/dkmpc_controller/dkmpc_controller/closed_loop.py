@@ -30,6 +30,8 @@ class ClosedLoopResult:
     t_u: np.ndarray               # (K,) control tick times, s (0 = path start)
     step_s: np.ndarray            # (K_mpc,) wall time of each MPC step, s
     statuses: dict = field(default_factory=dict)   # status word -> count
+    solve_s: np.ndarray = field(default_factory=lambda: np.zeros(0))   # QP solve wall time per MPC step, s
+    iterations: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
     @property
     def error(self):
@@ -66,7 +68,7 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     loop.on_reference(track)
     t_end = track.end + tail_s
     n_ticks = int(np.ceil(t_end / dt)) + 1
-    stamps, tips, trues, us, tus, steps = [], [], [], [], [], []
+    stamps, tips, trues, us, tus, steps, solves, iters = [], [], [], [], [], [], [], []
     statuses = {}
     true_at = {}
     for k in range(n_ticks):
@@ -76,6 +78,8 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
         statuses[word] = statuses.get(word, 0) + 1
         if 'step_time_s' in rep:
             steps.append(rep['step_time_s'])
+            solves.append(rep['solve_time_s'])
+            iters.append(rep['iterations'])
         sim.command(u)
         us.append(np.asarray(u, float))
         tus.append(now)
@@ -91,4 +95,4 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     true_tip = np.array([true_at.get(int(round(s / dt)), np.full(3, np.nan)) for s in stamps[keep]])
     return ClosedLoopResult(t=stamps[keep] - track.start, tip=tips[keep], ref=ref, true_tip=true_tip,
                             u=np.array(us), t_u=np.array(tus) - track.start, step_s=np.array(steps),
-                            statuses=statuses)
+                            statuses=statuses, solve_s=np.array(solves), iterations=np.array(iters))

@@ -27,7 +27,7 @@ class ControlLoop:
         self.track = None
         self.pose = None               # (stamp_s, xyz, received_s)
         self.nan_poses = 0
-        self.last_cmd = np.asarray(mpc.model.denormalize_u(mpc.u_init_n), dtype=float)
+        self.last_cmd = mpc.initial_command_kpa()
         self.planning = False          # whether the last tick ran the MPC
         self.unreachable_steps = 0
 

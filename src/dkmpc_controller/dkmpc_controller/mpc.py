@@ -262,6 +262,10 @@ class KoopmanMPC:
         info['step_time_s'] = time.perf_counter() - t0
         return u_kpa, info
 
+    def initial_command_kpa(self):
+        """The input assumed applied before the first step, kPa, within the bounds."""
+        return self._to_kpa(self.u_init_n)
+
     def plan_kpa(self):
         """The last plan (H, n_u) in kPa, or None before the first step."""
         return None if self.state.plan is None else self._to_kpa(self.state.plan)

@@ -86,3 +86,10 @@ def test_unreachable_reference_is_reported():
     assert np.all((u >= 0) & (u <= 40))
     with pytest.raises(ValueError, match='on_pose_timeout'):
         make_loop(on_pose_timeout='explode')
+
+
+def test_hold_before_any_plan_is_within_the_bounds_exactly():
+    m = FakeKoopmanModel(seed=0, u_lo=0.013, u_hi=39.97)      # data ranges that are not exactly 0-40
+    loop = ControlLoop(KoopmanMPC(m, MPCConfig(horizon=3, u_init_kpa=0.0)), dt=0.05)
+    u, _ = loop.tick(0.0)
+    assert np.all(u >= 0.0) and np.all(u <= 40.0), u

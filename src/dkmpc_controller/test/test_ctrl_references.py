@@ -83,3 +83,12 @@ def test_unknown_names_and_options_are_named():
     with pytest.raises(ValueError, match='plane'):
         make_trajectory('O', plane='ab')
     assert set(NAMES) == {'O', 'T', 'H', 'U', 'targets'} and DEFAULTS['size'] > 0
+
+
+@pytest.mark.parametrize('name', ['O', 'T', 'H', 'U', 'targets'])
+def test_defaults_lie_inside_the_simulators_static_workspace(name):
+    from chordata_sim import workspace
+    _, xyz = make_trajectory(name)
+    assert np.all(workspace.inside_static(xyz, tol=0.0)), name
+    r = np.hypot(xyz[:, 0], xyz[:, 1])
+    assert np.all(np.abs(xyz[:, 2] - workspace.z_mid(r)) < 0.002)   # near the bowl's centre surface

@@ -1,0 +1,80 @@
+"""Table I on the simulator: DK-MPC vs K-MPC trained on the same 45,607-tuple dataset.
+
+    ./dkmpc bench table1 [--seed 0] [--tuples 45607] [--trajectory O,T,H,U] [--fresh]
+
+The dataset and both models come from the demo's cache (runs/cache/seed<S>-n<N>/: sim_dataset,
+dkmpc.npz, kmpc.npz); what is missing is made with `collect_sim` and `train` (minutes).  Then
+`evaluate` runs in-process for:
+  1. both models with the controller defaults (config/mpc.yaml: integral offset-free option on),
+  2. both models without the offset-free option (the paper's plain Eq. 11 controller),
+  3. K-MPC with settings tuned for it (heavier input-rate penalty), since the defaults were
+     chosen on DK-MPC,
+and prints each table; results.json and plots go to runs/bench_table1/<config>/.
+"""
+import argparse
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_TUPLES = 45607
+KMPC_TUNED = ['r=0.1', 'r_rate=300', 'offset_free=none']
+
+
+def exe(pkg, name):
+    from ament_index_python.packages import get_package_prefix
+    return str(Path(get_package_prefix(pkg)) / 'lib' / pkg / name)
+
+
+def ensure_models(seed, tuples, fresh):
+    cache = ROOT / 'runs' / 'cache' / f'seed{seed}-n{tuples}'
+    if fresh and cache.exists():
+        shutil.rmtree(cache)
+    cache.mkdir(parents=True, exist_ok=True)
+    bag = cache / 'sim_dataset'
+    if not (bag / 'metadata.yaml').exists():
+        shutil.rmtree(bag, ignore_errors=True)
+        print(f'=== collecting {tuples} tuples -> {bag}', flush=True)
+        subprocess.run([exe('dkmpc_model', 'collect_sim'), '--tuples', str(tuples), '--out', str(bag),
+                        '--seed', str(seed), '--no-progress'], check=True)
+    models = {}
+    for name, kind in (('dkmpc', 'deep'), ('kmpc', 'rbf')):
+        path = cache / f'{name}.npz'
+        if not path.exists():
+            print(f'=== training {name} ({kind}) -> {path}', flush=True)
+            subprocess.run([exe('dkmpc_model', 'train'), str(bag), '--kind', kind, '--out', str(path),
+                            '--seed', str(seed), '--no-progress'], check=True)
+        models[name] = path
+    return models
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--seed', type=int, default=0, help='dataset, training and simulator seed')
+    ap.add_argument('--tuples', type=int, default=PAPER_TUPLES)
+    ap.add_argument('--trajectory', default='O,T,H,U')
+    ap.add_argument('--fresh', action='store_true', help='collect and train again')
+    ap.add_argument('--out', default=str(ROOT / 'runs' / 'bench_table1'))
+    args = ap.parse_args(argv)
+    from dkmpc_controller import evaluate_cli
+    models = ensure_models(args.seed, args.tuples, args.fresh)
+    both = ['--model', str(models['dkmpc']), '--model', str(models['kmpc'])]
+    common = ['--trajectory', args.trajectory, '--seed', str(args.seed)]
+    runs = [('defaults', 'controller defaults (config/mpc.yaml)', both, []),
+            ('no_offset_free', 'without the offset-free option (offset_free=none)', both,
+             ['--set', 'offset_free=none']),
+            ('kmpc_tuned', 'K-MPC with its own settings: ' + ', '.join(KMPC_TUNED), ['--model', str(models['kmpc'])],
+             [a for s in KMPC_TUNED for a in ('--set', s)])]
+    for key, title, model_args, extra in runs:
+        print(f'\n##### {title}', flush=True)
+        rc = evaluate_cli.main(model_args + common + extra + ['--out', str(Path(args.out) / key)])
+        if rc:
+            return rc
+    print('\npaper (Table I, real robot): DK-MPC 2.79 / 3.38 / 3.15 / 3.13, avg 3.11 mm; '
+          'K-MPC 22.03 / 18.50 / 24.04 / 24.97, avg 22.49 mm')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
