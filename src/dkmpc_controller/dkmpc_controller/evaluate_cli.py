@@ -20,7 +20,7 @@ from .mpc import MPCConfig
 
 CONTROLLER = {'deep': 'DK-MPC', 'rbf': 'K-MPC'}
 NODE_ONLY = ('control_rate_hz', 'pose_timeout_s', 'on_pose_timeout', 'tip_topic', 'reference_topic',
-             'command_topic', 'status_topic', 'encode_service', 'encoder_check_timeout_s', 'model')
+             'command_topic', 'status_topic', 'model_info_topic', 'encoder_check_timeout_s', 'model')
 
 
 def default_config_path():

@@ -2,9 +2,10 @@
 
 Subscribes the tip (best-effort) and the reference path (transient-local), runs ControlLoop at
 the control rate, publishes the pressure command (reliable) and a ControllerStatus per tick.
-The model artifact is loaded locally; at start the encoder service, if it runs, is asked for
-its model id and a mismatch is warned about.
+The model artifact is loaded locally; the encoder's latched model identity (/dkmpc/model_info),
+if an encoder runs, is compared with it and a mismatch is warned about.
 """
+import json
 import sys
 
 import rclpy
@@ -15,9 +16,9 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
                        qos_profile_sensor_data)
 
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand
-from dkmpc_msgs.srv import Encode
-from geometry_msgs.msg import Point, PointStamped
+from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
+from std_msgs.msg import String
 
 from . import conversions as conv
 from .control_loop import ControlLoop
@@ -59,8 +60,9 @@ PARAMS = {
     'reference_topic': ('/dkmpc/reference', 'reference path input', None),
     'command_topic': ('/chordata/pressure_cmd', 'pressure command output', None),
     'status_topic': ('/dkmpc/status', 'ControllerStatus output', None),
-    'encode_service': ('/dkmpc/encode', 'encoder service asked for its model id at start', None),
-    'encoder_check_timeout_s': (3.0, 'how long to look for the encoder service at start, s',
+    'model_info_topic': ('/dkmpc/model_info', "the encoder's latched model identity (std_msgs/String JSON)",
+                         None),
+    'encoder_check_timeout_s': (3.0, 'how long to wait for the encoder model identity at start, s',
                                 F(from_value=0.0, to_value=60.0)),
 }
 MPC_KEYS = ('horizon', 'q', 'q_scaling', 'r', 'r_rate', 'terminal_weight', 'solver', 'eps_abs', 'eps_rel', 'max_iter',
@@ -109,9 +111,9 @@ class MPCNode(Node):
         self.create_subscription(PointStamped, p['tip_topic'], self.on_tip, qos_profile_sensor_data)
         self.create_subscription(Path, p['reference_topic'], self.on_path, latched)
         self.timer = self.create_timer(dt, self.on_timer)
-        self.encoder = self.create_client(Encode, p['encode_service'])
-        self._check_deadline = self.now() + p['encoder_check_timeout_s']
-        self._check_timer = self.create_timer(0.25, self.check_encoder)
+        self._encoder_seen = False
+        self.create_subscription(String, p['model_info_topic'], self.on_model_info, latched)
+        self._check_timer = self.create_timer(max(p['encoder_check_timeout_s'], 0.01), self.check_encoder)
         self._last_state = None
         self.get_logger().info(f'{self.name_text}: H={p["horizon"]}, solver {p["solver"]}, '
                                f'{p["control_rate_hz"]:g} Hz, offset_free={p["offset_free"]}')
@@ -120,23 +122,23 @@ class MPCNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def check_encoder(self):
-        if self.encoder.service_is_ready():
-            self._check_timer.cancel()
-            req = Encode.Request(points=[Point(x=0.0, y=0.0, z=0.0)])
-            self.encoder.call_async(req).add_done_callback(self.on_encoder_id)
-        elif self.now() > self._check_deadline:
-            self._check_timer.cancel()
-            self.get_logger().info(f'no encoder service on {self.p["encode_service"]}: model id not cross-checked')
+        self._check_timer.cancel()
+        if not self._encoder_seen:
+            self.get_logger().info(f'no encoder model identity on {self.p["model_info_topic"]}: '
+                                   'model id not cross-checked')
 
-    def on_encoder_id(self, future):
-        res = future.result()
-        if res is None:
+    def on_model_info(self, msg):
+        self._encoder_seen = True
+        try:
+            their = json.loads(msg.data).get('model_id', '')
+        except (ValueError, AttributeError):
+            self.get_logger().warn(f'unreadable model info on {self.p["model_info_topic"]}: {msg.data[:80]!r}')
             return
-        if res.model_id != self.model.model_id:
-            self.get_logger().warn(f'the encoder service serves model {res.model_id!r}, this controller '
-                                   f'uses {self.model.model_id!r} ({self.p["model"]})')
+        if their != self.model.model_id:
+            self.get_logger().warn(f'the encoder serves model {their!r}, this controller uses '
+                                   f'{self.model.model_id!r} ({self.p["model"]})')
         else:
-            self.get_logger().info(f'encoder service serves the same model {res.model_id}')
+            self.get_logger().info(f'the encoder serves the same model {their}')
 
     def on_tip(self, msg):
         ok = self.loop.on_pose(conv.time_to_s(msg.header.stamp), conv.point_to_array(msg.point), self.now())

@@ -38,16 +38,15 @@ class Recorder:
 
 @pytest.mark.graph
 def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_id(ros_node, launch, tmp_path):
-    from dkmpc_msgs.srv import Encode
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Path
+    from std_msgs.msg import String
 
     from dkmpc_controller.conversions import s_to_time, track_to_path
     model = write_rbf_artifact(tmp_path / 'm.npz')
-    # a fake encoder service serving ANOTHER model id: the node must warn
-    ros_node.create_service(Encode, '/dkmpc/encode',
-                            lambda req, res: (setattr(res, 'model_id', 'deep-000000000000'),
-                                              setattr(res, 'success', True), res)[-1])
+    # a fake encoder identity naming ANOTHER model id (latched, as the encoder node): the node must warn
+    info_pub = ros_node.create_publisher(String, '/dkmpc/model_info', LATCHED)
+    info_pub.publish(String(data='{"model_id": "deep-000000000000", "loaded": true}'))
     rec = Recorder(ros_node)
     path_pub = ros_node.create_publisher(Path, '/dkmpc/reference', LATCHED)
     tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
@@ -100,7 +99,7 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     assert any(s.qp_status.startswith('solved') for s in rec.status[n1:])
     proc.stop()
     out = proc.output()
-    assert 'the encoder service serves model' in out and 'deep-000000000000' in out, out
+    assert 'the encoder serves model' in out and 'deep-000000000000' in out, out
 
 
 @pytest.mark.graph
