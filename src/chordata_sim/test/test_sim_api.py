@@ -121,3 +121,17 @@ def test_shipped_yaml_holds_the_defaults():
     from pathlib import Path
     path = Path(__file__).resolve().parents[1] / 'config' / 'sim.yaml'
     assert SimConfig.from_yaml(path).to_dict() == SimConfig().to_dict()
+
+
+def test_benchmark_script_runs_and_prints_the_factor():
+    import subprocess
+    import sys
+    from pathlib import Path
+    script = Path(__file__).resolve().parents[3] / 'benchmarks' / 'bench_sim.py'
+    out = subprocess.run([sys.executable, str(script), '--seconds', '5', '--no-accuracy'],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    import re
+    assert re.search(r'real-time factor: \d+x', out.stdout), out.stdout
+    n = int(re.search(r'simulated 5 s: (\d+) tracker samples', out.stdout).group(1))
+    assert 90 <= n <= 100        # 100 frames at 20 Hz, the last delivered after 5 s, a few dropped
