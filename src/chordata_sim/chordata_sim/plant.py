@@ -78,7 +78,6 @@ class ChordataPlant:
         self._A = np.block([[np.zeros((6, 6)), np.eye(6)], [-Minv @ self.K0, -Minv @ self.C]])
         self._B = np.vstack([np.zeros((6, 6)), Minv])
         self._disc = OrderedDict()
-        self.pec = True
         self._B_act_pa = self.model.B_act * 1e3            # N m per kPa
         self.reset(seed)
 
@@ -219,7 +218,7 @@ class ChordataPlant:
         xp = G @ c                                   # predictor: remainder held
         r1 = self._remainder(xp, peff1)
         self._x = xp + G1 @ (r1 - r0)                # corrector: remainder linear over the step
-        self._r0 = r1 if self.pec else None
+        self._r0 = r1      # reused at the next step start (P-E-C: one statics evaluation a step)
         self._p, self._play, self._peff = p1, play, peff1
         self.n_steps += 1
 
