@@ -11,9 +11,11 @@ play operators on that pressure.  The mechanics are split as
 
 with M and K0 the mass and stiffness matrices at the zero-pressure rest pose q0 and C modal
 damping.  The left side is discretised exactly (matrix exponential, cached per step length);
-tau_act enters with a first-order hold between the step ends, the bracket (the nonlinear
-remainder: gravity, stiffening) is held at its value at the start of the step.  Time is kept in
-integer nanoseconds so that grids and stamps are exact.
+tau_act enters as the quadratic through its values at the start, middle and end of the step, the
+bracket (the nonlinear remainder: gravity, stiffening) by a predictor-corrector: held to predict
+the end state, then linear between start and predicted end (trapezoidal, second order); the end
+value is reused at the next step.  Time is kept in integer nanoseconds so that grids and stamps
+are exact.
 """
 from __future__ import annotations
 
