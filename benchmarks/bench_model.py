@@ -37,6 +37,8 @@ def main():
     p.add_argument('--workdir', help='keep bags and models here (default: a temporary folder)')
     p.add_argument('--paper-loss', action='store_true', help='also train the deep model with the '
                    "paper's loss only (no decoded prediction term)")
+    p.add_argument('--history', type=int, default=0, metavar='D',
+                   help='train both models on the state with history D (default 0: the paper)')
     p.add_argument('--json', help='write the figures here')
     p.add_argument('train_args', nargs='*', help='extra `train` options for the deep model, after --')
     a = p.parse_args()
@@ -57,6 +59,10 @@ def main():
     rows = []
     for label, kind, extra in runs:
         out = work / f"model_{label.replace(', ', '_').replace(' ', '_')}.npz"
+        if a.history:
+            extra = [*extra, '--history', str(a.history)]
+            label = f'{label} h{a.history}'
+            out = out.with_name(out.stem + f'_h{a.history}.npz')
         args = build_parser().parse_args([str(bag), '--kind', kind, '--out', str(out),
                                           '--seed', str(a.seed), '--no-progress', *extra])
         print(f'\n=== {label}: train {" ".join(extra)}', flush=True)

@@ -129,7 +129,7 @@ def build_parser():
     d.add_argument('--patience', type=int, default=6, help='early-stopping patience, epochs (default 6)')
     d.add_argument('--threads', type=int, default=1, help='torch CPU threads (default 1: on a shared 2-core machine more threads ran up to 17x slower)')
     d.add_argument('--time-limit', type=float, default=270.0,
-                   help='stop after the epoch that passes this many seconds (default 270)')
+                   help='stop before an epoch that would end past this many seconds (default 270)')
     r = p.add_argument_group('rbf model (K-MPC baseline)')
     r.add_argument('--centers', type=int, default=100, help='RBF centres (default 100)')
     r.add_argument('--width', type=float, default=0.5, help='Gaussian sigma, normalised units (default 0.5)')

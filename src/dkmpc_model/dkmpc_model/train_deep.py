@@ -3,8 +3,9 @@
 ``train_deep(train, val, config)`` takes Trajectories (dkmpc_model.dataset) or any objects
 with ``windows(m)``, normalises with the ranges it is given (fitted on the training split),
 trains seeded with Adam (Table II: lr 1e-3, batch 64), evaluates the validation loss after
-every epoch, stops after ``patience`` epochs without improvement (or at ``epochs``, or at
-``time_limit_s``), and returns the network with the best validation weights.
+every epoch, stops after ``patience`` epochs without improvement (or at ``epochs``, or before
+an epoch that would end past ``time_limit_s``, judged by the last epoch's duration), and
+returns the network with the best validation weights.
 """
 import copy
 import math
@@ -163,8 +164,9 @@ def train_deep(train, val, scaling, config=None, progress=True, log=print):
             for g in opt.param_groups:
                 g['lr'] *= 0.5
             since_progress = 0
-        if elapsed > cfg.time_limit_s:
-            stopped = f'time limit {cfg.time_limit_s:.0f} s reached'
+        epoch_s = elapsed - (history[-2]['time_s'] if len(history) > 1 else 0.0)
+        if elapsed + epoch_s > cfg.time_limit_s:       # the next epoch would end past the limit
+            stopped = f'time limit {cfg.time_limit_s:.0f} s: the next epoch would pass it'
             break
     net.load_state_dict(best_state)
     net.eval()

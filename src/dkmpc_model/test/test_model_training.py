@@ -168,3 +168,17 @@ def test_train_and_score_executables_on_bags(tmp_path):
     assert r.returncode == 2 and 'missing' in r.stderr
     r = run_exe('train_cli', tmp_path / 'no_bag', '--out', tmp_path / 'x.npz')
     assert r.returncode == 2 and 'no_bag' in r.stderr
+
+
+def test_time_limit_and_early_stopping_end_training(sim_splits):
+    train, val, _ = sim_splits
+    x_range, u_range = training_ranges(train)
+    small = NetConfig(encoder_widths=(16,), decoder_widths=(16,))
+    res = train_deep(train, val, identity_model(x_range, u_range),
+                     TrainConfig(epochs=5, m=3, time_limit_s=0.0, threads=1, net=small),
+                     progress=False, log=lambda s: None)
+    assert len(res.history) == 1 and 'time limit' in res.stopped
+    res = train_deep(train, val, identity_model(x_range, u_range),
+                     TrainConfig(epochs=50, m=3, patience=1, min_rel_improvement=0.5, threads=1,
+                                 net=small), progress=False, log=lambda s: None)
+    assert len(res.history) == 2 and 'early stop' in res.stopped and res.best_epoch <= 2
