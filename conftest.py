@@ -46,3 +46,26 @@ def launch(tmp_path):
     yield start
     for p in reversed(procs):
         p.stop()
+
+
+@pytest.fixture(scope='session')
+def small_models(tmp_path_factory):
+    """A small simulator dataset and a deep (DK-MPC) and an RBF (K-MPC) model trained on it.
+
+    8,000 tuples from `collect_sim` (seed 3); the deep model trains for 20 epochs (about 25 s
+    on one core).  Shared by every test that needs real models; built once per test session.
+    Returns a dict of paths: bag, deep, rbf.
+    """
+    import subprocess
+    d = tmp_path_factory.mktemp('small_models')
+
+    def run(exe, *args):
+        cmd = [str(dkmpc_testing.executable_path('dkmpc_model', exe)), *map(str, args)]
+        r = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, f'{cmd} failed:\n{r.stdout}\n{r.stderr}'
+
+    run('collect_sim', '--tuples', 8000, '--out', d / 'bag', '--seed', 3, '--no-progress')
+    run('train', d / 'bag', '--kind', 'deep', '--out', d / 'deep.npz', '--no-progress', '--epochs', 20,
+        '--time-limit', 120, '--threads', 1)
+    run('train', d / 'bag', '--kind', 'rbf', '--out', d / 'rbf.npz', '--no-progress')
+    return {'bag': d / 'bag', 'deep': d / 'deep.npz', 'rbf': d / 'rbf.npz'}
