@@ -9,6 +9,13 @@ trajectory needs them; the tracking error of each run is printed alongside.  Mod
 arguments, else the demo's cached DK-MPC and K-MPC (runs/cache/seed0-n45607/), else it says how
 to make them.
 """
+import os
+
+# One BLAS thread: the per-step products are small, and a multi-threaded OpenBLAS on a busy
+# machine turned the H=30 step p50 from 0.7 ms into 9 ms (README, "Step time").  Set before numpy.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
 import argparse
 import sys
 from pathlib import Path

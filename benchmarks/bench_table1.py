@@ -11,6 +11,13 @@ dkmpc.npz, kmpc.npz); what is missing is made with `collect_sim` and `train` (mi
      chosen on DK-MPC,
 and prints each table; results.json and plots go to runs/bench_table1/<config>/.
 """
+import os
+
+# One BLAS thread: the per-step products are small, and a multi-threaded OpenBLAS on a busy
+# machine turned the H=30 step p50 from 0.7 ms into 9 ms (README, "Step time").  Set before numpy.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
 import argparse
 import shutil
 import subprocess

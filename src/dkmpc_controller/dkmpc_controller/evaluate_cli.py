@@ -8,6 +8,13 @@ DDS on loopback.  Prints Table I (mean error, mm) and a detail table (RMSE, p95,
 writes OUT/results.json (one row per model and trajectory) and OUT/<trajectory>.png plots like
 the paper's Fig. 7-8 (reference vs actual, error over time).
 """
+import os
+
+# One BLAS thread: the per-step products are small, and a multi-threaded OpenBLAS on a busy
+# machine turned the H=30 step p50 from 0.7 ms into 9 ms (README, "Step time").  Set before numpy.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
 import argparse
 import json
 import sys

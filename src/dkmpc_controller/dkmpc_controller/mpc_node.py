@@ -5,6 +5,13 @@ the control rate, publishes the pressure command (reliable) and a ControllerStat
 The model artifact is loaded locally; the encoder's latched model identity (/dkmpc/model_info),
 if an encoder runs, is compared with it and a mismatch is warned about.
 """
+import os
+
+# One BLAS thread: the per-step products are small, and a multi-threaded OpenBLAS on a busy
+# machine turned the H=30 step p50 from 0.7 ms into 9 ms (README, "Step time").  Set before numpy.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+
 import json
 import sys
 
