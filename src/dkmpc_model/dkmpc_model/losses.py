@@ -5,7 +5,8 @@ the paper's ||.||_2^2), averaged over the samples of the batch. On a batch of wi
 ``Xw (b, m+1, n_x)``, ``Uw (b, m, n_u)`` (normalised units), with ``Z = phi(Xw)`` and
 ``z_hat_j`` the latent state rolled out j steps from ``phi(x_k)`` with A and B:
 
-- ``recon``   (Eq. 7):  ||x - phi^-1(phi(x))||^2 over every sample of the windows;
+- ``recon``   (Eq. 7):  ||x_k - phi^-1(phi(x_k))||^2 on the first sample of each window (every
+  sample is the first of a window once per epoch; decoding only x_k saves a third of the work);
 - ``linear``  (Eq. 8):  ||phi(x_{j+1}) - (A phi(x_j) + B u_j)||^2 over the m pairs of a window;
 - ``pred``    (Eq. 9):  ||phi(x_{k+m}) - z_hat_m||^2, the m-step latent prediction;
 - ``decoded`` (not in the paper): ||x_{k+j} - phi^-1(z_hat_j)||^2 averaged over j = 1..m. The
@@ -63,7 +64,7 @@ def koopman_losses(net, Xw, Uw, weights=None, decoded_feature_weights=None):
     """
     w = weights or LossWeights()
     Z = net.encode(Xw)                                   # (b, m+1, n_z)
-    out = {'recon': recon_loss(Xw, net.decode(Z))}
+    out = {'recon': recon_loss(Xw[:, 0], net.decode(Z[:, 0]))}
     one_step = net.step(Z[:, :-1], Uw)                   # (b, m, n_z): A z_j + B u_j
     out['linear'] = linear_loss(Z[:, 1:], one_step)
     Z_hat = net.rollout(Z[:, 0], Uw)                     # (b, m, n_z)
