@@ -76,7 +76,8 @@ def parse_trajectories(text):
     return out
 
 
-def print_tables(rows, trajs, out=sys.stdout):
+def print_tables(rows, trajs, out=None):
+    out = out or sys.stdout
     models = list(dict.fromkeys(r['label'] for r in rows))
     by = {(r['label'], r['trajectory']): r for r in rows}
     w = max(12, *(len(m) for m in models)) + 2
@@ -103,10 +104,10 @@ def plot_trajectory(path, traj_name, runs, plane='xy'):
     i, j = {'xy': (0, 1), 'xz': (0, 2), 'yz': (1, 2)}.get(plane, (0, 1))
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
     ref = runs[0][1].ref * 1e3
-    a1.plot(ref[:, i], ref[:, j], color='tab:purple', lw=2, label='reference')
     for label, r in runs:
         a1.plot(r.tip[:, i] * 1e3, r.tip[:, j] * 1e3, lw=1, label=label)
         a2.plot(r.t, r.error * 1e3, lw=1, label=f'{label} (mean {np.mean(r.error) * 1e3:.2f} mm)')
+    a1.plot(ref[:, i], ref[:, j], color='tab:purple', lw=1.5, ls='--', label='reference', zorder=5)
     a1.set_xlabel(f'{"xyz"[i]} (mm)')
     a1.set_ylabel(f'{"xyz"[j]} (mm)')
     a1.set_aspect('equal', adjustable='datalim')

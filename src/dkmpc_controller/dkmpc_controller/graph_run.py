@@ -17,6 +17,8 @@ import numpy as np
 
 from .closed_loop import ClosedLoopResult
 
+STARTUP_S = 3.0
+
 
 def _exe(pkg, exe):
     from ament_index_python.packages import get_package_prefix
@@ -103,8 +105,10 @@ def run_graph(model_path, model, traj_name, cfg, lead, seed, settle_s, log_dir=N
                             '-p', 'encoder_check_timeout_s:=0.0', *_param_args(cfg, lead)], log_dir, env))
         if not spin_until(lambda: len(tips) > 5 and len(status) > 5, 60):
             raise SystemExit(f'evaluate --graph: sim or mpc did not come up (logs in {log_dir})')
+        # the path starts settle_s after the mpc node has it: + STARTUP_S for the reference node's
+        # start and discovery (measured: up to ~2 s on a busy 2-core host)
         procs.append(_Proc([_exe('dkmpc_controller', 'reference'), '--ros-args', '-p', f'trajectory:={traj_name}',
-                            '-p', f'start_delay_s:={float(settle_s)!r}'], log_dir, env))
+                            '-p', f'start_delay_s:={float(settle_s) + STARTUP_S!r}'], log_dir, env))
         if not spin_until(lambda: paths, 60):
             raise SystemExit(f'evaluate --graph: no reference path (logs in {log_dir})')
         track = path_to_track(paths[-1])

@@ -1,0 +1,55 @@
+"""evaluate in-process: Table I on stdout, results.json rows with the contract's fields, plots."""
+import json
+
+import numpy as np
+import pytest
+
+from dkmpc_controller import evaluate_cli
+
+FIELDS = ('model', 'kind', 'trajectory', 'mean_error_mm', 'rmse_mm', 'p95_error_mm', 'max_error_mm',
+          'step_p50_us', 'step_p99_us')
+
+
+def rbf_artifact(path, seed):
+    from dkmpc_model.artifact import KoopmanModel
+    rng = np.random.default_rng(seed)
+    n_c = 4
+    nz = 3 + n_c
+    A = rng.standard_normal((nz, nz))
+    A = 0.9 * A / max(abs(np.linalg.eigvals(A)))
+    KoopmanModel.rbf(rng.uniform(-1, 1, (n_c, 3)), 0.5, A, 0.2 * rng.standard_normal((nz, 9)),
+                     np.hstack([np.eye(3), np.zeros((3, n_c))]),
+                     (np.array([-0.1, -0.1, 0.43]), np.array([0.1, 0.1, 0.451])),
+                     (np.zeros(9), np.full(9, 40.0))).save(str(path))
+    return str(path)
+
+
+def test_evaluate_writes_rows_tables_and_plots(tmp_path, capsys):
+    a, b = rbf_artifact(tmp_path / 'a.npz', 0), rbf_artifact(tmp_path / 'b.npz', 1)
+    csv = tmp_path / 'short.csv'
+    csv.write_text('t,x,y,z\n0,0,0.01,0.4485\n2,0.01,0.0,0.4485\n')
+    rc = evaluate_cli.main(['--model', a, '--model', b, '--trajectory', f'{csv},O', '--out', str(tmp_path / 'out'),
+                            '--settle', '0.5', '--set', 'horizon=5'])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert 'Table I' in out and 'Avg.' in out
+    rows = json.loads((tmp_path / 'out' / 'results.json').read_text())
+    assert len(rows) == 4
+    for r in rows:
+        assert all(k in r for k in FIELDS), r.keys()
+        assert r['kind'] == 'rbf' and r['config']['horizon'] == 5
+        assert r['mean_error_mm'] <= r['rmse_mm'] <= r['max_error_mm'] + 1e-9
+    assert {r['trajectory'] for r in rows} == {str(csv), 'O'}
+    assert len({r['label'] for r in rows}) == 2                 # two K-MPC models told apart by id
+    assert (tmp_path / 'out' / 'short.png').stat().st_size > 1000
+    assert (tmp_path / 'out' / 'O.png').stat().st_size > 1000
+
+
+def test_evaluate_errors_are_named(tmp_path, capsys):
+    assert evaluate_cli.main(['--model', str(tmp_path / 'none.npz'), '--trajectory', 'O']) == 2
+    assert 'none.npz' in capsys.readouterr().err
+    a = rbf_artifact(tmp_path / 'a.npz', 0)
+    assert evaluate_cli.main(['--model', a, '--trajectory', 'W', '--no-plots']) == 2
+    assert 'unknown trajectory' in capsys.readouterr().err
+    with pytest.raises(SystemExit, match='unknown option'):
+        evaluate_cli.main(['--model', a, '--trajectory', 'O', '--set', 'horizonn=3'])
