@@ -122,3 +122,18 @@ def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
     assert track.end - track.start == pytest.approx(10.0, abs=1e-6)
     assert t_start + 3.0 - 0.5 < track.start < time.time() + 3.0 + 0.5
     assert np.ptp(track.xyz[:, 0]) == pytest.approx(0.03, rel=1e-6)
+
+
+@pytest.mark.graph
+def test_reference_node_repeats_laps_back_to_back(ros_node, launch):
+    from nav_msgs.msg import Path
+
+    from dkmpc_controller.conversions import path_to_track
+    got = []
+    ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration:=1.0',
+                  '-p', 'start_delay_s:=0.5', '-p', 'repeat:=true')
+    assert dkmpc_testing.spin_until(ros_node, lambda: len(got) >= 3, 60), proc.output()
+    a, b = path_to_track(got[0]), path_to_track(got[1])
+    assert b.start == pytest.approx(a.end + 0.05, abs=1e-6)     # the next lap starts one dt after
+    np.testing.assert_allclose(a.xyz, b.xyz)
