@@ -50,11 +50,11 @@ def launch(tmp_path):
 
 @pytest.fixture(scope='session')
 def small_models(tmp_path_factory):
-    """A small simulator dataset and a deep (DK-MPC) and an RBF (K-MPC) model trained on it.
+    """A small simulator dataset and a deep (DK-MPC) model trained on it.
 
     8,000 tuples from `collect_sim` (seed 3); the deep model trains for 20 epochs (about 25 s
     on one core).  Shared by every test that needs real models; built once per test session.
-    Returns a dict of paths: bag, deep, rbf.
+    Returns a dict of paths: bag, deep.
     """
     import subprocess
     d = tmp_path_factory.mktemp('small_models')
@@ -67,5 +67,4 @@ def small_models(tmp_path_factory):
     run('collect_sim', '--tuples', 8000, '--out', d / 'bag', '--seed', 3, '--no-progress')
     run('train', d / 'bag', '--kind', 'deep', '--out', d / 'deep.npz', '--no-progress', '--epochs', 20,
         '--time-limit', 120, '--threads', 1)
-    run('train', d / 'bag', '--kind', 'rbf', '--out', d / 'rbf.npz', '--no-progress')
-    return {'bag': d / 'bag', 'deep': d / 'deep.npz', 'rbf': d / 'rbf.npz'}
+    return {'bag': d / 'bag', 'deep': d / 'deep.npz'}

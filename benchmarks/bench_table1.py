@@ -26,7 +26,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_TUPLES = 45607
-KMPC_TUNED = ['r=0.1', 'r_rate=300', 'offset_free=none']
 
 
 def exe(pkg, name):
@@ -56,6 +55,11 @@ def ensure_models(seed, tuples, fresh):
     return models
 
 
+def kmpc_config():
+    from ament_index_python.packages import get_package_share_directory
+    return str(Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'kmpc.yaml')
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seed', type=int, default=0, help='dataset, training and simulator seed')
@@ -71,8 +75,8 @@ def main(argv=None):
     runs = [('defaults', 'controller defaults (config/mpc.yaml)', both, []),
             ('no_offset_free', 'without the offset-free option (offset_free=none)', both,
              ['--set', 'offset_free=none']),
-            ('kmpc_tuned', 'K-MPC with its own settings: ' + ', '.join(KMPC_TUNED), ['--model', str(models['kmpc'])],
-             [a for s in KMPC_TUNED for a in ('--set', s)])]
+            ('kmpc_tuned', 'K-MPC with its own settings (config/kmpc.yaml)', ['--model', str(models['kmpc'])],
+             ['--config', kmpc_config()])]
     for key, title, model_args, extra in runs:
         print(f'\n##### {title}', flush=True)
         rc = evaluate_cli.main(model_args + common + extra + ['--out', str(Path(args.out) / key)])

@@ -2,7 +2,9 @@
 
 1. collect the paper's dataset (45,607 tuples) from the simulator in-process (collect_sim)
 2. train DK-MPC (deep Koopman) and K-MPC (RBF Koopman) on it (train)
-3. run the trajectory experiments O, T, H, U, targets and print Table I (evaluate)
+3. run the trajectory experiments O, T, H, U, targets and print Table I (evaluate): both
+   models with the same controller settings, as in the paper; then K-MPC with settings
+   tuned for it (config/kmpc.yaml)
 4. bring up the real node graph (sim, reference, mpc) for a short live run of "O" over DDS
    and print its error (evaluate --graph)
 
@@ -88,6 +90,13 @@ def main():
                                 [exe('dkmpc_controller', 'evaluate'), *model_args,
                                  '--trajectory', args.trajectories, '--out', str(run_dir),
                                  '--seed', str(args.seed)])
+    from ament_index_python.packages import get_package_share_directory
+    kmpc_cfg = Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'kmpc.yaml'
+    timings['evaluate_kmpc_tuned_s'] = run('K-MPC with settings tuned for it (config/kmpc.yaml; the defaults '
+                                           'were chosen on DK-MPC)',
+                                           [exe('dkmpc_controller', 'evaluate'), '--model', str(models['kmpc']),
+                                            '--config', str(kmpc_cfg), '--trajectory', 'O,T,H,U',
+                                            '--out', str(run_dir / 'kmpc_tuned'), '--seed', str(args.seed)])
     if not args.no_live:
         timings['live_s'] = run('live run of "O" over DDS (sim, reference, mpc as processes)',
                                 [exe('dkmpc_controller', 'evaluate'), '--model', str(models['dkmpc']),

@@ -1,4 +1,5 @@
-"""Closed-loop regression on the simulator: DK-MPC tracks "O" with a small model trained here.
+"""Closed-loop regression on the simulator: DK-MPC tracks "O" with the small model of the
+`small_models` fixture (conftest.py).
 
 The model: 8,000 tuples from `collect_sim` (seed 3) and the paper's deep Koopman network
 trained for 20 epochs (about 25 s on one core in all).  Measured with the default controller
@@ -7,9 +8,6 @@ offset-free option (the default), 2.25-2.35 mm without it.  The thresholds leave
 training that differs across machines: 2.0 mm (default) and 3.5 mm (no offset-free option);
 an unstable or badly tuned controller gives tens of mm here.
 """
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -18,26 +16,11 @@ from dkmpc_controller.mpc import MPCConfig
 from dkmpc_controller.references import make_trajectory
 
 
-def _run(pkg_exe, module, args, cwd):
-    import dkmpc_testing
-    try:
-        cmd = [str(dkmpc_testing.executable_path('dkmpc_model', pkg_exe))]
-    except FileNotFoundError:
-        cmd = [sys.executable, '-m', module]
-    res = subprocess.run(cmd + args, cwd=cwd, capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, f'{cmd + args} failed:\n{res.stdout}\n{res.stderr}'
-
-
 @pytest.fixture(scope='module')
-def small_deep_model(tmp_path_factory):
+def small_deep_model(small_models):
+    """The session's small deep model (conftest.py: 8,000 tuples, seed 3, 20 epochs)."""
     from dkmpc_model.artifact import load_model
-    d = tmp_path_factory.mktemp('ctrl_closed_loop')
-    _run('collect_sim', 'dkmpc_model.collect_sim',
-         ['--tuples', '8000', '--out', str(d / 'bag'), '--seed', '3', '--no-progress'], d)
-    _run('train', 'dkmpc_model.train_cli',
-         [str(d / 'bag'), '--kind', 'deep', '--out', str(d / 'dk.npz'), '--no-progress', '--epochs', '20',
-          '--time-limit', '120', '--threads', '1'], d)
-    return load_model(str(d / 'dk.npz'))
+    return load_model(str(small_models['deep']))
 
 
 def test_dkmpc_tracks_O_on_the_simulator(small_deep_model):
