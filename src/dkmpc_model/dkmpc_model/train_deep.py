@@ -105,6 +105,9 @@ def train_deep(train, val, scaling, config=None, progress=True, log=print):
     torch.manual_seed(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
+    # As the losses fall, gradients reach denormal floats, which x86 CPUs compute up to 4x
+    # slower (measured: epochs went from 3 s to 12 s after epoch 7); flush them to zero.
+    torch.set_flush_denormal(True)
     Xtr, Utr = normalise_windows(scaling, *_windows(train, cfg.m))
     Xva, Uva = normalise_windows(scaling, *_windows(val, cfg.m))
     net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
