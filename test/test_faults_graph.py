@@ -160,9 +160,12 @@ def test_malformed_command_burst_never_leaves_the_limits(ros_node, launch):
     def send(values):
         pub.publish(PressureCommand(pressures_kpa=[float(v) for v in values]))
 
-    send([10.0] * 9)
-    assert w.spin_until(lambda: w.valve_state and not w.valve_state[-1][1].vented and w.sim_state
-                        and not w.sim_state[-1][1].vented, 20), (sim.output(), valves.output())
+    def both_follow():                                   # resend until both have it (discovery races)
+        send([10.0] * 9)
+        w.spin_for(0.1)
+        return (w.valve_state and not w.valve_state[-1][1].vented and w.sim_state
+                and not w.sim_state[-1][1].vented)
+    assert w.spin_until(both_follow, 30), (sim.output(), valves.output())
     nan, inf = math.nan, math.inf
     malformed = [[nan] * 9, [10.0] * 8 + [nan], [inf] * 9, [-inf] + [5.0] * 8, [10.0] * 8, [10.0] * 10, [],
                  [1e6] * 9, [-50.0] * 9, [41.0, -1.0, 1e9, 20.0, 0.0, 40.0, 39.9, -1e-3, 1e300]]
