@@ -1,4 +1,4 @@
-"""Koopman MPC (the paper's Eq. 11) over a model artifact: encode, QP, clip.  No rclpy.
+"""Koopman MPC (the paper's Eq. 11) over a model artifact: encode, QP, clip.  No ROS imports.
 
     from dkmpc_model.artifact import load_model
     mpc = KoopmanMPC(load_model('runs/dk.npz'), MPCConfig(horizon=20))

@@ -1,6 +1,6 @@
 """Training data from rosbag2 bags: tip samples and pressure commands aligned into (x_k, u_k, x_{k+1}).
 
-No rclpy, no torch.  See the README section "Data collection" for the full rule set.
+No ROS imports, no torch.  See the README section "Data collection" for the full rule set.
 
 Alignment rule (by header stamps, in integer nanoseconds):
     x_k   = the tip at tracker sample k (stamp t_k = measurement time);
