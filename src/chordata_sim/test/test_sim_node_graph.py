@@ -108,6 +108,7 @@ def test_faster_than_real_time_publishes_clock_and_markers(launch, ros_node):
     ros_node.create_subscription(MarkerArray, '/chordata/backbone', markers.append, 1)
     probe = Probe(ros_node)
     probe.wait_ready(proc)
+    assert dkmpc_testing.spin_until(ros_node, lambda: clocks, 15.0), proc.output()   # /clock discovered too
     import time
     c0, w0 = cv.time_to_s(clocks[-1].clock), time.monotonic()
     dkmpc_testing.spin_for(ros_node, 2.0)
