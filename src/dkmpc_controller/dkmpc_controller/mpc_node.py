@@ -15,13 +15,12 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')
 import json
 import sys
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
 
+from dkmpc_model.node_main import run_node
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
@@ -178,22 +177,7 @@ class MPCNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = MPCNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as e:  # noqa: BLE001 - a clear one-line error instead of a traceback
-        print(f'mpc: {type(e).__name__}: {e}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('mpc', MPCNode, args)
 
 
 if __name__ == '__main__':

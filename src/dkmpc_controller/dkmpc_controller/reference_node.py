@@ -6,12 +6,11 @@ published (stamped back to back) when the current one ends.
 """
 import sys
 
-import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from dkmpc_model.node_main import run_node
 from nav_msgs.msg import Path
 
 from . import conversions as conv
@@ -79,22 +78,7 @@ class ReferenceNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = ReferenceNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as e:  # noqa: BLE001 - a clear one-line error instead of a traceback
-        print(f'reference: {type(e).__name__}: {e}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('reference', ReferenceNode, args)
 
 
 if __name__ == '__main__':

@@ -17,9 +17,7 @@ import json
 import sys
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -29,6 +27,7 @@ from std_msgs.msg import String
 
 from . import conversions as cv
 from .artifact import ArtifactError, load_model
+from .node_main import run_node
 
 PARAMS = {
     'model': ('', 'model file (.npz) written by `train`', None),
@@ -173,22 +172,7 @@ class EncoderNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = EncoderNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception as e:  # noqa: BLE001 - a clear one-line error instead of a traceback
-        print(f'encoder: {type(e).__name__}: {e}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('encoder', EncoderNode, args)
 
 
 if __name__ == '__main__':
