@@ -84,6 +84,17 @@ def _check_chain(layers, prefix, n_in, n_out):
         raise ArtifactError(f'mismatched dimensions: {prefix} ends at width {width}, expected {n_out}')
 
 
+
+def _mlp(h, layers):
+    """The MLP's forward pass: (W^T, b) layers, ReLU between them, a linear output layer."""
+    last = len(layers) - 1
+    for i, (Wt, b) in enumerate(layers):
+        h = h @ Wt
+        h += b
+        if i < last:
+            np.maximum(h, 0.0, out=h)
+    return h
+
 class KoopmanModel:
     """A lifted linear model of the tip: encode, linear latent dynamics, decode.
 
@@ -234,14 +245,7 @@ class KoopmanModel:
     def encode_normalized(self, xn):
         """Normalised state (..., n_x) -> z (..., n_z)."""
         if self.kind == 'deep':
-            h = xn
-            last = len(self._enc_t) - 1
-            for i, (Wt, b) in enumerate(self._enc_t):
-                h = h @ Wt
-                h += b
-                if i < last:
-                    np.maximum(h, 0.0, out=h)
-            return h
+            return _mlp(xn, self._enc_t)
         d2 = np.sum(xn * xn, axis=-1, keepdims=True) - 2.0 * (xn @ self._c_t) + self._c_sq
         np.maximum(d2, 0.0, out=d2)
         d2 *= -self._gamma
@@ -250,14 +254,7 @@ class KoopmanModel:
     def decode_normalized(self, z):
         """z (..., n_z) -> normalised state (..., n_x)."""
         if self.kind == 'deep':
-            h = z
-            last = len(self._dec_t) - 1
-            for i, (Wt, b) in enumerate(self._dec_t):
-                h = h @ Wt
-                h += b
-                if i < last:
-                    np.maximum(h, 0.0, out=h)
-            return h
+            return _mlp(z, self._dec_t)
         return z @ self._C_t
 
     def encode(self, x):
