@@ -38,15 +38,16 @@ def main(argv=None):
 
     from dkmpc_model.artifact import load_model
 
-    from dkmpc_controller.closed_loop import run_closed_loop
-    from dkmpc_controller.evaluate_cli import default_config_path, load_settings
+    from dkmpc_controller.sim_closed_loop import run_closed_loop
+    from dkmpc_controller.evaluate_cli import default_config_path, load_settings, parse_sets
     from dkmpc_controller.references import make_trajectory
     paths = args.model or [str(p) for p in (CACHE / 'dkmpc.npz', CACHE / 'kmpc.npz') if p.exists()]
     if not paths:
         print(f'bench mpc_step: no model given and none cached in {CACHE}; run ./dkmpc bench table1 '
               '(or ./dkmpc demo) first, or pass --model', file=sys.stderr)
         return 2
-    base, lead = load_settings(default_config_path(), args.set)
+    settings, _ = load_settings(None, parse_sets(args.set), paths[0])
+    base, lead = settings.mpc_config(), settings.reference_lead_s
     base.time_limit_s = 0.0
     traj = make_trajectory(args.trajectory)
     print(f'control step = encode + QP + clip (KoopmanMPC.step), closed loop on "{args.trajectory}", '

@@ -18,8 +18,8 @@ import numpy as np
 def as_diag(value, n, what):
     """A scalar or a length-n sequence -> (n,) non-negative float array; ValueError naming `what`."""
     arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
+    if arr.size == 1:                   # one value (a scalar or [v]) for every coordinate
+        arr = np.full(n, float(arr.ravel()[0]))
     if arr.shape != (n,):
         raise ValueError(f'{what}: expected a scalar or {n} values, got shape {arr.shape}')
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):

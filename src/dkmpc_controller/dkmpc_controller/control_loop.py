@@ -6,11 +6,13 @@
     u_kpa, report = loop.tick(now_s)           # the command to publish and a status dict
 
 Rules: no pose yet, or none for longer than pose_timeout_s -> no new plan; the command is the
-hold command (the last one sent) or vent (all zeros), and the status says so; planning resumes
+hold command (the last one sent) or vent (all zeros), and the status (a Status) says so; planning resumes
 when a pose arrives.  No reference -> hold.  The references of the horizon are sampled at
 now + reference_lead_s + k dt, k = 1..H.
 """
 import numpy as np
+
+from .status import Status
 
 ON_TIMEOUT = ('hold', 'vent')
 
@@ -51,13 +53,12 @@ class ControlLoop:
             self.mpc.notify_applied(u)   # the plan no longer matches what the arm receives
         self.planning = False
         self.last_cmd = u
-        word = 'vent' if vent else 'hold'
-        return u, {'status': f'{word}: {why}', 'pose_fresh': pose_fresh, 'reference_fresh': ref_fresh,
+        return u, {'status': Status('vent' if vent else 'hold', why), 'pose_fresh': pose_fresh, 'reference_fresh': ref_fresh,
                    'tracking_error_m': float('nan')}
 
     def _with_counts(self, report):
         if self.nan_poses:
-            report['status'] += f'; nan_poses={self.nan_poses}'
+            report['status'] = report['status'].with_note(f'nan_poses={self.nan_poses}')
         return report
 
     def tick(self, now_s):
@@ -81,5 +82,5 @@ class ControlLoop:
         report = dict(info, pose_fresh=True, reference_fresh=True)
         if not info['reference_reachable']:
             self.unreachable_steps += 1
-            report['status'] += '; reference unreachable (outside the training data)'
+            report['status'] = report['status'].with_note('reference unreachable (outside the training data)')
         return u, self._with_counts(report)

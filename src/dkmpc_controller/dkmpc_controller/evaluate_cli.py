@@ -23,11 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .mpc import MPCConfig
-
 CONTROLLER = {'deep': 'DK-MPC', 'rbf': 'K-MPC'}
-NODE_ONLY = ('control_rate_hz', 'pose_timeout_s', 'on_pose_timeout', 'tip_topic', 'reference_topic',
-             'command_topic', 'status_topic', 'model_info_topic', 'encoder_check_timeout_s', 'model')
 
 
 def default_config_path():
@@ -35,38 +31,36 @@ def default_config_path():
         from ament_index_python.packages import get_package_share_directory
         p = Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'mpc.yaml'
         return p if p.exists() else None
-    except Exception:  # noqa: BLE001 - not installed: MPCConfig defaults
+    except Exception:  # noqa: BLE001 - not installed: the MpcNodeSettings defaults
         return None
 
 
-def load_settings(path, overrides=()):
-    """(MPCConfig, reference_lead_s) from a node parameter file or a flat mapping, plus KEY=VALUE overrides."""
-    import yaml
-    data = {}
-    if path is not None:
-        try:
-            data = yaml.safe_load(Path(path).read_text()) or {}
-        except (OSError, yaml.YAMLError) as e:
-            raise SystemExit(f'evaluate: cannot read controller settings {path}: {e}')
-        for v in list(data.values()):
-            if isinstance(v, dict) and 'ros__parameters' in v:
-                data = dict(v['ros__parameters'])
-                break
-    for item in overrides:
+def parse_sets(items):
+    """['KEY=VALUE', ...] -> {KEY: 'VALUE'} (the text, as the node's -p KEY:=VALUE takes it)."""
+    out = {}
+    for item in items:
         if '=' not in item:
             raise SystemExit(f'evaluate: --set expects KEY=VALUE, got {item!r}')
         k, v = item.split('=', 1)
-        data[k.strip()] = yaml.safe_load(v)
-    for k in ('q', 'r', 'r_rate'):
-        if isinstance(data.get(k), list) and len(data[k]) == 1:
-            data[k] = data[k][0]
-    lead = float(data.pop('reference_lead_s', 0.0))
-    for k in NODE_ONLY:
-        data.pop(k, None)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def load_settings(config, sets, model_path):
+    """The mpc node's settings as it would load them: config/mpc.yaml, then --config, then --set.
+
+    Returns (MpcNodeSettings, the parameter files in order)."""
+    import yaml
+    from dkmpc_ros.settings import SettingsError, from_params_files
+
+    from .settings import MpcNodeSettings
+    files = [f for f in (default_config_path(), config) if f is not None]
     try:
-        return MPCConfig.from_dict(data), lead
-    except (TypeError, ValueError) as e:
-        raise SystemExit(f'evaluate: controller settings: {e}')
+        values = {k: yaml.safe_load(v) for k, v in sets.items()}
+        return from_params_files(MpcNodeSettings, files, 'mpc', dict(values, model=str(model_path)),
+                                 where='evaluate: controller settings'), files
+    except (SettingsError, yaml.YAMLError) as e:
+        raise SystemExit(str(e))
 
 
 def parse_trajectories(text):
@@ -137,8 +131,8 @@ def main(argv=None):
                     '(default O,T,H,U)')
     ap.add_argument('--out', default=None, metavar='DIR', help='write results.json and plots here')
     ap.add_argument('--seed', type=int, default=0, help='simulator seed (default 0)')
-    ap.add_argument('--config', default=None, help='controller settings: an mpc parameter file or a flat '
-                    'YAML mapping (default: the installed config/mpc.yaml)')
+    ap.add_argument('--config', default=None, help='controller settings: an mpc parameter file, on top of the '
+                    'installed config/mpc.yaml (as a second --params-file would be)')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override one controller setting, e.g. --set horizon=30 --set offset_free=none')
     ap.add_argument('--settle', type=float, default=3.0, help='s holding the first point before the path')
@@ -148,10 +142,12 @@ def main(argv=None):
 
     from dkmpc_model.artifact import ArtifactError, load_model
 
-    from .closed_loop import run_closed_loop
+    from .sim_closed_loop import run_closed_loop
     from .references import make_trajectory
-    cfg, lead = load_settings(args.config or default_config_path(), args.set)
-    if not args.graph and not any(s.split('=')[0].strip() == 'time_limit_s' for s in args.set):
+    sets = parse_sets(args.set)
+    settings, param_files = load_settings(args.config, sets, args.model[0])
+    cfg, lead = settings.mpc_config(), settings.reference_lead_s
+    if not args.graph and 'time_limit_s' not in sets:
         cfg.time_limit_s = 0.0   # in-process: no wall-clock cut-off, so a seed gives one result
     trajs = parse_trajectories(args.trajectory)
     models = []
@@ -177,7 +173,7 @@ def main(argv=None):
             t0 = time.perf_counter()
             if args.graph:
                 from .graph_run import run_graph
-                res = run_graph(path, m, traj_name, cfg, lead, args.seed, args.settle)
+                res = run_graph(path, m, traj_name, param_files, sets, args.seed, args.settle)
             else:
                 res = run_closed_loop(m, traj, cfg, seed=args.seed, settle_s=args.settle, reference_lead_s=lead)
             rows.append(row_for(m, path, labels[path], traj_name, res, cfg, lead, args.seed,

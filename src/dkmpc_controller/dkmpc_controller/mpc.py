@@ -8,60 +8,62 @@ Per step: z0 = phi(x_tip) (optionally predicted forward over the measurement lat
 inputs already sent), z_ref = phi(ref_points) (optionally shifted by an integral of the tracking
 error), one QP solve warm-started with the shifted previous plan, the first input clipped to
 the bounds and returned in kPa.  A failed or late solve returns the shifted previous plan
-(clipped) with info['status'] starting 'fallback:'.
+(clipped) with info['status'] a Status with the word 'fallback'.
 
 Works with any object exposing the artifact API (kind, model_id, n_x, n_u, n_z, A, B,
 encode, normalize_u, denormalize_u, normalize_x).
 """
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field, fields
-from typing import Sequence, Union
-
+from dataclasses import asdict, dataclass, field
 import numpy as np
+
+from dkmpc_ros.settings import from_flat, param
 
 from .condense import Condensed, MPCProblem, as_diag
 from .solvers import BACKENDS, SolverSettings, make_solver
+from .status import Status
 
-Weights = Union[float, Sequence[float]]
 OFFSET_FREE = ('none', 'integral', 'latent')
 
 
 @dataclass
 class MPCConfig:
-    horizon: int = 10                  # H, control steps
-    q: Weights = 1.0                   # Q: latent tracking weight (scalar or n_z diagonal)
-    q_scaling: str = 'latent'          # 'latent': Q divided by the latent's mean variance over the
-    #                                    training box (so q means the same for every model); 'none'
-    r: Weights = 0.01                  # R: input weight, normalised units (scalar or n_u diagonal)
-    r_rate: Weights = 3.0              # S: input-rate weight on u_k - u_{k-1} (normalised units)
-    terminal_weight: float = 1.0       # Q_H = terminal_weight * Q
-    solver: str = 'daqp'               # one of solvers.BACKENDS
-    eps_abs: float = 1e-4              # OSQP tolerances
-    eps_rel: float = 1e-4
-    max_iter: int = 4000
-    time_limit_s: float = 0.0          # a solve longer than this falls back (0 = no limit)
-    u_min_kpa: float = 0.0
-    u_max_kpa: float = 40.0
-    u_init_kpa: float = 0.0            # the input assumed applied before the first step
-    warm_start: bool = True            # shifted previous plan as the solver's warm start
-    delay_steps: int = 0               # measurement latency to predict over, in control steps
-    offset_free: str = 'integral'      # 'none' | 'integral' (reference shift) | 'latent' (disturbance)
-    integral_gain: float = 0.1         # per step, on the tip error (integral mode)
-    integral_limit_m: float = 0.02     # bound of the reference shift per axis, m
-    integral_window_m: float = 0.005   # the error integrated is clipped to this norm (anti-windup in
-    #                                    transients: the start, a target's step); 0 = no clip
-    disturbance_gain: float = 0.2      # first-order filter gain of the latent disturbance (latent mode)
-    reach_margin: float = 0.05         # normalised: a reference further than 1 + margin outside the
-    #                                    training data's range counts as unreachable
+    """The controller's settings; the mpc node declares them as its parameters (same names)."""
+    horizon: int = param(10, 'MPC horizon H', lo=1, hi=200, unit='steps')
+    q: list = param([1.0], 'latent tracking weight Q: one value or n_z values', lo=0.0)
+    q_scaling: str = param('latent', "latent: Q divided by the latent's mean variance over the training "
+                           'box (so q means the same for every model) | none', choices=('latent', 'none'))
+    r: list = param([0.01], 'input weight R (normalised units): one value or n_u values', lo=0.0)
+    r_rate: list = param([3.0], 'input-rate weight S on u_k - u_(k-1): one value or n_u values', lo=0.0)
+    terminal_weight: float = param(1.0, 'Q_H = terminal_weight * Q', lo=0.0, hi=1e6)
+    solver: str = param('daqp', 'QP backend', choices=BACKENDS)
+    eps_abs: float = param(1e-4, 'OSQP absolute tolerance', lo=1e-10, hi=1.0)
+    eps_rel: float = param(1e-4, 'OSQP relative tolerance', lo=1e-10, hi=1.0)
+    max_iter: int = param(4000, 'solver iteration limit', lo=1, hi=1_000_000)
+    time_limit_s: float = param(0.02, 'a solve longer than this falls back to the shifted plan (0: none)',
+                                lo=0.0, hi=10.0, unit='s')
+    u_min_kpa: float = param(0.0, 'lower pressure bound', lo=0.0, hi=1000.0, unit='kPa')
+    u_max_kpa: float = param(40.0, 'upper pressure bound', lo=0.0, hi=1000.0, unit='kPa')
+    u_init_kpa: float = param(0.0, 'the input assumed applied before the first step', lo=0.0, hi=1000.0,
+                              unit='kPa')
+    warm_start: bool = param(True, 'warm-start the solver with the shifted previous plan')
+    delay_steps: int = param(0, 'measurement latency predicted over', lo=0, hi=50, unit='control steps')
+    offset_free: str = param('integral', 'none | integral (reference shift by a bounded integral of the tip '
+                             'error) | latent (latent disturbance estimate)', choices=OFFSET_FREE)
+    integral_gain: float = param(0.1, 'integral mode: gain per step', lo=0.0, hi=1.0)
+    integral_limit_m: float = param(0.02, 'integral mode: bound of the reference shift per axis', lo=0.0,
+                                    hi=1.0, unit='m')
+    integral_window_m: float = param(0.005, 'integral mode: the error integrated is clipped to this norm '
+                                     '(anti-windup in transients; 0: no clip)', lo=0.0, hi=1.0, unit='m')
+    disturbance_gain: float = param(0.2, 'latent mode: first-order filter gain', lo=0.0, hi=1.0)
+    reach_margin: float = param(0.05, 'a reference further than 1 + margin outside the training range '
+                                '(normalised) counts as unreachable', lo=0.0, hi=10.0)
 
     @classmethod
-    def from_dict(cls, d):
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f'MPCConfig: unknown option(s) {bad}; known: {sorted(known)}')
-        return cls(**d)
+    def from_dict(cls, d, where='MPCConfig'):
+        """Defaults with the mapping's values, validated (unknown names and bad values: SettingsError)."""
+        return from_flat(cls, d, where)
 
     def to_dict(self):
         return asdict(self)
@@ -215,7 +217,7 @@ class KoopmanMPC:
                 'solve_time_s': 0.0, 'cost': float('nan'), 'fallback': False}
 
         if not np.all(np.isfinite(x)):
-            plan, status = warm, 'fallback: non-finite tip'
+            plan, status = warm, Status('fallback', 'non-finite tip')
         else:
             if cfg.offset_free == 'integral':
                 e = r_now - x
@@ -247,11 +249,11 @@ class KoopmanMPC:
             info['iterations'] = res.iterations
             info['solve_time_s'] = res.solve_time_s
             if res.ok:
-                plan, status = np.clip(res.U, self.lo, self.hi), res.status
+                plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')
                 info['cost'] = self.condensed.cost(plan, z0, Zr, u_prev, d)
             else:
-                plan, status = np.clip(warm, self.lo, self.hi), f'fallback: {res.status}'
-        if status.startswith('fallback'):
+                plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
+        if status.word == 'fallback':
             info['fallback'] = True
             s.fallbacks += 1
         s.plan = plan

@@ -17,7 +17,7 @@ def test_no_pose_yet_holds_the_initial_command():
     loop, _ = make_loop()
     u, rep = loop.tick(0.0)
     np.testing.assert_allclose(u, 3.0)
-    assert rep['status'] == 'hold: no pose yet' and not rep['pose_fresh']
+    assert rep['status'].text() == 'hold: no pose yet' and not rep['pose_fresh']
 
 
 def test_no_reference_holds_then_plans():
@@ -25,10 +25,10 @@ def test_no_reference_holds_then_plans():
     x = m.denormalize_x(np.zeros(3))
     loop.on_pose(0.0, x, 0.0)
     u, rep = loop.tick(0.01)
-    assert rep['status'] == 'hold: no reference' and rep['pose_fresh'] and not rep['reference_fresh']
+    assert rep['status'].text() == 'hold: no reference' and rep['pose_fresh'] and not rep['reference_fresh']
     loop.on_reference(ReferenceTrack([0.0, 10.0], [x, x + [0.02, 0, 0]]))
     u, rep = loop.tick(0.02)
-    assert rep['status'] == 'solved' and rep['reference_fresh']
+    assert rep['status'].text() == 'solved' and rep['reference_fresh']
     assert np.all((u >= 0) & (u <= 40))
 
 
@@ -39,13 +39,13 @@ def test_pose_timeout_holds_or_vents_and_resumes(mode):
     loop.on_reference(ReferenceTrack([0.0], [x + [0.01, 0, 0]]))
     loop.on_pose(0.0, x, 0.0)
     u_plan, rep = loop.tick(0.1)
-    assert rep['status'] == 'solved'
+    assert rep['status'].text() == 'solved'
     u, rep = loop.tick(0.5)
-    assert rep['status'].startswith(f'{mode}: no pose for 0.50 s') and not rep['pose_fresh']
+    assert rep['status'].text().startswith(f'{mode}: no pose for 0.50 s') and not rep['pose_fresh']
     np.testing.assert_allclose(u, np.zeros(9) if mode == 'vent' else u_plan)
     loop.on_pose(0.55, x, 0.55)
     _, rep = loop.tick(0.6)
-    assert rep['status'] == 'solved'
+    assert rep['status'].text() == 'solved'
 
 
 def test_nan_poses_are_ignored_and_counted():
@@ -57,7 +57,7 @@ def test_nan_poses_are_ignored_and_counted():
     assert not loop.on_pose(float('nan'), x, 0.06)
     assert loop.pose[0] == 0.0 and loop.nan_poses == 2
     _, rep = loop.tick(0.07)
-    assert rep['status'] == 'solved; nan_poses=2'
+    assert rep['status'].text() == 'solved; nan_poses=2'
 
 
 def test_horizon_references_are_sampled_by_time_with_lead():
@@ -82,7 +82,7 @@ def test_unreachable_reference_is_reported():
     loop.on_pose(0.0, m.denormalize_x(np.zeros(3)), 0.0)
     loop.on_reference(ReferenceTrack([0.0], [[3.0, 3.0, 3.0]]))
     u, rep = loop.tick(0.01)
-    assert 'reference unreachable' in rep['status']
+    assert 'reference unreachable' in rep['status'].text()
     assert np.all((u >= 0) & (u <= 40))
     with pytest.raises(ValueError, match='on_pose_timeout'):
         make_loop(on_pose_timeout='explode')

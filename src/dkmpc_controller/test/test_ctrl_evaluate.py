@@ -51,5 +51,5 @@ def test_evaluate_errors_are_named(tmp_path, capsys):
     a = rbf_artifact(tmp_path / 'a.npz', 0)
     assert evaluate_cli.main(['--model', a, '--trajectory', 'W', '--no-plots']) == 2
     assert 'unknown trajectory' in capsys.readouterr().err
-    with pytest.raises(SystemExit, match='unknown option'):
+    with pytest.raises(SystemExit, match=r"controller settings: unknown parameter 'horizonn' \(did you mean horizon\?\)"):
         evaluate_cli.main(['--model', a, '--trajectory', 'O', '--set', 'horizonn=3'])

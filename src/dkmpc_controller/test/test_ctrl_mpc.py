@@ -20,7 +20,7 @@ def test_step_returns_bounded_kpa_and_status(backend):
     u, info = mpc.step(m.denormalize_x(np.zeros(3)), ref_line(m, 10))
     assert u.shape == (9,)
     assert np.all(u >= 0.0) and np.all(u <= 40.0)
-    assert info['status'] == 'solved' and not info['fallback']
+    assert info['status'].text() == 'solved' and not info['fallback']
     assert info['iterations'] > 0 and info['step_time_s'] >= info['solve_time_s'] > 0
     assert np.isfinite(info['cost'])
     assert mpc.plan_kpa().shape == (10, 9)
@@ -53,7 +53,7 @@ def test_set_point_broadcast_and_bad_inputs_are_named():
         mpc.step(np.zeros(2), np.zeros(3))
     with pytest.raises(ValueError, match='MPCConfig.solver'):
         KoopmanMPC(m, MPCConfig(solver='nope'))
-    with pytest.raises(ValueError, match='unknown option'):
+    with pytest.raises(ValueError, match=r"unknown parameter 'hoirzon' \(did you mean horizon\?\)"):
         MPCConfig.from_dict({'horizon': 3, 'hoirzon': 4})
 
 
@@ -89,7 +89,7 @@ def test_a_late_solve_falls_back_to_the_shifted_plan():
     plan = mpc.plan_kpa()
     mpc.solver.settings.time_limit_s = 1e-9       # every solve is now late
     u, info = mpc.step(x, refs)
-    assert info['fallback'] and info['status'].startswith('fallback:')
+    assert info['fallback'] and info['status'].text().startswith('fallback:')
     np.testing.assert_allclose(u, plan[1])
     np.testing.assert_allclose(mpc.plan_kpa(), np.vstack([plan[1:], plan[-1:]]))
     assert mpc.state.fallbacks == 1
@@ -99,7 +99,7 @@ def test_non_finite_tip_falls_back_and_first_step_holds_the_initial_input():
     m = FakeKoopmanModel(seed=4)
     mpc = KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=12.0))
     u, info = mpc.step(np.array([np.nan, 0, 0.4]), ref_line(m, 5))
-    assert info['status'] == 'fallback: non-finite tip'
+    assert info['status'].text() == 'fallback: non-finite tip'
     np.testing.assert_allclose(u, 12.0)
 
 

@@ -42,7 +42,7 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     from nav_msgs.msg import Path
     from std_msgs.msg import String
 
-    from dkmpc_controller.conversions import s_to_time, track_to_path
+    from dkmpc_ros import conversions as cv
     model = write_rbf_artifact(tmp_path / 'm.npz')
     # a fake encoder identity naming ANOTHER model id (latched, as the encoder node): the node must warn
     info_pub = ros_node.create_publisher(String, '/dkmpc/model_info', LATCHED)
@@ -54,13 +54,13 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     t = now() + np.arange(0, 60, 0.5)
     xyz = np.tile([0.0, 0.0, 0.42], (len(t), 1))
     xyz[:, 0] = 0.02 * np.sin(0.3 * (t - t[0]))
-    path_pub.publish(track_to_path(t, xyz, 'chordata_base', now()))
+    path_pub.publish(cv.path(t, xyz, 'chordata_base', cv.to_ns(now())))
     proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
                   '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8')
 
     def send(p):
         msg = PointStamped()
-        msg.header.stamp = s_to_time(now())
+        msg.header.stamp = cv.time_msg(cv.to_ns(now()))
         msg.header.frame_id = 'chordata_base'
         msg.point.x, msg.point.y, msg.point.z = p
         tip_pub.publish(msg)
@@ -106,7 +106,10 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
 def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
     from nav_msgs.msg import Path
 
-    from dkmpc_controller.conversions import path_to_track
+    from dkmpc_ros.conversions import path_to_arrays
+
+    from dkmpc_controller.reference_track import ReferenceTrack
+    path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     t_start = ros_node.get_clock().now().nanoseconds * 1e-9
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=T',
                   '-p', 'duration:=10.0', '-p', 'start_delay_s:=3.0', '-p', 'size:=0.03')
@@ -128,7 +131,10 @@ def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
 def test_reference_node_repeats_laps_back_to_back(ros_node, launch):
     from nav_msgs.msg import Path
 
-    from dkmpc_controller.conversions import path_to_track
+    from dkmpc_ros.conversions import path_to_arrays
+
+    from dkmpc_controller.reference_track import ReferenceTrack
+    path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     got = []
     ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration:=1.0',

@@ -1,0 +1,44 @@
+"""The controller's status: a word plus details, kept structured inside and rendered once (no rclpy).
+
+    Status('hold', 'no pose for 0.62 s', notes=('nan_poses=3',)).text()
+        -> 'hold: no pose for 0.62 s; nan_poses=3'
+
+Words: solved (a plan from the QP), fallback (the shifted previous plan: the solver failed or was
+late), hold (the last command repeated: no fresh pose or no reference), vent (0 kPa).  The text
+is what ControllerStatus.qp_status carries; ``Status.parse`` reads it back for tools that only
+have the message.
+"""
+from dataclasses import dataclass, replace
+
+WORDS = ('solved', 'fallback', 'hold', 'vent')
+
+
+@dataclass(frozen=True)
+class Status:
+    word: str
+    detail: str = ''
+    notes: tuple = ()
+
+    def __post_init__(self):
+        if self.word not in WORDS:
+            raise ValueError(f'status word {self.word!r}: one of {", ".join(WORDS)}')
+
+    @property
+    def planning(self):
+        """Whether the command came from the MPC (a plan or its fallback), not hold / vent."""
+        return self.word in ('solved', 'fallback')
+
+    def with_note(self, note):
+        return replace(self, notes=self.notes + (note,))
+
+    def text(self):
+        head = f'{self.word}: {self.detail}' if self.detail else self.word
+        return '; '.join((head,) + tuple(self.notes))
+
+    __str__ = text
+
+    @classmethod
+    def parse(cls, text):
+        head, *notes = text.split('; ')
+        word, _, detail = head.partition(': ')
+        return cls(word, detail, tuple(notes))

@@ -1,0 +1,1 @@
+"""The ROS glue every dkmpc node uses (see README.md)."""

@@ -1,0 +1,74 @@
+"""The one `main()` of every dkmpc node (Jazzy style).
+
+    def main(args=None):
+        return run_node('ros2 run dkmpc_controller mpc', MPCNode, [MpcSettings], __doc__, args)
+
+- ``-h`` / ``--help`` prints the node's description and every parameter (type, default, range,
+  meaning) and exits 0 before rclpy starts: no node, no publisher, no device is touched.
+- Any other argument outside ``--ros-args`` is refused (``mpc model:=x`` forgot ``--ros-args -p``).
+- A node that cannot be built (a bad or unknown parameter, a model file that does not load, a
+  device that does not open) ends with one line and exit code 2.
+- Ctrl-C and external shutdown end it quietly (exit 0); an error while it runs keeps its traceback.
+- A node may define ``run()`` (its own spin loop) and ``on_exit()`` (venting, final commands,
+  reader threads), called in that order before it is destroyed.
+"""
+import sys
+
+from .settings import SettingsError, help_lines
+
+
+def help_text(prog, description, settings):
+    lines = [f'usage: {prog} [-h] [--ros-args -p NAME:=VALUE ... --params-file FILE.yaml ...]', '',
+             (description or '').strip(), '', 'parameters:']
+    for cls in settings:
+        lines += ['  ' + line for line in help_lines(cls)]
+    return '\n'.join(lines)
+
+
+def run_node(prog, factory, settings, description, args=None, signal_handler_options=None):
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.utilities import remove_ros_args
+
+    name = prog.split()[-1]
+    argv = list(sys.argv if args is None else args)
+    rest = remove_ros_args(argv)[1:]
+    if '-h' in rest or '--help' in rest:
+        print(help_text(prog, description, settings))
+        return 0
+    if rest:
+        print(f'{name}: unexpected argument(s) {" ".join(rest)}: node parameters go after --ros-args, '
+              f'e.g. {prog} --ros-args -p NAME:=VALUE (--help lists them)', file=sys.stderr)
+        return 2
+    try:
+        if signal_handler_options is None:
+            rclpy.init(args=argv)
+        else:
+            rclpy.init(args=argv, signal_handler_options=signal_handler_options)
+    except Exception as e:  # noqa: BLE001 - malformed --ros-args: one line
+        print(f'{name}: bad --ros-args: {e}', file=sys.stderr)
+        return 2
+    node = None
+    try:
+        try:
+            node = factory()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            raise
+        except SettingsError as e:
+            print(str(e), file=sys.stderr)
+            return 2
+        except Exception as e:  # noqa: BLE001 - a configuration error: one line, not a traceback
+            print(f'{name}: {type(e).__name__}: {e}', file=sys.stderr)
+            return 2
+        run = getattr(node, 'run', None)
+        run() if run is not None else rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            on_exit = getattr(node, 'on_exit', None)
+            if on_exit is not None:
+                on_exit()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
