@@ -1,114 +1,130 @@
-"""The two nodes' parameter sets and the objects built from them (no rclpy).
+"""The two nodes' settings, one dataclass each, and the objects built from them (no rclpy).
 
-Each entry: name -> Spec(default, description, range or choices, required_for).  A default of
-None means "no default": the value must come from a parameter file or the command line, and it
-is required for the backends in required_for (hardware-specific values: ports, library paths,
-calibration).  build_* functions turn a dict of values into the plain-Python objects and raise
-ValueError naming every missing or wrong parameter.
+Hardware-specific values (ports, library paths, calibration) have no defaults: they must come from a
+parameter file or the command line, and are required for the backends that use them.
+``build_tracker`` / ``build_valves`` turn settings into the plain-Python driver objects and raise
+ValueError naming what is wrong.
 """
 from dataclasses import dataclass
 
 import numpy as np
 
+from dkmpc_ros.settings import param, section
+
 from chordata_driver.tracker_core import ClockMapper, RigidTransform, TrackerCore
 from chordata_driver.valve_core import ValveDriver, ValveLimits, ValveSafetyCore
 from chordata_driver.valve_transports import ModbusTransport, NullTransport, SerialTransport
 
-
-@dataclass(frozen=True)
-class Spec:
-    default: object
-    description: str
-    range: tuple = None            # (lo, hi) for numbers, or a tuple of allowed strings
-    required_for: tuple = ()       # backends for which a None default must be given
-    type: str = None               # for None defaults: 'string' | 'double_array' | 'integer' ...
+CAMERAS = ('mtc', 'udp')
 
 
-ALL = ('mtc', 'udp', 'serial', 'modbus', 'null')
-
-TRACKER_PARAMS = {
-    'backend': Spec(None, 'tracker device: mtc (MicronTracker, libMTC.so) | udp (frames over UDP)',
-                    ('mtc', 'udp'), ALL, 'string'),
-    'tip_topic': Spec('/chordata/tip', 'PointStamped output, metres in frame_id'),
-    'pose_topic': Spec('/chordata/tip_pose', 'PoseStamped output (when publish_pose)'),
-    'publish_pose': Spec(False, 'also publish the marker pose as PoseStamped'),
-    'frame_id': Spec('chordata_base', 'frame of the published tip'),
-    'calibration.translation_m': Spec(None, 'camera origin in chordata_base, metres [x, y, z] '
-                                      '(p_base = R p_camera + t)', None, ('mtc', 'udp'), 'double_array'),
-    'calibration.rotation_xyzw': Spec(None, 'camera orientation in chordata_base, quaternion [x, y, z, w]',
-                                      None, ('mtc', 'udp'), 'double_array'),
-    'tip_offset_m': Spec([0.0, 0.0, 0.0], 'tip point in the marker frame, metres (needs orientation)'),
-    'clock.mode': Spec('device', 'frame time -> ROS time: device (epoch + t; udp: t is Unix time) | '
-                       'estimate (offset from the fastest frames) | arrival', ClockMapper.MODES),
-    'clock.latency_s': Spec(0.0, 'estimate/arrival modes: known minimum delivery latency, s', (0.0, 1.0)),
-    'read_timeout_s': Spec(0.5, 'wait at most this long for a frame before checking for shutdown, s', (0.01, 10.0)),
-    'stale_after_s': Spec(1.0, 'diagnostics warn when no frame arrived for this long, s', (0.01, 60.0)),
-    'diagnostics_period_s': Spec(1.0, 'period of /diagnostics, s', (0.05, 60.0)),
-    'mtc.library': Spec(None, 'path of libMTC.so', None, ('mtc',), 'string'),
-    'mtc.calibration_dir': Spec(None, 'MicronTracker calibration files folder (CalibrationFiles)', None,
-                                ('mtc',), 'string'),
-    'mtc.marker_dir': Spec(None, 'marker templates folder (Markers)', None, ('mtc',), 'string'),
-    'mtc.marker_name': Spec(None, 'name of the tip marker template', None, ('mtc',), 'string'),
-    'mtc.streaming_mode': Spec([3, 3, 2], 'Cameras_StreamingModeSet values [frame type, decimation, bit depth] '
-                               'from your MTC.h (MTC 4: Alternating, Dec41, Bpp12); [] skips the call'),
-    'mtc.handle_bits': Spec(64, 'width of mtHandle in your libMTC.so: 64 (MTC 4, _LINUX64) or 32', (32, 64)),
-    'udp.host': Spec('127.0.0.1', 'address to bind (0.0.0.0: every interface)'),
-    'udp.port': Spec(5005, 'UDP port to bind (0: a free one, logged at start)', (0, 65535)),
-}
-
-VALVE_PARAMS = {
-    'backend': Spec(None, 'valve device: serial (microcontroller) | modbus (TCP/RTU controller) | null (dry run)',
-                    ('serial', 'modbus', 'null'), ALL, 'string'),
-    'autostart': Spec(False, 'configure and activate at start (for ros2 run by hand)'),
-    'n_channels': Spec(9, 'number of pressure channels', (1, 32)),
-    'limits.min_kpa': Spec([0.0], 'lower limit per channel, kPa (one value: every channel)'),
-    'limits.max_kpa': Spec([40.0], 'upper limit per channel, kPa (one value: every channel)'),
-    'max_rate_kpa_s': Spec(200.0, 'largest setpoint change per second, kPa/s', (0.1, 100000.0)),
-    'watchdog_timeout_s': Spec(0.25, 'vent when no valid command came for this long, s', (0.01, 60.0)),
-    'max_step_dt_s': Spec(0.1, 'a loop stall counts at most this long for the rate limit, s', (0.001, 10.0)),
-    'rate_hz': Spec(50.0, 'rate at which setpoints are written to the device, Hz', (1.0, 1000.0)),
-    'write_on_command': Spec(True, 'also write at once when a valid command arrives (lower latency)'),
-    'command_topic': Spec('/chordata/pressure_cmd', 'PressureCommand input'),
-    'state_topic': Spec('/chordata/pressure_state', 'PressureState output'),
-    'diagnostics_period_s': Spec(1.0, 'period of /diagnostics, s', (0.05, 60.0)),
-    'serial.port': Spec(None, 'serial device of the valve microcontroller, e.g. /dev/ttyACM0', None,
-                        ('serial',), 'string'),
-    'serial.baudrate': Spec(115200, 'baud rate', (1200, 10000000)),
-    'serial.ack_timeout_s': Spec(0.02, 'wait this long for an ACK before resending, s', (0.001, 5.0)),
-    'serial.retries': Spec(2, 'resends of a frame before it counts as lost', (0, 20)),
-    'modbus.mode': Spec('tcp', 'tcp | rtu', ('tcp', 'rtu')),
-    'modbus.host': Spec('', 'controller address (mode tcp; required there)'),
-    'modbus.port': Spec(502, 'TCP port (mode tcp)', (1, 65535)),
-    'modbus.serial_port': Spec('', 'serial device (mode rtu; required there)'),
-    'modbus.baudrate': Spec(19200, 'baud rate (mode rtu)', (1200, 10000000)),
-    'modbus.device_id': Spec(1, 'Modbus unit / device id', (0, 247)),
-    'modbus.setpoint_address': Spec(0, 'first holding register of the setpoints (one per channel)', (0, 65535)),
-    'modbus.measured_address': Spec(0, 'first register of the measured pressures', (0, 65535)),
-    'modbus.measured_kind': Spec('input', 'measured pressures in input | holding registers, or none',
-                                 ('input', 'holding', 'none')),
-    'modbus.scale': Spec(100.0, 'register counts per kPa (100: 0.01 kPa per count)', (1e-6, 1e6)),
-    'modbus.timeout_s': Spec(0.5, 'Modbus request timeout, s', (0.001, 10.0)),
-}
+@dataclass
+class Calibration:
+    translation_m: list = param(None, 'camera origin in chordata_base [x, y, z] (p_base = R p_camera + t)',
+                                type='double_array', length=3, unit='m', required=CAMERAS)
+    rotation_xyzw: list = param(None, 'camera orientation in chordata_base, quaternion [x, y, z, w]',
+                                type='double_array', length=4, required=CAMERAS)
 
 
-def check(specs, values):
-    """ValueError listing every required parameter that is missing and every value out of range."""
-    errors = []
-    backend = values.get('backend')
-    for name, s in specs.items():
-        v = values.get(name)
-        if v is None:
-            if backend is None and name == 'backend' or backend in s.required_for:
-                why = f' (backend {backend})' if name != 'backend' else ''
-                errors.append(f'parameter {name} is required{why}: {s.description}')
-            continue
-        if isinstance(s.range, tuple) and s.range and isinstance(s.range[0], str):
-            if v not in s.range:
-                errors.append(f'parameter {name} = {v!r}: must be one of {", ".join(s.range)}')
-        elif s.range is not None and not (s.range[0] <= v <= s.range[1]):
-            errors.append(f'parameter {name} = {v!r}: must be within [{s.range[0]}, {s.range[1]}]')
-    if errors:
-        raise ValueError('; '.join(errors))
+@dataclass
+class TrackerClock:
+    mode: str = param('device', 'frame time -> ROS time: device (epoch + t; udp: t is Unix time) | '
+                      'estimate (offset from the fastest frames) | arrival', choices=ClockMapper.MODES)
+    latency_s: float = param(0.0, 'estimate/arrival modes: known minimum delivery latency', lo=0.0, hi=1.0, unit='s')
+
+
+@dataclass
+class Mtc:
+    library: str = param(None, 'path of libMTC.so', type='string', required=('mtc',))
+    calibration_dir: str = param(None, 'MicronTracker calibration files folder (CalibrationFiles)',
+                                 type='string', required=('mtc',))
+    marker_dir: str = param(None, 'marker templates folder (Markers)', type='string', required=('mtc',))
+    marker_name: str = param(None, 'name of the tip marker template', type='string', required=('mtc',))
+    streaming_mode: list = param([3, 3, 2], 'Cameras_StreamingModeSet values [frame type, decimation, bit depth] '
+                                 'from your MTC.h (MTC 4: Alternating, Dec41, Bpp12); [] skips the call')
+    handle_bits: int = param(64, 'width of mtHandle in your libMTC.so: 64 (MTC 4, _LINUX64) or 32', lo=32, hi=64)
+
+
+@dataclass
+class Udp:
+    host: str = param('127.0.0.1', 'address to bind (0.0.0.0: every interface)')
+    port: int = param(5005, 'UDP port to bind (0: a free one, logged at start)', lo=0, hi=65535)
+
+
+@dataclass
+class TrackerSettings:
+    backend: str = param(None, 'tracker device: mtc (MicronTracker, libMTC.so) | udp (frames over UDP)',
+                         type='string', choices=CAMERAS, required=True)
+    tip_topic: str = param('/chordata/tip', 'PointStamped output, metres in frame_id')
+    pose_topic: str = param('/chordata/tip_pose', 'PoseStamped output (when publish_pose)')
+    publish_pose: bool = param(False, 'also publish the marker pose as PoseStamped')
+    frame_id: str = param('chordata_base', 'frame of the published tip')
+    calibration: Calibration = section(Calibration)
+    tip_offset_m: list = param([0.0, 0.0, 0.0], 'tip point in the marker frame (needs orientation)',
+                               length=3, unit='m')
+    clock: TrackerClock = section(TrackerClock)
+    read_timeout_s: float = param(0.5, 'wait at most this long for a frame before checking for shutdown',
+                                  lo=0.01, hi=10.0, unit='s')
+    stale_after_s: float = param(1.0, 'diagnostics warn when no frame arrived for this long', lo=0.01, hi=60.0,
+                                 unit='s')
+    diagnostics_period_s: float = param(1.0, 'period of /diagnostics', lo=0.05, hi=60.0, unit='s')
+    mtc: Mtc = section(Mtc)
+    udp: Udp = section(Udp)
+
+
+@dataclass
+class ValveLimitSettings:
+    min_kpa: list = param([0.0], 'lower limit per channel (one value: every channel)', lo=0.0, hi=1000.0, unit='kPa')
+    max_kpa: list = param([40.0], 'upper limit per channel (one value: every channel); at most rated_max_kpa',
+                          lo=0.0, hi=1000.0, unit='kPa')
+
+
+@dataclass
+class SerialSettings:
+    port: str = param(None, 'serial device of the valve microcontroller, e.g. /dev/ttyACM0', type='string',
+                      required=('serial',))
+    baudrate: int = param(115200, 'baud rate', lo=1200, hi=10_000_000)
+    ack_timeout_s: float = param(0.02, 'wait this long for an ACK before resending', lo=0.001, hi=5.0, unit='s')
+    retries: int = param(2, 'resends of a frame before it counts as lost', lo=0, hi=20)
+
+
+@dataclass
+class ModbusSettings:
+    mode: str = param('tcp', 'tcp | rtu', choices=('tcp', 'rtu'))
+    host: str = param('', 'controller address (mode tcp; required there)')
+    port: int = param(502, 'TCP port (mode tcp)', lo=1, hi=65535)
+    serial_port: str = param('', 'serial device (mode rtu; required there)')
+    baudrate: int = param(19200, 'baud rate (mode rtu)', lo=1200, hi=10_000_000)
+    device_id: int = param(1, 'Modbus unit / device id', lo=0, hi=247)
+    setpoint_address: int = param(0, 'first holding register of the setpoints (one per channel)', lo=0, hi=65535)
+    measured_address: int = param(0, 'first register of the measured pressures', lo=0, hi=65535)
+    measured_kind: str = param('input', 'measured pressures in input | holding registers, or none',
+                               choices=('input', 'holding', 'none'))
+    scale: float = param(100.0, 'register counts per kPa (100: 0.01 kPa per count)', lo=1e-6, hi=1e6)
+    timeout_s: float = param(0.5, 'Modbus request timeout', lo=0.001, hi=10.0, unit='s')
+
+
+@dataclass
+class ValveSettings:
+    backend: str = param(None, 'valve device: serial (microcontroller) | modbus (TCP/RTU controller) | null (dry run)',
+                         type='string', choices=('serial', 'modbus', 'null'), required=True)
+    autostart: bool = param(False, 'configure and activate at start (for ros2 run by hand)')
+    n_channels: int = param(9, 'number of pressure channels', lo=1, hi=32)
+    rated_max_kpa: float = param(40.0, 'rated pressure of the valves and bellows: limits above it are refused '
+                                 '(raise it only for hardware rated higher)', lo=0.0, hi=1000.0, unit='kPa')
+    limits: ValveLimitSettings = section(ValveLimitSettings)
+    max_rate_kpa_s: float = param(200.0, 'largest setpoint change per second', lo=0.1, hi=100000.0, unit='kPa/s')
+    watchdog_timeout_s: float = param(0.25, 'vent when no valid command came for this long', lo=0.01, hi=60.0,
+                                      unit='s')
+    max_step_dt_s: float = param(0.1, 'a loop stall counts at most this long for the rate limit', lo=0.001,
+                                 hi=10.0, unit='s')
+    rate_hz: float = param(50.0, 'rate at which setpoints are written to the device', lo=1.0, hi=1000.0, unit='Hz')
+    write_on_command: bool = param(True, 'also write at once when a valid command arrives (lower latency)')
+    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand input')
+    state_topic: str = param('/chordata/pressure_state', 'PressureState output')
+    diagnostics_period_s: float = param(1.0, 'period of /diagnostics', lo=0.05, hi=60.0, unit='s')
+    serial: SerialSettings = section(SerialSettings)
+    modbus: ModbusSettings = section(ModbusSettings)
 
 
 def per_channel(values, n, name):
@@ -120,58 +136,36 @@ def per_channel(values, n, name):
     return v
 
 
-def build_tracker(values):
+def build_tracker(s: TrackerSettings):
     """-> (backend, TrackerCore); the backend is not opened yet."""
-    check(TRACKER_PARAMS, values)
-    if values['backend'] == 'mtc':
+    if s.backend == 'mtc':
         from chordata_driver.mtc_backend import MtcTrackerBackend
-        backend = MtcTrackerBackend(values['mtc.library'], values['mtc.calibration_dir'],
-                                    values['mtc.marker_dir'], values['mtc.marker_name'],
-                                    list(values['mtc.streaming_mode']), int(values['mtc.handle_bits']))
+        backend = MtcTrackerBackend(s.mtc.library, s.mtc.calibration_dir, s.mtc.marker_dir, s.mtc.marker_name,
+                                    list(s.mtc.streaming_mode), s.mtc.handle_bits)
     else:
         from chordata_driver.udp_backend import UdpTrackerBackend
-        backend = UdpTrackerBackend(values['udp.host'], values['udp.port'])
-    cal = RigidTransform(values['calibration.translation_m'], values['calibration.rotation_xyzw'],
-                         'parameter calibration.*')
-    tip = np.asarray(values['tip_offset_m'], dtype=float)
-    if tip.shape != (3,):
-        raise ValueError(f'parameter tip_offset_m needs 3 values, got {tip.tolist()}')
-    clock = ClockMapper(values['clock.mode'], None, values['clock.latency_s'])
-    return backend, TrackerCore(cal, clock, tip)
+        backend = UdpTrackerBackend(s.udp.host, s.udp.port)
+    cal = RigidTransform(s.calibration.translation_m, s.calibration.rotation_xyzw, 'parameter calibration.*')
+    clock = ClockMapper(s.clock.mode, None, s.clock.latency_s)
+    return backend, TrackerCore(cal, clock, np.asarray(s.tip_offset_m, dtype=float))
 
 
-def build_valves(values):
+def build_valves(s: ValveSettings):
     """-> ValveDriver (transport not opened)."""
-    check(VALVE_PARAMS, values)
-    n = int(values['n_channels'])
-    limits = ValveLimits(per_channel(values['limits.min_kpa'], n, 'limits.min_kpa'),
-                         per_channel(values['limits.max_kpa'], n, 'limits.max_kpa'),
-                         max_rate_kpa_s=values['max_rate_kpa_s'],
-                         watchdog_timeout_s=values['watchdog_timeout_s'],
-                         max_step_dt_s=values['max_step_dt_s'])
-    b = values['backend']
-    if b == 'serial':
-        tr = SerialTransport(values['serial.port'], values['serial.baudrate'], n,
-                             values['serial.ack_timeout_s'], values['serial.retries'])
-    elif b == 'modbus':
-        tr = ModbusTransport(values['modbus.mode'], values['modbus.host'], values['modbus.port'],
-                             values['modbus.serial_port'], values['modbus.baudrate'], values['modbus.device_id'],
-                             values['modbus.setpoint_address'], values['modbus.measured_address'],
-                             values['modbus.measured_kind'], values['modbus.scale'], n, values['modbus.timeout_s'])
+    n = s.n_channels
+    lo = per_channel(s.limits.min_kpa, n, 'limits.min_kpa')
+    hi = per_channel(s.limits.max_kpa, n, 'limits.max_kpa')
+    if (hi > s.rated_max_kpa).any():
+        raise ValueError(f'limits.max_kpa {s.limits.max_kpa} is above rated_max_kpa = {s.rated_max_kpa:g} kPa '
+                         '(the rating of the valves and bellows; raise rated_max_kpa only for hardware rated higher)')
+    limits = ValveLimits(lo, hi, max_rate_kpa_s=s.max_rate_kpa_s, watchdog_timeout_s=s.watchdog_timeout_s,
+                         max_step_dt_s=s.max_step_dt_s)
+    if s.backend == 'serial':
+        tr = SerialTransport(s.serial.port, s.serial.baudrate, n, s.serial.ack_timeout_s, s.serial.retries)
+    elif s.backend == 'modbus':
+        m = s.modbus
+        tr = ModbusTransport(m.mode, m.host, m.port, m.serial_port, m.baudrate, m.device_id, m.setpoint_address,
+                             m.measured_address, m.measured_kind, m.scale, n, m.timeout_s)
     else:
         tr = NullTransport(n)
     return ValveDriver(ValveSafetyCore(limits), tr)
-
-
-def parse_cli(prog, doc, specs, argv):
-    """argparse over the non-ROS arguments: --help prints the node's parameters and exits."""
-    import argparse
-    lines = []
-    for name, s in specs.items():
-        default = 'REQUIRED' if s.default is None else repr(s.default)
-        lines.append(f'  {name} (default {default}): {s.description}')
-    parser = argparse.ArgumentParser(
-        prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog='parameters (set with --ros-args -p NAME:=VALUE or --params-file FILE.yaml):\n'
-        + '\n'.join(lines))
-    return parser.parse_args(argv)

@@ -9,17 +9,15 @@ dropouts, malformed input and latency.
 import sys
 import threading
 
-import rclpy
-from rclpy.utilities import remove_ros_args
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 
-from chordata_driver import conversions as conv
-from chordata_driver import ros_params
-from chordata_driver.settings import TRACKER_PARAMS, parse_cli, build_tracker
+from chordata_driver.settings import TrackerSettings, build_tracker
+from dkmpc_ros import conversions as cv
+from dkmpc_ros import qos
+from dkmpc_ros.node_main import run_node
+from dkmpc_ros.params import declare_settings
 
 DIAG_NAME = 'chordata_driver: tracker'
 
@@ -27,13 +25,11 @@ DIAG_NAME = 'chordata_driver: tracker'
 class TrackerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('tracker', **kwargs)
-        ros_params.declare(self, TRACKER_PARAMS)
-        self.p = p = ros_params.values(self, TRACKER_PARAMS)
-        self.backend, self.core = build_tracker(p)          # ValueError names what is wrong
-        self.tip_pub = self.create_publisher(PointStamped, p['tip_topic'], qos_profile_sensor_data)
-        self.pose_pub = (self.create_publisher(PoseStamped, p['pose_topic'], qos_profile_sensor_data)
-                         if p['publish_pose'] else None)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.s = s = declare_settings(self, TrackerSettings)
+        self.backend, self.core = build_tracker(s)          # ValueError names what is wrong
+        self.tip_pub = self.create_publisher(PointStamped, s.tip_topic, qos.SENSOR)
+        self.pose_pub = self.create_publisher(PoseStamped, s.pose_topic, qos.SENSOR) if s.publish_pose else None
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
         self.backend.open()
         self.core.clock.epoch_s = self.backend.epoch_s
         self._lock = threading.Lock()
@@ -41,18 +37,17 @@ class TrackerNode(Node):
         self.errors = 0
         self.last_error = ''
         self._last_arrival = None
-        self.create_timer(p['diagnostics_period_s'], self.publish_diagnostics)
+        self.create_timer(s.diagnostics_period_s, self.publish_diagnostics)
         self._thread = threading.Thread(target=self._read_loop, name='tracker-reader', daemon=True)
         self._thread.start()
-        where = f' on udp {self.backend.host}:{self.backend.port}' if p['backend'] == 'udp' else ''
-        self.get_logger().info(f'tracker: backend {p["backend"]}{where}, publishing {p["tip_topic"]} '
-                               f'in {p["frame_id"]}')
+        where = f' on udp {self.backend.host}:{self.backend.port}' if s.backend == 'udp' else ''
+        self.get_logger().info(f'tracker: backend {s.backend}{where}, publishing {s.tip_topic} in {s.frame_id}')
 
     def now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _read_loop(self):
-        timeout = self.p['read_timeout_s']
+        timeout = self.s.read_timeout_s
         while not self._stop.is_set():
             try:
                 self._read_one(timeout)
@@ -73,10 +68,10 @@ class TrackerNode(Node):
             sample = self.core.process(frame, arrival)
         if sample is None:
             return
-        self.tip_pub.publish(conv.point_stamped(sample.position_m, sample.stamp_s, self.p['frame_id']))
+        t_ns = cv.to_ns(sample.stamp_s)
+        self.tip_pub.publish(cv.point_stamped(sample.position_m, t_ns, self.s.frame_id))
         if self.pose_pub is not None and sample.orientation_xyzw is not None:
-            self.pose_pub.publish(conv.pose_stamped(sample.position_m, sample.orientation_xyzw,
-                                                    sample.stamp_s, self.p['frame_id']))
+            self.pose_pub.publish(cv.pose_stamped(sample.position_m, sample.orientation_xyzw, t_ns, self.s.frame_id))
 
     def publish_diagnostics(self):
         now = self.now_s()
@@ -86,42 +81,25 @@ class TrackerNode(Node):
             d['backend_errors'] = self.errors
             d['last_error'] = self.last_error or getattr(self.backend, 'last_error', '')
             last = self._last_arrival
-        if self.errors and (last is None or now - last > self.p['stale_after_s']):
-            level, msg = conv.ERROR, 'device error: ' + self.last_error
-        elif last is None or now - last > self.p['stale_after_s']:
-            level, msg = conv.WARN, 'no frames'
+        if self.errors and (last is None or now - last > self.s.stale_after_s):
+            level, msg = cv.ERROR, 'device error: ' + self.last_error
+        elif last is None or now - last > self.s.stale_after_s:
+            level, msg = cv.WARN, 'no frames'
         elif d['published'] == 0:
-            level, msg = conv.WARN, 'marker not seen'
+            level, msg = cv.WARN, 'marker not seen'
         else:
-            level, msg = conv.OK, f'{d["frame_rate_hz"]} Hz'
-        self.diag_pub.publish(conv.diagnostic_array(now, DIAG_NAME, f'tracker/{self.p["backend"]}',
-                                                    level, msg, d))
+            level, msg = cv.OK, f'{d["frame_rate_hz"]} Hz'
+        self.diag_pub.publish(cv.diagnostic_array(cv.to_ns(now), DIAG_NAME, f'tracker/{self.s.backend}',
+                                                  level, msg, d))
 
-    def close(self):
+    def on_exit(self):
         self._stop.set()
         self._thread.join(timeout=5.0)
         self.backend.close()
 
 
 def main(args=None):
-    argv = sys.argv if args is None else args
-    parse_cli('ros2 run chordata_driver tracker', __doc__, TRACKER_PARAMS, remove_ros_args(argv)[1:])
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrackerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, OSError, RuntimeError) as e:
-        print(f'tracker: {e}', file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('ros2 run chordata_driver tracker', TrackerNode, [TrackerSettings], __doc__, args)
 
 
 if __name__ == '__main__':

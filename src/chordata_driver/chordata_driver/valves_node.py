@@ -8,53 +8,58 @@ counts rejections, clamps, watchdog trips and link errors.
 """
 import sys
 
-import rclpy
-from rclpy.utilities import remove_ros_args
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import TransitionCallbackReturn
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from chordata_driver import conversions as conv
-from chordata_driver import ros_params
-from chordata_driver.settings import VALVE_PARAMS, parse_cli, build_valves
+from chordata_driver.settings import ValveSettings, build_valves
 from dkmpc_msgs.msg import PressureCommand, PressureState
+from dkmpc_ros import conversions as cv
+from dkmpc_ros import qos
+from dkmpc_ros.node_main import run_node
+from dkmpc_ros.params import declare_settings
 
 DIAG_NAME = 'chordata_driver: valves'
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ValvesNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__('valves', **kwargs)
-        ros_params.declare(self, VALVE_PARAMS)
+        self.s = declare_settings(self, ValveSettings)
         self.driver = None
+        self.configure_error = ''
         self._handles = []
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(ros_params.values(self, VALVE_PARAMS)['diagnostics_period_s'],
-                          self.publish_diagnostics)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
+        self.create_timer(self.s.diagnostics_period_s, self.publish_diagnostics)
 
     def now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def autostart(self):
+        """configure + activate (autostart:=true); RuntimeError if the device does not open."""
+        self.trigger_configure()
+        if self.driver is None:
+            raise RuntimeError(f'configure failed: {self.configure_error}')
+        self.trigger_activate()
+
     # -- lifecycle -----------------------------------------------------------------------------
     def on_configure(self, state):
-        p = ros_params.values(self, VALVE_PARAMS)
+        s = self.s
         try:
-            driver = build_valves(p)
+            driver = build_valves(s)
             driver.open()
         except Exception as e:
+            self.configure_error = str(e)
             self.get_logger().error(f'configure failed: {e}')
             return TransitionCallbackReturn.FAILURE
-        self.driver, self.p = driver, p
+        self.driver = driver
         self._handles = [
-            self.create_subscription(PressureCommand, p['command_topic'], self.on_command, COMMAND_QOS),
-            self.create_publisher(PressureState, p['state_topic'], qos_profile_sensor_data),
-            self.create_timer(1.0 / p['rate_hz'], self.on_tick),
+            self.create_subscription(PressureCommand, s.command_topic, self.on_command, qos.COMMAND),
+            self.create_publisher(PressureState, s.state_topic, qos.SENSOR),
+            self.create_timer(1.0 / s.rate_hz, self.on_tick),
         ]
         self.state_pub = self._handles[1]
-        self.get_logger().info(f'configured: backend {p["backend"]}, {driver.core.n_channels} channels, '
+        self.get_logger().info(f'configured: backend {s.backend}, {driver.core.n_channels} channels, '
                                f'limits {driver.core.limits.lo_kpa.min():g}-{driver.core.limits.hi_kpa.max():g} kPa')
         return TransitionCallbackReturn.SUCCESS
 
@@ -97,10 +102,10 @@ class ValvesNode(LifecycleNode):
 
     # -- data ----------------------------------------------------------------------------------
     def on_command(self, msg):
-        verdict = self.driver.command(conv.command_to_array(msg), self.now_s())
+        verdict = self.driver.command(cv.command_to_array(msg), self.now_s())
         if not verdict.accepted:
             self.get_logger().warn(verdict.reason, throttle_duration_sec=2.0)
-        elif self.p['write_on_command']:
+        elif self.s.write_on_command:
             self.on_tick()
 
     def on_tick(self):
@@ -108,51 +113,44 @@ class ValvesNode(LifecycleNode):
 
     def publish_state(self, s):
         if self._handles:
-            self.state_pub.publish(conv.pressure_state(s.stamp, s.measured_kpa, s.setpoints_kpa,
-                                                       s.vented, s.status))
+            self.state_pub.publish(cv.pressure_state(cv.to_ns(s.stamp), s.measured_kpa, s.setpoints_kpa,
+                                                     s.vented, s.status))
 
     def publish_diagnostics(self):
         if self.driver is None:
-            level, msg, d = conv.WARN, 'unconfigured', {}
+            level, msg, d = cv.WARN, 'unconfigured', {}
         else:
             d = self.driver.diagnostics()
             if d['consecutive_failures'] >= 5:
-                level, msg = conv.ERROR, f'link down: {d["consecutive_failures"]} writes failed {d["last_error"]}'
+                level, msg = cv.ERROR, f'link down: {d["consecutive_failures"]} writes failed {d["last_error"]}'
             elif d['consecutive_failures'] or d['transport_errors'] or d['no_answer']:
-                level, msg = conv.WARN, 'link: some writes failed or got no answer'
+                level, msg = cv.WARN, 'link: some writes failed or got no answer'
             elif not d['active']:
-                level, msg = conv.WARN, 'inactive (vented)'
+                level, msg = cv.WARN, 'inactive (vented)'
             else:
-                level, msg = conv.OK, d['status']
-        self.diag_pub.publish(conv.diagnostic_array(self.now_s(), DIAG_NAME, 'valves', level, msg, d))
+                level, msg = cv.OK, d['status']
+        self.diag_pub.publish(cv.diagnostic_array(self.get_clock().now().nanoseconds, DIAG_NAME, 'valves', level, msg, d))
 
-    def safe_stop(self):
-        """Vent and close whatever the lifecycle state (Ctrl-C, external shutdown)."""
+    def on_exit(self):
+        """Vent and close whatever the lifecycle state (Ctrl-C, external shutdown, a failed start)."""
         if self.driver is not None and self.driver.opened:
             self.driver.close('process exit')
 
 
-def main(args=None):
-    argv = sys.argv if args is None else args
-    parse_cli('ros2 run chordata_driver valves', __doc__, VALVE_PARAMS, remove_ros_args(argv)[1:])
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ValvesNode()
-        if node.get_parameter('autostart').value:
-            node.trigger_configure()
-            if node.driver is None:
-                return 1
-            node.trigger_activate()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.safe_stop()
+def make_node():
+    node = ValvesNode()
+    if node.s.autostart:
+        try:
+            node.autostart()
+        except Exception:
+            node.on_exit()
             node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+            raise
+    return node
+
+
+def main(args=None):
+    return run_node('ros2 run chordata_driver valves', make_node, [ValveSettings], __doc__, args)
 
 
 if __name__ == '__main__':

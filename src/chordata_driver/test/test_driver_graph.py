@@ -14,7 +14,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
-from chordata_driver import conversions as conv
+from dkmpc_ros import conversions as conv
 from chordata_driver import serial_protocol as sp
 from chordata_driver.fake_valve_mcu import FakeValveMCU, RandomFaults
 from chordata_driver.udp_backend import format_datagram
@@ -65,7 +65,7 @@ def test_valves_and_tracker_processes(ros_node, launch):
         try:
             for k in range(30):
                 cmd = [math.nan] * 9 if k == 10 else target
-                pub.publish(conv.pressure_command(cmd, time.time()))
+                pub.publish(conv.pressure_command(cmd, time.time_ns()))
                 t = round(time.time(), 6)
                 if k in (5, 6):
                     tx.sendto(format_datagram(t), ('127.0.0.1', port))
@@ -106,10 +106,10 @@ def test_valves_and_tracker_processes(ros_node, launch):
     assert tv['dropouts'] == '2' and tv['malformed'] == '1' and tv['published'] == '27'
     assert len(tips) >= 20
     for m in tips:
-        t = round(conv.time_to_s(m.header.stamp), 6)
+        t = round(conv.stamp_s(m), 6)
         assert t in sent, t
         x, y, z = sent[t]
-        assert conv.point_to_array(m) == pytest.approx([x, 0.02, 0.1 - 0.3], abs=1e-9)
+        assert conv.point_to_array(m.point) == pytest.approx([x, 0.02, 0.1 - 0.3], abs=1e-9)
         assert m.header.frame_id == 'chordata_base'
 
 
@@ -142,7 +142,7 @@ def test_valves_lifecycle_through_its_services(ros_node, launch):
         assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30)
 
         def commanded():
-            pub.publish(conv.pressure_command([12.0] * 9, time.time()))
+            pub.publish(conv.pressure_command([12.0] * 9, time.time_ns()))
             dkmpc_testing.spin_for(ros_node, 0.05)
             rec = dev.snapshot()[0]
             return rec[-1].kpa == pytest.approx((12.0,) * 9)

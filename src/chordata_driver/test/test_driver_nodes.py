@@ -11,10 +11,11 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 
-from chordata_driver import conversions as conv
+from dkmpc_ros import conversions as conv
 from chordata_driver import serial_protocol as sp
 from chordata_driver.fake_valve_mcu import FakeValveMCU
-from chordata_driver.settings import VALVE_PARAMS, build_valves, check
+from chordata_driver.settings import ValveSettings, build_valves
+from dkmpc_ros.settings import SettingsError, from_flat, validate
 from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
@@ -40,18 +41,17 @@ def spin_both(ros_node, other, pred, timeout):
 
 
 def test_valve_settings_name_what_is_wrong():
-    base = {k: s.default for k, s in VALVE_PARAMS.items()}
-    with pytest.raises(ValueError, match='backend is required'):
-        check(VALVE_PARAMS, base)
-    with pytest.raises(ValueError, match="backend = 'can'"):
-        check(VALVE_PARAMS, dict(base, backend='can'))
-    with pytest.raises(ValueError, match='serial.port is required'):
-        build_valves(dict(base, backend='serial'))
+    with pytest.raises(SettingsError, match='backend is required'):
+        validate(ValveSettings())
+    with pytest.raises(SettingsError, match="backend = 'can': choose one of serial, modbus, null"):
+        from_flat(ValveSettings, {'backend': 'can'})
+    with pytest.raises(SettingsError, match=r'serial.port is required \(backend serial\)'):
+        from_flat(ValveSettings, {'backend': 'serial'})
     with pytest.raises(ValueError, match='modbus.host is required'):
-        build_valves(dict(base, backend='modbus'))
+        build_valves(from_flat(ValveSettings, {'backend': 'modbus'}))
     with pytest.raises(ValueError, match='limits.max_kpa has 2 values'):
-        build_valves(dict(base, backend='null', **{'limits.max_kpa': [40.0, 30.0]}))
-    d = build_valves(dict(base, backend='null', **{'limits.max_kpa': [40.0] * 8 + [20.0]}))
+        build_valves(from_flat(ValveSettings, {'backend': 'null', 'limits.max_kpa': [40.0, 30.0]}))
+    d = build_valves(from_flat(ValveSettings, {'backend': 'null', 'limits.max_kpa': [40.0] * 8 + [20.0]}))
     assert d.core.limits.hi_kpa[-1] == 20.0 and d.core.limits.lo_kpa.tolist() == [0.0] * 9
 
 
@@ -73,7 +73,7 @@ def test_valves_lifecycle_on_the_fake_device(ros_node):
             assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
 
             def sent_target():
-                pub.publish(conv.pressure_command([50.0] * 8 + [10.0], time.time()))
+                pub.publish(conv.pressure_command([50.0] * 8 + [10.0], time.time_ns()))
                 rec = dev.snapshot()[0]
                 return (rec and rec[-1].kpa[0] == pytest.approx(30.0)
                         and any(not s.vented and s.setpoints_kpa[0] == 30.0 for s in states))
@@ -89,14 +89,14 @@ def test_valves_lifecycle_on_the_fake_device(ros_node):
             node.trigger_deactivate()
             n = len(dev.snapshot()[0])
             assert dev.snapshot()[0][-1].type == sp.VENT
-            pub.publish(conv.pressure_command([5.0] * 9, time.time()))
+            pub.publish(conv.pressure_command([5.0] * 9, time.time_ns()))
             spin_both(ros_node, node, lambda: False, 0.3)
             assert len(dev.snapshot()[0]) == n                           # inactive: nothing written
             assert node.driver.core.counters['rejected'] >= 1
             node.trigger_shutdown()
             assert not node.driver.opened
         finally:
-            node.safe_stop()
+            node.on_exit()
             node.destroy_node()
         _, violations, _ = dev.snapshot()
     assert violations == []
@@ -136,10 +136,10 @@ def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
         assert spin_both(ros_node, node, done, 10.0)
     finally:
         tx.close()
-        node.close()
+        node.on_exit()
         node.destroy_node()
-    assert conv.point_to_array(tips[0]) == pytest.approx([0.0, 0.1, 0.7])       # rotated +90 about z, shifted
-    assert conv.time_to_s(tips[0].header.stamp) == pytest.approx(t0, abs=1e-6)
+    assert conv.point_to_array(tips[0].point) == pytest.approx([0.0, 0.1, 0.7])       # rotated +90 about z, shifted
+    assert conv.stamp_s(tips[0]) == pytest.approx(t0, abs=1e-6)
     assert tips[0].header.frame_id == 'chordata_base'
     assert len(poses) >= 5 and poses[0].pose.orientation.z == pytest.approx(math.sin(math.pi / 4))
     assert np.isfinite(float(conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
@@ -172,11 +172,11 @@ def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path):
         assert spin_both(ros_node, node, done, 20.0)
         epoch = node.backend.epoch_s
     finally:
-        node.close()
+        node.on_exit()
         node.destroy_node()
     by_time = {round(r[0], 6): r for r in rows}
     for m in tips:
-        t = conv.time_to_s(m.header.stamp) - epoch
+        t = conv.stamp_s(m) - epoch
         r = by_time.get(round(t % 0.5, 6)) or by_time.get(round(t % 0.5 - 0.5, 6))
         assert r is not None and r[8] == 1, t                              # never an unseen frame
-        assert conv.point_to_array(m) == pytest.approx([r[1] / 1000, 0.0, 0.5])
+        assert conv.point_to_array(m.point) == pytest.approx([r[1] / 1000, 0.0, 0.5])
