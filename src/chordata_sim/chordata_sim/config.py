@@ -6,29 +6,27 @@
 (``<node>: ros__parameters: {...}``) with the same sections among the node's parameters.
 Every field carries metadata: its unit, its physical meaning, whether the value is an
 estimate, and the range a validator accepts.  The node declares its ROS parameters from the
-same metadata, so the two never drift apart.
+same metadata (dkmpc_ros.params), so the two never drift apart.
 """
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
+
+from dkmpc_ros.settings import SettingsError, param, section, validate
 
 N_SEGMENTS = 3
 N_CHANNELS = 9
 
 
-class ConfigError(ValueError):
+class ConfigError(SettingsError):
     """A parameter value or file that the simulator cannot use (the message names it)."""
 
 
 def _p(default, desc, lo=None, hi=None, unit='', estimate=True, length=None):
-    """A field with its documentation. ``length``: a list of that many numbers."""
-    meta = dict(desc=desc, lo=lo, hi=hi, unit=unit, estimate=estimate, length=length)
-    if isinstance(default, list):
-        return field(default_factory=lambda d=tuple(default): list(d), metadata=meta)
-    return field(default=default, metadata=meta)
+    """A documented field (dkmpc_ros.settings.param) that also says whether its value is an estimate."""
+    return param(default, desc, lo=lo, hi=hi, unit=unit, length=length, estimate=estimate)
 
 
 @dataclass
@@ -133,10 +131,10 @@ SECTIONS = {'arm': ArmConfig, 'pneumatics': PneumaticsConfig, 'tracker': Tracker
 
 @dataclass
 class SimConfig:
-    arm: ArmConfig = field(default_factory=ArmConfig)
-    pneumatics: PneumaticsConfig = field(default_factory=PneumaticsConfig)
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
-    integrator: IntegratorConfig = field(default_factory=IntegratorConfig)
+    arm: ArmConfig = section(ArmConfig)
+    pneumatics: PneumaticsConfig = section(PneumaticsConfig)
+    tracker: TrackerConfig = section(TrackerConfig)
+    integrator: IntegratorConfig = section(IntegratorConfig)
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
@@ -195,30 +193,10 @@ class SimConfig:
 
     # -- validation ---------------------------------------------------------------------------
     def validate(self, where='config'):
-        for sec in SECTIONS:
-            obj = getattr(self, sec)
-            for f in dataclasses.fields(obj):
-                name = f'{sec}.{f.name}'
-                v = getattr(obj, f.name)
-                m = f.metadata
-                if f.default is dataclasses.MISSING:   # list fields (default_factory)
-                    if not isinstance(v, (list, tuple)) or not all(_is_num(x) for x in v):
-                        raise ConfigError(f'{where}: {name} must be a list of numbers, got {v!r}')
-                    v = [float(x) for x in v]
-                    if m['length'] is not None and len(v) != m['length']:
-                        raise ConfigError(f'{where}: {name} needs {m["length"]} values, got {len(v)}')
-                    vals = v
-                else:
-                    if not _is_num(v):
-                        raise ConfigError(f'{where}: {name} must be a number, got {v!r}')
-                    v = float(v)
-                    vals = [v]
-                for x in vals:
-                    if not math.isfinite(x) or (m['lo'] is not None and x < m['lo']) or \
-                            (m['hi'] is not None and x > m['hi']):
-                        raise ConfigError(f'{where}: {name} = {x} is outside '
-                                          f'[{m["lo"]}, {m["hi"]}] {m["unit"]}')
-                setattr(obj, f.name, v)
+        try:
+            validate(self, where)      # every field: type, range, length (from its metadata)
+        except SettingsError as e:
+            raise ConfigError(str(e)) from None
         pn = self.pneumatics
         if pn.pressure_max_kpa <= pn.pressure_min_kpa:
             raise ConfigError(f'{where}: pneumatics.pressure_max_kpa must exceed pressure_min_kpa')
@@ -233,10 +211,6 @@ class SimConfig:
             raise ConfigError(f'{where}: integrator.substep_s ({self.integrator.substep_s}) must '
                               f'not exceed the tracker period ({period})')
         return self
-
-
-def _is_num(x):
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def extract_sections(data, where):
@@ -264,18 +238,3 @@ def parameter_table():
             rows.append((f'{sec}.{f.name}', getattr(obj, f.name), m['unit'], m['estimate'],
                          m['lo'], m['hi'], m['desc']))
     return rows
-
-
-def flat_parameters(cfg: SimConfig):
-    """[(ros name 'section.field', value, description, lo, hi, is_list)] for a node to declare."""
-    out = []
-    for sec in SECTIONS:
-        obj = getattr(cfg, sec)
-        for f in dataclasses.fields(obj):
-            m = f.metadata
-            v = getattr(obj, f.name)
-            unit = f' [{m["unit"]}]' if m['unit'] else ''
-            est = ' (estimate)' if m['estimate'] else ''
-            out.append((f'{sec}.{f.name}', v, m['desc'] + unit + est, m['lo'], m['hi'],
-                        isinstance(v, list)))
-    return out

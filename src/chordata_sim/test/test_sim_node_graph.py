@@ -14,7 +14,7 @@ from visualization_msgs.msg import MarkerArray
 import dkmpc_testing
 from dkmpc_msgs.msg import PressureCommand, PressureState
 
-from chordata_sim import conversions as cv
+from dkmpc_ros import conversions as cv
 from chordata_sim.config import SimConfig
 from chordata_sim.simulator import Simulator
 
@@ -38,7 +38,7 @@ class Probe:
         return dkmpc_testing.spin_until(self.node, pred, timeout)
 
     def send(self, values):
-        self.cmd.publish(cv.pressure_command(values))
+        self.cmd.publish(cv.pressure_command(values, 0))
 
     def diag(self):
         return cv.diagnostic_values(self.diags[-1], NAME) if self.diags else {}
@@ -53,17 +53,17 @@ def test_tip_moves_as_the_core_predicts(launch, ros_node):
                   '-p', 'seed:=3', '-p', 'arm.payload_kg:=0.1')
     probe = Probe(ros_node)
     probe.wait_ready(proc)
-    rest = cv.point_to_array(probe.tips[-1])
+    rest = cv.point_to_array(probe.tips[-1].point)
     assert probe.tips[-1].header.frame_id == 'chordata_base'
     assert np.linalg.norm(rest - [0, 0, 0.45]) < 0.002
-    stamps = np.array([cv.time_to_s(m.header.stamp) for m in probe.tips])
+    stamps = np.array([cv.stamp_s(m) for m in probe.tips])
     assert np.all(np.diff(stamps) > 0)
     assert np.all(np.abs(np.diff(stamps) / 0.05 - np.round(np.diff(stamps) / 0.05)) < 1e-3)
     p = np.r_[30.0, 0, 0, 0, 0, 30.0, 0, 0, 0]
     probe.send(p)
     n0 = len(probe.tips)
     probe.spin_until(lambda: len(probe.tips) >= n0 + 100, 30.0)   # 5 s of frames: settled
-    got = np.mean([cv.point_to_array(m) for m in probe.tips[-10:]], axis=0)
+    got = np.mean([cv.point_to_array(m.point) for m in probe.tips[-10:]], axis=0)
     cfg = SimConfig()
     cfg.arm.payload_kg = 0.1
     expect = Simulator(cfg).static_tip(p)
@@ -110,9 +110,9 @@ def test_faster_than_real_time_publishes_clock_and_markers(launch, ros_node):
     probe.wait_ready(proc)
     assert dkmpc_testing.spin_until(ros_node, lambda: clocks, 15.0), proc.output()   # /clock discovered too
     import time
-    c0, w0 = cv.time_to_s(clocks[-1].clock), time.monotonic()
+    c0, w0 = cv.time_to_ns(clocks[-1].clock) * 1e-9, time.monotonic()
     dkmpc_testing.spin_for(ros_node, 2.0)
-    rate = (cv.time_to_s(clocks[-1].clock) - c0) / (time.monotonic() - w0)
+    rate = (cv.time_to_ns(clocks[-1].clock) * 1e-9 - c0) / (time.monotonic() - w0)
     assert 2.0 < rate < 5.0, rate                                   # about 4 (slack for a loaded host)
     assert markers, proc.output()
     line = markers[-1].markers[0]
@@ -126,4 +126,4 @@ def test_bad_parameters_exit_with_a_clear_message(launch, arg, words):
     proc = launch('chordata_sim', 'sim', '--ros-args', '-p', arg)
     assert proc.wait(timeout=30) == 2
     out = proc.output()
-    assert 'bad parameters' in out and words in out
+    assert words in out and 'Traceback' not in out, out
