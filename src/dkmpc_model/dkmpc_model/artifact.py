@@ -15,7 +15,8 @@ A numpy ``.npz`` archive, read with ``allow_pickle=False``, holding
 ``A`` (n_z, n_z), ``B`` (n_z, n_u)
     latent dynamics in normalised units: ``z+ = A z + B u_n``.
 ``x_lo``, ``x_hi`` (n_x,), ``u_lo``, ``u_hi`` (n_u,)
-    min-max normalisation ranges (paper Eq. 12): ``v_n = 2 (v - lo) / (hi - lo) - 1``.
+    min-max normalisation ranges (paper Eq. 12): ``v_n = 2 (v - lo) / (hi - lo) - 1``, applied by
+    ``scaling.MinMaxScaler`` (the scaler training used: ``model.x_scaler``, ``model.u_scaler``).
 deep: ``enc_W0, enc_b0, ..., dec_W0, dec_b0, ...``
     MLP layers in torch layout (W: (out, in)); ReLU between layers, none after the last.
 rbf: ``centers`` (n_c, n_x) in normalised units, ``C`` (n_x, n_z)
@@ -31,6 +32,8 @@ import zipfile
 
 import numpy as np
 
+from .scaling import MinMaxScaler, ScalingError
+
 FORMAT = 'dkmpc-koopman'
 FORMAT_VERSION = 1
 KINDS = ('deep', 'rbf')
@@ -38,11 +41,6 @@ KINDS = ('deep', 'rbf')
 
 class ArtifactError(Exception):
     """A model file cannot be used; the message says why (missing, truncated, version, dims)."""
-
-
-def _span(lo, hi):
-    span = np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)
-    return np.where(span > 0.0, span, 1.0)   # a constant feature maps to -1, not to NaN
 
 
 def model_id_for(kind, arrays):
@@ -122,12 +120,11 @@ class KoopmanModel:
         for name, n in (('x_lo', self.n_x), ('x_hi', self.n_x), ('u_lo', self.n_u), ('u_hi', self.n_u)):
             if a[name].shape != (n,) or n <= 0:
                 raise ArtifactError(f'mismatched dimensions: {name} is {a[name].shape}, expected ({n},)')
-        self._x_lo, self._x_span = a['x_lo'], _span(a['x_lo'], a['x_hi'])
-        self._u_lo, self._u_span = a['u_lo'], _span(a['u_lo'], a['u_hi'])
-        self._x_scale = 2.0 / self._x_span                  # x_n = (x - lo) * scale - 1
-        self._x_half = self._x_span / 2.0
-        self._u_scale = 2.0 / self._u_span
-        self._u_half = self._u_span / 2.0
+        try:
+            self.x_scaler = MinMaxScaler(a['x_lo'], a['x_hi'])
+            self.u_scaler = MinMaxScaler(a['u_lo'], a['u_hi'])
+        except ScalingError as e:
+            raise ArtifactError(f'bad normalisation ranges: {e}') from None
         self.C = None
         if kind == 'deep':
             self._enc = _layers(a, 'enc')
@@ -224,16 +221,16 @@ class KoopmanModel:
 
     # ---------------------------------------------------------------- normalisation
     def normalize_x(self, x):
-        return (np.asarray(x, dtype=np.float64) - self._x_lo) * self._x_scale - 1.0
+        return self.x_scaler.transform(x)
 
     def denormalize_x(self, xn):
-        return (np.asarray(xn, dtype=np.float64) + 1.0) * self._x_half + self._x_lo
+        return self.x_scaler.inverse_transform(xn)
 
     def normalize_u(self, u_kpa):
-        return (np.asarray(u_kpa, dtype=np.float64) - self._u_lo) * self._u_scale - 1.0
+        return self.u_scaler.transform(u_kpa)
 
     def denormalize_u(self, u_n):
-        return (np.asarray(u_n, dtype=np.float64) + 1.0) * self._u_half + self._u_lo
+        return self.u_scaler.inverse_transform(u_n)
 
     # ---------------------------------------------------------------- lifting
     def _check_last(self, v, n, what):
@@ -298,29 +295,6 @@ class KoopmanModel:
     def __repr__(self):
         return (f'KoopmanModel(kind={self.kind!r}, id={self.model_id!r}, n_x={self.n_x}, '
                 f'n_u={self.n_u}, n_z={self.n_z})')
-
-
-def identity_model(x_range, u_range, meta=None):
-    """z = x_n, A = I, B = 0: the persistence predictor x_{k+j} = x_k, and a normaliser with the
-    artifact's scaling (training normalises its data through this, so both always agree)."""
-    lo = np.asarray(x_range[0], dtype=np.float64)
-    n_x, n_u = lo.size, np.asarray(u_range[0]).size
-    return KoopmanModel.rbf(np.zeros((0, n_x)), 1.0, np.eye(n_x), np.zeros((n_x, n_u)),
-                            np.eye(n_x), x_range, u_range, meta=dict(meta or {}, persistence=True))
-
-
-def ranges_from_data(X, pad=0.0):
-    """(lo, hi) per feature of X (..., n): min and max; a constant feature gets lo - 1, hi + 1 so
-    it maps to 0 (as dataset.MinMaxScaler does). pad widens every range by that fraction."""
-    X = np.asarray(X, dtype=np.float64)
-    X = X.reshape(-1, X.shape[-1])
-    if not np.isfinite(X).all():
-        raise ValueError('cannot take normalisation ranges of data with NaN or inf')
-    lo, hi = X.min(axis=0), X.max(axis=0)
-    span = hi - lo
-    const = span <= 1e-12 * np.maximum(1.0, np.abs(lo))
-    lo, hi = lo - pad * span, hi + pad * span
-    return np.where(const, lo - 1.0, lo), np.where(const, hi + 1.0, hi)
 
 
 def _json_default(o):

@@ -26,23 +26,19 @@ from __future__ import annotations
 
 import hashlib
 import math
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from dkmpc_model import conversions as cv
+from dkmpc_model.scaling import MinMaxScaler
 
 ALIGN_RULES = ('before_next', 'at_sample')
 
 
 class DatasetError(ValueError):
     """Bad or insufficient training data; the message names the bag, topic, or count at fault."""
-
-
-class DatasetWarning(UserWarning):
-    """Something in the data worth knowing that does not stop training (e.g. a constant feature)."""
 
 
 @dataclass
@@ -106,6 +102,12 @@ class Trajectories:
         U = np.concatenate([s.u for s in self.segments])
         Xn = np.concatenate([s.x[1:] for s in self.segments])
         return X, U, Xn
+
+    def fit_scalers(self, pad=0.0):
+        """(x, u) MinMaxScaler of this data: x over every x_k and x_{k+1}, u over the commands."""
+        X, U, Xn = self.tuples()
+        return (MinMaxScaler.fit(np.concatenate([X, Xn]), pad, self.x_names),
+                MinMaxScaler.fit(U, pad, self.u_names))
 
     def windows(self, m: int):
         """Xw (M, m+1, n_x), Uw (M, m, n_u): every run of m+1 samples inside one segment (stride 1).
@@ -403,73 +405,3 @@ def split_blocks(trajs: Trajectories, fractions=(0.7, 0.15, 0.15), seed=0, n_blo
             a = b
         g0 += seg.n_tuples
     return tuple(trajs.subset(p) for p in parts)
-
-
-# ---------------------------------------------------------------------------------------------
-class MinMaxScaler:
-    """Per-feature min-max scaling to [-1, 1] (paper Eq. 12): x_s = 2 (x - lo) / (hi - lo) - 1.
-
-    A feature constant in the fitted data (hi - lo <= tol) maps to 0 (and back to lo), with a
-    DatasetWarning, so no NaN ever appears.
-    """
-
-    def __init__(self, lo, hi, names=None, tol=1e-12):
-        self.lo = np.asarray(lo, dtype=np.float64).ravel()
-        self.hi = np.asarray(hi, dtype=np.float64).ravel()
-        if self.lo.shape != self.hi.shape:
-            raise DatasetError(f'scaler lo and hi differ in length: {self.lo.size} vs {self.hi.size}')
-        if not (np.isfinite(self.lo).all() and np.isfinite(self.hi).all()) or (self.hi < self.lo).any():
-            raise DatasetError('scaler ranges must be finite with hi >= lo')
-        self.names = list(names) if names is not None else [f'feature {i}' for i in range(self.lo.size)]
-        self.constant = (self.hi - self.lo) <= tol * np.maximum(1.0, np.abs(self.lo))
-        self._half = np.where(self.constant, 1.0, (self.hi - self.lo) / 2.0)
-        self._mid = (self.hi + self.lo) / 2.0
-
-    @property
-    def n(self) -> int:
-        return int(self.lo.size)
-
-    @classmethod
-    def fit(cls, X, names=None, tol=1e-12) -> 'MinMaxScaler':
-        X = np.asarray(X, dtype=np.float64)
-        if X.ndim == 0 or X.size == 0:
-            raise DatasetError('cannot fit a scaler on no data')
-        X = X.reshape(-1, X.shape[-1])
-        bad = ~np.isfinite(X)
-        if bad.any():
-            rows = np.flatnonzero(bad.any(axis=1))
-            raise DatasetError(f'cannot fit a scaler: {int(bad.sum())} NaN/inf values in {rows.size} rows '
-                               f'(first rows {rows[:5].tolist()})')
-        sc = cls(X.min(axis=0), X.max(axis=0), names, tol)
-        if sc.constant.any():
-            which = ', '.join(f'{sc.names[i]} = {sc.lo[i]:g}' for i in np.flatnonzero(sc.constant))
-            warnings.warn(f'constant feature(s) in the data: {which}; they are scaled to 0',
-                          DatasetWarning, stacklevel=2)
-        return sc
-
-    def _check(self, X):
-        X = np.asarray(X, dtype=np.float64)
-        if X.shape[-1:] != (self.n,):
-            raise DatasetError(f'expected {self.n} features in the last axis, got shape {X.shape}')
-        return X
-
-    def transform(self, X):
-        X = self._check(X)
-        return np.where(self.constant, 0.0, (X - self._mid) / self._half)
-
-    def inverse_transform(self, Xs):
-        Xs = self._check(Xs)
-        return np.where(self.constant, self.lo, Xs * self._half + self._mid)
-
-    def to_dict(self) -> dict:
-        return {'lo': self.lo.tolist(), 'hi': self.hi.tolist(), 'names': list(self.names)}
-
-    @classmethod
-    def from_dict(cls, d) -> 'MinMaxScaler':
-        try:
-            return cls(d['lo'], d['hi'], d.get('names'))
-        except (KeyError, TypeError) as err:
-            raise DatasetError(f'not a MinMaxScaler dict (need lo, hi): {err}') from err
-
-    def __repr__(self):
-        return f'MinMaxScaler(lo={self.lo.tolist()}, hi={self.hi.tolist()})'

@@ -86,12 +86,11 @@ class DeepKoopman(nn.Module):
                  m.bias.detach().cpu().double().numpy().copy())
                 for m in seq if isinstance(m, nn.Linear)]
 
-    def to_artifact(self, x_range, u_range, meta=None):
-        """A numpy KoopmanModel with these weights; x_range/u_range: (lo, hi) used in training."""
+    def to_artifact(self, x_scaler, u_scaler, meta=None):
+        """A numpy KoopmanModel with these weights and the scalers (MinMaxScaler) of training."""
         return KoopmanModel.deep(
             self._layers(self.encoder), self._layers(self.decoder),
             self.A.weight.detach().cpu().double().numpy().copy(),
             self.B.weight.detach().cpu().double().numpy().copy(),
-            (np.asarray(x_range[0], float), np.asarray(x_range[1], float)),
-            (np.asarray(u_range[0], float), np.asarray(u_range[1], float)),
+            x_scaler.range, u_scaler.range,
             meta=dict(meta or {}, net=self.config.to_dict()))

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.cluster.vq import kmeans2
 
-from .artifact import KoopmanModel, identity_model
+from .artifact import KoopmanModel
 
 
 @dataclass
@@ -74,10 +74,11 @@ def spectral_radius(A):
     return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
-def fit_rbf(X, U, X_next, x_range, u_range, config=None, meta=None):
+def fit_rbf(X, U, X_next, x_scaler, u_scaler, config=None, meta=None):
     """Fit the RBF Koopman model on tuples in physical units; returns a KoopmanModel.
 
-    X, X_next: (N, n_x) m; U: (N, n_u) kPa; x_range, u_range: (lo, hi) normalisation ranges.
+    X, X_next: (N, n_x) m; U: (N, n_u) kPa; x_scaler, u_scaler: scaling.MinMaxScaler (fitted on
+    the training data, e.g. Trajectories.fit_scalers()); the model file keeps their ranges.
     """
     cfg = config or RBFConfig()
     if cfg.width <= 0:
@@ -85,8 +86,7 @@ def fit_rbf(X, U, X_next, x_range, u_range, config=None, meta=None):
     if cfg.ridge < 0:
         raise RBFFitError(f'ridge must be >= 0, got {cfg.ridge}')
     n_x = X.shape[1]
-    probe = identity_model(x_range, u_range)           # the artifact's normalisation
-    Xn, Xn_next, Un = probe.normalize_x(X), probe.normalize_x(X_next), probe.normalize_u(U)
+    Xn, Xn_next, Un = x_scaler.transform(X), x_scaler.transform(X_next), u_scaler.transform(U)
     centers = choose_centers(Xn, cfg.n_centers, cfg.centers, cfg.seed)
     Z, Z_next = lift(Xn, centers, cfg.width), lift(Xn_next, centers, cfg.width)
     ridge = cfg.ridge
@@ -100,5 +100,5 @@ def fit_rbf(X, U, X_next, x_range, u_range, config=None, meta=None):
     C = np.hstack([np.eye(n_x), np.zeros((n_x, n_z - n_x))])
     info = {'spectral_radius': radius, 'ridge_used': ridge, 'stable': radius <= cfg.max_radius,
             'rbf': cfg.to_dict()}
-    return KoopmanModel.rbf(centers, cfg.width, A, B, C, x_range, u_range,
+    return KoopmanModel.rbf(centers, cfg.width, A, B, C, x_scaler.range, u_scaler.range,
                             meta=dict(meta or {}, fit=info))

@@ -1,7 +1,7 @@
 """`train BAG... --kind deep|rbf --out MODEL`: fit a Koopman model on bags, score it, save it.
 
 The bags are loaded and aligned by dkmpc_model.dataset, split into train / validation / test
-blocks (split_blocks, seeded), normalised with ranges from the training split, fitted (deep:
+blocks (split_blocks, seeded), normalised with scalers fitted on the training split, fitted (deep:
 train_deep with early stopping on the validation split; rbf: EDMDc on the training tuples),
 scored on the test split (scoring.score), and written as one artifact file (artifact.py) with
 the options, bag names and hash, split sizes, metrics and a training-curve PNG beside it.
@@ -14,9 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from .artifact import identity_model, ranges_from_data
 from .scoring import format_table, score
 
 
@@ -31,11 +28,6 @@ def bags_hash(paths):
                 for block in iter(lambda: fh.read(1 << 20), b''):
                     h.update(block)
     return h.hexdigest()
-
-
-def training_ranges(train):
-    X, U, Xn = train.tuples()
-    return ranges_from_data(np.concatenate([X, Xn])), ranges_from_data(U)
 
 
 def deep_config(args):
@@ -62,25 +54,25 @@ def fit(kind, train, val, args, progress=True, log=print):
     """Fit a model of `kind` on the splits; returns (KoopmanModel, info dict, history or None).
 
     With args.history D > 0 the splits must hold stacked states (history.with_history)."""
-    x_range, u_range = training_ranges(train)
+    x_scaler, u_scaler = train.fit_scalers()
     D = getattr(args, 'history', 0)
     state = {'history': D, 'n_tip': train.n_x // (D + 1)}
     t0 = time.monotonic()
     if kind == 'deep':
         from .train_deep import train_deep
         cfg = deep_config(args)
-        result = train_deep(train, val, identity_model(x_range, u_range), cfg, progress, log)
+        result = train_deep(train, val, (x_scaler, u_scaler), cfg, progress, log)
         info = {'seconds': result.seconds, 'best_epoch': result.best_epoch, 'stopped': result.stopped,
                 'epochs_run': len(result.history), 'config': cfg.to_dict(),
                 'history': [{k: h[k] for k in ('epoch', 'time_s', 'train_total', 'val_score')}
                             for h in result.history]}
-        model = result.net.to_artifact(x_range, u_range, meta=state)
+        model = result.net.to_artifact(x_scaler, u_scaler, meta=state)
         return model, info, result.history
     if kind == 'rbf':
         from .rbf import fit_rbf
         cfg = rbf_config(args)
         X, U, Xn = train.tuples()
-        model = fit_rbf(X, U, Xn, x_range, u_range, cfg, meta=state)
+        model = fit_rbf(X, U, Xn, x_scaler, u_scaler, cfg, meta=state)
         info = {'seconds': time.monotonic() - t0, 'config': cfg.to_dict(), **model.metadata['fit']}
         log(f"RBF EDMDc: {cfg.n_centers} centres ({cfg.centers}), width {cfg.width}, ridge "
             f"{info['ridge_used']:g}, spectral radius of A {info['spectral_radius']:.5f}"

@@ -1,7 +1,8 @@
 """Training the deep Koopman model: Adam, mini-batches of m-step windows, early stopping.
 
-``train_deep(train, val, config)`` takes Trajectories (dkmpc_model.dataset) or any objects
-with ``windows(m)``, normalises with the ranges it is given (fitted on the training split),
+``train_deep(train, val, scalers, config)`` takes Trajectories (dkmpc_model.dataset) or any
+objects with ``windows(m)``, normalises with the (x, u) scalers it is given (fitted on the
+training split: ``train.fit_scalers()``; the model file keeps them),
 trains seeded with Adam (Table II: lr 1e-3, batch 64), evaluates the validation loss after
 every epoch, stops after ``patience`` epochs without improvement (or at ``epochs``, or before
 an epoch that would end past ``time_limit_s``, judged by the last epoch's duration), and
@@ -59,21 +60,22 @@ def _windows(trajs, m):
     return Xw, Uw
 
 
-def normalise_windows(model_like, Xw, Uw):
-    """Windows in physical units -> float32 tensors in normalised units (the artifact's scaling)."""
-    return (torch.from_numpy(model_like.normalize_x(Xw).astype(np.float32)),
-            torch.from_numpy(model_like.normalize_u(Uw).astype(np.float32)))
+def normalise_windows(scalers, Xw, Uw):
+    """Windows in physical units -> float32 tensors in normalised units; scalers: (x, u)."""
+    x_scaler, u_scaler = scalers
+    return (torch.from_numpy(x_scaler.transform(Xw).astype(np.float32)),
+            torch.from_numpy(u_scaler.transform(Uw).astype(np.float32)))
 
 
-def decoded_weights(metric, scaling):
+def decoded_weights(metric, x_scaler):
     """Per-feature weights of the decoded term: None (normalised units) or, for 'physical', the
     squared half-ranges over their mean, so the term is the Euclidean tip error (rescaled)."""
     if metric == 'normalised':
         return None
     if metric != 'physical':
         raise ValueError(f"decoded_metric must be 'normalised' or 'physical', got {metric!r}")
-    zero = scaling.denormalize_x(np.zeros(scaling.n_x))
-    half2 = (scaling.denormalize_x(np.ones(scaling.n_x)) - zero) ** 2
+    zero = x_scaler.inverse_transform(np.zeros(x_scaler.n))
+    half2 = (x_scaler.inverse_transform(np.ones(x_scaler.n)) - zero) ** 2
     return torch.tensor(half2 / half2.mean(), dtype=torch.float32)
 
 
@@ -98,9 +100,9 @@ def _progress(iterable, enabled, **kw):
     return tqdm(iterable, **kw)
 
 
-def train_deep(train, val, scaling, config=None, progress=True, log=print):
-    """Train on `train`, early-stop on `val`. scaling: any object with normalize_x/normalize_u
-    (artifact.identity_model(training ranges)). Returns TrainResult."""
+def train_deep(train, val, scalers, config=None, progress=True, log=print):
+    """Train on `train`, early-stop on `val`. scalers: (x, u) scaling.MinMaxScaler fitted on the
+    training split (train.fit_scalers()). Returns TrainResult."""
     cfg = copy.deepcopy(config or TrainConfig())
     torch.manual_seed(cfg.seed)
     if cfg.threads:
@@ -108,12 +110,12 @@ def train_deep(train, val, scaling, config=None, progress=True, log=print):
     # As the losses fall, gradients reach denormal floats, which x86 CPUs compute up to 4x
     # slower (measured: epochs went from 3 s to 12 s after epoch 7); flush them to zero.
     torch.set_flush_denormal(True)
-    Xtr, Utr = normalise_windows(scaling, *_windows(train, cfg.m))
-    Xva, Uva = normalise_windows(scaling, *_windows(val, cfg.m))
+    Xtr, Utr = normalise_windows(scalers, *_windows(train, cfg.m))
+    Xva, Uva = normalise_windows(scalers, *_windows(val, cfg.m))
     net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
     cfg.net = net_cfg
     net = DeepKoopman(net_cfg)
-    fw = decoded_weights(cfg.decoded_metric, scaling)
+    fw = decoded_weights(cfg.decoded_metric, scalers[0])
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     n = len(Xtr)

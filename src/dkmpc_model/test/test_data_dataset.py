@@ -5,8 +5,9 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dkmpc_model import conversions as cv
 from dkmpc_model.bag_io import BagWriter, register_package, typestore
-from dkmpc_model.dataset import (DatasetError, DatasetWarning, MinMaxScaler, Segment, Trajectories,
-                                 align_samples, load_bags, split_blocks)
+from dkmpc_model.dataset import (DatasetError, Segment, Trajectories, align_samples, load_bags,
+                                 split_blocks)
+from dkmpc_model.scaling import ScalingWarning
 
 TIP, CMD = '/chordata/tip', '/chordata/pressure_cmd'
 T0 = 1_700_000_000_000_000_000      # an epoch-like start, ns
@@ -260,40 +261,15 @@ def test_too_few_samples(tmp_path):
 
 
 # --- scaling ---------------------------------------------------------------------------------
-def test_minmax_scaler_maps_to_unit_box_and_back():
-    rng = np.random.default_rng(1)
-    X = rng.normal(size=(500, 4)) * [1, 10, 0.01, 3] + [0, 5, 0.4, -2]
-    sc = MinMaxScaler.fit(X)
-    Xs = sc.transform(X)
-    np.testing.assert_allclose(Xs.min(axis=0), -1) and np.testing.assert_allclose(Xs.max(axis=0), 1)
-    np.testing.assert_allclose(sc.inverse_transform(Xs), X)
-    np.testing.assert_allclose(sc.lo, X.min(axis=0))
-    sc2 = MinMaxScaler.from_dict(sc.to_dict())
-    np.testing.assert_array_equal(sc2.transform(X), Xs)
-    # windows (..., n) work too
-    np.testing.assert_allclose(sc.transform(X.reshape(50, 10, 4)), Xs.reshape(50, 10, 4))
-    with pytest.raises(DatasetError, match='expected 4 features'):
-        sc.transform(np.zeros((3, 5)))
-
-
-def test_constant_feature_maps_to_zero_with_a_warning():
-    X = np.column_stack([np.linspace(0, 1, 10), np.full(10, 0.45)])
-    with pytest.warns(DatasetWarning, match='point.z = 0.45'):
-        sc = MinMaxScaler.fit(X, names=['point.x', 'point.z'])
-    Xs = sc.transform(X)
-    assert np.isfinite(Xs).all() and np.all(Xs[:, 1] == 0)
-    np.testing.assert_allclose(sc.inverse_transform(Xs), X)
-    back = MinMaxScaler.from_dict(sc.to_dict())
-    assert back.constant.tolist() == [False, True]
-
-
-def test_scaler_refuses_nan_and_bad_dicts():
-    X = np.ones((5, 2))
-    X[3, 1] = np.nan
-    with pytest.raises(DatasetError, match='1 NaN/inf values in 1 rows'):
-        MinMaxScaler.fit(X)
-    with pytest.raises(DatasetError, match='need lo, hi'):
-        MinMaxScaler.from_dict({'lo': [0]})
+def test_fit_scalers_cover_every_state_and_command():
+    seg = Segment(np.array([[0.0, 0.45], [1.0, 0.45], [3.0, 0.45]]), np.array([[0.0], [40.0]]),
+                  np.array([0.0, 0.05, 0.1]), 'b')
+    tr = Trajectories([seg], 2, 1, 0.05, x_names=['point.x', 'point.z'], u_names=['p0'])
+    with pytest.warns(ScalingWarning, match='point.z = 0.45'):     # named after the data's fields
+        sx, su = tr.fit_scalers()
+    assert sx.lo.tolist() == [0.0, pytest.approx(-0.55)] and sx.hi.tolist() == [3.0, pytest.approx(1.45)]
+    assert sx.transform(seg.x)[:, 1].tolist() == [0.0] * 3                 # x_{k+1} included: 3.0
+    assert su.transform(seg.u).ravel().tolist() == [-1.0, 1.0]
 
 
 # --- splits ----------------------------------------------------------------------------------

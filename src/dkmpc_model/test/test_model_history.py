@@ -2,12 +2,11 @@
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import ArtifactError, KoopmanModel, identity_model, load_model
+from dkmpc_model.artifact import ArtifactError, KoopmanModel, load_model
 from dkmpc_model.dataset import Segment, Trajectories, split_blocks
 from dkmpc_model.history import stack_segment, with_history
 from dkmpc_model.rbf import RBFConfig, fit_rbf
 from dkmpc_model.scoring import score
-from dkmpc_model.train_cli import training_ranges
 
 
 def ramp_segment(T=6):
@@ -42,7 +41,8 @@ def test_artifact_records_history_and_stacks_states(tmp_path):
     assert np.array_equal(state, recent.ravel()) and np.array_equal(back.tip_of(state), recent[0])
     with pytest.raises(ValueError, match=r'\(\.\.\., 2, 3\)'):
         back.stack_history(recent[:1])
-    plain = identity_model((np.zeros(3), np.ones(3)), (np.zeros(2), np.ones(2)))
+    plain = KoopmanModel.rbf(np.zeros((0, 3)), 1.0, np.eye(3), np.zeros((3, 2)), np.eye(3),
+                             (np.zeros(3), np.ones(3)), (np.zeros(2), np.ones(2)))
     assert plain.history == 0 and plain.n_tip == 3
     assert np.array_equal(plain.stack_history(recent[:1]), recent[0])
     with pytest.raises(ArtifactError, match='history'):
@@ -55,9 +55,8 @@ def test_history_state_predicts_the_simulated_arm_better(sim_trajs):
     results = {}
     for D in (0, 1):
         train, val, test = split_blocks(with_history(sim_trajs, D), seed=0, n_blocks=10)
-        x_range, u_range = training_ranges(train)
         X, U, Xn = train.tuples()
-        model = fit_rbf(X, U, Xn, x_range, u_range, RBFConfig(n_centers=30),
+        model = fit_rbf(X, U, Xn, *train.fit_scalers(), RBFConfig(n_centers=30),
                         meta={'history': D, 'n_tip': 3})
         raw_test = split_blocks(sim_trajs, seed=0, n_blocks=10)[2]
         results[D] = score(model, raw_test, steps=10)           # plain tips: stacked by score()

@@ -7,6 +7,7 @@ from dkmpc_model.artifact import load_model
 from dkmpc_model.koopman_net import DeepKoopman, NetConfig
 from dkmpc_model.losses import (LossWeights, koopman_losses, l2_penalty, linear_loss, mean_sq_norm,
                                 pred_loss, recon_loss)
+from dkmpc_model.scaling import MinMaxScaler
 
 
 def test_paper_architecture_and_shapes():
@@ -99,7 +100,8 @@ def test_numpy_artifact_matches_torch(tmp_path, dtype, tol):
         net.A.weight.mul_(0.9).add_(0.05 * torch.randn(12, 12, dtype=dtype))
     lo, hi = np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.1, 0.45])
     ulo, uhi = np.zeros(9), np.full(9, 40.0)
-    model = load_model(net.to_artifact((lo, hi), (ulo, uhi)).save(tmp_path / 'm.npz'))
+    model = load_model(net.to_artifact(MinMaxScaler(lo, hi), MinMaxScaler(ulo, uhi))
+                       .save(tmp_path / 'm.npz'))
     rng = np.random.default_rng(0)
     x = rng.uniform(lo, hi, size=(64, 3))
     U = rng.uniform(0, 40, size=(64, 10, 9))
@@ -115,9 +117,8 @@ def test_numpy_artifact_matches_torch(tmp_path, dtype, tol):
 
 
 def test_physical_decoded_weights_follow_the_axis_ranges():
-    from dkmpc_model.artifact import identity_model
     from dkmpc_model.train_deep import decoded_weights
-    scaling = identity_model((np.zeros(3), np.array([0.2, 0.2, 0.02])), (np.zeros(9), np.ones(9)))
+    scaling = MinMaxScaler(np.zeros(3), np.array([0.2, 0.2, 0.02]))
     assert decoded_weights('normalised', scaling) is None
     w = decoded_weights('physical', scaling).numpy()
     assert w[0] == pytest.approx(w[1]) and w[0] / w[2] == pytest.approx(100.0)

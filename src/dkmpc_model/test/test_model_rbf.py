@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import identity_model, load_model, ranges_from_data
+from dkmpc_model.artifact import KoopmanModel, load_model
 from dkmpc_model.rbf import (RBFConfig, RBFFitError, choose_centers, fit_edmdc, fit_rbf, lift,
                              spectral_radius)
+from dkmpc_model.scaling import MinMaxScaler
 
 
 def linear_data(n=2000, seed=0):
@@ -34,7 +35,8 @@ def test_fit_rbf_predicts_a_linear_system_in_physical_units():
     # Symmetric ranges: normalisation is a pure scaling, so the system stays linear.
     r = np.abs(np.concatenate([X, Xn])).max(axis=0)
     x_range, u_range = (-r, r), (-np.ones(4), np.ones(4))
-    model = fit_rbf(X * 1e-2, U, Xn * 1e-2, (x_range[0] * 1e-2, x_range[1] * 1e-2), u_range,
+    model = fit_rbf(X * 1e-2, U, Xn * 1e-2, MinMaxScaler(x_range[0] * 1e-2, x_range[1] * 1e-2),
+                    MinMaxScaler(*u_range),
                     RBFConfig(n_centers=10, ridge=0.0))
     x0 = X[100] * 1e-2
     want, x = [], X[100]
@@ -50,7 +52,7 @@ def test_lift_matches_artifact_encoding(tmp_path):
     rng = np.random.default_rng(1)
     X = rng.uniform(0, 1, size=(500, 3))
     U = rng.uniform(0, 40, size=(500, 9))
-    model = fit_rbf(X, U, X + 0.01, ranges_from_data(X), ranges_from_data(U), RBFConfig(n_centers=20))
+    model = fit_rbf(X, U, X + 0.01, MinMaxScaler.fit(X), MinMaxScaler.fit(U), RBFConfig(n_centers=20))
     back = load_model(model.save(tmp_path / 'rbf.npz'))
     xn = back.normalize_x(X[:5])
     assert np.allclose(back.encode(X[:5]), lift(xn, back.centers, 0.5))
@@ -64,12 +66,12 @@ def test_unstable_fit_raises_the_ridge():
     X[:, 2] = np.clip(X[:, 2], -1, 1)
     U = rng.uniform(0, 1, size=(2999, 2))
     Xk, Xn = X[:-1], X[1:] * 1.02
-    rng_x = ranges_from_data(X)
+    sx, su = MinMaxScaler.fit(X), MinMaxScaler.fit(U)
     cfg = RBFConfig(n_centers=150, width=0.05, ridge=0.0, ridge_tries=8)
-    plain = fit_rbf(Xk, U, Xn, rng_x, ranges_from_data(U), RBFConfig(n_centers=150, width=0.05,
-                                                                        ridge=0.0, ridge_tries=0))
+    plain = fit_rbf(Xk, U, Xn, sx, su, RBFConfig(n_centers=150, width=0.05, ridge=0.0,
+                                                ridge_tries=0))
     assert spectral_radius(plain.A) > 1.0
-    fixed = fit_rbf(Xk, U, Xn, rng_x, ranges_from_data(U), cfg)
+    fixed = fit_rbf(Xk, U, Xn, sx, su, cfg)
     info = fixed.metadata['fit']
     assert info['ridge_used'] > 0.0
     assert info['spectral_radius'] == pytest.approx(spectral_radius(fixed.A))
@@ -87,10 +89,11 @@ def test_centres_and_bad_options():
     with pytest.raises(RBFFitError, match='centre method'):
         choose_centers(X, 3, 'grid')
     with pytest.raises(RBFFitError, match='width'):
-        fit_rbf(X, X, X, ranges_from_data(X), ranges_from_data(X), RBFConfig(width=0.0))
+        fit_rbf(X, X, X, MinMaxScaler.fit(X), MinMaxScaler.fit(X), RBFConfig(width=0.0))
 
 
-def test_identity_model_is_persistence():
-    m = identity_model((np.zeros(3), np.ones(3)), (np.zeros(9), np.full(9, 40.0)))
+def test_rbf_model_without_centres_and_inputs_is_persistence():
+    m = KoopmanModel.rbf(np.zeros((0, 3)), 1.0, np.eye(3), np.zeros((3, 9)), np.eye(3),
+                         (np.zeros(3), np.ones(3)), (np.zeros(9), np.full(9, 40.0)))
     x0 = np.array([0.2, 0.5, 0.9])
     assert np.allclose(m.predict(x0, np.full((4, 9), 13.0)), np.tile(x0, (4, 1)))

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from chordata_sim.simulator import Simulator
-from dkmpc_model.artifact import identity_model, load_model
+from dkmpc_model.artifact import KoopmanModel, load_model
 from dkmpc_model.dataset import Segment, Trajectories, split_blocks
 from dkmpc_model.koopman_net import NetConfig
 from dkmpc_model.losses import LossWeights
 from dkmpc_model.scoring import ScoringError, score, windows
-from dkmpc_model.train_cli import build_parser, fit, training_ranges
+from dkmpc_model.train_cli import build_parser, fit
 from dkmpc_model.train_deep import TrainConfig, train_deep
 
 
@@ -66,7 +66,9 @@ def test_scoring_windows_and_persistence_on_hand_made_segments():
     X0, U, Xt = windows([seg], 2)
     assert X0.shape == (2, 3) and U.shape == (2, 2, 9) and Xt.shape == (2, 2, 3)
     assert np.allclose(Xt[1, 1], x[3])
-    persist = identity_model((np.zeros(3), np.full(3, 0.02)), (np.zeros(9), np.full(9, 40.0)))
+    # z = x_n, A = I, B = 0: the persistence predictor as a model
+    persist = KoopmanModel.rbf(np.zeros((0, 3)), 1.0, np.eye(3), np.zeros((3, 9)), np.eye(3),
+                               (np.zeros(3), np.full(3, 0.02)), (np.zeros(9), np.full(9, 40.0)))
     r = score(persist, [seg], steps=2)
     assert r['samples'] == 2 and r['steps'] == 2
     assert r['one_step_rmse_mm'] == pytest.approx(np.sqrt(27))     # |(3, 3, 3)| mm
@@ -79,17 +81,17 @@ def test_scoring_windows_and_persistence_on_hand_made_segments():
 
 def test_short_training_lowers_the_loss_and_beats_persistence(sim_splits, tmp_path):
     train, val, test = sim_splits
-    x_range, u_range = training_ranges(train)
+    scalers = train.fit_scalers()
     cfg = TrainConfig(epochs=4, m=5, batch_size=64, patience=10, threads=1, seed=0,
                       weights=LossWeights(), net=NetConfig(encoder_widths=(64, 64),
                                                            decoder_widths=(64, 64)))
-    res = train_deep(train, val, identity_model(x_range, u_range), cfg, progress=False,
+    res = train_deep(train, val, scalers, cfg, progress=False,
                      log=lambda s: None)
     hist = res.history
     assert hist[-1]['train_total'] < 0.5 * hist[0]['train_total']
     assert min(h['val_score'] for h in hist) < hist[0]['val_score']
     assert res.best_epoch == min(hist, key=lambda h: h['val_score'])['epoch']
-    model = res.net.to_artifact(x_range, u_range)
+    model = res.net.to_artifact(*scalers)
     r = score(model, test, steps=10)
     assert r['one_step_rmse_mm'] < r['persistence_one_step_rmse_mm']
     assert r['n_step_rmse_mm'] < 0.6 * r['persistence_n_step_rmse_mm']
@@ -172,13 +174,13 @@ def test_train_and_score_executables_on_bags(tmp_path):
 
 def test_time_limit_and_early_stopping_end_training(sim_splits):
     train, val, _ = sim_splits
-    x_range, u_range = training_ranges(train)
+    scalers = train.fit_scalers()
     small = NetConfig(encoder_widths=(16,), decoder_widths=(16,))
-    res = train_deep(train, val, identity_model(x_range, u_range),
+    res = train_deep(train, val, scalers,
                      TrainConfig(epochs=5, m=3, time_limit_s=0.0, threads=1, net=small),
                      progress=False, log=lambda s: None)
     assert len(res.history) == 1 and 'time limit' in res.stopped
-    res = train_deep(train, val, identity_model(x_range, u_range),
+    res = train_deep(train, val, scalers,
                      TrainConfig(epochs=50, m=3, patience=1, min_rel_improvement=0.5, threads=1,
                                  net=small), progress=False, log=lambda s: None)
     assert len(res.history) == 2 and 'early stop' in res.stopped and res.best_epoch <= 2
