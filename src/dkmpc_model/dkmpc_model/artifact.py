@@ -17,6 +17,7 @@ A numpy ``.npz`` archive, read with ``allow_pickle=False``, holding
 ``x_lo``, ``x_hi`` (n_x,), ``u_lo``, ``u_hi`` (n_u,)
     min-max normalisation ranges (paper Eq. 12): ``v_n = 2 (v - lo) / (hi - lo) - 1``, applied by
     ``scaling.MinMaxScaler`` (the scaler training used: ``model.x_scaler``, ``model.u_scaler``).
+Per kind (one lifting class each, ``LIFTINGS``):
 deep: ``enc_W0, enc_b0, ..., dec_W0, dec_b0, ...``
     MLP layers in torch layout (W: (out, in)); ReLU between layers, none after the last.
 rbf: ``centers`` (n_c, n_x) in normalised units, ``C`` (n_x, n_z)
@@ -36,7 +37,6 @@ from .scaling import MinMaxScaler, ScalingError
 
 FORMAT = 'dkmpc-koopman'
 FORMAT_VERSION = 1
-KINDS = ('deep', 'rbf')
 
 
 class ArtifactError(Exception):
@@ -93,6 +93,81 @@ def _mlp(h, layers):
             np.maximum(h, 0.0, out=h)
     return h
 
+
+class DeepLifting:
+    """The deep model's lift: z = MLP_enc(x_n), x_n = MLP_dec(z) (ReLU between layers)."""
+
+    def __init__(self, arrays, meta, n_x, n_z):
+        enc, dec = _layers(arrays, 'enc'), _layers(arrays, 'dec')
+        _check_chain(enc, 'encoder', n_x, n_z)
+        _check_chain(dec, 'decoder', n_z, n_x)
+        # Inference layout: h @ W.T as a contiguous (in, out) matrix.
+        self._enc_t = [(np.ascontiguousarray(W.T), b) for W, b in enc]
+        self._dec_t = [(np.ascontiguousarray(W.T), b) for W, b in dec]
+
+    @staticmethod
+    def file_entries(encoder, decoder):
+        """(arrays, meta) a model file holds for these layers: lists of (W (out, in), b (out,))."""
+        arrays = {}
+        for prefix, layers in (('enc', encoder), ('dec', decoder)):
+            for i, (W, b) in enumerate(layers):
+                arrays[f'{prefix}_W{i}'], arrays[f'{prefix}_b{i}'] = W, b
+        return arrays, {'activation': 'relu'}
+
+    def encode(self, xn):
+        return _mlp(xn, self._enc_t)
+
+    def decode(self, z):
+        return _mlp(z, self._dec_t)
+
+
+class RbfLifting:
+    """The RBF model's lift: z = [x_n; exp(-|x_n - c_i|^2 / (2 w^2))], x_n = C z."""
+
+    def __init__(self, arrays, meta, n_x, n_z):
+        if 'centers' not in arrays or 'C' not in arrays:
+            raise ArtifactError('mismatched dimensions: an rbf model needs centers and C arrays')
+        self.centers = arrays['centers']
+        if self.centers.ndim != 2 or self.centers.shape[1] != n_x:
+            raise ArtifactError(
+                f'mismatched dimensions: centers is {self.centers.shape}, expected (n_c, {n_x})')
+        if n_z != n_x + self.centers.shape[0]:
+            raise ArtifactError(
+                f'mismatched dimensions: n_z = {n_z} but n_x + centres = '
+                f'{n_x} + {self.centers.shape[0]}')
+        self.C = arrays['C']
+        if self.C.shape != (n_x, n_z):
+            raise ArtifactError(f'mismatched dimensions: C is {self.C.shape}, expected ({n_x}, {n_z})')
+        width = meta.get('rbf_width')
+        if not isinstance(width, (int, float)) or not width > 0:
+            raise ArtifactError(f'an rbf model needs a positive rbf_width in its metadata, got {width!r}')
+        self._gamma = 1.0 / (2.0 * float(width) ** 2)
+        self._C_t = np.ascontiguousarray(self.C.T)
+        self._c_t = np.ascontiguousarray(self.centers.T)
+        self._c_sq = np.sum(self.centers ** 2, axis=1)
+
+    @staticmethod
+    def file_entries(centers, width, C):
+        """(arrays, meta) a model file holds: centres (n_c, n_x) and sigma, normalised units."""
+        return {'C': C, 'centers': centers}, {'rbf_kernel': 'gaussian', 'rbf_width': float(width)}
+
+    def encode(self, xn):
+        # |x - c|^2 = |x|^2 - 2 x.c + |c|^2: one matrix product for all centres.
+        d2 = np.sum(xn * xn, axis=-1, keepdims=True) - 2.0 * (xn @ self._c_t) + self._c_sq
+        np.maximum(d2, 0.0, out=d2)
+        d2 *= -self._gamma
+        return np.concatenate([xn, np.exp(d2, out=d2)], axis=-1)
+
+    def decode(self, z):
+        return z @ self._C_t
+
+
+# One lifting class per model kind: built from the file's arrays and metadata, it encodes
+# normalised states and decodes latents. A new kind is one class here, nothing else.
+LIFTINGS = {'deep': DeepLifting, 'rbf': RbfLifting}
+KINDS = tuple(LIFTINGS)
+
+
 class KoopmanModel:
     """A lifted linear model of the tip: encode, linear latent dynamics, decode.
 
@@ -125,39 +200,10 @@ class KoopmanModel:
             self.u_scaler = MinMaxScaler(a['u_lo'], a['u_hi'])
         except ScalingError as e:
             raise ArtifactError(f'bad normalisation ranges: {e}') from None
-        self.C = None
-        if kind == 'deep':
-            self._enc = _layers(a, 'enc')
-            self._dec = _layers(a, 'dec')
-            _check_chain(self._enc, 'encoder', self.n_x, self.n_z)
-            _check_chain(self._dec, 'decoder', self.n_z, self.n_x)
-            # Inference layout: h @ W.T as a contiguous (in, out) matrix.
-            self._enc_t = [(np.ascontiguousarray(W.T), b) for W, b in self._enc]
-            self._dec_t = [(np.ascontiguousarray(W.T), b) for W, b in self._dec]
-        else:
-            if 'centers' not in a or 'C' not in a:
-                raise ArtifactError('mismatched dimensions: an rbf model needs centers and C arrays')
-            self.centers = a['centers']
-            if self.centers.ndim != 2 or self.centers.shape[1] != self.n_x:
-                raise ArtifactError(
-                    f'mismatched dimensions: centers is {self.centers.shape}, expected (n_c, {self.n_x})')
-            if self.n_z != self.n_x + self.centers.shape[0]:
-                raise ArtifactError(
-                    f'mismatched dimensions: n_z = {self.n_z} but n_x + centres = '
-                    f'{self.n_x} + {self.centers.shape[0]}')
-            self.C = a['C']
-            if self.C.shape != (self.n_x, self.n_z):
-                raise ArtifactError(f'mismatched dimensions: C is {self.C.shape}, expected ({self.n_x}, {self.n_z})')
-            self._C_t = np.ascontiguousarray(self.C.T)
-            self._c_t = np.ascontiguousarray(self.centers.T)
-            self._c_sq = np.sum(self.centers ** 2, axis=1)
-        self.model_id = model_id_for(kind, self._arrays)
         self.metadata = dict(meta or {})
-        if kind == 'rbf':
-            width = self.metadata.get('rbf_width')
-            if not isinstance(width, (int, float)) or not width > 0:
-                raise ArtifactError(f'an rbf model needs a positive rbf_width in its metadata, got {width!r}')
-            self._gamma = 1.0 / (2.0 * float(width) ** 2)
+        self.lifting = LIFTINGS[kind](a, self.metadata, self.n_x, self.n_z)
+        self.C = getattr(self.lifting, 'C', None)           # the RBF output map; None for deep
+        self.model_id = model_id_for(kind, self._arrays)
         self.history = int(self.metadata.get('history', 0) or 0)
         self.n_tip = int(self.metadata.get('n_tip', self.n_x // (self.history + 1)))
         if self.history < 0 or self.n_tip * (self.history + 1) != self.n_x:
@@ -175,19 +221,25 @@ class KoopmanModel:
     @classmethod
     def deep(cls, encoder, decoder, A, B, x_range, u_range, meta=None):
         """encoder/decoder: lists of (W (out, in), b (out,)); x_range/u_range: (lo, hi)."""
-        arrays = {'A': A, 'B': B, 'x_lo': x_range[0], 'x_hi': x_range[1],
-                  'u_lo': u_range[0], 'u_hi': u_range[1]}
-        for prefix, layers in (('enc', encoder), ('dec', decoder)):
-            for i, (W, b) in enumerate(layers):
-                arrays[f'{prefix}_W{i}'], arrays[f'{prefix}_b{i}'] = W, b
-        return cls('deep', arrays, dict(meta or {}, activation='relu'))
+        lift_arrays, lift_meta = DeepLifting.file_entries(encoder, decoder)
+        return cls._build('deep', lift_arrays, lift_meta, A, B, x_range, u_range, meta)
 
     @classmethod
     def rbf(cls, centers, width, A, B, C, x_range, u_range, meta=None):
         """centers (n_c, n_x) normalised; width: Gaussian sigma in normalised units."""
-        arrays = {'A': A, 'B': B, 'C': C, 'centers': centers, 'x_lo': x_range[0],
-                  'x_hi': x_range[1], 'u_lo': u_range[0], 'u_hi': u_range[1]}
-        return cls('rbf', arrays, dict(meta or {}, rbf_kernel='gaussian', rbf_width=float(width)))
+        lift_arrays, lift_meta = RbfLifting.file_entries(centers, width, C)
+        return cls._build('rbf', lift_arrays, lift_meta, A, B, x_range, u_range, meta)
+
+    @classmethod
+    def _build(cls, kind, lift_arrays, lift_meta, A, B, x_range, u_range, meta):
+        arrays = {'A': A, 'B': B, 'x_lo': x_range[0], 'x_hi': x_range[1],
+                  'u_lo': u_range[0], 'u_hi': u_range[1], **lift_arrays}
+        return cls(kind, arrays, dict(meta or {}, **lift_meta))
+
+    @property
+    def centers(self):
+        """The RBF centres (n_c, n_x) in normalised units (rbf models only)."""
+        return self.lifting.centers
 
     def arrays(self):
         """A copy of the model's arrays (what the file holds besides meta)."""
@@ -241,18 +293,11 @@ class KoopmanModel:
 
     def encode_normalized(self, xn):
         """Normalised state (..., n_x) -> z (..., n_z)."""
-        if self.kind == 'deep':
-            return _mlp(xn, self._enc_t)
-        d2 = np.sum(xn * xn, axis=-1, keepdims=True) - 2.0 * (xn @ self._c_t) + self._c_sq
-        np.maximum(d2, 0.0, out=d2)
-        d2 *= -self._gamma
-        return np.concatenate([xn, np.exp(d2, out=d2)], axis=-1)
+        return self.lifting.encode(xn)
 
     def decode_normalized(self, z):
         """z (..., n_z) -> normalised state (..., n_x)."""
-        if self.kind == 'deep':
-            return _mlp(z, self._dec_t)
-        return z @ self._C_t
+        return self.lifting.decode(z)
 
     def encode(self, x):
         """x in metres (..., n_x) -> z (..., n_z) (normalisation included)."""

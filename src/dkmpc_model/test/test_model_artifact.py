@@ -5,7 +5,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import FORMAT_VERSION, ArtifactError, KoopmanModel, load_model
+from dkmpc_model.artifact import FORMAT_VERSION, LIFTINGS, ArtifactError, KoopmanModel, load_model
 
 X_RANGE = (np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.12, 0.45]))
 U_RANGE = (np.zeros(9), np.full(9, 40.0))
@@ -74,6 +74,29 @@ def test_rbf_lift_contains_state_and_gaussians():
     expect = np.exp(-np.sum((xn - m.centers) ** 2, axis=1) / (2 * 0.5 ** 2))
     assert np.allclose(z[3:], expect)
     assert np.allclose(m.decode(z), x)                               # C = [I 0]
+
+
+@pytest.mark.parametrize('make', [random_deep, random_rbf])
+def test_a_model_lifts_through_the_lifting_of_its_kind(make):
+    m = make()
+    assert type(m.lifting) is LIFTINGS[m.kind]
+    x = np.array([[0.02, 0.01, 0.4], [-0.05, 0.1, 0.33]])
+    z = m.encode(x)
+    assert np.array_equal(z, m.lifting.encode(m.normalize_x(x)))
+    assert np.array_equal(m.decode(z), m.denormalize_x(m.lifting.decode(z)))
+    assert (m.C is None) == (m.kind == 'deep')
+
+
+def test_unknown_kinds_and_incomplete_rbf_models_are_refused():
+    arrays = random_rbf().arrays()
+    with pytest.raises(ArtifactError, match=r"unknown model kind 'linear' \(known: deep, rbf\)"):
+        KoopmanModel('linear', arrays)
+    with pytest.raises(ArtifactError, match='positive rbf_width in its metadata, got None'):
+        KoopmanModel('rbf', arrays)
+    with pytest.raises(ArtifactError, match='needs centers and C arrays'):
+        KoopmanModel('rbf', {k: v for k, v in arrays.items() if k != 'C'}, {'rbf_width': 0.5})
+    with pytest.raises(ArtifactError, match='no enc_W0 layer'):
+        KoopmanModel('deep', arrays)
 
 
 @pytest.mark.parametrize('make', [random_deep, random_rbf])
