@@ -11,7 +11,6 @@ little per step), B at small random values.
 """
 from dataclasses import asdict, dataclass, field
 
-import numpy as np
 import torch
 from torch import nn
 
