@@ -29,8 +29,8 @@ PAPER_TUPLES = 45607
 
 
 def exe(pkg, name):
-    from ament_index_python.packages import get_package_prefix
-    return str(Path(get_package_prefix(pkg)) / 'lib' / pkg / name)
+    from dkmpc_ros.processes import executable_path
+    return str(executable_path(pkg, name))
 
 
 def ensure_models(seed, tuples, fresh):

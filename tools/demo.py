@@ -25,14 +25,11 @@ PAPER_TUPLES = 45607
 
 
 def exe(pkg, name):
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    from dkmpc_ros.processes import ExecutableNotFound, executable_path
     try:
-        path = Path(get_package_prefix(pkg)) / 'lib' / pkg / name
-    except PackageNotFoundError:
-        path = None
-    if path is None or not os.access(path, os.X_OK):
-        sys.exit(f'demo: {pkg} {name} is not built (run ./dkmpc build)')
-    return str(path)
+        return str(executable_path(pkg, name))
+    except ExecutableNotFound as e:
+        sys.exit(f'demo: {e}')
 
 
 def run(title, cmd, log=None):

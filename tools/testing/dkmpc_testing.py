@@ -5,9 +5,6 @@ launch_testing would do on a full ROS install) and talk to them over DDS on loop
 """
 import fcntl
 import os
-import signal
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,65 +36,8 @@ def claim_domain_id(first=1, last=101):
     raise RuntimeError(f'no free ROS_DOMAIN_ID in {first}..{last} (locks in {LOCK_DIR})')
 
 
-def executable_path(pkg, exe):
-    from ament_index_python.packages import get_package_prefix
-    path = Path(get_package_prefix(pkg)) / 'lib' / pkg / exe
-    if not path.exists():
-        raise FileNotFoundError(f'{path} not found: is {pkg} built with the {exe} entry point?')
-    return path
-
-
-class Process:
-    """A child process with its output in a log file, stopped with SIGINT then SIGKILL."""
-
-    def __init__(self, cmd, log_path, env=None):
-        self.cmd = [str(c) for c in cmd]
-        self.log_path = Path(log_path)
-        self._log = open(self.log_path, 'wb')
-        self.popen = subprocess.Popen(self.cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                      env=env or os.environ.copy(), start_new_session=True)
-
-    @classmethod
-    def start_executable(cls, pkg, exe, args, log_dir, env=None):
-        path = executable_path(pkg, exe)
-        log = Path(log_dir) / f'{pkg}-{exe}-{time.monotonic_ns()}.log'
-        return cls([path, *args], log, env)
-
-    @classmethod
-    def start_script(cls, script, args, log_dir, env=None):
-        log = Path(log_dir) / f'{Path(script).stem}-{time.monotonic_ns()}.log'
-        return cls([sys.executable, script, *args], log, env)
-
-    @property
-    def pid(self):
-        return self.popen.pid
-
-    def alive(self):
-        return self.popen.poll() is None
-
-    def output(self):
-        if not self._log.closed:
-            self._log.flush()
-        return self.log_path.read_text(errors='replace')
-
-    def signal(self, sig):
-        if self.alive():
-            os.kill(self.popen.pid, sig)
-
-    def wait(self, timeout):
-        return self.popen.wait(timeout=timeout)
-
-    def stop(self, timeout=5.0):
-        """SIGINT (what Ctrl-C sends), then SIGKILL; returns the exit code."""
-        if self.alive():
-            self.signal(signal.SIGINT)
-            try:
-                self.popen.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.popen.pid, signal.SIGKILL)
-                self.popen.wait(timeout=timeout)
-        self._log.close()
-        return self.popen.returncode
+# One process harness for the tests, evaluate --graph, the demo and the benchmarks.
+from dkmpc_ros.processes import Process, executable_path  # noqa: E402,F401
 
 
 def spin_until(node, predicate, timeout, period=0.01):

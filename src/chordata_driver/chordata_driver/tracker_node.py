@@ -89,8 +89,8 @@ class TrackerNode(Node):
             level, msg = cv.WARN, 'marker not seen'
         else:
             level, msg = cv.OK, f'{d["frame_rate_hz"]} Hz'
-        self.diag_pub.publish(cv.diagnostic_array(cv.to_ns(now), DIAG_NAME, f'tracker/{self.s.backend}',
-                                                  level, msg, d))
+        self.diag_pub.publish(cv.diagnostic_array(DIAG_NAME, f'tracker/{self.s.backend}', level, msg, d,
+                                                  cv.to_ns(now)))
 
     def on_exit(self):
         self._stop.set()

@@ -113,7 +113,7 @@ class ValvesNode(LifecycleNode):
 
     def publish_state(self, s):
         if self._handles:
-            self.state_pub.publish(cv.pressure_state(cv.to_ns(s.stamp), s.measured_kpa, s.setpoints_kpa,
+            self.state_pub.publish(cv.pressure_state(s.measured_kpa, s.setpoints_kpa, cv.to_ns(s.stamp),
                                                      s.vented, s.status))
 
     def publish_diagnostics(self):
@@ -129,7 +129,7 @@ class ValvesNode(LifecycleNode):
                 level, msg = cv.WARN, 'inactive (vented)'
             else:
                 level, msg = cv.OK, d['status']
-        self.diag_pub.publish(cv.diagnostic_array(self.get_clock().now().nanoseconds, DIAG_NAME, 'valves', level, msg, d))
+        self.diag_pub.publish(cv.diagnostic_array(DIAG_NAME, 'valves', level, msg, d, self.get_clock().now().nanoseconds))
 
     def on_exit(self):
         """Vent and close whatever the lifecycle state (Ctrl-C, external shutdown, a failed start)."""

@@ -109,7 +109,7 @@ class SimNode(Node):
             self.pub_clock.publish(cv.clock(now))
         if self.sim.t + 1e-9 >= self.next_state_s:
             self.next_state_s = self.sim.t + self.sim.tracker_period
-            self.pub_state.publish(cv.pressure_state(now, self.sim.pressures_kpa(), self.sim.setpoints_kpa(),
+            self.pub_state.publish(cv.pressure_state(self.sim.pressures_kpa(), self.sim.setpoints_kpa(), now,
                                                      self.good_commands == 0, self.status))
             if self.pub_markers is not None:
                 self.pub_markers.publish(cv.backbone_markers(self.sim.backbone(), now, self.frame))
@@ -148,8 +148,8 @@ class SimNode(Node):
                       clamped_channels=st['clamped_channels'], sim_time_s=f'{self.sim.t:.3f}',
                       real_time_factor=f'{achieved:.3f}', real_time_factor_target=self.rtf,
                       seed=self.p.seed, last_rejected=self.last_reject)
-        self.pub_diag.publish(cv.diagnostic_array(self.ros_ns(self.sim.t), NAME, 'chordata_sim',
-                                                  level, message, values))
+        self.pub_diag.publish(cv.diagnostic_array(NAME, 'chordata_sim', level, message, values,
+                                                  self.ros_ns(self.sim.t)))
 
 
 def main(args=None):

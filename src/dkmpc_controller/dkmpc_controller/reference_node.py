@@ -40,7 +40,7 @@ class ReferenceNode(Node):
 
     def publish_lap(self):
         t_abs = self.lap_start() + self.t
-        self.pub.publish(cv.path(t_abs, self.xyz, self.s.frame_id, self.get_clock().now().nanoseconds))
+        self.pub.publish(cv.path(t_abs, self.xyz, self.get_clock().now().nanoseconds, self.s.frame_id))
         lo, hi = self.xyz.min(axis=0), self.xyz.max(axis=0)
         self.get_logger().info(
             f'trajectory {self.s.trajectory!r} lap {self.lap}: {len(self.t)} poses over {self.t[-1]:.1f} s, '

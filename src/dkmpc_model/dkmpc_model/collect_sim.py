@@ -24,12 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from dkmpc_model import bag_io
-from dkmpc_model import conversions as cv
-from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError
+from dkmpc_model import message_fields as mf
+from dkmpc_ros import conversions as rc
+from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError, ExciteSettings
 
 TIP, CMD, STATE = '/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'
 NS = 1_000_000_000
-EXCITE_ONLY = ('command_topic', 'final_repeats', 'wait_for_subscriber_s')   # live-node settings
 
 
 def default_excite_yaml():
@@ -43,6 +43,7 @@ def default_excite_yaml():
 def load_excite_config(path) -> ExcitationConfig:
     """ExcitationConfig from an excite parameter file (``excite: ros__parameters:``) or a plain mapping."""
     import yaml
+    from dkmpc_ros.settings import SettingsError, flatten, from_flat, read_params_file
     if path is None:
         return ExcitationConfig()
     path = Path(path)
@@ -50,15 +51,15 @@ def load_excite_config(path) -> ExcitationConfig:
         data = yaml.safe_load(path.read_text()) or {}
     except (OSError, yaml.YAMLError) as err:
         raise ExcitationError(f'cannot read excitation settings {path}: {err}') from err
-    if isinstance(data, dict):
-        for node in data.values():
-            if isinstance(node, dict) and 'ros__parameters' in node:
-                data = node['ros__parameters'] or {}
-                break
     if not isinstance(data, dict):
         raise ExcitationError(f'{path}: expected a mapping of excitation settings')
-    return ExcitationConfig.from_dict({k: v for k, v in data.items() if k not in EXCITE_ONLY},
-                                      where=str(path))
+    try:
+        params_file = any(isinstance(v, dict) and 'ros__parameters' in v for v in data.values())
+        flat = read_params_file(path, 'excite') if params_file else flatten(data)
+        settings = from_flat(ExciteSettings, flat, str(path))
+    except SettingsError as err:
+        raise ExcitationError(str(err)) from None
+    return ExcitationConfig.from_dict(settings.excitation_config().to_dict(), where=str(path))
 
 
 class TupleCounter:
@@ -129,7 +130,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
         w.set_custom_data('dkmpc.collect_sim', json.dumps(
             {'tuples': int(tuples), 'seed': int(seed), 'state_period_s': state_dt / NS,
              'excitation': exc_cfg.to_dict()}, sort_keys=True))
-        for topic, typ in ((tip_topic, cv.TIP_TYPE), (cmd_topic, cv.COMMAND_TYPE), (state_topic, cv.STATE_TYPE)):
+        for topic, typ in ((tip_topic, mf.TIP_TYPE), (cmd_topic, mf.COMMAND_TYPE), (state_topic, mf.STATE_TYPE)):
             w.connection(topic, typ)
         bar = tqdm(total=int(tuples), unit='tuple', desc='collect_sim', disable=not progress,
                    mininterval=0.5, file=sys.stderr)
@@ -141,7 +142,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
                     samples = sim.advance((target - now) / NS)
                     for s in samples:                           # delivered in (now, target]
                         st = int(round(s.stamp * NS))
-                        w.write(tip_topic, cv.TIP_TYPE, cv.point_stamped(t0 + st, s.position, ts=ts),
+                        w.write(tip_topic, mf.TIP_TYPE, rc.point_stamped(s.position, t0 + st, 'chordata_base', types=ts.types),
                                 t0 + int(round(s.available * NS)))
                         before = counter.n
                         counter.sample(st)
@@ -157,19 +158,18 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
                     applied = sim.command(want)
                     n_clamped = int(np.sum(applied != want))
                     status = f'ok (clamped {n_clamped} channels)' if n_clamped else 'ok'
-                    w.write(cmd_topic, cv.COMMAND_TYPE, cv.pressure_command(t0 + now, applied, ts=ts), t0 + now)
+                    w.write(cmd_topic, mf.COMMAND_TYPE, rc.pressure_command(applied, t0 + now, types=ts.types), t0 + now)
                     counter.command(now)
                     k += 1
                     next_cmd += cmd_dt
                 if next_state == now:
-                    w.write(state_topic, cv.STATE_TYPE,
-                            cv.pressure_state(t0 + now, sim.pressures_kpa(), sim.setpoints_kpa(),
-                                              vented=k == 0, status=status, ts=ts),
+                    w.write(state_topic, mf.STATE_TYPE,
+                            rc.pressure_state(sim.pressures_kpa(), sim.setpoints_kpa(), t0 + now, k == 0, status, types=ts.types),
                             t0 + now)
                     next_state += state_dt
             # the end of a run: the final pressure, as the excite node leaves it
             applied = sim.command(exc.final())
-            w.write(cmd_topic, cv.COMMAND_TYPE, cv.pressure_command(t0 + now, applied, ts=ts), t0 + now)
+            w.write(cmd_topic, mf.COMMAND_TYPE, rc.pressure_command(applied, t0 + now, types=ts.types), t0 + now)
         finally:
             bar.close()
         counts = dict(w.counts)

@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc_model import conversions as cv
+from dkmpc_model import message_fields as mf
+from dkmpc_ros import conversions as rc
 from dkmpc_model.scaling import MinMaxScaler
 
 ALIGN_RULES = ('before_next', 'at_sample')
@@ -192,11 +193,11 @@ def _read_topics(path: Path, topics: dict, fields: dict):
                     msg = reader.deserialize(raw, conn.msgtype)
                     if paths is None:
                         paths = _field_paths(msg, fields.get(key), path, topic, conn.msgtype)
-                    st = cv.stamp_ns(msg)
+                    st = rc.stamp_ns(msg)
                     if st is None:
                         st, from_log = int(log_ns), True
                     try:
-                        rows.append(cv.extract(msg, paths))
+                        rows.append(mf.extract(msg, paths))
                     except ValueError as err:
                         raise DatasetError(f"bag {path}, topic '{topic}', message {len(rows)}: {err}") from err
                     stamps.append(st)
@@ -207,14 +208,14 @@ def _read_topics(path: Path, topics: dict, fields: dict):
             d = sum(1 if n is None else n for _, n in paths) if paths else 0
             vals = np.array(rows, dtype=np.float64).reshape(len(rows), d)
             out[key] = (np.array(stamps, dtype=np.int64), vals,
-                        cv.feature_names(paths) if paths else [], from_log)
+                        mf.feature_names(paths) if paths else [], from_log)
         return out
     finally:
         reader.close()
 
 
 def _field_paths(msg, wanted, bag, topic, msgtype):
-    available = cv.float_field_paths(msg)
+    available = mf.float_field_paths(msg)
     if wanted is None:
         if not available:
             raise DatasetError(f"bag {bag}, topic '{topic}' ({msgtype}) has no float fields to use")

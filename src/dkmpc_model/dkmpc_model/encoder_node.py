@@ -15,28 +15,32 @@ loads the new file (rejected, keeping the old model, if it fails to load).
 """
 import json
 import sys
+from dataclasses import dataclass
 
 import numpy as np
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from dkmpc_msgs.srv import Decode, Encode
-from geometry_msgs.msg import Point
+from dkmpc_ros import conversions as cv
+from dkmpc_ros import qos
+from dkmpc_ros.node_main import run_node
+from dkmpc_ros.params import declare_settings
+from dkmpc_ros.settings import param
 from std_msgs.msg import String
 
-from . import conversions as cv
 from .artifact import ArtifactError, load_model
-from .node_main import run_node
 
-PARAMS = {
-    'model': ('', 'model file (.npz) written by `train`', None),
-    'encode_service': ('/dkmpc/encode', 'name of the Encode service', None),
-    'decode_service': ('/dkmpc/decode', 'name of the Decode service', None),
-    'info_topic': ('/dkmpc/model_info', 'latched std_msgs/String JSON with the model id and dims', None),
-    'max_batch': (100000, 'largest batch (points or latent rows) served per request',
-                  IntegerRange(from_value=1, to_value=10_000_000)),
-}
+
+@dataclass
+class EncoderSettings:
+    model: str = param('', 'model file (.npz) written by `train`; setting it at run time loads the new file '
+                       '(refused, keeping the old model, if it fails to load)', read_only=False)
+    encode_service: str = param('/dkmpc/encode', 'name of the Encode service')
+    decode_service: str = param('/dkmpc/decode', 'name of the Decode service')
+    info_topic: str = param('/dkmpc/model_info', 'latched std_msgs/String JSON with the model id and dims')
+    max_batch: int = param(100000, 'largest batch (points or latent rows) served per request', lo=1,
+                           hi=10_000_000, read_only=False)
 
 
 def first_bad_row(A):
@@ -47,22 +51,15 @@ def first_bad_row(A):
 class EncoderNode(Node):
     def __init__(self):
         super().__init__('encoder')
-        self.p = {}
-        for name, (default, text, rng) in PARAMS.items():
-            desc = ParameterDescriptor(description=text)
-            if rng is not None:
-                desc.integer_range = [rng]
-            self.p[name] = self.declare_parameter(name, default, desc).value
+        s = self.s = declare_settings(self, EncoderSettings)
         self.model, self.error, self.path = None, 'no model parameter given', ''
-        if self.p['model']:
-            self.error = self.try_load(self.p['model']) or ''
+        if s.model:
+            self.error = self.try_load(s.model) or ''
         else:
             self.get_logger().error('no model: set the parameter `model` to a model file')
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.info_pub = self.create_publisher(String, self.p['info_topic'], latched)
-        self.create_service(Encode, self.p['encode_service'], self.on_encode)
-        self.create_service(Decode, self.p['decode_service'], self.on_decode)
+        self.info_pub = self.create_publisher(String, s.info_topic, qos.LATCHED)
+        self.create_service(Encode, s.encode_service, self.on_encode)
+        self.create_service(Decode, s.decode_service, self.on_decode)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.publish_info()
 
@@ -88,14 +85,12 @@ class EncoderNode(Node):
                 if err:
                     return SetParametersResult(successful=False, reason=err)
                 self.publish_info()
-            elif prm.name != 'max_batch':
-                return SetParametersResult(successful=False, reason=f'{prm.name} is read at start only')
-        return SetParametersResult(successful=True)
+        return SetParametersResult(successful=True)      # read-only ones are refused by rclpy
 
     def info(self):
         m = self.model
         if m is None:
-            return {'loaded': False, 'error': self.error, 'model_id': '', 'path': self.p['model']}
+            return {'loaded': False, 'error': self.error, 'model_id': '', 'path': self.get_parameter('model').value}
         metrics = m.metadata.get('metrics') or {}
         return {'loaded': True, 'error': '', 'model_id': m.model_id, 'kind': m.kind, 'n_x': m.n_x,
                 'n_u': m.n_u, 'n_z': m.n_z, 'history': m.history, 'n_tip': m.n_tip, 'path': self.path,
@@ -166,13 +161,13 @@ class EncoderNode(Node):
         X = X.reshape(-1, self.model.n_tip)                          # with history: D + 1 per state
         if X.shape[1] == 2:                                          # planar: z = 0
             X = np.hstack([X, np.zeros((len(X), 1))])
-        response.points = cv.array_to_points(X, Point) if len(X) else []
+        response.points = cv.array_to_points(X) if len(X) else []
         response.model_id = self.model.model_id
         return response
 
 
 def main(args=None):
-    return run_node('encoder', EncoderNode, args)
+    return run_node('ros2 run dkmpc_model encoder', EncoderNode, [EncoderSettings], __doc__, args)
 
 
 if __name__ == '__main__':

@@ -11,40 +11,46 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
+
+from dkmpc_ros.settings import SettingsError, from_flat, param
 
 MODES = ('step', 'ramp', 'smooth')
 
 
-class ExcitationError(ValueError):
+class ExcitationError(SettingsError):
     """An excitation setting out of range; the message names it."""
 
 
 @dataclass
 class ExcitationConfig:
-    n_channels: int = 9                   # channels to drive
-    lower_kpa: list = field(default_factory=lambda: [0.0])     # per channel, or one for all
-    upper_kpa: list = field(default_factory=lambda: [40.0])
-    hold_min_s: float = 0.3               # shortest hold of a level
-    hold_max_s: float = 2.0               # longest hold of a level
-    mode: str = 'step'                    # step | ramp | smooth
-    transition_s: float = 0.3             # ramp / smooth transition time
-    independent: bool = True              # channels switch at their own times
-    rate_hz: float = 20.0                 # publish rate of the commands
-    duration_s: float = 60.0              # stop after this long (0: no limit)
-    count: int = 0                        # stop after this many commands (0: no limit)
-    final_kpa: list = field(default_factory=lambda: [0.0])     # left on the valves at the end
-    seed: int = 0
+    n_channels: int = param(9, 'number of pressure channels', lo=1, hi=64)
+    lower_kpa: list = param([0.0], 'lowest level per channel (one value: all channels)', lo=0.0, hi=1000.0,
+                            unit='kPa')
+    upper_kpa: list = param([40.0], 'highest level per channel (one value: all channels); at most '
+                            'rated_max_kpa', lo=0.0, hi=1000.0, unit='kPa')
+    rated_max_kpa: float = param(40.0, 'rated pressure of the valves and bellows: levels above it are refused '
+                                 '(raise it only for hardware rated higher)', lo=0.0, hi=1000.0, unit='kPa')
+    hold_min_s: float = param(0.3, 'shortest time a level is held', lo=0.001, hi=3600.0, unit='s')
+    hold_max_s: float = param(2.0, 'longest time a level is held', lo=0.001, hi=3600.0, unit='s')
+    mode: str = param('step', 'how levels change: step | ramp | smooth (half cosine)', choices=MODES)
+    transition_s: float = param(0.3, 'ramp / smooth transition time (<= hold_min_s)', lo=0.0, hi=3600.0, unit='s')
+    independent: bool = param(True, 'channels switch at their own random times (false: all together)')
+    rate_hz: float = param(20.0, 'command publish rate', lo=0.1, hi=1000.0, unit='Hz')
+    duration_s: float = param(60.0, 'stop after this long (0: no limit)', lo=0.0, hi=1e7, unit='s')
+    count: int = param(0, 'stop after this many commands (0: no limit)', lo=0, hi=2**31 - 1)
+    final_kpa: list = param([0.0], 'pressure left on the valves at the end (one value: all channels)', lo=0.0,
+                            hi=1000.0, unit='kPa')
+    seed: int = param(0, 'seed of the random schedule', lo=0, hi=2**31 - 1)
 
     @classmethod
     def from_dict(cls, d, where='excitation settings'):
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ExcitationError(f'{where}: unknown setting(s) {unknown}; known: {sorted(names)}')
-        cfg = cls(**d)
+        try:
+            cfg = from_flat(cls, d, where)
+        except SettingsError as e:
+            raise ExcitationError(str(e)) from None
         cfg.validate(where)
         return cfg
 
@@ -75,6 +81,9 @@ class ExcitationConfig:
         if int(self.n_channels) < 1:
             bad(f'n_channels must be >= 1, got {self.n_channels}')
         lo, hi = self.bounds()
+        if hi.max() > self.rated_max_kpa:       # final_kpa is clamped to [lower, upper]
+            bad(f'upper_kpa up to {hi.max():g} kPa is above rated_max_kpa = {self.rated_max_kpa:g} kPa '
+                '(the rating of the valves and bellows)')
         if (hi < lo).any():
             bad(f'upper_kpa must be >= lower_kpa on every channel (lower {lo.tolist()}, upper {hi.tolist()})')
         self._per_channel('final_kpa')
@@ -88,6 +97,18 @@ class ExcitationConfig:
             bad(f'rate_hz must be > 0, got {self.rate_hz}')
         if self.duration_s < 0 or self.count < 0:
             bad(f'duration_s and count must be >= 0 (0: no limit), got {self.duration_s}, {self.count}')
+
+
+@dataclass
+class ExciteSettings(ExcitationConfig):
+    """The excite node's parameters: the schedule's settings plus the node's own."""
+    command_topic: str = param('/chordata/pressure_cmd', 'topic the PressureCommands go to')
+    final_repeats: int = param(5, 'times the final command is sent (at rate_hz)', lo=1, hi=1000)
+    wait_for_subscriber_s: float = param(10.0, 'wait up to this long for a subscriber before starting '
+                                         '(0: start at once)', lo=0.0, hi=3600.0, unit='s')
+
+    def excitation_config(self) -> ExcitationConfig:
+        return ExcitationConfig(**{f.name: getattr(self, f.name) for f in fields(ExcitationConfig)})
 
 
 class Excitation:

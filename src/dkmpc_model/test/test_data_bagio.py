@@ -7,7 +7,11 @@ import pytest
 import yaml
 
 from dkmpc_model import bag_io
-from dkmpc_model import conversions as cv
+from dkmpc_model import message_fields as mf
+from dkmpc_model.bag_io import typestore
+from dkmpc_ros import conversions as rc
+
+BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
 
 
 def rosidl_hash(pkg, name):
@@ -22,11 +26,11 @@ def rosidl_hash(pkg, name):
 def test_metadata_and_type_hashes_match_rosidl(tmp_path, storage):
     bag = tmp_path / 'bag'
     with bag_io.BagWriter(bag, storage, qos={'/chordata/tip': [bag_io.qos_profile(reliable=False)]}) as w:
-        w.write('/chordata/tip', cv.TIP_TYPE, cv.point_stamped(10**18, [0.0, 0.1, 0.4]), 10**18 + 5)
-        w.write('/chordata/pressure_cmd', cv.COMMAND_TYPE, cv.pressure_command(10**18 + 7, np.arange(9.0)),
+        w.write('/chordata/tip', mf.TIP_TYPE, rc.point_stamped([0.0, 0.1, 0.4], 10**18, 'chordata_base', types=BAG), 10**18 + 5)
+        w.write('/chordata/pressure_cmd', mf.COMMAND_TYPE, rc.pressure_command(np.arange(9.0), 10**18 + 7, types=BAG),
                 10**18 + 7)
-        w.write('/chordata/pressure_state', cv.STATE_TYPE,
-                cv.pressure_state(10**18 + 9, np.ones(9), np.zeros(9), vented=True, status='vented'), 10**18 + 9)
+        w.write('/chordata/pressure_state', mf.STATE_TYPE,
+                rc.pressure_state(np.ones(9), np.zeros(9), 10**18 + 9, True, 'vented', types=BAG), 10**18 + 9)
         w.set_custom_data('dkmpc.test', 'ok 1')
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9 and meta['storage_identifier'] == storage
@@ -49,13 +53,13 @@ def test_rclpy_reads_what_rosbags_writes_and_back():
     from rclpy.serialization import deserialize_message, serialize_message
 
     from dkmpc_msgs.msg import PressureState
-    data = bag_io.serialize(cv.pressure_state(1_500_000_123, [1.5] * 9, [2.0] * 9, True, 'vented'),
-                            cv.STATE_TYPE)
+    data = bag_io.serialize(rc.pressure_state([1.5] * 9, [2.0] * 9, 1_500_000_123, True, 'vented', types=BAG),
+                            mf.STATE_TYPE)
     msg = deserialize_message(data, PressureState)
     assert list(msg.pressures_kpa) == [1.5] * 9 and msg.vented and msg.status == 'vented'
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1, 500_000_123)
-    back = bag_io.deserialize(serialize_message(msg), cv.STATE_TYPE)
-    assert cv.stamp_ns(back) == 1_500_000_123 and back.setpoints_kpa.tolist() == [2.0] * 9
+    back = bag_io.deserialize(serialize_message(msg), mf.STATE_TYPE)
+    assert rc.stamp_ns(back) == 1_500_000_123 and back.setpoints_kpa.tolist() == [2.0] * 9
 
 
 def test_writer_errors_are_clear(tmp_path):
@@ -67,30 +71,30 @@ def test_writer_errors_are_clear(tmp_path):
     with bag_io.BagWriter(tmp_path / 'b') as w:
         with pytest.raises(bag_io.BagIOError, match="'nope_msgs/msg/X' of topic '/x' is unknown"):
             w.write_raw('/x', 'nope_msgs/msg/X', b'', 0)
-        w.write('/tip', 'geometry_msgs/PointStamped', cv.point_stamped(0, [0, 0, 0]), 0)
+        w.write('/tip', 'geometry_msgs/PointStamped', rc.point_stamped([0, 0, 0], 0, 'chordata_base', types=BAG), 0)
         with pytest.raises(bag_io.BagIOError, match="'/tip' is geometry_msgs/msg/PointStamped in this bag"):
-            w.write('/tip', cv.COMMAND_TYPE, cv.pressure_command(0, [0.0]), 0)
+            w.write('/tip', mf.COMMAND_TYPE, rc.pressure_command([0.0], 0, types=BAG), 0)
 
 
 def test_float_fields_of_messages():
-    assert cv.float_field_paths(cv.point_stamped(0, [1, 2, 3])) == [('point.x', None), ('point.y', None),
+    assert mf.float_field_paths(rc.point_stamped([1, 2, 3], 0, 'chordata_base', types=BAG)) == [('point.x', None), ('point.y', None),
                                                                     ('point.z', None)]
-    st = cv.pressure_state(0, np.ones(9), np.zeros(9))
-    assert cv.float_field_paths(st) == [('pressures_kpa', 9), ('setpoints_kpa', 9)]
-    v = cv.extract(st, [('setpoints_kpa', 9), ('pressures_kpa', 9)])
+    st = rc.pressure_state(np.ones(9), np.zeros(9), 0, False, 'ok', types=BAG)
+    assert mf.float_field_paths(st) == [('pressures_kpa', 9), ('setpoints_kpa', 9)]
+    v = mf.extract(st, [('setpoints_kpa', 9), ('pressures_kpa', 9)])
     assert v.tolist() == [0.0] * 9 + [1.0] * 9
-    assert cv.feature_names([('a', None), ('b', 2)]) == ['a', 'b[0]', 'b[1]']
+    assert mf.feature_names([('a', None), ('b', 2)]) == ['a', 'b[0]', 'b[1]']
 
 
 def test_points_to_and_from_arrays():
     from geometry_msgs.msg import Point
     xyz = np.array([[0.0, 0.1, 0.4], [0.02, -0.01, 0.43]])
-    pts = cv.array_to_points(xyz, Point)
+    pts = rc.array_to_points(xyz)
     assert isinstance(pts[0], Point) and pts[1].y == -0.01
-    np.testing.assert_array_equal(cv.points_to_array(pts), xyz)
-    assert cv.points_to_array([]).shape == (0, 3)
-    assert len(cv.array_to_points([1.0, 2.0, 3.0], Point)) == 1
+    np.testing.assert_array_equal(rc.points_to_array(pts), xyz)
+    assert rc.points_to_array([]).shape == (0, 3)
+    assert len(rc.array_to_points([1.0, 2.0, 3.0])) == 1
     with pytest.raises(ValueError, match=r'must be \(N, 3\)'):
-        cv.array_to_points(np.zeros((2, 2)), Point)
+        rc.array_to_points(np.zeros((2, 2)))
     with pytest.raises(ValueError, match='1 non-finite'):
-        cv.array_to_points([[0.0, np.nan, 0.0]], Point)
+        rc.array_to_points([[0.0, np.nan, 0.0]])

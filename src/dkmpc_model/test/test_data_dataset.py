@@ -3,11 +3,14 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from dkmpc_model import conversions as cv
+from dkmpc_model import message_fields as mf
+from dkmpc_ros import conversions as rc
 from dkmpc_model.bag_io import BagWriter, register_package, typestore
 from dkmpc_model.dataset import (DatasetError, Segment, Trajectories, align_samples, load_bags,
                                  split_blocks)
 from dkmpc_model.scaling import ScalingWarning
+
+BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
 
 TIP, CMD = '/chordata/tip', '/chordata/pressure_cmd'
 T0 = 1_700_000_000_000_000_000      # an epoch-like start, ns
@@ -25,9 +28,9 @@ def write_bag(path, tips, cmds, storage='mcap', late=None, extra=()):
     late = late or {}
     with BagWriter(path, storage) as w:
         for i, (st, xyz) in enumerate(tips):
-            w.write(TIP, cv.TIP_TYPE, cv.point_stamped(st, xyz), st + LAT + late.get(i, 0))
+            w.write(TIP, mf.TIP_TYPE, rc.point_stamped(xyz, st, 'chordata_base', types=BAG), st + LAT + late.get(i, 0))
         for st, p in cmds:
-            w.write(CMD, cv.COMMAND_TYPE, cv.pressure_command(st, p), st)
+            w.write(CMD, mf.COMMAND_TYPE, rc.pressure_command(p, st, types=BAG), st)
         for topic, msgtype, msg, log in extra:
             w.write(topic, msgtype, msg, log)
     return path
@@ -162,9 +165,9 @@ def test_dimensions_come_from_the_data(tmp_path):
     with BagWriter(tmp_path / 'planar', 'mcap', ts=ts) as w:
         for k in range(12):
             st = T0 + k * P
-            w.write('/arm/tip2d', 'test_msgs/msg/PlanarPoint', typ(header=cv.header(st, 'b', ts), x=k * 1.0, y=-k * 1.0),
+            w.write('/arm/tip2d', 'test_msgs/msg/PlanarPoint', typ(header=rc.header(st, 'b', types=ts.types), x=k * 1.0, y=-k * 1.0),
                     st)
-            w.write('/arm/cmd', cv.COMMAND_TYPE, cv.pressure_command(st + ms(10), [k, 2 * k, 3 * k], ts), st + ms(10))
+            w.write('/arm/cmd', mf.COMMAND_TYPE, rc.pressure_command([k, 2 * k, 3 * k], st + ms(10), types=ts.types), st + ms(10))
     tr = load_bags(tmp_path / 'planar', tip_topic='/arm/tip2d', command_topic='/arm/cmd')
     assert (tr.n_x, tr.n_u, tr.n_tuples) == (2, 3, 11)
     X, U, Xn = tr.tuples()
@@ -184,7 +187,7 @@ def test_a_tip_without_header_uses_the_log_time(tmp_path):
     with BagWriter(tmp_path / 'b', 'mcap') as w:
         for k in range(8):
             w.write('/tip2d', 'geometry_msgs/msg/Pose2D', pose(x=k * 0.01, y=0.0, theta=0.0), T0 + k * P)
-            w.write(CMD, cv.COMMAND_TYPE, cv.pressure_command(T0 + k * P + ms(5), [float(k)]), T0 + k * P + ms(5))
+            w.write(CMD, mf.COMMAND_TYPE, rc.pressure_command([float(k)], T0 + k * P + ms(5), types=BAG), T0 + k * P + ms(5))
     tr = load_bags(tmp_path / 'b', tip_topic='/tip2d', tip_fields=['x', 'y'])
     assert (tr.n_x, tr.n_u, tr.n_tuples) == (2, 1, 7) and tr.dt == pytest.approx(0.05)
     assert tr.sources[0]['stamps_from_log_time'] == ['/tip2d']
@@ -323,4 +326,4 @@ def test_segment_shapes_are_checked():
 
 def test_typestore_knows_the_workspace_messages():
     ts = typestore()
-    assert {cv.COMMAND_TYPE, cv.STATE_TYPE, 'dkmpc_msgs/msg/ControllerStatus'} <= set(ts.types)
+    assert {mf.COMMAND_TYPE, mf.STATE_TYPE, 'dkmpc_msgs/msg/ControllerStatus'} <= set(ts.types)

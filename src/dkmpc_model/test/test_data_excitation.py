@@ -91,5 +91,5 @@ def test_bad_settings_are_named(bad, match):
 
 
 def test_unknown_setting_is_named():
-    with pytest.raises(ExcitationError, match=r"unknown setting\(s\) \['holdmax'\]"):
+    with pytest.raises(ExcitationError, match=r"unknown parameter 'holdmax' \(did you mean hold_max_s\?\)"):
         ExcitationConfig.from_dict({'holdmax': 3})

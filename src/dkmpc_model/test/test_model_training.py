@@ -108,16 +108,18 @@ def test_rbf_fit_on_simulator_data_beats_persistence(sim_splits):
 
 
 def write_sim_bag(path, n, seed):
-    from dkmpc_model import conversions as cv
-    from dkmpc_model.bag_io import BagWriter
+    from dkmpc_model import message_fields as mf
+    from dkmpc_ros import conversions as rc
+    from dkmpc_model.bag_io import BagWriter, typestore
+    BAG = typestore().types
     cmds, samples = sim_run(n, seed)
     with BagWriter(path, 'mcap') as w:
         for t, u in cmds:
             ns = int(round(t * 1e9))
-            w.write('/chordata/pressure_cmd', cv.COMMAND_TYPE, cv.pressure_command(ns, u), ns)
+            w.write('/chordata/pressure_cmd', mf.COMMAND_TYPE, rc.pressure_command(u, ns, types=BAG), ns)
         for s in samples:
             ns = int(round(s.stamp * 1e9))
-            w.write('/chordata/tip', cv.TIP_TYPE, cv.point_stamped(ns, s.position),
+            w.write('/chordata/tip', mf.TIP_TYPE, rc.point_stamped(s.position, ns, 'chordata_base', types=BAG),
                     int(round(s.available * 1e9)))
     return path
 

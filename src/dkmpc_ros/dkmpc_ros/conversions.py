@@ -1,7 +1,8 @@
 """Message <-> numpy for every dkmpc package, with one stamp convention (as sensor_msgs_py does it).
 
 Stamps: every builder takes the stamp as integer nanoseconds since the epoch (what
-``node.get_clock().now().nanoseconds`` gives, exact in a bag); readers give ``stamp_ns(msg)`` or
+``node.get_clock().now().nanoseconds`` gives, exact in a bag), after the data it stamps and before
+the frame: ``point_stamped(xyz, t_ns, frame_id)``; readers give ``stamp_ns(msg)`` or
 ``stamp_s(msg)`` (float seconds, for arithmetic).  Units are the topics' own: metres, kPa.
 
 Builders make rclpy messages by default, or ``rosbags`` messages with ``types=typestore.types``
@@ -87,15 +88,21 @@ def array_to_points(xyz, types=None) -> list:
     return [point(x=float(x), y=float(y), z=float(z)) for x, y, z in a]
 
 
+def point(xyz, types=None):
+    """(3,) m -> Point, as it is (a tracker's NaN stays NaN: the receiver decides)."""
+    x, y, z = (float(v) for v in xyz)
+    return msg_class('geometry_msgs/msg/Point', types)(x=x, y=y, z=z)
+
+
 def point_stamped(xyz, t_ns: int, frame_id: str, types=None):
-    return msg_class('geometry_msgs/msg/PointStamped', types)(
-        header=header(t_ns, frame_id, types), point=array_to_points(xyz, types)[0])
+    return msg_class('geometry_msgs/msg/PointStamped', types)(header=header(t_ns, frame_id, types),
+                                                             point=point(xyz, types))
 
 
 def pose_stamped(xyz, orientation_xyzw, t_ns: int, frame_id: str, types=None):
     qx, qy, qz, qw = (float(v) for v in orientation_xyzw)
     pose = msg_class('geometry_msgs/msg/Pose', types)(
-        position=array_to_points(xyz, types)[0],
+        position=point(xyz, types),
         orientation=msg_class('geometry_msgs/msg/Quaternion', types)(x=qx, y=qy, z=qz, w=qw))
     return msg_class('geometry_msgs/msg/PoseStamped', types)(header=header(t_ns, frame_id, types), pose=pose)
 
@@ -111,7 +118,7 @@ def command_to_array(msg) -> np.ndarray:
     return np.array(msg.pressures_kpa, dtype=np.float64)
 
 
-def pressure_state(t_ns: int, measured_kpa, setpoints_kpa, vented: bool, status: str, types=None):
+def pressure_state(measured_kpa, setpoints_kpa, t_ns: int, vented: bool = False, status: str = 'ok', types=None):
     """measured None (no answer, no sensors): NaN per channel."""
     sp = np.asarray(setpoints_kpa, dtype=np.float64).ravel()
     measured = np.full(sp.size, math.nan) if measured_kpa is None else measured_kpa
@@ -127,7 +134,7 @@ def path_to_arrays(msg):
     return t, points_to_array([p.pose.position for p in msg.poses])
 
 
-def path(times_s, xyz, frame_id: str, t_ns: int, types=None):
+def path(times_s, xyz, t_ns: int, frame_id: str, types=None):
     """Absolute times (s) and points (N, 3) m -> nav_msgs/Path, one pose stamped per point."""
     pose_cls = msg_class('geometry_msgs/msg/PoseStamped', types)
     msg = msg_class('nav_msgs/msg/Path', types)(header=header(t_ns, frame_id, types), poses=[])
@@ -139,7 +146,7 @@ def path(times_s, xyz, frame_id: str, t_ns: int, types=None):
 
 
 # --- diagnostics --------------------------------------------------------------------------------
-def diagnostic_array(t_ns: int, name: str, hardware_id: str, level: int, message: str, values: dict):
+def diagnostic_array(name: str, hardware_id: str, level: int, message: str, values: dict, t_ns: int):
     """One DiagnosticStatus (level OK / WARN / ERROR) with its key/values as text."""
     status = msg_class('diagnostic_msgs/msg/DiagnosticStatus')(
         level=bytes([int(level)]), name=name, message=message, hardware_id=hardware_id)
