@@ -36,8 +36,13 @@ def claim_domain_id(first=1, last=101):
     raise RuntimeError(f'no free ROS_DOMAIN_ID in {first}..{last} (locks in {LOCK_DIR})')
 
 
-# One process harness for the tests, evaluate --graph, the demo and the benchmarks.
-from dkmpc_ros.processes import Process, executable_path  # noqa: E402,F401
+def __getattr__(name):
+    """Process and executable_path: the one process harness (dkmpc_ros.processes), loaded on use so
+    that claiming a domain id works before the workspace is built."""
+    if name in ('Process', 'executable_path'):
+        from dkmpc_ros import processes
+        return getattr(processes, name)
+    raise AttributeError(name)
 
 
 def spin_until(node, predicate, timeout, period=0.01):

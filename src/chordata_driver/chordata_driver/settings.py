@@ -150,14 +150,23 @@ def build_tracker(s: TrackerSettings):
     return backend, TrackerCore(cal, clock, np.asarray(s.tip_offset_m, dtype=float))
 
 
-def build_valves(s: ValveSettings):
-    """-> ValveDriver (transport not opened)."""
+def valve_limits(s: ValveSettings):
+    """(lo, hi) kPa per channel; ValueError for a wrong count, lo > hi, or hi above rated_max_kpa."""
     n = s.n_channels
     lo = per_channel(s.limits.min_kpa, n, 'limits.min_kpa')
     hi = per_channel(s.limits.max_kpa, n, 'limits.max_kpa')
     if (hi > s.rated_max_kpa).any():
         raise ValueError(f'limits.max_kpa {s.limits.max_kpa} is above rated_max_kpa = {s.rated_max_kpa:g} kPa '
                          '(the rating of the valves and bellows; raise rated_max_kpa only for hardware rated higher)')
+    if (lo > hi).any():
+        raise ValueError(f'limits.min_kpa {s.limits.min_kpa} is above limits.max_kpa {s.limits.max_kpa}')
+    return lo, hi
+
+
+def build_valves(s: ValveSettings):
+    """-> ValveDriver (transport not opened)."""
+    n = s.n_channels
+    lo, hi = valve_limits(s)
     limits = ValveLimits(lo, hi, max_rate_kpa_s=s.max_rate_kpa_s, watchdog_timeout_s=s.watchdog_timeout_s,
                          max_step_dt_s=s.max_step_dt_s)
     if s.backend == 'serial':

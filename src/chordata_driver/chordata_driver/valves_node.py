@@ -12,7 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import TransitionCallbackReturn
 
-from chordata_driver.settings import ValveSettings, build_valves
+from chordata_driver.settings import ValveSettings, build_valves, valve_limits
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
@@ -26,6 +26,7 @@ class ValvesNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__('valves', **kwargs)
         self.s = declare_settings(self, ValveSettings)
+        valve_limits(self.s)                 # limits refused at start, not only at configure
         self.driver = None
         self.configure_error = ''
         self._handles = []

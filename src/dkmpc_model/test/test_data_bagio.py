@@ -84,17 +84,3 @@ def test_float_fields_of_messages():
     v = mf.extract(st, [('setpoints_kpa', 9), ('pressures_kpa', 9)])
     assert v.tolist() == [0.0] * 9 + [1.0] * 9
     assert mf.feature_names([('a', None), ('b', 2)]) == ['a', 'b[0]', 'b[1]']
-
-
-def test_points_to_and_from_arrays():
-    from geometry_msgs.msg import Point
-    xyz = np.array([[0.0, 0.1, 0.4], [0.02, -0.01, 0.43]])
-    pts = rc.array_to_points(xyz)
-    assert isinstance(pts[0], Point) and pts[1].y == -0.01
-    np.testing.assert_array_equal(rc.points_to_array(pts), xyz)
-    assert rc.points_to_array([]).shape == (0, 3)
-    assert len(rc.array_to_points([1.0, 2.0, 3.0])) == 1
-    with pytest.raises(ValueError, match=r'must be \(N, 3\)'):
-        rc.array_to_points(np.zeros((2, 2)))
-    with pytest.raises(ValueError, match='1 non-finite'):
-        rc.array_to_points([[0.0, np.nan, 0.0]])

@@ -51,10 +51,10 @@ def declare_settings(node, cls, defaults=None, where=None, last=True):
             values[leaf.name] = node.get_parameter(leaf.name).value
         except ParameterUninitializedException:
             values[leaf.name] = None
+    if last:              # a typo first: it explains a "required" or a default that did not change
+        refuse_unknown(node)
     result = from_flat(cls, values, where or node.get_name(), base=obj)
     _validating_callback(node, cls)
-    if last:
-        refuse_unknown(node)
     return result
 
 

@@ -1,0 +1,98 @@
+"""Declaring settings on a real rclpy node: overrides, unknown names, run-time changes; the node main."""
+from dataclasses import dataclass
+
+import pytest
+import rclpy
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from dkmpc_ros.node_main import help_text, run_node
+from dkmpc_ros.params import declare_settings
+from dkmpc_ros.settings import SettingsError, param, section
+
+
+@dataclass
+class Inner:
+    port: str = param(None, 'device path', type='string', required=True)
+
+
+@dataclass
+class Demo:
+    horizon: int = param(10, 'steps', lo=1, hi=200)
+    rate_hz: float = param(50.0, 'rate', lo=1.0, hi=1000.0)
+    limits: list = param([40.0], 'per channel', lo=0.0, hi=40.0)
+    gain: float = param(0.1, 'changeable', lo=0.0, hi=1.0, read_only=False)
+    inner: Inner = section(Inner)
+
+
+def make(ctx, **overrides):
+    node = Node('demo', context=ctx, parameter_overrides=[Parameter(k.replace('__', '.'), value=v)
+                                                          for k, v in overrides.items()])
+    return node, declare_settings(node, Demo)
+
+
+@pytest.fixture
+def ctx():
+    c = rclpy.Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.shutdown(context=c)
+
+
+def test_overrides_typed_by_the_settings(ctx):
+    node, s = make(ctx, horizon=20, rate_hz=20, limits=[30], inner__port='/dev/x')
+    assert (s.horizon, s.rate_hz, s.limits, s.inner.port) == (20, 20.0, [30.0], '/dev/x')
+    d = node.describe_parameter('rate_hz')
+    assert d.read_only and d.floating_point_range[0].to_value == 1000.0 and d.description == 'rate'
+    node.destroy_node()
+
+
+@pytest.mark.parametrize('overrides, match', [
+    (dict(horizn=20, inner__port='x'), r"demo: unknown parameter 'horizn' \(did you mean horizon\?\)"),
+    (dict(limits=[400.0], inner__port='x'), r'limits = 400.0 is outside \[0.0, 40.0\]'),
+    (dict(limits='abc', inner__port='x'), r'limits must be a list'),
+    (dict(), r'inner.port is required: device path'),
+])
+def test_bad_overrides_are_one_clear_error(ctx, overrides, match):
+    with pytest.raises(SettingsError, match=match):
+        make(ctx, **overrides)
+
+
+def test_run_time_changes_are_validated_and_read_only_ones_refused(ctx):
+    node, _ = make(ctx, inner__port='x')
+    assert node.set_parameters([Parameter('gain', value=0.5)])[0].successful
+    bad = node.set_parameters([Parameter('gain', value=5.0)])[0]
+    assert not bad.successful and 'gain' in bad.reason
+    assert not node.set_parameters([Parameter('horizon', value=3)])[0].successful     # read-only
+    assert node.get_parameter('horizon').value == 10 and node.get_parameter('gain').value == 0.5
+    node.destroy_node()
+
+
+def test_help_exits_0_before_rclpy_starts(capsys):
+    made = []
+    assert run_node('ros2 run pkg demo', lambda: made.append(1), [Demo], 'A demo node.', ['demo', '--help']) == 0
+    out = capsys.readouterr().out
+    assert not made and not rclpy.ok()
+    assert out.startswith('usage: ros2 run pkg demo [-h]') and 'A demo node.' in out
+    assert 'horizon (integer, default 10, range [1, 200]): steps' in out
+    assert 'inner.port (string, required): device path' in out
+    assert help_text('p', 'd', [Demo]).count('\n  ') == 5
+
+
+def test_arguments_outside_ros_args_are_refused(capsys):
+    made = []
+    assert run_node('ros2 run pkg demo', lambda: made.append(1), [Demo], '', ['demo', 'horizon:=3']) == 2
+    assert not made
+    assert 'unexpected argument(s) horizon:=3: node parameters go after --ros-args' in capsys.readouterr().err
+
+
+def test_a_construction_error_is_one_line_and_exit_2(capsys):
+    def factory():
+        raise SettingsError('demo: horizon = 0 is outside [1, 200]')
+    assert run_node('ros2 run pkg demo', factory, [Demo], '', ['demo']) == 2
+    assert capsys.readouterr().err == 'demo: horizon = 0 is outside [1, 200]\n'
+
+    def factory2():
+        raise FileNotFoundError('no such model: m.npz')
+    assert run_node('ros2 run pkg demo', factory2, [Demo], '', ['demo']) == 2
+    assert capsys.readouterr().err == 'demo: FileNotFoundError: no such model: m.npz\n'

@@ -1,0 +1,68 @@
+"""Every node's command line: --help lists its parameters and touches nothing; a typo or a wrong type
+is one line naming the parameter (and the closest known name) and exit 2."""
+import pytest
+
+import dkmpc_testing
+from dkmpc_ros.settings import names
+
+from chordata_driver.settings import TrackerSettings, ValveSettings
+from chordata_sim.config import SimConfig
+from chordata_sim.sim_node import SimNodeSettings
+from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
+from dkmpc_model.encoder_node import EncoderSettings
+from dkmpc_model.excitation import ExciteSettings
+
+NODES = {
+    ('chordata_sim', 'sim'): [SimNodeSettings, SimConfig],
+    ('chordata_driver', 'tracker'): [TrackerSettings],
+    ('chordata_driver', 'valves'): [ValveSettings],
+    ('dkmpc_model', 'excite'): [ExciteSettings],
+    ('dkmpc_model', 'encoder'): [EncoderSettings],
+    ('dkmpc_controller', 'mpc'): [MpcNodeSettings],
+    ('dkmpc_controller', 'reference'): [ReferenceSettings],
+}
+
+
+@pytest.mark.parametrize('pkg, exe', sorted(NODES))
+def test_help_lists_every_parameter_and_exits_0(launch, pkg, exe):
+    proc = launch(pkg, exe, '--help')
+    assert proc.wait(timeout=30) == 0, proc.output()
+    out = proc.output()
+    assert out.startswith(f'usage: ros2 run {pkg} {exe}'), out
+    for cls in NODES[(pkg, exe)]:
+        for name in names(cls):
+            assert f'\n  {name} (' in out, (name, out)
+
+
+@pytest.mark.graph
+def test_excite_help_sends_nothing(ros_node, launch):
+    from dkmpc_msgs.msg import PressureCommand
+    from dkmpc_ros import qos
+    got = []
+    ros_node.create_subscription(PressureCommand, '/chordata/pressure_cmd', got.append, qos.COMMAND)
+    proc = launch('dkmpc_model', 'excite', '--help', '--ros-args', '-p', 'wait_for_subscriber_s:=0.0')
+    assert proc.wait(timeout=30) == 0
+    dkmpc_testing.spin_for(ros_node, 1.0)
+    assert got == [] and 'exciting' not in proc.output()
+
+
+@pytest.mark.parametrize('pkg, exe, arg, words', [
+    ('dkmpc_controller', 'mpc', 'horizn:=20', "unknown parameter 'horizn' (did you mean horizon?)"),
+    ('chordata_driver', 'valves', 'limit.max_kpa:=[20.0]', "unknown parameter 'limit.max_kpa' (did you mean "
+                                                           'limits.max_kpa?)'),
+    ('chordata_driver', 'valves', 'watchdog_timeout:=0.1', "'watchdog_timeout' (did you mean watchdog_timeout_s?)"),
+    ('dkmpc_model', 'excite', 'duration:=20', "unknown parameter 'duration' (did you mean duration_s?)"),
+    ('chordata_sim', 'sim', 'arm.payload:=0.1', "unknown parameter 'arm.payload' (did you mean arm.payload_kg?)"),
+    ('dkmpc_controller', 'reference', 'trajectry:=T', "(did you mean trajectory?)"),
+    ('chordata_driver', 'tracker', 'backend:=udp', 'calibration.translation_m is required'),
+    ('dkmpc_model', 'encoder', 'max_batch:=many', 'max_batch must be an integer'),
+    ('chordata_driver', 'valves', 'limits.max_kpa:=abc', 'limits.max_kpa must be a list'),
+    ('chordata_driver', 'valves', 'limits.max_kpa:=[400.0]', 'limits.max_kpa [400.0] is above rated_max_kpa = 40 kPa'),
+])
+def test_a_mistyped_parameter_is_one_line_and_exit_2(launch, pkg, exe, arg, words):
+    extra = ['-p', 'backend:=null'] if exe == 'valves' else []
+    proc = launch(pkg, exe, '--ros-args', '-p', arg, *extra)
+    assert proc.wait(timeout=30) == 2, proc.output()
+    out = proc.output()
+    assert words in out and 'Traceback' not in out, out
+    assert len([line for line in out.splitlines() if line.strip()]) == 1, out
