@@ -42,21 +42,11 @@ def default_excite_yaml():
 
 def load_excite_config(path) -> ExcitationConfig:
     """ExcitationConfig from an excite parameter file (``excite: ros__parameters:``) or a plain mapping."""
-    import yaml
-    from dkmpc_ros.settings import SettingsError, flatten, from_flat, read_params_file
+    from dkmpc_ros.settings import SettingsError, from_flat, read_params_file
     if path is None:
         return ExcitationConfig()
-    path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as err:
-        raise ExcitationError(f'cannot read excitation settings {path}: {err}') from err
-    if not isinstance(data, dict):
-        raise ExcitationError(f'{path}: expected a mapping of excitation settings')
-    try:
-        params_file = any(isinstance(v, dict) and 'ros__parameters' in v for v in data.values())
-        flat = read_params_file(path, 'excite') if params_file else flatten(data)
-        settings = from_flat(ExciteSettings, flat, str(path))
+        settings = from_flat(ExciteSettings, read_params_file(path, 'excite', plain_ok=True), str(path))
     except SettingsError as err:
         raise ExcitationError(str(err)) from None
     return ExcitationConfig.from_dict(settings.excitation_config().to_dict(), where=str(path))

@@ -246,8 +246,10 @@ def flatten(nested, prefix=''):
     return out
 
 
-def read_params_file(path, node_name):
-    """The flat parameters a ROS 2 parameter file gives node ``node_name`` ('/**' entries included)."""
+def read_params_file(path, node_name, plain_ok=False):
+    """The flat parameters a ROS 2 parameter file gives node ``node_name`` ('/**' entries included).
+
+    plain_ok: a file without any ``ros__parameters`` is read as a plain (nested) mapping."""
     import yaml
     path = Path(path)
     try:
@@ -256,6 +258,8 @@ def read_params_file(path, node_name):
         raise SettingsError(f'cannot read parameter file {path}: {e}') from e
     if not isinstance(data, dict):
         raise SettingsError(f'{path}: not a ROS 2 parameter file (expected <node>: ros__parameters: ...)')
+    if plain_ok and not any(isinstance(v, dict) and 'ros__parameters' in v for v in data.values()):
+        return flatten(data)
     flat, found = {}, False
     for key, entry in data.items():
         if str(key).lstrip('/') in ('**', node_name) or str(key).endswith('/' + node_name):

@@ -1,0 +1,48 @@
+"""What each layer may import: the cores no rclpy; the model and controller no simulator (only the
+modules named sim_* / collect_sim drive it); the driver neither the simulator nor the model."""
+import subprocess
+import sys
+
+import pytest
+
+CHECK = '''
+import importlib, sys
+for name in {blocked!r}:
+    sys.modules[name] = None                  # an import of it fails
+failed = []
+for mod in {modules!r}:
+    try:
+        importlib.import_module(mod)
+    except ImportError as e:
+        failed.append(f'{{mod}}: {{e}}')
+print('\\n'.join(failed))
+sys.exit(1 if failed else 0)
+'''
+
+CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve_core',
+         'chordata_driver.serial_protocol', 'chordata_driver.tracker_core', 'chordata_driver.settings',
+         'dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.scaling', 'dkmpc_model.excitation',
+         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_controller.mpc', 'dkmpc_controller.control_loop',
+         'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.conversions',
+         'dkmpc_ros.processes']
+LAYERS = {
+    'cores without rclpy': (['rclpy'], CORES),
+    'model and controller without the simulator': (
+        ['chordata_sim'], ['dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.train_cli',
+                           'dkmpc_model.encoder_node', 'dkmpc_model.collect_sim', 'dkmpc_controller.mpc',
+                           'dkmpc_controller.evaluate_cli', 'dkmpc_controller.mpc_node',
+                           'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop']),
+    'driver without the simulator or the model': (
+        ['chordata_sim', 'dkmpc_model', 'dkmpc_controller'],
+        ['chordata_driver.tracker_node', 'chordata_driver.valves_node', 'chordata_driver.settings']),
+    'simulator without the model or the controller': (
+        ['dkmpc_model', 'dkmpc_controller', 'chordata_driver'], ['chordata_sim.sim_node', 'chordata_sim.simulator']),
+}
+
+
+@pytest.mark.parametrize('layer', sorted(LAYERS))
+def test_layer_imports(layer):
+    blocked, modules = LAYERS[layer]
+    r = subprocess.run([sys.executable, '-c', CHECK.format(blocked=blocked, modules=modules)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
