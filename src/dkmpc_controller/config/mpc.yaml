@@ -26,3 +26,4 @@ mpc:
     reference_lead_s: 0.0
     pose_timeout_s: 0.5
     on_pose_timeout: hold
+    hold_timeout_s: 2.0

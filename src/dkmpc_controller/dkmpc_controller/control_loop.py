@@ -1,14 +1,22 @@
-"""What the mpc node does each tick, without ROS: freshness, hold/vent, NaN poses, the MPC step.
+"""What the mpc node does each tick, without ROS: freshness, plausibility, hold then vent, the MPC step.
 
-    loop = ControlLoop(mpc, dt=0.05, pose_timeout_s=0.5, on_pose_timeout='hold')
-    loop.on_pose(stamp_s, xyz, now_s)         # NaN poses are counted and ignored
+    loop = ControlLoop(mpc, dt=0.05, pose_timeout_s=0.5, on_pose_timeout='hold', hold_timeout_s=2.0)
+    loop.on_pose(stamp_s, xyz, now_s)         # NaN and implausible poses are counted and ignored
     loop.on_reference(track)                   # a ReferenceTrack (absolute times) or None
-    u_kpa, report = loop.tick(now_s)           # the command to publish and a status dict
+    loop.on_channels(n)                        # the channel count the valves report
+    u_kpa, report = loop.tick(now_s)           # the command (None: send nothing) and a status dict
 
-Rules: no pose yet, or none for longer than pose_timeout_s -> no new plan; the command is the
-hold command (the last one sent) or vent (all zeros), and the status (a Status) says so; planning resumes
-when a pose arrives.  No reference -> hold.  The references of the horizon are sampled at
-now + reference_lead_s + k dt, k = 1..H.
+Rules:
+- A pose is used only if finite and plausible (KoopmanMPC.implausible: within the training range
+  plus a margin, and within a physical bound): an implausible pose counts as no pose.
+- No pose yet, or none for longer than pose_timeout_s: no new plan.  The command is the last one
+  sent (hold) for at most hold_timeout_s, then 0 kPa on every channel (vent); on_pose_timeout='vent'
+  vents at once.  Planning resumes when a pose arrives.  Losing the tracker thus never leaves the
+  arm pressurised with nobody watching it (a held command would keep feeding the valve watchdog).
+- No reference: hold (the arm keeps its last command while it is watched).
+- The valves report another channel count than the model's n_u: nothing is sent (status
+  'refused'), the valve watchdog vents.
+- The references of the horizon are sampled at now + reference_lead_s + k dt, k = 1..H.
 """
 import numpy as np
 
@@ -18,31 +26,51 @@ ON_TIMEOUT = ('hold', 'vent')
 
 
 class ControlLoop:
-    def __init__(self, mpc, dt, pose_timeout_s=0.5, on_pose_timeout='hold', reference_lead_s=0.0):
+    def __init__(self, mpc, dt, pose_timeout_s=0.5, on_pose_timeout='hold', reference_lead_s=0.0,
+                 hold_timeout_s=2.0):
         if on_pose_timeout not in ON_TIMEOUT:
             raise ValueError(f'on_pose_timeout={on_pose_timeout!r}: choose one of {ON_TIMEOUT}')
-        if dt <= 0 or pose_timeout_s <= 0:
-            raise ValueError(f'dt ({dt}) and pose_timeout_s ({pose_timeout_s}) must be > 0')
+        if dt <= 0 or pose_timeout_s <= 0 or hold_timeout_s < 0:
+            raise ValueError(f'dt ({dt}) and pose_timeout_s ({pose_timeout_s}) must be > 0, '
+                             f'hold_timeout_s ({hold_timeout_s}) >= 0')
         self.mpc, self.dt = mpc, float(dt)
         self.pose_timeout_s, self.on_pose_timeout = float(pose_timeout_s), on_pose_timeout
+        self.hold_timeout_s = float(hold_timeout_s)
         self.reference_lead_s = float(reference_lead_s)
         self.track = None
         self.pose = None               # (stamp_s, xyz, received_s)
         self.nan_poses = 0
+        self.implausible_poses = 0
+        self.last_implausible = None   # why the newest pose was refused (None: it was used)
+        self.channel_mismatch = None
         self.last_cmd = mpc.initial_command_kpa()
         self.planning = False          # whether the last tick ran the MPC
         self.unreachable_steps = 0
+        self.first_tick_s = None
 
     def on_pose(self, stamp_s, xyz, now_s):
         xyz = np.asarray(xyz, dtype=float)
         if xyz.shape != (self.mpc.n_tip,) or not np.all(np.isfinite(xyz)) or not np.isfinite(stamp_s):
             self.nan_poses += 1
             return False
+        why = self.mpc.implausible(xyz)
+        if why is not None:
+            self.implausible_poses += 1
+            self.last_implausible = why
+            return False
+        self.last_implausible = None
         self.pose = (float(stamp_s), xyz, float(now_s))
         return True
 
     def on_reference(self, track):
         self.track = track
+
+    def on_channels(self, n_channels, source='the valves'):
+        """The channel count the valve driver (or sim) reports; a mismatch stops all commands."""
+        n_u = self.mpc.n_u
+        self.channel_mismatch = None if n_channels == n_u else (
+            f'the model has {n_u} inputs but {source} report {n_channels} channels: wrong model or '
+            'command topic at training?')
 
     def pose_age(self, now_s):
         return None if self.pose is None else now_s - self.pose[2]
@@ -53,25 +81,44 @@ class ControlLoop:
             self.mpc.notify_applied(u)   # the plan no longer matches what the arm receives
         self.planning = False
         self.last_cmd = u
-        return u, {'status': Status('vent' if vent else 'hold', why), 'pose_fresh': pose_fresh, 'reference_fresh': ref_fresh,
-                   'tracking_error_m': float('nan')}
+        return u, {'status': Status('vent' if vent else 'hold', why), 'pose_fresh': pose_fresh,
+                   'reference_fresh': ref_fresh, 'tracking_error_m': float('nan')}
 
     def _with_counts(self, report):
-        if self.nan_poses:
-            report['status'] = report['status'].with_note(f'nan_poses={self.nan_poses}')
+        for name, n in (('nan_poses', self.nan_poses), ('implausible_poses', self.implausible_poses)):
+            if n:
+                report['status'] = report['status'].with_note(f'{name}={n}')
         return report
 
-    def tick(self, now_s):
-        age = self.pose_age(now_s)
-        pose_fresh = age is not None and age <= self.pose_timeout_s
-        ref_fresh = self.track is not None
-        if not pose_fresh:
+    def _lost(self, now_s, age, ref_fresh):
+        """The command while there is no usable pose: hold, then vent after hold_timeout_s."""
+        if self.last_implausible is not None:
+            why = f'pose implausible: {self.last_implausible}'
+        else:
             why = 'no pose yet' if age is None else f'no pose for {age:.2f} s'
-            u, rep = self._idle(why, self.on_pose_timeout == 'vent' and age is not None, False, ref_fresh)
-            return u, self._with_counts(rep)
+        lost_since = self.first_tick_s if self.pose is None else self.pose[2] + self.pose_timeout_s
+        held = now_s - lost_since
+        vent = (self.on_pose_timeout == 'vent' and age is not None) or held > self.hold_timeout_s
+        if vent and self.on_pose_timeout == 'hold':
+            why += f' (held {self.hold_timeout_s:g} s, hold_timeout_s)'
+        return self._idle(why, vent, False, ref_fresh)
+
+    def tick(self, now_s):
+        if self.first_tick_s is None:
+            self.first_tick_s = float(now_s)
+        ref_fresh = self.track is not None
+        if self.channel_mismatch is not None:
+            self.planning = False
+            return None, self._with_counts({'status': Status('refused', self.channel_mismatch),
+                                            'pose_fresh': False, 'reference_fresh': ref_fresh,
+                                            'tracking_error_m': float('nan')})
+        age = self.pose_age(now_s)
+        if age is None or age > self.pose_timeout_s:
+            u, report = self._lost(now_s, age, ref_fresh)
+            return u, self._with_counts(report)
         if not ref_fresh:
-            u, rep = self._idle('no reference', False, True, False)
-            return u, self._with_counts(rep)
+            u, report = self._idle('no reference', False, True, False)
+            return u, self._with_counts(report)
         stamp, x, _ = self.pose
         H = self.mpc.horizon
         refs = self.track.horizon(now_s + self.reference_lead_s, self.dt, H)

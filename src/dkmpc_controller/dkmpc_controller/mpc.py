@@ -59,6 +59,10 @@ class MPCConfig:
     disturbance_gain: float = param(0.2, 'latent mode: first-order filter gain', lo=0.0, hi=1.0)
     reach_margin: float = param(0.05, 'a reference further than 1 + margin outside the training range '
                                 '(normalised) counts as unreachable', lo=0.0, hi=10.0)
+    pose_margin_m: float = param(0.1, 'a pose further than this outside the training range of the tip (on '
+                                 'any axis) is implausible: treated as no pose', lo=0.0, hi=10.0, unit='m')
+    pose_limit_m: float = param(2.0, 'a pose further than this from the base is implausible whatever the '
+                                'model (millimetres read as metres)', lo=0.01, hi=100.0, unit='m')
 
     @classmethod
     def from_dict(cls, d, where='MPCConfig'):
@@ -114,6 +118,8 @@ class KoopmanMPC:
         if A.shape != (self.n_z, self.n_z) or B.shape != (self.n_z, self.n_u):
             raise ValueError(f'model {model.model_id}: A {A.shape} / B {B.shape} do not match '
                              f'n_z={self.n_z}, n_u={self.n_u}')
+        self._check_input_range(model, cfg)
+        self.tip_lo, self.tip_hi = self._tip_range(model)
         a = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_min_kpa)), dtype=float)
         b = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_max_kpa)), dtype=float)
         self.lo, self.hi = np.minimum(a, b), np.maximum(a, b)
@@ -131,6 +137,34 @@ class KoopmanMPC:
         self.u_init_n = np.clip(np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_init_kpa)), float),
                                 self.lo, self.hi)
         self.reset()
+
+    def _check_input_range(self, model, cfg):
+        """Bounds outside what the model was trained on are refused: it knows nothing of the arm there."""
+        lo = np.asarray(model.denormalize_u(-np.ones(self.n_u)), dtype=float)
+        hi = np.asarray(model.denormalize_u(np.ones(self.n_u)), dtype=float)
+        tol = 0.05 * float(np.max(hi - lo))          # the data's own extremes fall just inside a range
+        if cfg.u_max_kpa > hi.max() + tol or cfg.u_min_kpa < lo.min() - tol:
+            raise ValueError(f'u_min_kpa / u_max_kpa = {cfg.u_min_kpa:g} / {cfg.u_max_kpa:g} kPa are outside model '
+                             f'{model.model_id}\'s training input range [{lo.min():g}, {hi.max():g}] kPa')
+
+    def _tip_range(self, model):
+        """(lo, hi) of the current tip over the training data, m (the first n_tip state coordinates)."""
+        lo = np.asarray(model.denormalize_x(-np.ones(self.n_x)), dtype=float)[:self.n_tip]
+        hi = np.asarray(model.denormalize_x(np.ones(self.n_x)), dtype=float)[:self.n_tip]
+        return np.minimum(lo, hi), np.maximum(lo, hi)
+
+    def implausible(self, x):
+        """Why a measured tip (n_tip,) m cannot be the arm's, or None: beyond pose_limit_m from the base,
+        or further than pose_margin_m outside the training range on some axis."""
+        x = np.asarray(x, dtype=float)
+        text = '[' + ', '.join(f'{v:.4g}' for v in x) + '] m'
+        if float(np.linalg.norm(x)) > self.cfg.pose_limit_m:
+            return f'{text} is more than pose_limit_m = {self.cfg.pose_limit_m:g} m from the base (millimetres?)'
+        m = self.cfg.pose_margin_m
+        if np.any(x < self.tip_lo - m) or np.any(x > self.tip_hi + m):
+            rng = ', '.join(f'{a:.3f}..{b:.3f}' for a, b in zip(self.tip_lo, self.tip_hi))
+            return f'{text} is more than {m:g} m outside the training range ({rng} m)'
+        return None
 
     @property
     def horizon(self):

@@ -1,7 +1,8 @@
 """ROS glue for the Koopman MPC: `ros2 run dkmpc_controller mpc --ros-args -p model:=PATH`.
 
-Subscribes the tip (sensor QoS) and the reference path (latched), runs ControlLoop at the control
-rate, publishes the pressure command and a ControllerStatus per tick (command QoS).  Parameters:
+Subscribes the tip (sensor QoS), the reference path (latched) and the valves' pressure state (its
+channel count is checked against the model's), runs ControlLoop at the control rate (hold, then
+vent, without a usable pose), publishes the pressure command and a ControllerStatus per tick.  Parameters:
 MpcNodeSettings (settings.py; config/mpc.yaml holds the defaults).  The model artifact is loaded
 locally; the encoder's latched model identity (/dkmpc/model_info), if an encoder runs, is compared
 with it and a mismatch is warned about.
@@ -18,7 +19,7 @@ import sys
 
 from rclpy.node import Node
 
-from dkmpc_msgs.msg import ControllerStatus, PressureCommand
+from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
@@ -52,12 +53,14 @@ class MPCNode(Node):
         self.model = load_model(s.model)
         self.mpc = KoopmanMPC(self.model, s.mpc_config())
         dt = 1.0 / s.control_rate_hz
-        self.loop = ControlLoop(self.mpc, dt, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s)
+        self.loop = ControlLoop(self.mpc, dt, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s,
+                                s.hold_timeout_s)
         self.name_text = f"{'dkmpc' if self.model.kind == 'deep' else 'kmpc'} {self.model.model_id}"
         self.cmd_pub = self.create_publisher(PressureCommand, s.command_topic, qos.COMMAND)
         self.status_pub = self.create_publisher(ControllerStatus, s.status_topic, qos.COMMAND)
         self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.SENSOR)
         self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED)
+        self.create_subscription(PressureState, s.pressure_state_topic, self.on_pressure_state, qos.SENSOR)
         self.timer = self.create_timer(dt, self.on_timer)
         self._encoder_seen = False
         self.create_subscription(String, s.model_info_topic, self.on_model_info, qos.LATCHED)
@@ -89,10 +92,18 @@ class MPCNode(Node):
             self.get_logger().info(f'the encoder serves the same model {their}')
 
     def on_tip(self, msg):
-        ok = self.loop.on_pose(cv.stamp_s(msg), cv.point_to_array(msg.point), self.now_ns() * 1e-9)
-        if not ok:
-            self.get_logger().warn(f'non-finite tip pose ignored ({self.loop.nan_poses} so far)',
-                                   throttle_duration_sec=2.0)
+        now = self.now_ns()
+        if now == 0:          # use_sim_time before the first /clock: no time to judge freshness by
+            return
+        if not self.loop.on_pose(cv.stamp_s(msg), cv.point_to_array(msg.point), now * 1e-9):
+            why = self.loop.last_implausible or 'non-finite'
+            self.get_logger().warn(f'tip pose ignored: {why}', throttle_duration_sec=2.0)
+
+    def on_pressure_state(self, msg):
+        before = self.loop.channel_mismatch
+        self.loop.on_channels(len(msg.setpoints_kpa), self.s.pressure_state_topic)
+        if self.loop.channel_mismatch and not before:
+            self.get_logger().error(f'no commands sent: {self.loop.channel_mismatch}')
 
     def on_path(self, msg):
         try:
@@ -106,8 +117,11 @@ class MPCNode(Node):
 
     def on_timer(self):
         t_ns = self.now_ns()
+        if t_ns == 0:         # use_sim_time before the first /clock
+            return
         u, rep = self.loop.tick(t_ns * 1e-9)
-        self.cmd_pub.publish(cv.pressure_command(u, t_ns))
+        if u is not None:
+            self.cmd_pub.publish(cv.pressure_command(u, t_ns))
         self.status_pub.publish(controller_status(t_ns, self.name_text, rep))
         status = rep['status']
         if status.word != self._last_word:

@@ -19,10 +19,15 @@ class MpcNodeSettings(MPCConfig):
     reference_lead_s: float = param(0.0, 'references sampled this far ahead of now', lo=-5.0, hi=5.0, unit='s')
     pose_timeout_s: float = param(0.5, 'no pose for longer than this: stop planning (hold or vent)',
                                   lo=0.01, hi=60.0, unit='s')
-    on_pose_timeout: str = param('hold', 'what the command becomes without a fresh pose', choices=('hold', 'vent'))
+    on_pose_timeout: str = param('hold', 'what the command becomes without a fresh pose: hold (the last '
+                                 'command, at most hold_timeout_s) | vent (0 kPa at once)', choices=('hold', 'vent'))
+    hold_timeout_s: float = param(2.0, 'hold the last command at most this long without a pose, then vent',
+                                  lo=0.0, hi=3600.0, unit='s')
     tip_topic: str = param('/chordata/tip', 'geometry_msgs/PointStamped tip input (sensor QoS)')
     reference_topic: str = param('/dkmpc/reference', 'nav_msgs/Path reference input (latched)')
     command_topic: str = param('/chordata/pressure_cmd', 'dkmpc_msgs/PressureCommand output')
+    pressure_state_topic: str = param('/chordata/pressure_state', 'dkmpc_msgs/PressureState of the valves or '
+                                      'sim: its channel count must equal the model\'s inputs')
     status_topic: str = param('/dkmpc/status', 'dkmpc_msgs/ControllerStatus output')
     model_info_topic: str = param('/dkmpc/model_info', "the encoder's latched model identity (std_msgs/String JSON)")
     encoder_check_timeout_s: float = param(3.0, 'how long to wait for the encoder model identity at start',

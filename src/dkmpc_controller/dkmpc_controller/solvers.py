@@ -64,6 +64,10 @@ class DAQPSolver(QPSolver):
     name = 'daqp'
     # DAQP constraint-sense bits (daqp/include/constants.h): ACTIVE = 1, LOWER = 2.
     _ACTIVE, _LOWER = 1, 2
+    # DAQP's exit flags (daqp constants.h; -7 measured with a 1 ns time_limit on daqp 0.11)
+    EXIT_FLAGS = {2: 'soft optimal', 1: 'optimal', -1: 'infeasible', -2: 'cycling', -3: 'unbounded',
+                  -4: 'iteration limit', -5: 'nonconvex', -6: 'overdetermined initial active set',
+                  -7: 'time limit'}
 
     def __init__(self, problem, settings, condensed=None):
         super().__init__(problem, settings, condensed)
@@ -101,7 +105,7 @@ class DAQPSolver(QPSolver):
         x, _fval, flag, info = self.model.solve()
         dt = time.perf_counter() - t0
         ok = flag > 0 and x is not None and np.all(np.isfinite(x))
-        status = 'solved' if ok else f'daqp exitflag {flag}'
+        status = 'solved' if ok else f'daqp exitflag {flag} ({self.EXIT_FLAGS.get(flag, "unknown")})'
         if ok and self._timed_out(dt):
             ok, status = False, f'timeout {dt * 1e3:.2f} ms'
         U = np.asarray(x, dtype=float).reshape(self.p.horizon, self.p.n_u) if x is not None else None

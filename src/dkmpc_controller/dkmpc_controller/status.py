@@ -4,13 +4,15 @@
         -> 'hold: no pose for 0.62 s; nan_poses=3'
 
 Words: solved (a plan from the QP), fallback (the shifted previous plan: the solver failed or was
-late), hold (the last command repeated: no fresh pose or no reference), vent (0 kPa).  The text
-is what ControllerStatus.qp_status carries; ``Status.parse`` reads it back for tools that only
+late), hold (the last command repeated: no usable pose, at most hold_timeout_s, or no
+reference), vent (0 kPa on every channel), refused (no command sent).  The text
+is what ControllerStatus.qp_status carries (refused: nothing is sent at all, e.g. the
+valves report another channel count than the model's); ``Status.parse`` reads it back for tools that only
 have the message.
 """
 from dataclasses import dataclass, replace
 
-WORDS = ('solved', 'fallback', 'hold', 'vent')
+WORDS = ('solved', 'fallback', 'hold', 'vent', 'refused')
 
 
 @dataclass(frozen=True)

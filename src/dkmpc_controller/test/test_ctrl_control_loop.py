@@ -93,3 +93,64 @@ def test_hold_before_any_plan_is_within_the_bounds_exactly():
     loop = ControlLoop(KoopmanMPC(m, MPCConfig(horizon=3, u_init_kpa=0.0)), dt=0.05)
     u, _ = loop.tick(0.0)
     assert np.all(u >= 0.0) and np.all(u <= 40.0), u
+
+
+def test_a_pose_in_millimetres_is_implausible_holds_then_vents():
+    loop, m = make_loop(hold_timeout_s=1.0)
+    loop.on_reference(ReferenceTrack([0.0], [m.denormalize_x(np.zeros(3))]))
+    assert not loop.on_pose(0.0, [0.0, 0.0, 450.0], 0.0)         # 't 0 0 450': mm read as m
+    u, rep = loop.tick(0.05)
+    assert rep['status'].word == 'hold' and not rep['pose_fresh']
+    assert rep['status'].detail.startswith('pose implausible: [0, 0, 450] m is more than pose_limit_m = 2 m')
+    assert 'implausible_poses=1' in rep['status'].notes
+    np.testing.assert_allclose(u, 3.0)                             # the initial command, not 40 kPa
+    u, rep = loop.tick(1.1)
+    assert rep['status'].word == 'vent' and 'hold_timeout_s' in rep['status'].detail
+    np.testing.assert_allclose(u, 0.0)
+
+
+def test_a_pose_outside_the_training_range_plus_margin_is_implausible():
+    loop, m = make_loop()
+    hi = m.denormalize_x(np.ones(3))                               # x, y <= 0.1, z <= 0.45 m
+    assert loop.on_pose(0.0, hi + [0.09, 0, 0], 0.0)               # inside the 0.1 m margin
+    assert not loop.on_pose(0.05, hi + [0.0, 0.0, 0.11], 0.05)
+    assert 'outside the training range' in loop.last_implausible and loop.pose[0] == 0.0
+
+
+def test_a_lost_pose_holds_at_most_hold_timeout_then_vents_and_resumes():
+    loop, m = make_loop(pose_timeout_s=0.5, hold_timeout_s=2.0)
+    x = m.denormalize_x(np.zeros(3))
+    loop.on_reference(ReferenceTrack([0.0], [x + [0.01, 0, 0]]))
+    loop.on_pose(0.0, x, 0.0)
+    u_plan, _ = loop.tick(0.05)
+    u, rep = loop.tick(2.4)                                        # lost 1.9 s ago: hold
+    assert rep['status'].text() == 'hold: no pose for 2.40 s'
+    np.testing.assert_allclose(u, u_plan)
+    u, rep = loop.tick(2.6)                                        # lost 2.1 s ago: vent
+    assert rep['status'].text() == 'vent: no pose for 2.60 s (held 2 s, hold_timeout_s)'
+    np.testing.assert_allclose(u, 0.0)
+    loop.on_pose(2.65, x, 2.65)
+    _, rep = loop.tick(2.7)
+    assert rep['status'].text() == 'solved'
+
+
+def test_no_pose_ever_vents_after_hold_timeout():
+    loop, _ = make_loop(hold_timeout_s=2.0)
+    assert loop.tick(10.0)[1]['status'].text() == 'hold: no pose yet'
+    u, rep = loop.tick(12.1)
+    assert rep['status'].word == 'vent'
+    np.testing.assert_allclose(u, 0.0)
+
+
+def test_a_channel_count_mismatch_sends_nothing():
+    loop, m = make_loop()
+    x = m.denormalize_x(np.zeros(3))
+    loop.on_reference(ReferenceTrack([0.0], [x]))
+    loop.on_pose(0.0, x, 0.0)
+    loop.on_channels(18, '/chordata/pressure_state')
+    u, rep = loop.tick(0.05)
+    assert u is None and rep['status'].word == 'refused'
+    assert rep['status'].detail == ('the model has 9 inputs but /chordata/pressure_state report 18 channels: '
+                                    'wrong model or command topic at training?')
+    loop.on_channels(9)
+    assert loop.tick(0.1)[1]['status'].text() == 'solved'

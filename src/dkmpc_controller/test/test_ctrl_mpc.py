@@ -195,3 +195,23 @@ def test_a_model_with_tip_history_gets_stacked_states():
     np.testing.assert_allclose(seen[-1][1:, 5], [0.40, 0.41, 0.42])   # each reference with its past point
     with pytest.raises(ValueError, match=r'x_tip: expected \(3,\)'):
         mpc.step(np.zeros(6), refs)
+
+
+def test_bounds_outside_the_models_training_inputs_are_refused():
+    m = FakeKoopmanModel(seed=1)                                   # trained on 0-40 kPa
+    with pytest.raises(ValueError, match=r"u_min_kpa / u_max_kpa = 0 / 1000 kPa are outside model .* training "
+                                         r"input range \[0, 40\] kPa"):
+        KoopmanMPC(m, MPCConfig(u_max_kpa=1000.0))
+    KoopmanMPC(m, MPCConfig(u_max_kpa=41.0))                      # the data's extremes: within 5 %
+
+
+def test_daqp_failures_say_what_they_mean():
+    m = FakeKoopmanModel(seed=3)
+    x = m.denormalize_x(np.zeros(3))
+    mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, time_limit_s=1e-9))
+    u, info = mpc.step(x, ref_line(m, 6))
+    assert info['status'].text() == 'fallback: daqp exitflag -7 (time limit)'      # DAQP's own limit
+    assert np.all((u >= 0) & (u <= 40))
+    mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1, time_limit_s=0.0))
+    _, info = mpc.step(x, ref_line(m, 6))
+    assert info['status'].text() == 'fallback: daqp exitflag -4 (iteration limit)', info['status']

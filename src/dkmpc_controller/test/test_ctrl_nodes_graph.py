@@ -90,7 +90,8 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
 
     n0 = len(rec.status)                                 # poses stop: vent after the timeout
     assert dkmpc_testing.spin_until(
-        ros_node, lambda: any(s.qp_status.startswith('vent: no pose for') for s in rec.status[n0:]), 10)
+        ros_node, lambda: any(s.qp_status.startswith("vent: no pose for") for s in rec.status[n0:]), 10), \
+        ([s.qp_status for s in rec.status[n0:]][-3:], proc.output()[-3000:])
     assert dkmpc_testing.spin_until(ros_node, lambda: np.all(rec.cmds[-1] == 0.0), 5)
     assert not rec.status[-1].pose_fresh
 
