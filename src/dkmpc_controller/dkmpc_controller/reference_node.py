@@ -2,10 +2,14 @@
 
 Publishes the chosen trajectory as a stamped nav_msgs/Path (latched), its pose stamps starting
 start_delay_s after the node starts; with repeat, the next lap is published (stamped back to back)
-when the current one ends.  Parameters: ReferenceSettings (settings.py; config/reference.yaml).
+when the current one ends.  A path outside the plausible volume (a CSV in millimetres read as
+metres) is refused at start; one that leaves the model's training range (the encoder's latched
+/dkmpc/model_info) is warned about.  Parameters: ReferenceSettings (settings.py; config/reference.yaml).
 """
+import json
 import sys
 
+import numpy as np
 from rclpy.node import Node
 
 from dkmpc_ros import conversions as cv
@@ -13,8 +17,9 @@ from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from nav_msgs.msg import Path
+from std_msgs.msg import String
 
-from .references import make_trajectory
+from .references import check_plausible, excursion, make_trajectory
 from .settings import ReferenceSettings
 
 
@@ -25,7 +30,9 @@ class ReferenceNode(Node):
         self.t, self.xyz = make_trajectory(s.trajectory, size=s.size or None,
                                            centre=s.centre if len(s.centre) == 3 else None, plane=s.plane,
                                            duration=s.duration, speed=s.speed or None, dwell=s.dwell, dt=s.dt)
+        check_plausible(self.xyz, s.plausible_min_m, s.plausible_max_m, f'trajectory {s.trajectory!r}')
         self.pub = self.create_publisher(Path, s.topic, qos.LATCHED)
+        self.create_subscription(String, s.model_info_topic, self.on_model_info, qos.LATCHED)
         self.lap = 0
         self.t0 = self.now() + s.start_delay_s
         self.publish_lap()
@@ -46,6 +53,19 @@ class ReferenceNode(Node):
             f'trajectory {self.s.trajectory!r} lap {self.lap}: {len(self.t)} poses over {self.t[-1]:.1f} s, '
             f'starting in {t_abs[0] - self.now():.1f} s, x {lo[0]:.3f}..{hi[0]:.3f} y {lo[1]:.3f}..{hi[1]:.3f} '
             f'z {lo[2]:.3f}..{hi[2]:.3f} m')
+
+    def on_model_info(self, msg):
+        try:
+            info = json.loads(msg.data)
+            rng = info['tip_range_m']
+            out = excursion(self.xyz, rng['lo'], rng['hi'])
+        except (ValueError, KeyError, TypeError):
+            return                     # no model loaded, or an encoder without the range: nothing to check
+        if np.any(out > 0):
+            self.get_logger().warn(
+                f"trajectory {self.s.trajectory!r} leaves model {info.get('model_id', '?')}'s training range of "
+                f"the tip by up to {', '.join(f'{a} {v * 1e3:.1f} mm' for a, v in zip('xyz', out) if v > 0)}: "
+                'the controller cannot be trusted there')
 
     def maybe_next_lap(self):
         if self.now() >= self.lap_start() + float(self.t[-1]):

@@ -160,3 +160,26 @@ def make_trajectory(name, size=None, centre=None, plane=None, duration=None, spe
     if duration <= 0:
         raise ValueError(f'duration must be > 0 s, got {duration}')
     return resample_constant_speed(xyz, duration, dt)
+
+
+PLAUSIBLE_MIN_M = (-1.0, -1.0, -0.5)     # a box around the 450 mm arm in chordata_base (z down the arm)
+PLAUSIBLE_MAX_M = (1.0, 1.0, 1.5)
+
+
+def check_plausible(xyz, lo=PLAUSIBLE_MIN_M, hi=PLAUSIBLE_MAX_M, name='path'):
+    """ValueError for the first point outside the box [lo, hi] m (a path in millimetres read as metres)."""
+    xyz, lo, hi = np.asarray(xyz, float), np.asarray(lo, float), np.asarray(hi, float)
+    bad = np.flatnonzero(np.any((xyz < lo) | (xyz > hi), axis=1))
+    if bad.size:
+        p = xyz[bad[0]]
+        hint = ' (millimetres read as metres?)' if np.max(np.abs(p)) > 10 * np.max(np.abs(hi)) else ''
+        raise ValueError(f'{name}: point {bad[0]} at [{", ".join(f"{v:.4g}" for v in p)}] m is outside the plausible '
+                         f'volume [{", ".join(f"{v:g}" for v in lo)}]..[{", ".join(f"{v:g}" for v in hi)}] m{hint}; '
+                         f'{bad.size} of {len(xyz)} points are')
+
+
+def excursion(xyz, lo, hi):
+    """The largest distance (m, per axis, >= 0) by which points leave the box [lo, hi]."""
+    xyz, lo, hi = np.asarray(xyz, float), np.asarray(lo, float), np.asarray(hi, float)
+    n = min(xyz.shape[1], lo.size)
+    return np.max(np.maximum(np.maximum(lo[:n] - xyz[:, :n], xyz[:, :n] - hi[:n]), 0.0), axis=0)

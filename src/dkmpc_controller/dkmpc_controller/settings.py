@@ -9,7 +9,7 @@ from dataclasses import dataclass, fields
 from dkmpc_ros.settings import param
 
 from .mpc import MPCConfig
-from .references import DEFAULTS
+from .references import DEFAULTS, PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M
 
 
 @dataclass
@@ -51,3 +51,9 @@ class ReferenceSettings:
     repeat: bool = param(False, 'publish the next lap when one ends')
     frame_id: str = param('chordata_base', 'frame of the path')
     topic: str = param('/dkmpc/reference', 'nav_msgs/Path output (latched)')
+    plausible_min_m: list = param(list(PLAUSIBLE_MIN_M), 'a path with a point below this corner (x, y, z in '
+                                  'chordata_base) is refused', length=3, unit='m')
+    plausible_max_m: list = param(list(PLAUSIBLE_MAX_M), 'a path with a point above this corner is refused '
+                                  '(a CSV in millimetres read as metres)', length=3, unit='m')
+    model_info_topic: str = param('/dkmpc/model_info', "the encoder's latched model info: a path leaving the "
+                                  'training range of the tip (tip_range_m) is warned about')

@@ -144,3 +144,26 @@ def test_reference_node_repeats_laps_back_to_back(ros_node, launch):
     a, b = path_to_track(got[0]), path_to_track(got[1])
     assert b.start == pytest.approx(a.end + 0.05, abs=1e-6)     # the next lap starts one dt after
     np.testing.assert_allclose(a.xyz, b.xyz)
+
+
+@pytest.mark.graph
+def test_reference_node_refuses_a_csv_in_millimetres(launch, tmp_path):
+    csv = tmp_path / 'line.csv'
+    csv.write_text('t,x,y,z\n0,0.0,0.0,448.5\n10,20.0,0.0,449.3\n')           # mm read as m
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', f'trajectory:={csv}')
+    assert proc.wait(timeout=30) == 2
+    out = proc.output()
+    assert 'point 0 at [0, 0, 448.5] m is outside the plausible volume' in out and 'millimetres' in out, out
+    assert len(out.strip().splitlines()) == 1, out
+
+
+@pytest.mark.graph
+def test_reference_node_warns_when_the_path_leaves_the_training_range(ros_node, launch):
+    from std_msgs.msg import String
+    info = ros_node.create_publisher(String, '/dkmpc/model_info', LATCHED)
+    info.publish(String(data='{"model_id": "deep-0123456789ab", "loaded": true, '
+                             '"tip_range_m": {"lo": [-0.01, -0.01, 0.40], "hi": [0.01, 0.01, 0.46]}}'))
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O')      # 40 mm letter
+    assert dkmpc_testing.spin_until(ros_node, lambda: "training range" in proc.output(), 30), proc.output()
+    out = proc.output()
+    assert "leaves model deep-0123456789ab's training range of the tip by up to x 10.0 mm, y 10.0 mm" in out, out

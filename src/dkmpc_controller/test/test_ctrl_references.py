@@ -92,3 +92,21 @@ def test_defaults_lie_inside_the_simulators_static_workspace(name):
     assert np.all(workspace.inside_static(xyz, tol=0.0)), name
     r = np.hypot(xyz[:, 0], xyz[:, 1])
     assert np.all(np.abs(xyz[:, 2] - workspace.z_mid(r)) < 0.002)   # near the bowl's centre surface
+
+
+def test_a_path_in_millimetres_is_refused_with_a_hint():
+    from dkmpc_controller.references import check_plausible
+    check_plausible([[0.0, 0.0, 0.4485], [0.02, 0.0, 0.449]])
+    with pytest.raises(ValueError, match=r"^line.csv: point 1 at \[20, 0, 449\] m is outside the plausible volume "
+                                         r"\[-1, -1, -0.5\]..\[1, 1, 1.5\] m \(millimetres read as metres\?\); "
+                                         r"1 of 2 points are$"):
+        check_plausible([[0.0, 0.0, 0.4485], [20.0, 0.0, 449.0]], name='line.csv')
+    with pytest.raises(ValueError, match=r'at \[0, 0, 1.6\] m is outside the plausible volume .* m; 1 of 1'):
+        check_plausible([[0.0, 0.0, 1.6]])
+
+
+def test_excursion_outside_a_range():
+    from dkmpc_controller.references import excursion
+    out = excursion([[0.0, 0.0, 0.44], [0.12, -0.01, 0.46]], [-0.1, -0.1, 0.42], [0.1, 0.1, 0.45])
+    np.testing.assert_allclose(out, [0.02, 0.0, 0.01], atol=1e-12)
+    np.testing.assert_allclose(excursion([[0.0, 0.0]], [-1, -1], [1, 1]), [0.0, 0.0])
