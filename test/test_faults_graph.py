@@ -122,6 +122,31 @@ def test_tracker_dropouts_keep_tracking_then_hold_and_resume(ros_node, launch, s
     assert sim.alive()
 
 
+def test_tracker_dies_the_controller_holds_then_vents_and_the_valves_follow(ros_node, launch, small_models):
+    """The tracker (the sim, paused) dies: the mpc holds the last command for hold_timeout_s, then
+    commands 0 kPa ('vent: ...'), so the valves drop to 0 kPa although the controller still runs;
+    planning resumes when poses return."""
+    w = Watch(ros_node)
+    sim = launch('chordata_sim', 'sim', '--ros-args', '-p', 'seed:=6')
+    start_valves(launch)
+    start_controller(launch, small_models['deep'], '-p', 'hold_timeout_s:=1.0')
+    publish_setpoint_path(ros_node, (0.03, 0.0, 0.447))
+    assert w.spin_until(lambda: w.valve_state and max(w.valve_state[-1][1].setpoints_kpa) > 1.0
+                        and w.status and w.status[-1][1].qp_status.startswith('solved'), 90), sim.output()
+    sim.signal(signal.SIGSTOP)                               # the tracker goes silent
+    t_stop = time.monotonic()
+    assert w.spin_until(lambda: any(m.qp_status.startswith('vent: no pose for') and 'hold_timeout_s' in m.qp_status
+                                    for m in w.status_since(t_stop)), 10)
+    t_vent = next(t for t, m in w.status if t > t_stop and m.qp_status.startswith('vent'))
+    holds = [m for m in w.status_since(t_stop) if m.qp_status.startswith('hold')]
+    assert holds, 'it held before venting'
+    assert w.spin_until(lambda: w.valve_state[-1][0] > t_vent and max(w.valve_state[-1][1].setpoints_kpa) == 0.0, 5)
+    assert not w.valve_state[-1][1].vented                   # not the watchdog: the controller sent 0 kPa
+    sim.signal(signal.SIGCONT)
+    t_cont = time.monotonic()
+    assert w.spin_until(lambda: any(m.qp_status.startswith('solved') for m in w.status_since(t_cont)), 20)
+
+
 def test_controller_killed_valves_vent_then_restarted_controller_resumes(ros_node, launch, small_models):
     w = Watch(ros_node)
     launch('chordata_sim', 'sim')
