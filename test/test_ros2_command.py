@@ -81,3 +81,22 @@ def test_dkmpc_env_sets_up_a_shell():
     assert 1 <= domain <= 101
     assert 'imports ok' in lines
     assert lines[-1] == 'rc=0'
+
+
+def test_demo_help_needs_no_setup_or_build(tmp_path):
+    """`./dkmpc demo --help` prints the options at once, even in a copy without a venv or a build."""
+    import shutil
+    for name in ('dkmpc', 'requirements.txt'):
+        shutil.copy2(ROOT / name, tmp_path / name)
+    shutil.copytree(ROOT / 'tools', tmp_path / 'tools')
+    r = subprocess.run([str(tmp_path / 'dkmpc'), 'demo', '--help'], capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, DKMPC_PYTHON=sys.executable))
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith('usage: ./dkmpc demo') and '--fresh' in r.stdout
+    assert 'setup' not in r.stderr and not (tmp_path / '.venv').exists() and not (tmp_path / 'install').exists()
+
+
+def test_the_readmes_bags_and_models_folders_are_ignored():
+    r = subprocess.run(['git', 'check-ignore', 'bags/run1/metadata.yaml', 'models/dkmpc.npz'], cwd=ROOT,
+                       capture_output=True, text=True)
+    assert r.stdout.split() == ['bags/run1/metadata.yaml', 'models/dkmpc.npz'], r.stderr
