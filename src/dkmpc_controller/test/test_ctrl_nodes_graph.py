@@ -167,3 +167,31 @@ def test_reference_node_warns_when_the_path_leaves_the_training_range(ros_node, 
     assert dkmpc_testing.spin_until(ros_node, lambda: "training range" in proc.output(), 30), proc.output()
     out = proc.output()
     assert "leaves model deep-0123456789ab's training range of the tip by up to x 10.0 mm, y 10.0 mm" in out, out
+
+
+@pytest.mark.graph
+def test_mpc_with_sim_time_waits_for_the_clock(ros_node, launch, tmp_path):
+    """use_sim_time: poses before the first /clock are not aged against time 0 (the status once read
+    'hold: no pose for 1797292997.56 s'); nothing is commanded until the clock runs."""
+    from geometry_msgs.msg import PointStamped
+    from rosgraph_msgs.msg import Clock
+
+    from dkmpc_ros import conversions as cv
+    write_rbf_artifact(tmp_path / 'm.npz')
+    rec = Recorder(ros_node)
+    tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
+    clock_pub = ros_node.create_publisher(Clock, '/clock', 10)
+    proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
+                  '-p', 'use_sim_time:=true', '-p', 'encoder_check_timeout_s:=0.0')
+    assert dkmpc_testing.wait_for_subscribers(ros_node, tip_pub, timeout=30), proc.output()
+    t_ns = 1_797_292_997_000_000_000
+    for _ in range(20):                                   # poses, no clock yet
+        tip_pub.publish(cv.point_stamped([0.0, 0.0, 0.42], t_ns, 'chordata_base'))
+        dkmpc_testing.spin_for(ros_node, 0.05)
+    assert rec.status == [] and rec.cmds == []
+    assert dkmpc_testing.wait_for_subscribers(ros_node, clock_pub, timeout=30), proc.output()
+    for k in range(40):                                   # the clock starts
+        clock_pub.publish(cv.clock(t_ns + k * 50_000_000))
+        dkmpc_testing.spin_for(ros_node, 0.05)
+    assert dkmpc_testing.spin_until(ros_node, lambda: rec.status, 10), proc.output()
+    assert all(s.qp_status.startswith('hold: no pose yet') for s in rec.status), [s.qp_status for s in rec.status]
