@@ -11,11 +11,17 @@ Safety behaviour (the package README repeats it):
 - the watchdog vents when no valid command arrived for watchdog_timeout_s; the next valid command
   resumes, ramping up from 0 kPa under the rate limit (passing below a channel's lo on the way);
 - while inactive (lifecycle not active) the output is vented.
+ValveDriver.report() is the /diagnostics status: WARN for a period in which commands were rejected,
+the watchdog vented or writes failed, OK again after a clean one, ERROR while the link is down.
 """
 import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from dkmpc_ros.conversions import ERROR, OK, WARN
+
+LINK_DOWN_AFTER = 5        # writes in a row without an answer: the link is down (ERROR)
 
 
 @dataclass
@@ -74,6 +80,7 @@ class ValveSafetyCore:
         self._last_cmd_t = None
         self._last_step_t = None
         self.counters = dict(received=0, accepted=0, rejected=0, clamped=0, watchdog_trips=0)
+        self.last_reject = ''
 
     @property
     def n_channels(self):
@@ -105,6 +112,7 @@ class ValveSafetyCore:
 
     def _reject(self, reason):
         self.counters['rejected'] += 1
+        self.last_reject = reason
         if not self.vented:
             self.status = reason + ' (keeping the last good command)'
         else:
@@ -166,6 +174,7 @@ class ValveDriver:
         self.consecutive_failures = 0      # writes in a row that failed or got no answer
         self.last_error = ''
         self.last_measured = None
+        self._reported = {}                # counters at the previous report()
 
     def open(self):
         self.transport.open()
@@ -194,7 +203,8 @@ class ValveDriver:
         if not self.active:
             self.core.counters['received'] += 1
             self.core.counters['rejected'] += 1
-            return Verdict(False, 'rejected: driver not active')
+            self.core.last_reject = 'rejected: driver not active'
+            return Verdict(False, self.core.last_reject)
         return self.core.command(pressures_kpa, now)
 
     def tick(self, now) -> DriverState:
@@ -241,3 +251,32 @@ class ValveDriver:
         d['status'] = self.core.status
         d['last_error'] = self.last_error
         return d
+
+    def report(self):
+        """(level, message, values) of one /diagnostics message; "new" counts since the previous call."""
+        d = self.diagnostics()
+        new = {k: d[k] - self._reported.get(k, 0) for k in ('rejected', 'watchdog_trips', 'no_answer',
+                                                             'transport_errors')}
+        self._reported = {k: d[k] for k in new}
+        if d['consecutive_failures'] >= LINK_DOWN_AFTER:
+            return ERROR, f'link down: {d["consecutive_failures"]} writes failed {d["last_error"]}', d
+        events = self._events(new)
+        if not d['active']:
+            return WARN, '; '.join(['inactive (vented)'] + events), d
+        if events:
+            return WARN, '; '.join(events), d
+        return OK, d['status'], d
+
+    def _events(self, new):
+        """What went wrong since the last report, counted, for the diagnostics message."""
+        events = []
+        if new['rejected']:
+            events.append(f'{new["rejected"]} command(s) rejected since the last report '
+                          f'(last: {self.core.last_reject})')
+        if new['watchdog_trips']:
+            events.append(f'watchdog vented {new["watchdog_trips"]} time(s) since the last report '
+                          f'(no valid command for {self.core.limits.watchdog_timeout_s:g} s)')
+        if new['no_answer'] or new['transport_errors'] or self.consecutive_failures:
+            events.append(f'link: {new["no_answer"]} write(s) without an answer, {new["transport_errors"]} '
+                          f'transport error(s) since the last report')
+        return events

@@ -4,7 +4,7 @@ A lifecycle node: configure opens the transport (and vents), activate enables ou
 error and shutdown vent every channel to 0 kPa.  autostart:=true configures and activates at
 start.  While active, every 1/rate_hz it writes the safety core's setpoints (validated, clamped,
 rate-limited, watchdog) to the device and publishes /chordata/pressure_state; /diagnostics
-counts rejections, clamps, watchdog trips and link errors.
+counts rejections, clamps, watchdog trips and link errors (WARN for a period that had any).
 """
 import sys
 
@@ -121,15 +121,7 @@ class ValvesNode(LifecycleNode):
         if self.driver is None:
             level, msg, d = cv.WARN, 'unconfigured', {}
         else:
-            d = self.driver.diagnostics()
-            if d['consecutive_failures'] >= 5:
-                level, msg = cv.ERROR, f'link down: {d["consecutive_failures"]} writes failed {d["last_error"]}'
-            elif d['consecutive_failures'] or d['transport_errors'] or d['no_answer']:
-                level, msg = cv.WARN, 'link: some writes failed or got no answer'
-            elif not d['active']:
-                level, msg = cv.WARN, 'inactive (vented)'
-            else:
-                level, msg = cv.OK, d['status']
+            level, msg, d = self.driver.report()
         self.diag_pub.publish(cv.diagnostic_array(DIAG_NAME, 'valves', level, msg, d, self.get_clock().now().nanoseconds))
 
     def on_exit(self):

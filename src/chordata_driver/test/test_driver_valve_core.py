@@ -6,7 +6,7 @@ import pytest
 
 from chordata_driver import serial_protocol as sp
 from chordata_driver.fake_valve_mcu import FakeValveMCU
-from chordata_driver.valve_core import ValveDriver, ValveLimits, ValveSafetyCore
+from chordata_driver.valve_core import ERROR, OK, WARN, ValveDriver, ValveLimits, ValveSafetyCore
 from chordata_driver.valve_transports import NullTransport, SerialTransport, TransportError
 
 
@@ -105,6 +105,51 @@ def test_driver_lifecycle_semantics_with_null_transport():
     assert s.vented and np.all(s.setpoints_kpa == 0) and s.status.startswith('inactive')
     d.close()
     assert not tr.is_open
+
+
+class FailingTransport(NullTransport):
+    """A null transport whose writes raise while `down` is set."""
+    down = False
+
+    def write_setpoints(self, kpa):
+        if self.down:
+            raise OSError('unplugged')
+        return super().write_setpoints(kpa)
+
+
+def test_diagnostics_warn_for_a_period_with_rejections_or_watchdog_vents():
+    """The newcomer sends NaN, or stops the command stream: /diagnostics says so, counted, for one period."""
+    tr = FailingTransport(9)
+    d = ValveDriver(core(watchdog_timeout_s=0.25), tr)
+    assert d.report()[0] == WARN                                  # unconfigured driver: inactive
+    d.open()
+    d.activate()
+    d.command([5.0] * 9, 0.0)
+    d.tick(0.0)
+    assert d.report()[:2] == (OK, 'ok')
+    d.command([float('nan')] * 9, 0.1)
+    d.command([5.0] * 8, 0.1)
+    d.tick(0.1)
+    level, msg, values = d.report()
+    assert level == WARN and '2 command(s) rejected since the last report' in msg, msg
+    assert 'rejected: 8 channels, expected 9' in msg and values['rejected'] == 2
+    assert d.report()[0] == OK                                    # a clean period: OK again
+    d.tick(0.5)                                                   # no command for 0.4 s: watchdog vents
+    level, msg, _ = d.report()
+    assert level == WARN and 'watchdog vented 1 time(s) since the last report' in msg, msg
+    assert d.report()[0] == OK
+    tr.down = True
+    for k in range(5):
+        d.tick(0.6 + 0.02 * k)
+    level, msg, _ = d.report()
+    assert level == ERROR and msg.startswith('link down: 5 writes failed'), msg      # kept: link down
+    tr.down = False
+    d.tick(0.8)
+    assert d.report()[0] == OK
+    d.deactivate()
+    d.command([5.0] * 9, 0.9)
+    level, msg, _ = d.report()
+    assert level == WARN and msg.startswith('inactive (vented); 1 command(s) rejected') and 'not active' in msg
 
 
 # --- frame format ------------------------------------------------------------------------------
