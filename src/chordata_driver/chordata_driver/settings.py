@@ -11,7 +11,7 @@ import numpy as np
 
 from dkmpc_ros.settings import param, section
 
-from chordata_driver.tracker_core import ClockMapper, RigidTransform, TrackerCore
+from chordata_driver.tracker_core import ClockMapper, PlausibleVolume, RigidTransform, TrackerCore
 from chordata_driver.valve_core import ValveDriver, ValveLimits, ValveSafetyCore
 from chordata_driver.valve_transports import ModbusTransport, NullTransport, SerialTransport
 
@@ -31,6 +31,15 @@ class TrackerClock:
     mode: str = param('device', 'frame time -> ROS time: device (epoch + t; udp: t is Unix time) | '
                       'estimate (offset from the fastest frames) | arrival', choices=ClockMapper.MODES)
     latency_s: float = param(0.0, 'estimate/arrival modes: known minimum delivery latency', lo=0.0, hi=1.0, unit='s')
+
+
+@dataclass
+class Plausible:
+    # The 450 mm arm hangs from the origin along +z; its bellows lengthen it and it can bend up
+    # sideways: a tip outside this box is a unit or calibration mistake, never the arm.
+    min_m: list = param([-0.6, -0.6, -0.3], 'lowest plausible tip in chordata_base [x, y, z]; a tip outside '
+                        'min_m..max_m is not published (diagnostics warn)', length=3, unit='m')
+    max_m: list = param([0.6, 0.6, 0.8], 'highest plausible tip in chordata_base [x, y, z]', length=3, unit='m')
 
 
 @dataclass
@@ -63,6 +72,7 @@ class TrackerSettings:
     tip_offset_m: list = param([0.0, 0.0, 0.0], 'tip point in the marker frame (needs orientation)',
                                length=3, unit='m')
     clock: TrackerClock = section(TrackerClock)
+    plausible: Plausible = section(Plausible)
     read_timeout_s: float = param(0.5, 'wait at most this long for a frame before checking for shutdown',
                                   lo=0.01, hi=10.0, unit='s')
     stale_after_s: float = param(1.0, 'diagnostics warn when no frame arrived for this long', lo=0.01, hi=60.0,
@@ -145,9 +155,11 @@ def build_tracker(s: TrackerSettings):
     else:
         from chordata_driver.udp_backend import UdpTrackerBackend
         backend = UdpTrackerBackend(s.udp.host, s.udp.port)
-    cal = RigidTransform(s.calibration.translation_m, s.calibration.rotation_xyzw, 'parameter calibration.*')
+    cal = RigidTransform(s.calibration.translation_m, s.calibration.rotation_xyzw, 'calibration')
     clock = ClockMapper(s.clock.mode, None, s.clock.latency_s)
-    return backend, TrackerCore(cal, clock, np.asarray(s.tip_offset_m, dtype=float))
+    plausible = PlausibleVolume(s.plausible.min_m, s.plausible.max_m, 'plausible')
+    return backend, TrackerCore(cal, clock, np.asarray(s.tip_offset_m, dtype=float), plausible=plausible,
+                                stale_after_s=s.stale_after_s)
 
 
 def valve_limits(s: ValveSettings):

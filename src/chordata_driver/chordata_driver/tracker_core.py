@@ -2,14 +2,21 @@
 
 A backend (mtc_backend, udp_backend) yields Frame(time_s, seen, position_mm, quaternion_xyzw) in
 the camera frame and the device's clock.  TrackerCore applies the marker-to-tip offset and the
-calibration (camera -> chordata_base), maps the device time to host (ROS) time, and keeps the
-figures that /diagnostics reports: frame rate, dropouts, latency.
+calibration (camera -> chordata_base), drops tips outside the plausible volume (a unit mistake
+must not reach the controller), maps the device time to host (ROS) time, and keeps the figures
+and the status that /diagnostics reports: frame rate, dropouts, implausible tips, latency.
 """
 import collections
 import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from dkmpc_ros.conversions import ERROR, OK, WARN
+
+# No tracker measures this far (MicronTracker: about 2 m); a camera point beyond it that becomes
+# plausible once divided by 1000 was sent in millimetres where metres were expected.
+MM_AS_M_MIN_M = 10.0
 
 
 @dataclass
@@ -53,6 +60,26 @@ def quat_normalized(q, what='quaternion'):
     return q / n
 
 
+def unit_quaternion(q, name, tol=1e-3):
+    """A quaternion parameter: refused when zero or when its norm is off 1 by more than tol (a typo,
+    not rounding), normalised silently within tol; the error names the parameter and the norm."""
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.size != 4 or not np.all(np.isfinite(q)):
+        raise ValueError(f'{name} needs 4 finite values [x, y, z, w], got {q.tolist()}')
+    n = float(np.linalg.norm(q))
+    if n < 1e-9:
+        raise ValueError(f'{name} {q.tolist()} is a zero quaternion (norm 0), not a rotation; '
+                         'give a unit quaternion [x, y, z, w] (no rotation: [0.0, 0.0, 0.0, 1.0])')
+    if abs(n - 1.0) > tol:
+        raise ValueError(f'{name} {q.tolist()} has norm {n:.6g}, not 1: normalise it '
+                         f'({_fmt(q / n)})')
+    return q / n
+
+
+def _fmt(v):
+    return '[' + ', '.join(f'{x + 0.0:.4g}' for x in v) + ']'         # + 0.0: no '-0'
+
+
 def quat_to_matrix(q):
     x, y, z, w = quat_normalized(q)
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -76,9 +103,9 @@ class RigidTransform:
     def __init__(self, translation_m, rotation_xyzw, what='calibration'):
         t = np.asarray(translation_m, dtype=float).reshape(-1)
         if t.size != 3 or not np.all(np.isfinite(t)):
-            raise ValueError(f'{what}: translation needs 3 finite values in metres, got {t.tolist()}')
+            raise ValueError(f'{what}.translation_m needs 3 finite values in metres, got {t.tolist()}')
         self.t = t
-        self.q = quat_normalized(rotation_xyzw, f'{what}: rotation')
+        self.q = unit_quaternion(rotation_xyzw, f'{what}.rotation_xyzw')
         self.R = quat_to_matrix(self.q)
 
     def apply(self, p):
@@ -113,6 +140,24 @@ class ClockMapper:
         return t_device + min(self._offsets) - self.latency_s
 
 
+class PlausibleVolume:
+    """The box in chordata_base (metres, per axis min..max) where a real tip can be."""
+
+    def __init__(self, min_m, max_m, what='plausible'):
+        lo, hi = (np.asarray(v, dtype=float).reshape(-1) for v in (min_m, max_m))
+        if lo.size != 3 or hi.size != 3 or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError(f'{what}.min_m and {what}.max_m need 3 finite values in metres each')
+        if np.any(lo >= hi):
+            raise ValueError(f'{what}.min_m {lo.tolist()} must be below {what}.max_m {hi.tolist()} on every axis')
+        self.lo, self.hi, self.what = lo, hi, what
+
+    def contains(self, p):
+        return bool(np.all(p >= self.lo) and np.all(p <= self.hi))
+
+    def describe(self):
+        return f'{self.what}.min_m {_fmt(self.lo)} .. {self.what}.max_m {_fmt(self.hi)}'
+
+
 @dataclass
 class TipSample:
     stamp_s: float                 # host time of the measurement
@@ -122,18 +167,24 @@ class TipSample:
 
 class TrackerCore:
     def __init__(self, calibration: RigidTransform, clock: ClockMapper, tip_offset_m=(0, 0, 0),
-                 stats_window=100):
+                 stats_window=100, plausible: PlausibleVolume = None, stale_after_s=1.0):
         self.calibration, self.clock = calibration, clock
         self.tip_offset = np.asarray(tip_offset_m, dtype=float).reshape(3)
-        self.counters = dict(frames=0, dropouts=0, published=0, bad_frames=0)
+        self.plausible, self.stale_after_s = plausible, float(stale_after_s)
+        self.counters = dict(frames=0, dropouts=0, published=0, bad_frames=0, implausible=0)
         self._arrivals = collections.deque(maxlen=stats_window)
         self._latencies = collections.deque(maxlen=stats_window)
         self.last_stamp = None
+        self.last_arrival = None
+        self.last_implausible = None           # (tip in chordata_base, m; looks like millimetres?)
+        self._implausible_reported = 0
 
     def process(self, frame: Frame, arrival_s):
-        """A frame -> TipSample, or None when the marker was not seen (a dropout)."""
+        """A frame -> TipSample, or None when the marker was not seen (a dropout) or the tip is
+        outside the plausible volume."""
         self.counters['frames'] += 1
         self._arrivals.append(arrival_s)
+        self.last_arrival = arrival_s
         if not frame.seen:
             self.counters['dropouts'] += 1
             return None
@@ -142,8 +193,8 @@ class TrackerCore:
             self.counters['bad_frames'] += 1
             self.counters['dropouts'] += 1
             return None
-        p_cam = p_mm / 1000.0
-        q_cam = None
+        p_marker = p_mm / 1000.0
+        q_cam, offset = None, np.zeros(3)
         if frame.quaternion_xyzw is not None:
             try:
                 q_cam = quat_normalized(frame.quaternion_xyzw, 'frame orientation')
@@ -151,22 +202,69 @@ class TrackerCore:
                 self.counters['bad_frames'] += 1
                 self.counters['dropouts'] += 1
                 return None
-            p_cam = p_cam + quat_to_matrix(q_cam) @ self.tip_offset
+            offset = quat_to_matrix(q_cam) @ self.tip_offset
+        p_base = self.calibration.apply(p_marker + offset)
+        if self.plausible is not None and not self.plausible.contains(p_base):
+            self._implausible(p_base, p_marker, offset)
+            return None
         stamp = self.clock.stamp(frame.time_s, arrival_s)
         self._latencies.append(arrival_s - stamp)
         self.counters['published'] += 1
         self.last_stamp = stamp
         q = None if q_cam is None else self.calibration.rotate_quat(q_cam)
-        return TipSample(stamp, self.calibration.apply(p_cam), q)
+        return TipSample(stamp, p_base, q)
 
-    def frame_rate_hz(self):
+    def _implausible(self, p_base, p_marker, offset):
+        self.counters['implausible'] += 1
+        # the same frame read as millimetres: plausible then, and too far for any tracker now?
+        as_mm = self.calibration.apply(p_marker / 1000.0 + offset)
+        looks_mm = bool(np.linalg.norm(p_marker) > MM_AS_M_MIN_M and self.plausible.contains(as_mm))
+        self.last_implausible = (p_base, looks_mm)
+
+    def implausible_message(self):
+        """What the last implausible tip was, and the likely mistake."""
+        if self.last_implausible is None:
+            return ''
+        p, looks_mm = self.last_implausible
+        msg = f'implausible tip {_fmt(p)} m not published (outside {self.plausible.describe()})'
+        if looks_mm:
+            msg += ('; about 1000x a plausible tip: millimetres sent as metres? '
+                    '(udp frames are in metres)')
+        return msg
+
+    def frame_rate_hz(self, now=None):
+        """Frames per second over the last stats_window frames; 0 when none came for stale_after_s."""
         a = self._arrivals
+        if now is not None and self.is_stale(now):
+            return 0.0
         return (len(a) - 1) / (a[-1] - a[0]) if len(a) >= 2 and a[-1] > a[0] else 0.0
 
-    def diagnostics(self):
+    def is_stale(self, now):
+        return self.last_arrival is None or now - self.last_arrival > self.stale_after_s
+
+    def diagnostics(self, now=None):
         lat = np.array(self._latencies) if self._latencies else np.zeros(0)
         d = dict(self.counters)
-        d['frame_rate_hz'] = round(self.frame_rate_hz(), 2)
+        d['frame_rate_hz'] = round(self.frame_rate_hz(now), 2)
         d['latency_median_ms'] = round(float(np.median(lat)) * 1e3, 3) if lat.size else float('nan')
         d['latency_max_ms'] = round(float(lat.max()) * 1e3, 3) if lat.size else float('nan')
+        d['last_implausible_m'] = _fmt(self.last_implausible[0]) if self.last_implausible else ''
         return d
+
+    def report(self, now, device_errors=0, device_error=''):
+        """(level, message, values) of one /diagnostics message.  Implausible tips warn for the
+        report after they came; a clean period is OK again."""
+        d = self.diagnostics(now)
+        new_implausible = d['implausible'] - self._implausible_reported
+        self._implausible_reported = d['implausible']
+        stale = self.is_stale(now)
+        if device_errors and stale:
+            return ERROR, 'device error: ' + device_error, d
+        if stale:
+            return WARN, 'no frames', d
+        if new_implausible:
+            return WARN, f'{new_implausible} implausible tip(s) since the last report; last: ' \
+                         + self.implausible_message(), d
+        if d['published'] == 0:
+            return WARN, 'marker not seen', d
+        return OK, f'{d["frame_rate_hz"]} Hz', d

@@ -3,8 +3,9 @@
 A reader thread takes frames from the backend (mtc: libMTC.so, udp: datagrams), TrackerCore turns
 them into tip samples in chordata_base; each is published as PointStamped (metres, best-effort
 sensor QoS, stamped with the frame time mapped to ROS time) and optionally PoseStamped.  A frame
-without the marker publishes nothing and counts a dropout; /diagnostics reports frame rate,
-dropouts, malformed input and latency.
+without the marker publishes nothing and counts a dropout, a tip outside plausible.min_m..max_m
+publishes nothing and warns; /diagnostics reports frame rate, dropouts, implausible tips,
+malformed input and latency.
 """
 import sys
 import threading
@@ -36,7 +37,6 @@ class TrackerNode(Node):
         self._stop = threading.Event()
         self.errors = 0
         self.last_error = ''
-        self._last_arrival = None
         self.create_timer(s.diagnostics_period_s, self.publish_diagnostics)
         self._thread = threading.Thread(target=self._read_loop, name='tracker-reader', daemon=True)
         self._thread.start()
@@ -64,8 +64,11 @@ class TrackerNode(Node):
             return
         arrival = self.now_s()
         with self._lock:
-            self._last_arrival = arrival
+            n_implausible = self.core.counters['implausible']
             sample = self.core.process(frame, arrival)
+            warning = self.core.counters['implausible'] > n_implausible and self.core.implausible_message()
+        if warning:
+            self.get_logger().warn(warning, throttle_duration_sec=5.0)
         if sample is None:
             return
         t_ns = cv.to_ns(sample.stamp_s)
@@ -76,19 +79,10 @@ class TrackerNode(Node):
     def publish_diagnostics(self):
         now = self.now_s()
         with self._lock:
-            d = self.core.diagnostics()
+            level, msg, d = self.core.report(now, self.errors, self.last_error)
             d.update(self.backend.stats)
             d['backend_errors'] = self.errors
             d['last_error'] = self.last_error or getattr(self.backend, 'last_error', '')
-            last = self._last_arrival
-        if self.errors and (last is None or now - last > self.s.stale_after_s):
-            level, msg = cv.ERROR, 'device error: ' + self.last_error
-        elif last is None or now - last > self.s.stale_after_s:
-            level, msg = cv.WARN, 'no frames'
-        elif d['published'] == 0:
-            level, msg = cv.WARN, 'marker not seen'
-        else:
-            level, msg = cv.OK, f'{d["frame_rate_hz"]} Hz'
         self.diag_pub.publish(cv.diagnostic_array(DIAG_NAME, f'tracker/{self.s.backend}', level, msg, d,
                                                   cv.to_ns(now)))
 

@@ -18,6 +18,9 @@ tracker:
     clock:
       mode: device
       latency_s: 0.0
+    plausible:                      # metres in chordata_base: tips outside are not published
+      min_m: [-0.6, -0.6, -0.3]
+      max_m: [0.6, 0.6, 0.8]
     read_timeout_s: 0.5
     stale_after_s: 1.0
     diagnostics_period_s: 1.0

@@ -1,6 +1,6 @@
 """Graph test: the valve driver (serial backend, fake MCU on a pty) and the tracker (udp backend)
 as processes, a command publisher and a UDP sender here, checks on what the device received and
-what the tracker published."""
+what the tracker published; and a bad calibration refused at start."""
 import math
 import os
 import socket
@@ -158,3 +158,15 @@ def test_valves_lifecycle_through_its_services(ros_node, launch):
         _, violations, _ = dev.snapshot()
         assert valves.stop() == 0
     assert violations == []
+
+
+@pytest.mark.parametrize('q, words', [('[0.0, 0.0, 0.0, 0.0]', 'is a zero quaternion (norm 0)'),
+                                      ('[1.0, 0.0, 0.0, 1.0]', 'has norm 1.41421, not 1: normalise it')])
+def test_tracker_refuses_a_bad_calibration_quaternion(launch, q, words):
+    proc = launch('chordata_driver', 'tracker', '--ros-args', '-p', 'backend:=udp', '-p', 'udp.port:=0',
+                  '-p', 'calibration.translation_m:=[0.0, 0.0, 0.8]', '-p', f'calibration.rotation_xyzw:={q}')
+    assert proc.wait(timeout=30) == 2, proc.output()
+    out = proc.output()
+    assert f'calibration.rotation_xyzw {q} {words}' in out and 'Traceback' not in out, out
+    assert len([line for line in out.splitlines() if line.strip()]) == 1, out
+

@@ -145,6 +145,43 @@ def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
     assert np.isfinite(float(conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
 
 
+def test_tracker_does_not_publish_millimetres_as_metres(ros_node):
+    """`t 0 0 450` (a MicronTracker's mm streamed as metres): nothing published, /diagnostics WARN
+    naming the value and the mistake; then silence: 0 Hz, not the last frame rate."""
+    node = TrackerNode(context=ros_node.context, parameter_overrides=params(
+        backend='udp', udp__port=0, diagnostics_period_s=0.1, stale_after_s=0.5,
+        calibration__translation_m=[0.0, 0.0, 0.0], calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
+    tips, diags = [], []
+    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    name = 'chordata_driver: tracker'
+    try:
+        assert spin_both(ros_node, node, lambda: node.tip_pub.get_subscription_count() > 0, 10.0)
+        t0 = time.time()
+        for k in range(5):
+            tx.sendto(f'{t0 + 0.01 * k} 0 0 450'.encode(), ('127.0.0.1', node.backend.port))
+
+        def warned():
+            return diags and conv.diagnostic_values(diags[-1], name).get('implausible') == '5'
+        assert spin_both(ros_node, node, warned, 10.0)
+        st = conv.diagnostic_status(diags[-1], name)
+        assert conv.diagnostic_level(st) == conv.WARN, st.message
+        assert '[0, 0, 450] m not published' in st.message and 'millimetres sent as metres?' in st.message
+        assert conv.diagnostic_values(diags[-1], name)['last_implausible_m'] == '[0, 0, 450]'
+
+        def silent():
+            v = diags and conv.diagnostic_values(diags[-1], name)
+            return v and conv.diagnostic_status(diags[-1], name).message == 'no frames' and v
+        v = spin_both(ros_node, node, silent, 10.0) and silent()
+        assert v and v['frame_rate_hz'] == '0.0', v
+    finally:
+        tx.close()
+        node.on_exit()
+        node.destroy_node()
+    assert tips == []
+
+
 def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path):
     import shutil
     import subprocess

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from chordata_driver.mtc_backend import MTCError, MtcTrackerBackend
-from chordata_driver.tracker_core import ClockMapper, Frame, RigidTransform, TrackerCore
+from chordata_driver.settings import Plausible
+from chordata_driver.tracker_core import OK, WARN, ClockMapper, Frame, PlausibleVolume, RigidTransform, TrackerCore
 from chordata_driver.udp_backend import UdpTrackerBackend, format_datagram, parse_datagram
 
 HERE = Path(__file__).parent
@@ -46,6 +47,63 @@ def test_clock_modes():
     assert ClockMapper('device').stamp(1.7e9, 0.0) == 1.7e9
     with pytest.raises(ValueError, match='clock.mode'):
         ClockMapper('gps')
+
+
+def default_volume():
+    p = Plausible()
+    return PlausibleVolume(p.min_m, p.max_m)
+
+
+def test_millimetres_sent_as_metres_are_not_published_and_warn():
+    """A MicronTracker's millimetres streamed over UDP (`t 0 0 450`, read as 450 m) never reach the
+    controller; /diagnostics warns with the value and the likely mistake."""
+    cal = RigidTransform([0.0, 0.0, 0.8], [1.0, 0.0, 0.0, 0.0])       # the README's camera below the arm
+    core = TrackerCore(cal, ClockMapper('arrival'), plausible=default_volume())
+    good = core.process(parse_datagram(b'10.0 0.01 0.0 0.35'), 10.0)
+    assert good.position_m == pytest.approx([0.01, 0.0, 0.45])         # the tip at rest is plausible
+    assert core.process(parse_datagram(b'10.05 10 0 350'), 10.05) is None
+    d = core.diagnostics()
+    assert d['implausible'] == 1 and d['published'] == 1 and d['dropouts'] == 0
+    assert d['last_implausible_m'] == '[10, 0, -349.2]'
+    level, msg, _ = core.report(10.1)
+    assert level == WARN and '1 implausible tip(s)' in msg and '[10, 0, -349.2] m not published' in msg, msg
+    assert 'millimetres sent as metres?' in msg, msg
+    core.process(parse_datagram(b'10.15 0.0 0.0 0.35'), 10.15)
+    assert core.report(10.2)[0] == OK                                  # a clean period: OK again
+    # implausible but not a unit mistake (a wrong calibration): no millimetres hint
+    assert core.process(parse_datagram(b'10.25 0.0 0.0 -1.5'), 10.25) is None
+    level, msg, _ = core.report(10.3)
+    assert level == WARN and '[0, 0, 2.3] m not published' in msg and 'millimetres' not in msg, msg
+
+
+def test_plausible_defaults_hold_the_arm_and_refuse_a_bad_box():
+    v = default_volume()
+    assert v.contains([0.0, 0.0, 0.45]) and v.contains([0.3, -0.2, 0.2]) and not v.contains([0.0, 0.0, 450.0])
+    with pytest.raises(ValueError, match=r'plausible.min_m \[0.0, 0.0, 1.0\] must be below plausible.max_m'):
+        PlausibleVolume([0.0, 0.0, 1.0], [1.0, 1.0, 0.5])
+
+
+def test_frame_rate_is_zero_once_frames_stop():
+    core = TrackerCore(RigidTransform([0, 0, 0], [0, 0, 0, 1]), ClockMapper('arrival'), stale_after_s=0.5)
+    for k in range(10):
+        core.process(Frame(0.05 * k, True, np.array([0.0, 0.0, 300.0])), 0.05 * k)
+    assert core.diagnostics(0.5)['frame_rate_hz'] == pytest.approx(20.0)
+    level, msg, d = core.report(2.0)                                  # 1.55 s without a frame
+    assert d['frame_rate_hz'] == 0.0 and (level, msg) == (WARN, 'no frames')
+
+
+@pytest.mark.parametrize('q, match', [
+    ([0.0, 0.0, 0.0, 0.0], r'calibration.rotation_xyzw \[0.0, 0.0, 0.0, 0.0\] is a zero quaternion \(norm 0\)'),
+    ([1.0, 0.0, 0.0, 1.0], r'calibration.rotation_xyzw \[1.0, 0.0, 0.0, 1.0\] has norm 1.41421, not 1: normalise it'),
+    ([0.0, 0.0, 0.0, 0.998], 'has norm 0.998, not 1: normalise it')])
+def test_a_calibration_quaternion_must_be_unit(q, match):
+    with pytest.raises(ValueError, match=match):
+        RigidTransform([0, 0, 0], q)
+
+
+def test_a_calibration_quaternion_within_1e_3_of_unit_is_normalised():
+    cal = RigidTransform([0, 0, 0], [0.0, 0.0, 0.0, 1.0009])
+    assert cal.q == pytest.approx([0, 0, 0, 1], abs=1e-12) and cal.apply([1, 2, 3]) == pytest.approx([1, 2, 3])
 
 
 @pytest.mark.parametrize('t, q, match', [([0, 0], [0, 0, 0, 1], 'translation'),
