@@ -1,8 +1,9 @@
 """Graph test: the valve driver (serial backend, fake MCU on a pty) and the tracker (udp backend)
 as processes, a command publisher and a UDP sender here, checks on what the device received and
-what the tracker published; and a bad calibration refused at start."""
+what the tracker published; and the processes' start and end (a bad calibration, SIGTERM)."""
 import math
 import os
+import signal
 import socket
 import time
 
@@ -170,3 +171,24 @@ def test_tracker_refuses_a_bad_calibration_quaternion(launch, q, words):
     assert f'calibration.rotation_xyzw {q} {words}' in out and 'Traceback' not in out, out
     assert len([line for line in out.splitlines() if line.strip()]) == 1, out
 
+
+@pytest.mark.graph
+def test_valves_vent_on_sigterm_under_pressure(ros_node, launch):
+    """README: the process vents on exit; SIGTERM (systemd, docker stop, a launch file) as Ctrl-C."""
+    with FakeValveMCU() as dev:
+        valves = launch('chordata_driver', 'valves', '--ros-args', '-p', 'backend:=serial',
+                        '-p', f'serial.port:={dev.port}', '-p', 'autostart:=true', '-p', 'serial.ack_timeout_s:=0.1',
+                        '-p', 'watchdog_timeout_s:=5.0')
+        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE))
+        assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30), valves.output()
+
+        def pressurised():
+            pub.publish(conv.pressure_command([12.0] * 9, time.time_ns()))
+            dkmpc_testing.spin_for(ros_node, 0.05)
+            rec = dev.snapshot()[0]
+            return rec and rec[-1].kpa == pytest.approx((12.0,) * 9)
+        assert dkmpc_testing.spin_until(ros_node, pressurised, 30), valves.output()
+        valves.signal(signal.SIGTERM)
+        assert valves.wait(timeout=10) == 0, valves.output()
+        assert dev.snapshot()[0][-1].type == sp.VENT, valves.output()

@@ -102,6 +102,32 @@ def test_valves_lifecycle_on_the_fake_device(ros_node):
     assert violations == []
 
 
+def test_valves_vent_on_lifecycle_shutdown_under_pressure(ros_node):
+    """README: shutdown vents. Shut down straight from active with 12 kPa on every channel."""
+    with FakeValveMCU() as dev:
+        node = ValvesNode(context=ros_node.context, parameter_overrides=params(
+            backend='serial', serial__port=dev.port, serial__ack_timeout_s=0.2, max_rate_kpa_s=1000.0,
+            watchdog_timeout_s=5.0))
+        try:
+            pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', 5)
+            node.trigger_configure()
+            node.trigger_activate()
+            assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
+
+            def pressurised():
+                pub.publish(conv.pressure_command([12.0] * 9, time.time_ns()))
+                rec = dev.snapshot()[0]
+                return rec and rec[-1].kpa == pytest.approx((12.0,) * 9)
+            assert spin_both(ros_node, node, pressurised, 10.0)
+            node.trigger_shutdown()
+            rec = dev.snapshot()[0]
+            assert rec[-1].type == sp.VENT and not node.driver.opened
+            assert node.driver.core.vented and np.all(node.driver.core.setpoints == 0)
+        finally:
+            node.on_exit()
+            node.destroy_node()
+
+
 def test_valves_configure_fails_cleanly(ros_node):
     node = ValvesNode(context=ros_node.context, parameter_overrides=params(
         backend='serial', serial__port='/dev/nonexistent-valves'))
