@@ -75,8 +75,8 @@ class TrackerSettings:
     plausible: Plausible = section(Plausible)
     read_timeout_s: float = param(0.5, 'wait at most this long for a frame before checking for shutdown',
                                   lo=0.01, hi=10.0, unit='s')
-    stale_after_s: float = param(1.0, 'diagnostics warn and report 0 Hz when no frame arrived for this long', lo=0.01, hi=60.0,
-                                 unit='s')
+    stale_after_s: float = param(1.0, 'diagnostics warn and report 0 Hz when no frame arrived for this long',
+                                 lo=0.01, hi=60.0, unit='s')
     diagnostics_period_s: float = param(1.0, 'period of /diagnostics', lo=0.05, hi=60.0, unit='s')
     mtc: Mtc = section(Mtc)
     udp: Udp = section(Udp)
