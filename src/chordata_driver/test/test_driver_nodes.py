@@ -102,6 +102,32 @@ def test_valves_lifecycle_on_the_fake_device(ros_node):
     assert violations == []
 
 
+def test_valves_vent_on_lifecycle_shutdown_under_pressure(ros_node):
+    """README: shutdown vents. Shut down straight from active with 12 kPa on every channel."""
+    with FakeValveMCU() as dev:
+        node = ValvesNode(context=ros_node.context, parameter_overrides=params(
+            backend='serial', serial__port=dev.port, serial__ack_timeout_s=0.2, max_rate_kpa_s=1000.0,
+            watchdog_timeout_s=5.0))
+        try:
+            pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', 5)
+            node.trigger_configure()
+            node.trigger_activate()
+            assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
+
+            def pressurised():
+                pub.publish(conv.pressure_command([12.0] * 9, time.time_ns()))
+                rec = dev.snapshot()[0]
+                return rec and rec[-1].kpa == pytest.approx((12.0,) * 9)
+            assert spin_both(ros_node, node, pressurised, 10.0)
+            node.trigger_shutdown()
+            rec = dev.snapshot()[0]
+            assert rec[-1].type == sp.VENT and not node.driver.opened
+            assert node.driver.core.vented and np.all(node.driver.core.setpoints == 0)
+        finally:
+            node.on_exit()
+            node.destroy_node()
+
+
 def test_valves_configure_fails_cleanly(ros_node):
     node = ValvesNode(context=ros_node.context, parameter_overrides=params(
         backend='serial', serial__port='/dev/nonexistent-valves'))
@@ -143,6 +169,43 @@ def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
     assert tips[0].header.frame_id == 'chordata_base'
     assert len(poses) >= 5 and poses[0].pose.orientation.z == pytest.approx(math.sin(math.pi / 4))
     assert np.isfinite(float(conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
+
+
+def test_tracker_does_not_publish_millimetres_as_metres(ros_node):
+    """`t 0 0 450` (a MicronTracker's mm streamed as metres): nothing published, /diagnostics WARN
+    naming the value and the mistake; then silence: 0 Hz, not the last frame rate."""
+    node = TrackerNode(context=ros_node.context, parameter_overrides=params(
+        backend='udp', udp__port=0, diagnostics_period_s=0.1, stale_after_s=0.5,
+        calibration__translation_m=[0.0, 0.0, 0.0], calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
+    tips, diags = [], []
+    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    name = 'chordata_driver: tracker'
+    try:
+        assert spin_both(ros_node, node, lambda: node.tip_pub.get_subscription_count() > 0, 10.0)
+        t0 = time.time()
+        for k in range(5):
+            tx.sendto(f'{t0 + 0.01 * k} 0 0 450'.encode(), ('127.0.0.1', node.backend.port))
+
+        def warned():
+            return diags and conv.diagnostic_values(diags[-1], name).get('implausible') == '5'
+        assert spin_both(ros_node, node, warned, 10.0)
+        st = conv.diagnostic_status(diags[-1], name)
+        assert conv.diagnostic_level(st) == conv.WARN, st.message
+        assert '[0, 0, 450] m not published' in st.message and 'millimetres sent as metres?' in st.message
+        assert conv.diagnostic_values(diags[-1], name)['last_implausible_m'] == '[0, 0, 450]'
+
+        def silent():
+            v = diags and conv.diagnostic_values(diags[-1], name)
+            return v and conv.diagnostic_status(diags[-1], name).message == 'no frames' and v
+        v = spin_both(ros_node, node, silent, 10.0) and silent()
+        assert v and v['frame_rate_hz'] == '0.0', v
+    finally:
+        tx.close()
+        node.on_exit()
+        node.destroy_node()
+    assert tips == []
 
 
 def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path):
