@@ -14,6 +14,6 @@ reference:
     repeat: false
     frame_id: chordata_base
     topic: /dkmpc/reference
-    plausible_min_m: [-1.0, -1.0, -0.5]
-    plausible_max_m: [1.0, 1.0, 1.5]
+    plausible_min_m: [-0.6, -0.6, -0.3]
+    plausible_max_m: [0.6, 0.6, 0.8]
     model_info_topic: /dkmpc/model_info

@@ -162,8 +162,8 @@ def make_trajectory(name, size=None, centre=None, plane=None, duration=None, spe
     return resample_constant_speed(xyz, duration, dt)
 
 
-PLAUSIBLE_MIN_M = (-1.0, -1.0, -0.5)     # a box around the 450 mm arm in chordata_base (z down the arm)
-PLAUSIBLE_MAX_M = (1.0, 1.0, 1.5)
+PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)     # a box around the 450 mm arm in chordata_base (z down the arm);
+PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)        # the tracker's plausible.min_m / max_m defaults
 
 
 def check_plausible(xyz, lo=PLAUSIBLE_MIN_M, hi=PLAUSIBLE_MAX_M, name='path'):

@@ -98,11 +98,11 @@ def test_a_path_in_millimetres_is_refused_with_a_hint():
     from dkmpc_controller.references import check_plausible
     check_plausible([[0.0, 0.0, 0.4485], [0.02, 0.0, 0.449]])
     with pytest.raises(ValueError, match=r"^line.csv: point 1 at \[20, 0, 449\] m is outside the plausible volume "
-                                         r"\[-1, -1, -0.5\]..\[1, 1, 1.5\] m \(millimetres read as metres\?\); "
+                                         r"\[-0.6, -0.6, -0.3\]..\[0.6, 0.6, 0.8\] m \(millimetres read as metres\?\); "
                                          r"1 of 2 points are$"):
         check_plausible([[0.0, 0.0, 0.4485], [20.0, 0.0, 449.0]], name='line.csv')
-    with pytest.raises(ValueError, match=r'at \[0, 0, 1.6\] m is outside the plausible volume .* m; 1 of 1'):
-        check_plausible([[0.0, 0.0, 1.6]])
+    with pytest.raises(ValueError, match=r'at \[0, 0, 0.9\] m is outside the plausible volume .* m; 1 of 1'):
+        check_plausible([[0.0, 0.0, 0.9]])
 
 
 def test_excursion_outside_a_range():
