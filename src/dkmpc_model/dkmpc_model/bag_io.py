@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 from pathlib import Path
 
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -17,6 +18,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 INTERFACE_PACKAGES = ('dkmpc_msgs',)
 STORAGES = ('mcap', 'sqlite3')
 BAG_VERSION = 9          # rosbag2 metadata version written by Jazzy's rosbag2
+ROS_DISTRO = 'jazzy'     # what ros2 bag record writes; rosbags writes its own name
 
 
 class BagIOError(RuntimeError):
@@ -70,6 +72,16 @@ def open_writer(path, storage: str = 'mcap') -> Writer:
     writer = Writer(path, version=BAG_VERSION, storage_plugin=storage_plugin(storage))
     writer.open()
     return writer
+
+
+def set_ros_distro(bag, distro: str = ROS_DISTRO):
+    """Rewrite ``ros_distro`` in a closed bag's metadata.yaml (rosbags writes 'rosbags', no option)."""
+    meta = Path(bag) / 'metadata.yaml'
+    text = meta.read_text()
+    new = re.sub(r'^(\s*ros_distro:).*$', rf'\1 {distro}', text, count=1, flags=re.M)
+    if new == text and f'ros_distro: {distro}' not in text:
+        raise BagIOError(f'{meta} has no ros_distro field to set')
+    meta.write_text(new)
 
 
 def add_topic(writer: Writer, topic: str, msgtype: str, ts=None, qos=()):
@@ -158,6 +170,7 @@ class BagWriter:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
+            set_ros_distro(self.path)       # the metadata ros2 bag record writes
 
     def __enter__(self):
         return self

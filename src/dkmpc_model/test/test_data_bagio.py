@@ -34,6 +34,7 @@ def test_metadata_and_type_hashes_match_rosidl(tmp_path, storage):
         w.set_custom_data('dkmpc.test', 'ok 1')
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9 and meta['storage_identifier'] == storage
+    assert meta['ros_distro'] == 'jazzy'            # what ros2 bag record writes, not 'rosbags'
     assert meta['message_count'] == 3 and meta['custom_data'] == {'dkmpc.test': 'ok 1'}
     assert (bag / meta['relative_file_paths'][0]).exists()
     topics = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}

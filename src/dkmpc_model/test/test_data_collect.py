@@ -29,6 +29,8 @@ def test_bag_holds_exactly_the_tuples_asked_for(tmp_path, storage):
     tr = load_bags(tmp_path / 'b')
     assert tr.n_tuples == 300 and len(tr.segments) > 3 and (tr.n_x, tr.n_u) == (3, 9)
     assert tr.dt == pytest.approx(0.05)
+    meta = yaml.safe_load((tmp_path / 'b' / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['ros_distro'] == 'jazzy'
 
 
 def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):

@@ -102,6 +102,7 @@ def test_sigterm_closes_the_bag_cleanly(ros_node, launch, tmp_path):
     rec.signal(signal.SIGTERM)
     meta = wait_closed(rec, bag)
     assert meta['message_count'] == 40 and meta['storage_identifier'] == 'mcap'
+    assert meta['ros_distro'] == 'jazzy'
     assert len(read_bag(bag)['/t2/cmd']) == 40
     assert 'closed' in rec.output()
 
