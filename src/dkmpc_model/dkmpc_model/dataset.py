@@ -36,6 +36,8 @@ from dkmpc_ros import conversions as rc
 from dkmpc_model.scaling import MinMaxScaler
 
 ALIGN_RULES = ('before_next', 'at_sample')
+# the types whose every float field is the data (tip point.x/y/z, the channels' pressures_kpa)
+STANDARD_TYPES = {'tip': mf.TIP_TYPE, 'command': mf.COMMAND_TYPE}
 
 
 class DatasetError(ValueError):
@@ -155,9 +157,10 @@ class Trajectories:
 
 
 # ---------------------------------------------------------------------------------------------
-def _read_topics(path: Path, topics: dict, fields: dict):
+def _read_topics(path: Path, topics: dict, fields: dict, expect_types: dict | None = None):
     """Read the messages of ``topics`` {key: topic name} from one bag.
 
+    expect_types {key: msgtype}: a topic of another type is refused unless its fields are named.
     Returns {key: (stamps_ns (n,), values (n, d), names, from_log_time)}.
     """
     from rosbags.highlevel import AnyReader
@@ -192,6 +195,8 @@ def _read_topics(path: Path, topics: dict, fields: dict):
                 for conn, log_ns, raw in reader.messages(connections=conns):
                     msg = reader.deserialize(raw, conn.msgtype)
                     if paths is None:
+                        if fields.get(key) is None:
+                            _check_type(msg, (expect_types or {}).get(key), key, path, topic, conn.msgtype)
                         paths = _field_paths(msg, fields.get(key), path, topic, conn.msgtype)
                     st = rc.stamp_ns(msg)
                     if st is None:
@@ -212,6 +217,21 @@ def _read_topics(path: Path, topics: dict, fields: dict):
         return out
     finally:
         reader.close()
+
+
+def _check_type(msg, expected, key, bag, topic, msgtype):
+    """Refuse a topic whose type is not the expected one when its fields were not named.
+
+    Every float field of another type would silently become data (a PressureState as the
+    command gives n_u = 18: measured pressures and setpoints)."""
+    if expected is None or msgtype == expected:
+        return
+    found = mf.float_field_paths(msg)
+    shown = ', '.join(p if n is None else f'{p}[{n}]' for p, n in found)
+    raise DatasetError(f"bag {bag}: the {key} topic '{topic}' is {msgtype}, not {expected}; all its "
+                       f'float fields ({shown}: {len(mf.feature_names(found))} values) would be used: '
+                       f'give the {key} topic of type {expected}, or name the fields to use with '
+                       f'--{key}-fields FIELD[,FIELD...]')
 
 
 def _field_paths(msg, wanted, bag, topic, msgtype):
@@ -294,13 +314,15 @@ def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_ne
 
 def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressure_cmd', *,
               tip_fields=None, command_fields=None, gap_factor=1.5, max_gap=None,
-              align='before_next', on_nan='raise', min_tuples=1) -> Trajectories:
+              align='before_next', on_nan='raise', min_tuples=1, expect_types=None) -> Trajectories:
     """Load one or more bags (folders, or a str) into Trajectories, by the module's alignment rule.
 
     tip_fields / command_fields: dotted float fields to use (default: every float field but the
     header, e.g. point.x/y/z of a PointStamped, or pressures_kpa of a PressureCommand), so n_x
     and n_u come from the data.  gap_factor: a sample gap above this times the median period is
     a dropout (or max_gap in s).  on_nan: 'raise' (default) or 'drop' (treat as dropouts).
+    expect_types: {'tip': msgtype, 'command': msgtype} (STANDARD_TYPES for train and score): a
+    topic of another type whose fields are not named is refused (default: any type).
     Raises DatasetError naming the bag and topic for every problem.
     """
     if isinstance(paths, (str, Path)):
@@ -314,7 +336,7 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
     dims = None
     fields = {'tip': tip_fields, 'command': command_fields}
     for path in paths:
-        data = _read_topics(path, {'tip': tip_topic, 'command': command_topic}, fields)
+        data = _read_topics(path, {'tip': tip_topic, 'command': command_topic}, fields, expect_types)
         tip_ns, X, x_names, tip_log = data['tip']
         cmd_ns, U, u_names, cmd_log = data['command']
         if len(tip_ns) < 2:
@@ -347,6 +369,34 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
         raise DatasetError(f'{trajs.n_tuples} usable tuples in {", ".join(map(str, paths))} '
                            f'(fewer than {min_tuples}):\n{trajs.summary()}')
     return trajs
+
+
+def field_list(text: str) -> list:
+    """'a,b.c' -> ['a', 'b.c'] (the --tip-fields / --command-fields argument)."""
+    fields = [f.strip() for f in text.split(',') if f.strip()]
+    if not fields:
+        raise ValueError(f'no field names in {text!r}')
+    return fields
+
+
+def add_topic_options(parser):
+    """The bag topic options of train and score: topics and, for other message types, fields."""
+    parser.add_argument('--tip-topic', default='/chordata/tip', help='tip topic (default %(default)s)')
+    parser.add_argument('--command-topic', default='/chordata/pressure_cmd',
+                        help='command topic (default %(default)s)')
+    parser.add_argument('--tip-fields', type=field_list, metavar='FIELD[,FIELD...]',
+                        help=f'float fields of the tip messages to use, e.g. point.x,point.y (default: '
+                        f'every float field; required unless the tip topic is {mf.TIP_TYPE})')
+    parser.add_argument('--command-fields', type=field_list, metavar='FIELD[,FIELD...]',
+                        help=f'float fields of the command messages to use, e.g. pressures_kpa (default: '
+                        f'every float field; required unless the command topic is {mf.COMMAND_TYPE})')
+
+
+def load_from_args(args) -> Trajectories:
+    """load_bags with the options of add_topic_options; other message types need named fields."""
+    return load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic,
+                     tip_fields=args.tip_fields, command_fields=args.command_fields,
+                     expect_types=STANDARD_TYPES)
 
 
 # ---------------------------------------------------------------------------------------------

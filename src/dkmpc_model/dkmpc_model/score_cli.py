@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from .artifact import ArtifactError, load_model
+from .dataset import add_topic_options
 from .scoring import ScoringError, format_table, score
 
 
@@ -21,17 +22,16 @@ def build_parser():
     p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 folders')
     p.add_argument('--steps', type=int, default=10, help='prediction horizon N (default 10)')
     p.add_argument('--json', metavar='OUT', help='write the figures as JSON here')
-    p.add_argument('--tip-topic', default='/chordata/tip')
-    p.add_argument('--command-topic', default='/chordata/pressure_cmd')
+    add_topic_options(p)
     return p
 
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    from .dataset import DatasetError, load_bags
+    from .dataset import DatasetError, load_from_args
     try:
         model = load_model(args.model)
-        trajs = load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic)
+        trajs = load_from_args(args)
         result = score(model, trajs, steps=args.steps)
     except (ArtifactError, DatasetError, ScoringError) as e:
         print(f'score: error: {e}', file=sys.stderr)

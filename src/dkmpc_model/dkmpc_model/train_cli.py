@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from .dataset import add_topic_options
 from .scoring import format_table, score
 
 
@@ -88,8 +89,7 @@ def build_parser():
     p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 folders with tip and command topics')
     p.add_argument('--kind', choices=('deep', 'rbf'), default='deep', help='model kind (default deep)')
     p.add_argument('--out', required=True, metavar='MODEL', help='model file to write (.npz)')
-    p.add_argument('--tip-topic', default='/chordata/tip')
-    p.add_argument('--command-topic', default='/chordata/pressure_cmd')
+    add_topic_options(p)
     p.add_argument('--seed', type=int, default=0, help='seed of the split, the init and the batches')
     p.add_argument('--steps', type=int, default=10, help='N of the N-step test error (default 10)')
     p.add_argument('--val-fraction', type=float, default=0.15)
@@ -132,8 +132,8 @@ def build_parser():
 
 def run(args, log=print):
     """Everything `train` does; returns the report dict."""
-    from .dataset import load_bags, split_blocks
-    trajs = load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic)
+    from .dataset import load_from_args, split_blocks
+    trajs = load_from_args(args)
     log(trajs.summary())
     if args.history:
         from .history import with_history

@@ -6,8 +6,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from dkmpc_model import message_fields as mf
 from dkmpc_ros import conversions as rc
 from dkmpc_model.bag_io import BagWriter, register_package, typestore
-from dkmpc_model.dataset import (DatasetError, Segment, Trajectories, align_samples, load_bags,
-                                 split_blocks)
+from dkmpc_model.dataset import (STANDARD_TYPES, DatasetError, Segment, Trajectories, align_samples,
+                                 load_bags, split_blocks)
 from dkmpc_model.scaling import ScalingWarning
 
 BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
@@ -327,3 +327,20 @@ def test_segment_shapes_are_checked():
 def test_typestore_knows_the_workspace_messages():
     ts = typestore()
     assert {mf.COMMAND_TYPE, mf.STATE_TYPE, 'dkmpc_msgs/msg/ControllerStatus'} <= set(ts.types)
+
+
+def test_a_tip_of_another_type_needs_its_fields_named_where_types_are_expected(tmp_path):
+    ts = _planar_store()
+    typ = ts.types['test_msgs/msg/PlanarPoint']
+    with BagWriter(tmp_path / 'planar', 'mcap', ts=ts) as w:
+        for k in range(12):
+            st = T0 + k * P
+            w.write('/arm/tip2d', 'test_msgs/msg/PlanarPoint',
+                    typ(header=rc.header(st, 'b', types=ts.types), x=k * 1.0, y=0.0), st)
+            w.write(CMD, mf.COMMAND_TYPE, rc.pressure_command([1.0] * 9, st + ms(10), types=ts.types), st + ms(10))
+    with pytest.raises(DatasetError, match=r"tip topic '/arm/tip2d' is test_msgs/msg/PlanarPoint, not "
+                                           r'geometry_msgs/msg/PointStamped.*--tip-fields'):
+        load_bags(tmp_path / 'planar', tip_topic='/arm/tip2d', expect_types=STANDARD_TYPES)
+    tr = load_bags(tmp_path / 'planar', tip_topic='/arm/tip2d', tip_fields=['x', 'y'],
+                   expect_types=STANDARD_TYPES)
+    assert (tr.n_x, tr.n_u) == (2, 9)

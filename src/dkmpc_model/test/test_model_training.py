@@ -186,3 +186,42 @@ def test_time_limit_and_early_stopping_end_training(sim_splits):
                      TrainConfig(epochs=50, m=3, patience=1, min_rel_improvement=0.5, threads=1,
                                  net=small), progress=False, log=lambda s: None)
     assert len(res.history) == 2 and 'early stop' in res.stopped and res.best_epoch <= 2
+
+
+@pytest.fixture(scope='module')
+def collected_bag(tmp_path_factory):
+    """A small collect_sim bag: tip, pressure commands and pressure states, as a live recording."""
+    from dkmpc_model.collect_sim import collect
+    bag = tmp_path_factory.mktemp('collected') / 'bag'
+    collect(bag, 300, seed=4, progress=False)
+    return bag
+
+
+def one_line_error(capsys):
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1, err
+    return err[0]
+
+
+def test_train_and_score_refuse_a_command_topic_of_another_type(collected_bag, tmp_path, capsys):
+    from dkmpc_model import score_cli, train_cli
+    out = tmp_path / 'state.npz'
+    rbf = ['--kind', 'rbf', '--centers', '20', '--no-progress']
+    # the newcomer's mistake: PressureState holds measured pressures and setpoints (n_u = 18)
+    assert train_cli.main([str(collected_bag), '--out', str(out), '--command-topic',
+                           '/chordata/pressure_state', *rbf]) == 2
+    err = one_line_error(capsys)
+    for words in (str(collected_bag), "'/chordata/pressure_state'", 'dkmpc_msgs/msg/PressureState',
+                  'not dkmpc_msgs/msg/PressureCommand', 'setpoints_kpa[9]: 18 values', '--command-fields'):
+        assert words in err, err
+    assert not out.exists()
+    # naming the fields is the way to train on another type
+    assert train_cli.main([str(collected_bag), '--out', str(out), '--command-topic',
+                           '/chordata/pressure_state', '--command-fields', 'setpoints_kpa', *rbf]) == 0
+    assert load_model(out).n_u == 9
+    capsys.readouterr()
+    assert score_cli.main(['--model', str(out), str(collected_bag), '--command-topic',
+                           '/chordata/pressure_state']) == 2
+    assert '--command-fields' in one_line_error(capsys)
+    assert score_cli.main(['--model', str(out), str(collected_bag), '--command-topic',
+                           '/chordata/pressure_state', '--command-fields', 'setpoints_kpa']) == 0
