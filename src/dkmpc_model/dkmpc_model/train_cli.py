@@ -127,7 +127,28 @@ def build_parser():
     r.add_argument('--width', type=float, default=0.5, help='Gaussian sigma, normalised units (default 0.5)')
     r.add_argument('--ridge', type=float, default=1e-6, help='ridge, per sample (default 1e-6)')
     r.add_argument('--center-method', choices=('kmeans', 'sample'), default='kmeans')
+    p.kind_groups = {'deep': d, 'rbf': r}
     return p
+
+
+def given_options(argv):
+    """The dests the command line sets itself: parsed again with every default suppressed."""
+    probe = build_parser()
+    for action in probe._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(probe.parse_args(argv)))
+
+
+def misplaced_options(parser, argv, kind):
+    """One line if an option of the other kind is given (it would be ignored), else ''."""
+    given = given_options(argv)
+    for other, group in parser.kind_groups.items():
+        names = [a.option_strings[0] for a in group._group_actions if a.dest in given]
+        if other != kind and names:
+            return (f"{', '.join(names)} {'applies' if len(names) == 1 else 'apply'} to --kind {other} "
+                    f'only, and this is --kind {kind}: drop {"it" if len(names) == 1 else "them"} or '
+                    f'train --kind {other}')
+    return ''
 
 
 def run(args, log=print):
@@ -174,7 +195,13 @@ def run(args, log=print):
 
 
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    misplaced = misplaced_options(parser, argv, args.kind)
+    if misplaced:                       # an option of the other kind would be ignored silently
+        print(f'train: error: {misplaced}', file=sys.stderr)
+        return 2
     from .dataset import DatasetError
     try:
         run(args)

@@ -225,3 +225,24 @@ def test_train_and_score_refuse_a_command_topic_of_another_type(collected_bag, t
     assert '--command-fields' in one_line_error(capsys)
     assert score_cli.main(['--model', str(out), str(collected_bag), '--command-topic',
                            '/chordata/pressure_state', '--command-fields', 'setpoints_kpa']) == 0
+
+
+def test_an_option_of_the_other_kind_is_refused_not_ignored(collected_bag, tmp_path, capsys):
+    from dkmpc_model import train_cli
+    out = tmp_path / 'm.npz'
+    # the newcomer's mistake: --epochs means nothing to the RBF fit
+    assert train_cli.main([str(collected_bag), '--out', str(out), '--kind', 'rbf', '--centers', '20',
+                           '--epochs', '3']) == 2
+    err = one_line_error(capsys)
+    assert '--epochs applies to --kind deep only' in err and 'this is --kind rbf' in err, err
+    assert not out.exists()
+    assert train_cli.main([str(collected_bag), '--out', str(out), '--kind', 'rbf', '--lr', '0.1',
+                           '--paper-loss']) == 2
+    assert '--lr, --paper-loss apply to --kind deep only' in one_line_error(capsys)
+    # and the other way round (deep is the default kind); refused before any bag is read
+    assert train_cli.main([str(tmp_path / 'no_bag'), '--out', str(out), '--ridge', '1e-3']) == 2
+    assert '--ridge applies to --kind rbf only' in one_line_error(capsys)
+    # options of both kinds, and the defaults, are fine
+    assert train_cli.main([str(collected_bag), '--out', str(out), '--kind', 'rbf', '--centers', '20',
+                           '--seed', '3', '--no-progress']) == 0 and out.exists()
+    assert 'default 60' in train_cli.build_parser().format_help()        # --help keeps the defaults
