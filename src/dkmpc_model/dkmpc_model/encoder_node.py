@@ -9,9 +9,10 @@ depth 1) on /dkmpc/model_info as a std_msgs/String holding JSON:
 so other nodes can check they use the same model. For a model with history D (state = the
 tip now and D earlier samples), Encode takes groups of D + 1 points, newest first, one group
 per latent state, and Decode returns D + 1 points per latent state. A request with NaN/inf values, a wrong
-latent_dim or a ragged latent array, or made while no model is loaded, gets success = false
-and a message saying why; the node keeps serving. Setting the `model` parameter at run time
-loads the new file (rejected, keeping the old model, if it fails to load).
+latent_dim or a ragged latent array gets success = false and a message saying why; the node keeps
+serving. The `model` parameter is required, and a model that does not load ends the node at start
+(one line, exit 2): an encoder never runs without a model. Setting `model` at run time loads the
+new file (rejected, keeping the old model, if it fails to load).
 """
 import json
 import sys
@@ -26,7 +27,7 @@ from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
-from dkmpc_ros.settings import param
+from dkmpc_ros.settings import SettingsError, param
 from std_msgs.msg import String
 
 from .artifact import ArtifactError, load_model
@@ -34,13 +35,25 @@ from .artifact import ArtifactError, load_model
 
 @dataclass
 class EncoderSettings:
-    model: str = param('', 'model file (.npz) written by `train`; setting it at run time loads the new file '
-                       '(refused, keeping the old model, if it fails to load)', read_only=False)
+    model: str = param(None, 'model file (.npz) written by `train` (-p model:=PATH); setting it at run time '
+                       'loads the new file (refused, keeping the old model, if it fails to load)', type='string',
+                       required=True, read_only=False)
     encode_service: str = param('/dkmpc/encode', 'name of the Encode service')
     decode_service: str = param('/dkmpc/decode', 'name of the Decode service')
     info_topic: str = param('/dkmpc/model_info', 'latched std_msgs/String JSON with the model id and dims')
     max_batch: int = param(100000, 'largest batch (points or latent rows) served per request', lo=1,
                            hi=10_000_000, read_only=False)
+
+
+def open_model(path):
+    """The model at ``path``, or ArtifactError (also for an empty path or a tip the services cannot carry)."""
+    if not path:
+        raise ArtifactError('an empty model path')
+    model = load_model(path)
+    if model.n_tip not in (2, 3):
+        raise ArtifactError(f'model {model.model_id} has a {model.n_tip}-D tip; the services carry 2-D '
+                            'or 3-D points')
+    return model
 
 
 def first_bad_row(A):
@@ -51,47 +64,38 @@ def first_bad_row(A):
 class EncoderNode(Node):
     def __init__(self):
         super().__init__('encoder')
-        s = self.s = declare_settings(self, EncoderSettings)
-        self.model, self.error, self.path = None, 'no model parameter given', ''
-        if s.model:
-            self.error = self.try_load(s.model) or ''
-        else:
-            self.get_logger().error('no model: set the parameter `model` to a model file')
+        s = self.s = declare_settings(self, EncoderSettings)     # no model given: exit 2
+        try:
+            self.use(open_model(s.model), s.model)
+        except ArtifactError as e:        # nor one that does not load: never serve without a model
+            raise SettingsError(f'encoder: model {s.model} does not load: {e}') from None
         self.info_pub = self.create_publisher(String, s.info_topic, qos.LATCHED)
         self.create_service(Encode, s.encode_service, self.on_encode)
         self.create_service(Decode, s.decode_service, self.on_decode)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.publish_info()
 
-    def try_load(self, path):
-        try:
-            model = load_model(path)
-        except ArtifactError as e:
-            self.get_logger().error(str(e))
-            return str(e)
-        if model.n_tip not in (2, 3):
-            msg = f'model {model.model_id} has a {model.n_tip}-D tip; the services carry 2-D or 3-D points'
-            self.get_logger().error(msg)
-            return msg
-        self.model, self.error, self.path = model, '', path
+    def use(self, model, path):
+        self.model, self.path = model, path
         self.get_logger().info(f'loaded {model.kind} model {model.model_id} from {path}: '
                                f'n_x={model.n_x}, n_u={model.n_u}, n_z={model.n_z}')
-        return ''
 
     def on_set_parameters(self, params):
         for prm in params:
             if prm.name == 'model':
-                err = self.try_load(prm.value) if prm.value else 'an empty model path'
-                if err:
-                    return SetParametersResult(successful=False, reason=err)
+                try:
+                    model = open_model(prm.value)
+                except ArtifactError as e:              # the old model stays
+                    self.get_logger().error(f'model {prm.value!r} refused: {e}')
+                    return SetParametersResult(successful=False, reason=str(e))
+                self.use(model, prm.value)
                 self.publish_info()
         return SetParametersResult(successful=True)      # read-only ones are refused by rclpy
 
     def info(self):
         m = self.model
-        if m is None:
-            return {'loaded': False, 'error': self.error, 'model_id': '', 'path': self.get_parameter('model').value}
         metrics = m.metadata.get('metrics') or {}
+        # 'loaded' and 'error' stay for readers of older messages: a running encoder has a model
         return {'loaded': True, 'error': '', 'model_id': m.model_id, 'kind': m.kind, 'n_x': m.n_x,
                 'n_u': m.n_u, 'n_z': m.n_z, 'history': m.history, 'n_tip': m.n_tip, 'path': self.path,
                 'format_version': m.metadata.get('format_version'), 'dt': m.metadata.get('dt'),
@@ -104,7 +108,7 @@ class EncoderNode(Node):
 
     def _refuse(self, response, why):
         response.success, response.message = False, why
-        response.model_id = self.model.model_id if self.model is not None else ''
+        response.model_id = self.model.model_id
         return response
 
     def _batch_ok(self, n, response):
@@ -115,8 +119,6 @@ class EncoderNode(Node):
         return True
 
     def on_encode(self, request, response):
-        if self.model is None:
-            return self._refuse(response, f'no model loaded ({self.error})')
         if not self._batch_ok(len(request.points), response):
             return response
         m = self.model
@@ -139,8 +141,6 @@ class EncoderNode(Node):
         return response
 
     def on_decode(self, request, response):
-        if self.model is None:
-            return self._refuse(response, f'no model loaded ({self.error})')
         n_z = self.model.n_z
         if request.latent_dim != n_z:
             return self._refuse(response, f'latent_dim = {request.latent_dim}, but model '

@@ -84,17 +84,51 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
     assert proc.alive(), proc.output()
 
 
-def test_encoder_without_a_usable_model_answers_with_the_reason(tmp_path, launch, ros_node):
+@pytest.mark.parametrize('model, words', [
+    (None, 'encoder: model is required: model file (.npz) written by `train`'),
+    ('nope.npz', 'does not load: model file'),
+])
+def test_the_encoder_does_not_start_without_a_model(tmp_path, launch, model, words):
+    # the newcomer's mistake: no -p model:=..., or a mistyped path; it used to log ERROR and serve
+    args = [] if model is None else ['-p', f'model:={tmp_path / model}']
+    proc = launch('dkmpc_model', 'encoder', '--ros-args', *args, '-p', 'info_topic:=/enc_test/info')
+    assert proc.wait(timeout=30) == 2, proc.output()
+    out = proc.output()
+    assert words in out and 'Traceback' not in out, out
+    assert len([line for line in out.splitlines() if line.strip()]) == 1, out
+
+
+def set_model(node, path, timeout=20.0):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    client = node.create_client(SetParameters, '/encoder/set_parameters')
+    msg = Parameter('model', value=str(path)).to_parameter_msg()
+    res = call(node, client, SetParameters.Request(parameters=[msg]), timeout)
+    node.destroy_client(client)
+    return res.results[0]
+
+
+def test_a_model_that_does_not_load_at_run_time_keeps_the_old_one(tmp_path, launch, ros_node):
     from dkmpc_msgs.srv import Encode
     from geometry_msgs.msg import Point
-    missing = tmp_path / 'nope.npz'
-    proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={missing}',
+    model, path = small_model(tmp_path)
+    proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}',
                   '-p', 'encode_service:=/enc_test/encode', '-p', 'info_topic:=/enc_test/info')
     enc = ros_node.create_client(Encode, '/enc_test/encode')
-    res = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)]), timeout=30.0)
-    assert not res.success and 'no model loaded' in res.message and 'missing' in res.message
-    info = latched_info(ros_node, '/enc_test/info')
-    assert not info['loaded'] and 'missing' in info['error']
+    req = Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)])
+    assert call(ros_node, enc, req, timeout=30.0).model_id == model.model_id
+    bad = set_model(ros_node, tmp_path / 'nope.npz')
+    assert not bad.successful and 'missing' in bad.reason
+    res = call(ros_node, enc, req)
+    assert res.success and res.model_id == model.model_id            # still the old model
+    assert latched_info(ros_node, '/enc_test/info')['model_id'] == model.model_id
+    other = KoopmanModel.rbf(np.zeros((4, 3)), 0.5, np.eye(7), np.zeros((7, 9)),
+                             np.hstack([np.eye(3), np.zeros((3, 4))]),
+                             (np.full(3, -0.2), np.full(3, 0.5)), (np.zeros(9), np.full(9, 40.0)))
+    good = set_model(ros_node, other.save(tmp_path / 'other.npz'))
+    assert good.successful, good.reason
+    assert call(ros_node, enc, req).model_id == other.model_id
+    assert latched_info(ros_node, '/enc_test/info')['model_id'] == other.model_id   # published on the change
     assert proc.alive(), proc.output()
 
 
