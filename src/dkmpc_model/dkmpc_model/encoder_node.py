@@ -5,8 +5,12 @@ Serves /dkmpc/encode (dkmpc_msgs/srv/Encode: tip points -> latent states) and /d
 (dkmpc_model.artifact). Publishes the model's identity latched (transient-local, reliable,
 depth 1) on /dkmpc/model_info as a std_msgs/String holding JSON:
     {"model_id", "kind", "n_x", "n_u", "n_z", "history", "n_tip", "path", "format_version", "dt",
-     "metrics": {"steps", "one_step_rmse_mm", "n_step_rmse_mm"}, "loaded": true|false, "error"}
-so other nodes can check they use the same model. For a model with history D (state = the
+     "metrics": {"steps", "one_step_rmse_mm", "n_step_rmse_mm"},
+     "tip_range_m": {"lo": [x, y, z], "hi": [x, y, z]}, "loaded": true, "error": ""}
+so other nodes can check they use the same model. tip_range_m is the training range of the
+current tip, the range the model normalises it with (n_tip values: 2 for a planar model; for a
+model with history the first n_tip coordinates of the state): a path outside it asks the model
+to extrapolate. For a model with history D (state = the
 tip now and D earlier samples), Encode takes groups of D + 1 points, newest first, one group
 per latent state, and Decode returns D + 1 points per latent state. A request with NaN/inf values, a wrong
 latent_dim or a ragged latent array gets success = false and a message saying why; the node keeps
@@ -56,6 +60,12 @@ def open_model(path):
     return model
 
 
+def tip_range(model):
+    """The training range of the current tip, in m: what the model normalises it with."""
+    sx = model.x_scaler
+    return {'lo': model.tip_of(sx.lo).tolist(), 'hi': model.tip_of(sx.hi).tolist()}
+
+
 def first_bad_row(A):
     bad = ~np.isfinite(A).all(axis=-1)
     return int(np.flatnonzero(bad)[0]) if bad.any() else None
@@ -100,7 +110,7 @@ class EncoderNode(Node):
                 'n_u': m.n_u, 'n_z': m.n_z, 'history': m.history, 'n_tip': m.n_tip, 'path': self.path,
                 'format_version': m.metadata.get('format_version'), 'dt': m.metadata.get('dt'),
                 'metrics': {k: metrics[k] for k in ('steps', 'one_step_rmse_mm', 'n_step_rmse_mm')
-                            if k in metrics}}
+                            if k in metrics}, 'tip_range_m': tip_range(m)}
 
     def publish_info(self):
         if hasattr(self, 'info_pub'):

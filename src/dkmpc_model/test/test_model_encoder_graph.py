@@ -67,6 +67,7 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
     info = latched_info(ros_node, '/dkmpc/model_info')
     assert info['model_id'] == model.model_id and info['loaded']
     assert (info['n_x'], info['n_u'], info['n_z'], info['kind']) == (3, 9, 12, 'deep')
+    assert info['tip_range_m'] == {'lo': [-0.1, -0.1, 0.3], 'hi': [0.1, 0.1, 0.45]}   # the training range
 
     # Bad requests: an error response each, and the node keeps serving.
     bad = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=math.nan, z=0.4)]))
@@ -157,3 +158,13 @@ def test_encoder_with_a_history_model_takes_groups_of_points(tmp_path, launch, r
     assert back.success and np.allclose([[p.x, p.y, p.z] for p in back.points], P)
     info = latched_info(ros_node, '/hist/info')
     assert (info['history'], info['n_tip'], info['n_x']) == (1, 3, 6)
+    assert info['tip_range_m'] == {'lo': [-0.1] * 3, 'hi': [0.45] * 3}       # the current tip's 3 of 6
+
+
+def test_the_tip_range_of_a_planar_model_has_two_values():
+    from dkmpc_model.encoder_node import tip_range
+    model = KoopmanModel.rbf(np.zeros((4, 4)), 0.5, np.eye(8), np.zeros((8, 9)),
+                             np.hstack([np.eye(4), np.zeros((4, 4))]),
+                             (np.array([-0.1, 0.2, -0.3, 0.4]), np.array([0.1, 0.5, 0.3, 0.6])),
+                             (np.zeros(9), np.full(9, 40.0)), meta={'history': 1, 'n_tip': 2})
+    assert tip_range(model) == {'lo': [-0.1, 0.2], 'hi': [0.1, 0.5]}
