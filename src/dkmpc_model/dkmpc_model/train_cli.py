@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from .dataset import add_topic_options
 from .scoring import format_table, score
 
 
@@ -88,8 +89,7 @@ def build_parser():
     p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 folders with tip and command topics')
     p.add_argument('--kind', choices=('deep', 'rbf'), default='deep', help='model kind (default deep)')
     p.add_argument('--out', required=True, metavar='MODEL', help='model file to write (.npz)')
-    p.add_argument('--tip-topic', default='/chordata/tip')
-    p.add_argument('--command-topic', default='/chordata/pressure_cmd')
+    add_topic_options(p)
     p.add_argument('--seed', type=int, default=0, help='seed of the split, the init and the batches')
     p.add_argument('--steps', type=int, default=10, help='N of the N-step test error (default 10)')
     p.add_argument('--val-fraction', type=float, default=0.15)
@@ -127,13 +127,34 @@ def build_parser():
     r.add_argument('--width', type=float, default=0.5, help='Gaussian sigma, normalised units (default 0.5)')
     r.add_argument('--ridge', type=float, default=1e-6, help='ridge, per sample (default 1e-6)')
     r.add_argument('--center-method', choices=('kmeans', 'sample'), default='kmeans')
+    p.kind_groups = {'deep': d, 'rbf': r}
     return p
+
+
+def given_options(argv):
+    """The dests the command line sets itself: parsed again with every default suppressed."""
+    probe = build_parser()
+    for action in probe._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(probe.parse_args(argv)))
+
+
+def misplaced_options(parser, argv, kind):
+    """One line if an option of the other kind is given (it would be ignored), else ''."""
+    given = given_options(argv)
+    for other, group in parser.kind_groups.items():
+        names = [a.option_strings[0] for a in group._group_actions if a.dest in given]
+        if other != kind and names:
+            return (f"{', '.join(names)} {'applies' if len(names) == 1 else 'apply'} to --kind {other} "
+                    f'only, and this is --kind {kind}: drop {"it" if len(names) == 1 else "them"} or '
+                    f'train --kind {other}')
+    return ''
 
 
 def run(args, log=print):
     """Everything `train` does; returns the report dict."""
-    from .dataset import load_bags, split_blocks
-    trajs = load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic)
+    from .dataset import load_from_args, split_blocks
+    trajs = load_from_args(args)
     log(trajs.summary())
     if args.history:
         from .history import with_history
@@ -174,7 +195,13 @@ def run(args, log=print):
 
 
 def main(argv=None):
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    misplaced = misplaced_options(parser, argv, args.kind)
+    if misplaced:                       # an option of the other kind would be ignored silently
+        print(f'train: error: {misplaced}', file=sys.stderr)
+        return 2
     from .dataset import DatasetError
     try:
         run(args)
