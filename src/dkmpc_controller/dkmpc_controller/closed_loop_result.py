@@ -21,6 +21,46 @@ class ClosedLoopResult:
     def error(self):
         return np.linalg.norm(self.tip - self.ref, axis=1)
 
+    def steps(self, jump_m=0.005, band_m=0.001):
+        """Per set-point step of the reference (a jump of more than jump_m between two samples):
+        [{'t_s', 'size_mm', 'overshoot_mm', 'rise_s', 'settle_s'}].  overshoot: the largest excursion
+        past the new set-point along the step direction; rise: until 90 % of the step is covered;
+        settle: until the tip stays within band_m of the set-point up to the next step (NaN: it
+        never does).  Times from the first sample of the new set-point (one sample's resolution)."""
+        jumps = np.flatnonzero(np.linalg.norm(np.diff(self.ref, axis=0), axis=1) > jump_m) + 1
+        ends = list(jumps[1:]) + [len(self.t)]
+        out = []
+        for j, end in zip(jumps, ends):
+            p0, p1 = self.ref[j - 1], self.ref[j]
+            length = float(np.linalg.norm(p1 - p0))
+            seg_t, seg_x = self.t[j:end] - self.t[j], self.tip[j:end]
+            progress = (seg_x - p0) @ ((p1 - p0) / length)
+            risen = np.flatnonzero(progress >= 0.9 * length)
+            outside = np.flatnonzero(np.linalg.norm(seg_x - p1, axis=1) > band_m)
+            if outside.size == 0:
+                settle = 0.0
+            elif outside[-1] + 1 < len(seg_t):
+                settle = float(seg_t[outside[-1] + 1])
+            else:
+                settle = float('nan')
+            out.append(dict(t_s=float(self.t[j]), size_mm=length * 1e3,
+                            overshoot_mm=max(0.0, float(progress.max()) - length) * 1e3,
+                            rise_s=float(seg_t[risen[0]]) if risen.size else float('nan'), settle_s=settle))
+        return out
+
+    def step_metrics(self):
+        """Means and maxima over the steps (empty without steps); NaN settle counts as not settled."""
+        st = self.steps()
+        if not st:
+            return {}
+        get = lambda k: np.array([s[k] for s in st])
+        settle = get('settle_s')
+        return {'steps': len(st), 'overshoot_mm': float(np.mean(get('overshoot_mm'))),
+                'overshoot_max_mm': float(np.max(get('overshoot_mm'))), 'rise_s': float(np.nanmean(get('rise_s'))) if np.any(np.isfinite(get('rise_s'))) else float('nan'),
+                'settle_s': float(np.mean(settle)) if np.all(np.isfinite(settle)) else float('nan'),
+                'settle_max_s': float(np.max(settle)) if np.all(np.isfinite(settle)) else float('nan'),
+                'settled_steps': int(np.sum(np.isfinite(settle)))}
+
     def metrics(self):
         e = self.error * 1e3
         et = np.linalg.norm(self.true_tip - self.ref, axis=1) * 1e3
@@ -35,4 +75,5 @@ class ClosedLoopResult:
             'step_p99_us': float(np.percentile(us, 99)) if us.size else float('nan'),
             'samples': int(e.size),
             'fallbacks': int(self.statuses.get('fallback', 0)),
+            **self.step_metrics(),
         }

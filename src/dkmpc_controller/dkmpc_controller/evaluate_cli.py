@@ -88,6 +88,17 @@ def print_tables(rows, trajs, out=None):
         print(r['label'].ljust(w) + f'{r["trajectory"]:>10}{r["mean_error_mm"]:>8.2f}{r["rmse_mm"]:>8.2f}'
               f'{r["p95_error_mm"]:>8.2f}{r["max_error_mm"]:>8.2f}{r["step_p50_us"]:>10.0f}'
               f'{r["step_p99_us"]:>10.0f}{r.get("fallbacks", 0):>8d}', file=out)
+    stepped = [r for r in rows if r.get('steps')]
+    if stepped:
+        print('\nSteps (overshoot past each new set-point along the step, mm; rise to 90 %, settle into 1 mm, s)',
+              file=out)
+        print('Controller'.ljust(w) + f'{"traj":>10}{"steps":>7}{"overshoot":>11}{"max":>8}{"rise":>8}'
+              f'{"settle":>8}{"max":>8}', file=out)
+        f = lambda v, p=2: f'{v:.{p}f}' if v is not None else 'never'
+        for r in stepped:
+            print(r['label'].ljust(w) + f'{r["trajectory"]:>10}{r["steps"]:>7}{f(r["overshoot_mm"]):>11}'
+                  f'{f(r["overshoot_max_mm"]):>8}{f(r["rise_s"]):>8}{f(r["settle_s"]):>8}{f(r["settle_max_s"]):>8}',
+                  file=out)
 
 
 def plot_trajectory(path, traj_name, runs, plane='xy'):
@@ -116,10 +127,40 @@ def plot_trajectory(path, traj_name, runs, plane='xy'):
     plt.close(fig)
 
 
-def row_for(model, model_path, label, traj_name, res, cfg, lead, seed, mode):
+def row_for(model, model_path, label, traj_name, res, cfg, lead, seed, mode, **extra):
     m = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in res.metrics().items()}
     return dict(model=str(model_path), model_id=model.model_id, kind=model.kind, label=label,
-                trajectory=traj_name, mode=mode, seed=seed, reference_lead_s=lead, config=cfg.to_dict(), **m)
+                trajectory=traj_name, mode=mode, seed=seed, reference_lead_s=lead, config=cfg.to_dict(),
+                **extra, **m)
+
+
+def trajectory_stem(name):
+    return Path(name).stem if name.endswith('.csv') else name
+
+
+def trajectory_options(name, speed, step_size):
+    """make_trajectory's options (also the reference node's parameters) for --speed / --step-size."""
+    if name == 'steps':
+        return {} if step_size is None else {'size': float(step_size)}
+    if name in ('O', 'T', 'H', 'U', 'circle', 'figure8') and speed is not None:
+        return {'speed': float(speed)}
+    return {}
+
+
+def sim_config_for(sim_sets):
+    """SimConfig with --sim-set overrides (values as YAML), or None for the defaults."""
+    if not sim_sets:
+        return None
+    import yaml
+    from chordata_sim.config import SimConfig
+    return SimConfig().with_overrides({k: yaml.safe_load(v) for k, v in sim_sets.items()})
+
+
+def write_series(path, res):
+    """One run as CSV: t (s from the path's start), measured tip and reference (m)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    data = np.column_stack([res.t, res.tip, res.ref])
+    np.savetxt(path, data, delimiter=',', header='t,x,y,z,x_ref,y_ref,z_ref', comments='', fmt='%.9g')
 
 
 def main(argv=None):
@@ -127,9 +168,17 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--model', action='append', required=True, metavar='M',
                     help='model artifact (.npz); repeat for several (e.g. DK-MPC and K-MPC)')
-    ap.add_argument('--trajectory', default='O,T,H,U', help='comma list of O,T,H,U,targets or CSV paths '
-                    '(default O,T,H,U)')
-    ap.add_argument('--out', default=None, metavar='DIR', help='write results.json and plots here')
+    ap.add_argument('--trajectory', default='O,T,H,U', help='comma list of O,T,H,U,targets,circle,figure8,steps '
+                    'or CSV paths (default O,T,H,U)')
+    ap.add_argument('--speed', type=float, default=None, metavar='V',
+                    help='letters, circle and figure8 at V m/s along the path (default: 25 s per figure)')
+    ap.add_argument('--step-size', type=float, default=None, metavar='M',
+                    help='steps: the side of the square, m (default 0.06)')
+    ap.add_argument('--sim-set', action='append', default=[], metavar='SECTION.NAME=VALUE',
+                    help='evaluate on a changed plant without retraining, e.g. --sim-set arm.payload_kg=0.2 '
+                    '(any simulator parameter)')
+    ap.add_argument('--out', default=None, metavar='DIR', help='write results.json, plots and each run\'s time '
+                    'series (series/<controller>_<trajectory>.csv: t,x,y,z,x_ref,y_ref,z_ref in s and m) here')
     ap.add_argument('--seed', type=int, default=0, help='simulator seed (default 0)')
     ap.add_argument('--config', default=None, help='controller settings: an mpc parameter file, on top of the '
                     'installed config/mpc.yaml (as a second --params-file would be)')
@@ -150,6 +199,12 @@ def main(argv=None):
     if not args.graph and 'time_limit_s' not in sets:
         cfg.time_limit_s = 0.0   # in-process: no wall-clock cut-off, so a seed gives one result
     trajs = parse_trajectories(args.trajectory)
+    sim_sets = parse_sets(args.sim_set)
+    try:
+        sim_config = sim_config_for(sim_sets)
+    except ValueError as e:
+        print(f'evaluate: --sim-set: {e}', file=sys.stderr)
+        return 2
     models = []
     for path in args.model:
         try:
@@ -164,8 +219,9 @@ def main(argv=None):
             f'{base} {m.model_id}'
     rows, runs = [], {t: [] for t in trajs}
     for traj_name in trajs:
+        shape = trajectory_options(traj_name, args.speed, args.step_size)
         try:
-            traj = make_trajectory(traj_name)
+            traj = make_trajectory(traj_name, **shape)
         except ValueError as e:
             print(f'evaluate: --trajectory {traj_name}: {e}', file=sys.stderr)
             return 2
@@ -173,11 +229,14 @@ def main(argv=None):
             t0 = time.perf_counter()
             if args.graph:
                 from .graph_run import run_graph
-                res = run_graph(path, m, traj_name, param_files, sets, args.seed, args.settle)
+                res = run_graph(path, m, traj_name, param_files, sets, args.seed, args.settle,
+                                reference_params=shape, sim_params=sim_sets)
             else:
-                res = run_closed_loop(m, traj, cfg, seed=args.seed, settle_s=args.settle, reference_lead_s=lead)
+                res = run_closed_loop(m, traj, cfg, seed=args.seed, settle_s=args.settle, reference_lead_s=lead,
+                                      sim_config=sim_config)
             rows.append(row_for(m, path, labels[path], traj_name, res, cfg, lead, args.seed,
-                                'graph' if args.graph else 'in-process'))
+                                'graph' if args.graph else 'in-process', speed_mps=args.speed,
+                                sim_set=sim_sets or None))
             runs[traj_name].append((labels[path], res))
             print(f'{labels[path]} on {traj_name}: mean {rows[-1]["mean_error_mm"]:.2f} mm '
                   f'({time.perf_counter() - t0:.1f} s)', file=sys.stderr)
@@ -186,11 +245,13 @@ def main(argv=None):
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / 'results.json').write_text(json.dumps(rows, indent=1))
+        for traj_name, rr in runs.items():
+            for label, res in rr:
+                write_series(out / 'series' / f'{label.replace(" ", "_")}_{trajectory_stem(traj_name)}.csv', res)
         if not args.no_plots:
             for traj_name, rr in runs.items():
-                stem = Path(traj_name).stem if traj_name.endswith('.csv') else traj_name
-                plot_trajectory(out / f'{stem}.png', traj_name, rr)
-        print(f'\nwrote {out / "results.json"}' + ('' if args.no_plots else ' and plots'), file=sys.stderr)
+                plot_trajectory(out / f'{trajectory_stem(traj_name)}.png', traj_name, rr)
+        print(f'\nwrote {out / "results.json"}, series/' + ('' if args.no_plots else ' and plots'), file=sys.stderr)
     return 0
 
 

@@ -31,7 +31,8 @@ def mpc_args(model_path, param_files, sets):
     return args
 
 
-def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, log_dir=None, timeout_s=600):
+def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, log_dir=None, timeout_s=600,
+              reference_params=None, sim_params=None):
     env = loopback_env()
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
     import rclpy
@@ -62,14 +63,16 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
 
     procs = []
     try:
-        start('chordata_sim', 'sim', '--ros-args', '-p', f'seed:={int(seed)}')
+        start('chordata_sim', 'sim', '--ros-args', '-p', f'seed:={int(seed)}',
+              *[a for k, v in (sim_params or {}).items() for a in ('-p', f'{k}:={v}')])
         start('dkmpc_controller', 'mpc', *mpc_args(model_path, param_files, sets))
         if not spin_until(lambda: len(tips) > 5 and len(status) > 5, 60):
             raise SystemExit(f'evaluate --graph: sim or mpc did not come up (logs in {log_dir})')
         # the path starts settle_s after the mpc node has it: + STARTUP_S for the reference node's
         # start and discovery (measured: up to ~2 s on a busy 2-core host)
         start('dkmpc_controller', 'reference', '--ros-args', '-p', f'trajectory:={traj_name}',
-              '-p', f'start_delay_s:={float(settle_s) + STARTUP_S!r}')
+              '-p', f'start_delay_s:={float(settle_s) + STARTUP_S!r}',
+              *[a for k, v in (reference_params or {}).items() for a in ('-p', f'{k}:={float(v)!r}')])
         if not spin_until(lambda: paths, 60):
             raise SystemExit(f'evaluate --graph: no reference path (logs in {log_dir})')
         track = ReferenceTrack(*cv.path_to_arrays(paths[-1]))

@@ -41,7 +41,7 @@ class MPCConfig:
     eps_abs: float = param(1e-4, 'OSQP absolute tolerance', lo=1e-10, hi=1.0)
     eps_rel: float = param(1e-4, 'OSQP relative tolerance', lo=1e-10, hi=1.0)
     max_iter: int = param(4000, 'solver iteration limit', lo=1, hi=1_000_000)
-    time_limit_s: float = param(0.02, 'a solve longer than this falls back to the shifted plan (0: none)',
+    time_limit_s: float = param(0.0, 'a solve longer than this falls back to the shifted plan (0: none)',
                                 lo=0.0, hi=10.0, unit='s')
     u_min_kpa: float = param(0.0, 'lower pressure bound', lo=0.0, hi=1000.0, unit='kPa')
     u_max_kpa: float = param(40.0, 'upper pressure bound', lo=0.0, hi=1000.0, unit='kPa')

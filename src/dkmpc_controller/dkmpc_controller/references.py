@@ -1,4 +1,4 @@
-"""The paper's reference trajectories: "O", "T", "H", "U" as pen strokes, "targets", or a CSV.
+"""Reference trajectories: the paper's "O", "T", "H", "U" and "targets", faster figures, steps, a CSV.
 
     t, xyz = make_trajectory('O')                     # t (N,) s from 0, xyz (N, 3) m
     t, xyz = make_trajectory('H', size=0.04, duration=30.0, plane='xy')
@@ -8,6 +8,11 @@ Letters are drawn in a plane through `centre` ('xy' horizontal; 'xz', 'yz' verti
 square of side `size`, at constant speed along the stroke (`duration` s for the whole letter, or
 `speed` m/s).  "targets" is five set-points on a square of side `size` (its four corners, then
 the first one again), each held `dwell` s, as in the paper's moving-target experiment.
+"circle" (diameter `size`) and "figure8" (a lemniscate `size` wide, half as tall) are drawn at
+constant speed on the reachable bowl (z = 0.450 - r^2/0.6 m about the axis, offset by the centre's
+x and y), so every point is one the arm can reach; "steps" is set-point steps of `size` between
+the corners of a square on the bowl, each held `dwell` s (the first corner first: the arm settles
+there), for overshoot, rise and settling times.
 
 The defaults sit inside the simulator's workspace (DEFAULTS; the package README says how they
 were measured with Simulator.static_tip).  No rclpy here.
@@ -17,7 +22,8 @@ import os
 
 import numpy as np
 
-NAMES = ('O', 'T', 'H', 'U', 'targets')
+NAMES = ('O', 'T', 'H', 'U', 'targets', 'circle', 'figure8', 'steps')
+CURVES = ('circle', 'figure8')
 
 # Measured on chordata_sim defaults with Simulator.static_tip (README "Workspace"): the tip
 # reaches radii up to about 85 mm from the axis, on a thin shell z = 0.438-0.450 m; within
@@ -33,7 +39,19 @@ DEFAULTS = {
     'duration': 25.0,
     'dwell': 8.0,
     'dt': 0.05,
+    'curve_size': 0.07,          # circle / figure8: +-35 mm
+    'steps_size': 0.06,          # 60 mm set-point steps
+    'steps_dwell': 3.0,
+    'bowl_z0': 0.450,            # the bowl z = bowl_z0 - r^2 / bowl_r2 (chordata_sim README, "Workspace")
+    'bowl_r2': 0.6,
 }
+
+
+def on_bowl(xy):
+    """(N, 2) m -> (N, 3) m on the reachable bowl."""
+    xy = np.asarray(xy, dtype=float)
+    z = DEFAULTS['bowl_z0'] - np.sum(xy ** 2, axis=1) / DEFAULTS['bowl_r2']
+    return np.column_stack([xy, z])
 
 # Strokes in the unit square [-0.5, 0.5]^2 (u to the right, v up), one continuous pen path each.
 _LETTERS = {
@@ -122,9 +140,30 @@ def load_csv(path):
     return a[:, 0] - a[0, 0], a[:, 1:4]
 
 
+def _curve(name, size, centre, n=800):
+    """A dense closed polyline on the bowl: circle (diameter size) or figure8 (size wide)."""
+    th = np.linspace(0.0, 2 * np.pi, n + 1)
+    a = size / 2
+    uv = np.column_stack([a * np.cos(th), a * np.sin(th)]) if name == 'circle' else \
+        np.column_stack([a * np.sin(th), a * np.sin(th) * np.cos(th)])
+    return on_bowl(uv + centre[:2])
+
+
+def _steps(size, centre, dwell):
+    d = DEFAULTS
+    size = float(d['steps_size'] if size is None else size)
+    dwell = float(d['steps_dwell'] if dwell is None else dwell)
+    if dwell <= 0 or size <= 0:
+        raise ValueError(f'steps: size ({size}) and dwell ({dwell}) must be > 0')
+    corners = np.array([(-0.5, 0.5), (0.5, 0.5), (0.5, -0.5), (-0.5, -0.5), (-0.5, 0.5)]) * size
+    pts = on_bowl(corners + centre[:2])
+    t = np.ravel([[k * dwell, (k + 1) * dwell - 0.01] for k in range(len(pts))])
+    return t, np.repeat(pts, 2, axis=0)
+
+
 def make_trajectory(name, size=None, centre=None, plane=None, duration=None, speed=None,
                     dwell=None, dt=None):
-    """A trajectory by name (O, T, H, U, targets) or CSV path -> (t (N,) s from 0, xyz (N, 3) m)."""
+    """A trajectory by name (NAMES) or CSV path -> (t (N,) s from 0, xyz (N, 3) m)."""
     d = DEFAULTS
     if centre is None:
         centre = d['targets_centre'] if name == 'targets' else d['centre']
@@ -145,12 +184,17 @@ def make_trajectory(name, size=None, centre=None, plane=None, duration=None, spe
         # step changes under interpolation by time: each set-point held until 10 ms before the next
         t = np.ravel([[k * dwell, (k + 1) * dwell - 0.01] for k in range(len(pts))])
         return t, np.repeat(pts, 2, axis=0)
-    if name not in ('O', 'T', 'H', 'U'):
+    if name == 'steps':
+        return _steps(size, centre, dwell)
+    if name not in ('O', 'T', 'H', 'U') + CURVES:
         raise ValueError(f'unknown trajectory {name!r}: use one of {", ".join(NAMES)} or a .csv path')
-    size = float(d['size'] if size is None else size)
+    size = float(d['curve_size' if name in CURVES else 'size'] if size is None else size)
     if size <= 0:
         raise ValueError(f'size must be > 0 m, got {size}')
-    xyz = _embed(letter_polyline(name), centre, size, plane)
+    if name in CURVES:
+        xyz = _curve(name, size, centre)
+    else:
+        xyz = _embed(letter_polyline(name), centre, size, plane)
     length = float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1)))
     if speed is not None:
         if speed <= 0:

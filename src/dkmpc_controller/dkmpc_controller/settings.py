@@ -14,6 +14,10 @@ from .references import DEFAULTS, PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M
 
 @dataclass
 class MpcNodeSettings(MPCConfig):
+    # the node runs in real time: a late solve must not delay the command (in-process runs keep
+    # MPCConfig's 0, no wall-clock cut-off, so that a seed gives one result)
+    time_limit_s: float = param(0.02, 'a solve longer than this falls back to the shifted plan (0: none)',
+                                lo=0.0, hi=10.0, unit='s')
     model: str = param(None, 'path of the model artifact (.npz) written by train', type='string', required=True)
     control_rate_hz: float = param(20.0, 'control rate (default: the tracker rate)', lo=1.0, hi=200.0, unit='Hz')
     reference_lead_s: float = param(0.0, 'references sampled this far ahead of now', lo=-5.0, hi=5.0, unit='s')

@@ -38,3 +38,27 @@ def test_dkmpc_tracks_O_on_the_simulator(small_deep_model):
     # the same seed gives the same run (the simulator and the controller are deterministic)
     again = run_closed_loop(m, traj, MPCConfig(), seed=0).metrics()
     assert again['mean_error_mm'] == pytest.approx(met['mean_error_mm'], rel=1e-9)
+
+
+def test_step_metrics_of_a_known_response():
+    """A 60 mm step along x answered by a damped oscillation: overshoot, rise and settle by hand."""
+    from dkmpc_controller.closed_loop_result import ClosedLoopResult
+    t = np.arange(0, 6, 0.05)
+    p0, p1 = np.array([0.0, 0.0, 0.45]), np.array([0.06, 0.0, 0.45])
+    ref = np.where((t >= 1.0)[:, None], p1, p0)
+    s = np.clip(t - 1.0, 0, None)
+    x = 0.06 * (1 - np.exp(-3 * s) * np.cos(2 * np.pi * s)) * (t >= 1.0)      # overshoots, rings, settles
+    tip = p0 + np.outer(x, [1.0, 0.0, 0.0])
+    res = ClosedLoopResult(t=t, tip=tip, ref=ref, true_tip=tip, u=np.zeros((0, 9)), t_u=np.zeros(0),
+                           step_s=np.zeros(0))
+    (st,) = res.steps()
+    k = t >= 1.0
+    assert st['size_mm'] == pytest.approx(60.0)
+    assert st['overshoot_mm'] == pytest.approx((x[k].max() - 0.06) * 1e3, abs=1e-9)
+    assert st['rise_s'] == pytest.approx(t[k][np.argmax(x[k] >= 0.054)] - 1.0, abs=1e-9)
+    last_out = np.flatnonzero(np.abs(x[k] - 0.06) > 0.001)[-1]
+    assert st['settle_s'] == pytest.approx(t[k][last_out + 1] - 1.0, abs=1e-9)
+    m = res.metrics()
+    assert m['steps'] == 1 and m['settled_steps'] == 1 and m['overshoot_max_mm'] == pytest.approx(st['overshoot_mm'])
+    res.tip[-1] += [0.01, 0.0, 0.0]                                            # out of the band at the end
+    assert np.isnan(res.steps()[0]['settle_s']) and np.isnan(res.metrics()['settle_s'])

@@ -53,3 +53,34 @@ def test_evaluate_errors_are_named(tmp_path, capsys):
     assert 'unknown trajectory' in capsys.readouterr().err
     with pytest.raises(SystemExit, match=r"controller settings: unknown parameter 'horizonn' \(did you mean horizon\?\)"):
         evaluate_cli.main(['--model', a, '--trajectory', 'O', '--set', 'horizonn=3'])
+
+
+def test_series_csv_sim_set_and_speed(tmp_path, capsys):
+    a = rbf_artifact(tmp_path / 'a.npz', 0)
+    args = ['--model', a, '--trajectory', 'circle', '--speed', '0.1', '--settle', '0.5', '--set', 'horizon=5',
+            '--no-plots']
+    assert evaluate_cli.main(args + ['--out', str(tmp_path / 'plain')]) == 0
+    assert evaluate_cli.main(args + ['--out', str(tmp_path / 'heavy'), '--sim-set', 'arm.payload_kg=0.2']) == 0
+    rows = [json.loads((tmp_path / d / 'results.json').read_text())[0] for d in ('plain', 'heavy')]
+    assert rows[0]['speed_mps'] == 0.1 and rows[1]['sim_set'] == {'arm.payload_kg': '0.2'}
+    assert rows[0]['mean_error_mm'] != rows[1]['mean_error_mm']          # another plant, another run
+    path = tmp_path / 'plain' / 'series' / 'K-MPC_circle.csv'
+    lines = path.read_text().splitlines()
+    assert lines[0] == 't,x,y,z,x_ref,y_ref,z_ref'
+    data = np.loadtxt(path, delimiter=',', skiprows=1)
+    assert len(data) == rows[0]['samples']
+    err = np.linalg.norm(data[:, 1:4] - data[:, 4:7], axis=1) * 1e3      # the row's mean, recomputed
+    assert np.mean(err) == pytest.approx(rows[0]['mean_error_mm'], rel=1e-6)
+    # 0.07 m circle at 0.1 m/s: pi * 0.07 / 0.1 = 2.2 s of path at 20 Hz
+    assert data[-1, 0] == pytest.approx(np.pi * 0.07 / 0.1, abs=0.06)
+    assert evaluate_cli.main(args + ['--sim-set', 'arm.payload=0.2']) == 2
+    assert "unknown simulator parameter 'arm.payload'" in capsys.readouterr().err
+
+
+def test_steps_rows_carry_overshoot_rise_and_settle(tmp_path, capsys):
+    a = rbf_artifact(tmp_path / 'a.npz', 0)
+    assert evaluate_cli.main(['--model', a, '--trajectory', 'steps', '--step-size', '0.02', '--settle', '0.5',
+                              '--set', 'horizon=5', '--out', str(tmp_path / 'o'), '--no-plots']) == 0
+    row = json.loads((tmp_path / 'o' / 'results.json').read_text())[0]
+    assert row['steps'] == 4 and row['overshoot_max_mm'] >= row['overshoot_mm'] >= 0.0
+    assert 'Steps (overshoot' in capsys.readouterr().out

@@ -82,7 +82,7 @@ def test_unknown_names_and_options_are_named():
         make_trajectory('W')
     with pytest.raises(ValueError, match='plane'):
         make_trajectory('O', plane='ab')
-    assert set(NAMES) == {'O', 'T', 'H', 'U', 'targets'} and DEFAULTS['size'] > 0
+    assert set(NAMES) == {'O', 'T', 'H', 'U', 'targets', 'circle', 'figure8', 'steps'} and DEFAULTS['size'] > 0
 
 
 @pytest.mark.parametrize('name', ['O', 'T', 'H', 'U', 'targets'])
@@ -110,3 +110,23 @@ def test_excursion_outside_a_range():
     out = excursion([[0.0, 0.0, 0.44], [0.12, -0.01, 0.46]], [-0.1, -0.1, 0.42], [0.1, 0.1, 0.45])
     np.testing.assert_allclose(out, [0.02, 0.0, 0.01], atol=1e-12)
     np.testing.assert_allclose(excursion([[0.0, 0.0]], [-1, -1], [1, 1]), [0.0, 0.0])
+
+
+@pytest.mark.parametrize('name, width, height', [('circle', 0.07, 0.07), ('figure8', 0.07, 0.035)])
+def test_fast_figures_lie_on_the_bowl_at_constant_speed(name, width, height):
+    t, xyz = make_trajectory(name, speed=0.1)
+    np.testing.assert_allclose(np.ptp(xyz[:, 0]), width, rtol=1e-3)
+    np.testing.assert_allclose(np.ptp(xyz[:, 1]), height, rtol=2e-2)
+    r2 = np.sum(xyz[:, :2] ** 2, axis=1)
+    np.testing.assert_allclose(xyz[:, 2], 0.450 - r2 / 0.6, atol=1e-6)            # on the bowl (chords: < 1 um)
+    v = np.linalg.norm(np.diff(xyz, axis=0), axis=1) / np.diff(t)
+    np.testing.assert_allclose(v[1:-1], 0.1, rtol=0.02)
+
+
+def test_steps_are_held_corners_of_a_square_on_the_bowl():
+    t, xyz = make_trajectory('steps', size=0.06, dwell=2.0)
+    corners = xyz[::2]
+    assert len(corners) == 5 and np.allclose(corners[0], corners[-1])
+    np.testing.assert_allclose(np.abs(corners[:, :2]), 0.03)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(corners, axis=0), axis=1), 0.06, rtol=1e-3)
+    np.testing.assert_allclose(t[::2], [0, 2, 4, 6, 8])
