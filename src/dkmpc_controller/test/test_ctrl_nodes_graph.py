@@ -66,7 +66,7 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
         tip_pub.publish(msg)
 
     assert dkmpc_testing.spin_until(ros_node, lambda: len(rec.status) > 0, 60), proc.output()
-    assert rec.status[-1].qp_status.startswith('hold: no pose yet')
+    assert rec.status[0].qp_status.startswith('hold: no pose yet')       # later: vent (hold_timeout_s)
     assert dkmpc_testing.wait_for_subscribers(ros_node, tip_pub, timeout=30), proc.output()
 
     def stream(seconds, point):
