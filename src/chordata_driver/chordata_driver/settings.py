@@ -28,9 +28,12 @@ class Calibration:
 
 @dataclass
 class TrackerClock:
-    mode: str = param('device', 'frame time -> ROS time: device (epoch + t; udp: t is Unix time) | '
-                      'estimate (offset from the fastest frames) | arrival', choices=ClockMapper.MODES)
+    mode: str = param('auto', 'frame time -> ROS time: auto (mtc: arrival, the device clock drifts; udp: device) | '
+                      'device (epoch + t; udp: t is Unix time) | estimate (offset from the fastest frames) | '
+                      'arrival (host time of arrival - latency_s)', choices=('auto',) + ClockMapper.MODES)
     latency_s: float = param(0.0, 'estimate/arrival modes: known minimum delivery latency', lo=0.0, hi=1.0, unit='s')
+    warn_moved_ms: float = param(20.0, 'mode device: diagnostics warn when the device clock moved this far against '
+                                 'the host since the start', lo=0.0, hi=10000.0, unit='ms')
 
 
 @dataclass
@@ -49,21 +52,29 @@ class Mtc:
                                  type='string', required=('mtc',))
     marker_dir: str = param(None, 'marker templates folder (Markers)', type='string', required=('mtc',))
     marker_name: str = param(None, 'name of the tip marker template', type='string', required=('mtc',))
-    streaming_mode: list = param([3, 3, 2], 'Cameras_StreamingModeSet values [frame type, decimation, bit depth] '
-                                 'from your MTC.h (MTC 4: Alternating, Dec41, Bpp12); [] skips the call')
+    streaming_mode: list = param([], 'Cameras_StreamingModeSet values [frame type, decimation, bit depth] from '
+                                 'your MTC.h (bindings disagree: Dec41 is 3 or 4); [] (default) keeps the camera\'s '
+                                 'mode; the mode it runs is read back and reported', type='integer_array')
     handle_bits: int = param(64, 'width of mtHandle in your libMTC.so: 64 (MTC 4, _LINUX64) or 32', lo=32, hi=64)
+    template_index_base: str = param('auto', 'first index of Markers_TemplateItemGet: auto (try 0..count, skip the '
+                                     'refused end) | 1 (IGSTK, the SDK users) | 0', choices=('auto', '0', '1'))
+    rotation: str = param('conjugate', 'Xform3D_RotQuaternionsGet is the conjugate of marker->camera (IGSTK, '
+                          'Air-Surgical, cisst): conjugate (default) | as_read', choices=('conjugate', 'as_read'))
 
 
 @dataclass
 class Udp:
     host: str = param('127.0.0.1', 'address to bind (0.0.0.0: every interface)')
     port: int = param(5005, 'UDP port to bind (0: a free one, logged at start)', lo=0, hi=65535)
+    allowed_sources: list = param(['127.0.0.1'], 'source addresses (or networks, e.g. 192.168.1.0/24) whose '
+                                  'datagrams are accepted; others are dropped and counted', type='string_array')
 
 
 @dataclass
 class TrackerSettings:
     backend: str = param(None, 'tracker device: mtc (MicronTracker, libMTC.so) | udp (frames over UDP)',
                          type='string', choices=CAMERAS, required=True)
+    autostart: bool = param(True, 'configure and activate at start (false: wait for the lifecycle services)')
     tip_topic: str = param('/chordata/tip', 'PointStamped output, metres in frame_id')
     pose_topic: str = param('/chordata/tip_pose', 'PoseStamped output (when publish_pose)')
     publish_pose: bool = param(False, 'also publish the marker pose as PoseStamped')
@@ -151,15 +162,24 @@ def build_tracker(s: TrackerSettings):
     if s.backend == 'mtc':
         from chordata_driver.mtc_backend import MtcTrackerBackend
         backend = MtcTrackerBackend(s.mtc.library, s.mtc.calibration_dir, s.mtc.marker_dir, s.mtc.marker_name,
-                                    list(s.mtc.streaming_mode), s.mtc.handle_bits)
+                                    list(s.mtc.streaming_mode), s.mtc.handle_bits, s.mtc.template_index_base,
+                                    s.mtc.rotation)
     else:
         from chordata_driver.udp_backend import UdpTrackerBackend
-        backend = UdpTrackerBackend(s.udp.host, s.udp.port)
+        backend = UdpTrackerBackend(s.udp.host, s.udp.port, s.udp.allowed_sources)
     cal = RigidTransform(s.calibration.translation_m, s.calibration.rotation_xyzw, 'calibration')
-    clock = ClockMapper(s.clock.mode, None, s.clock.latency_s)
+    clock = ClockMapper(clock_mode(s), None, s.clock.latency_s)
     plausible = PlausibleVolume(s.plausible.min_m, s.plausible.max_m, 'plausible')
     return backend, TrackerCore(cal, clock, np.asarray(s.tip_offset_m, dtype=float), plausible=plausible,
-                                stale_after_s=s.stale_after_s)
+                                stale_after_s=s.stale_after_s, clock_warn_ms=s.clock.warn_moved_ms)
+
+
+def clock_mode(s: TrackerSettings):
+    """clock.mode with 'auto' resolved: mtc -> arrival (the MicronTracker clock drifts against the host:
+    the Air-Surgical driver dropped it for host time), udp -> device (t is Unix time by contract)."""
+    if s.clock.mode != 'auto':
+        return s.clock.mode
+    return 'arrival' if s.backend == 'mtc' else 'device'
 
 
 def valve_limits(s: ValveSettings):

@@ -33,12 +33,16 @@ class TrackerBackend:
 
     epoch_s: host time (s, same clock as time.time()) of device time 0, when the backend knows
     it (the mtc backend resets the MicronTracker clock on open); None otherwise.
-    stats: counters for diagnostics.
+    stats: counters for diagnostics; info: other facts for diagnostics (text or counts).
     """
     epoch_s = None
 
     def __init__(self):
         self.stats = {}
+        self.info = {}
+
+    def diagnostics(self):
+        return {**self.stats, **self.info}
 
     def open(self):
         raise NotImplementedError
@@ -122,14 +126,48 @@ class ClockMapper:
     mode 'estimate': the offset is the smallest (arrival - t) over the last `window` frames (the
       frame that travelled fastest), plus latency_s, the known minimum delivery latency;
     mode 'arrival': stamp = arrival - latency_s (the device time is ignored).
+
+    Whatever the mode, observe() keeps (arrival, arrival - (epoch + t)) of recent frames:
+    offset_ms() is how far the device clock (mapped with the epoch) is behind the host now,
+    drift_ppm() the rate at which that changes (a least-squares slope; a device clock that runs
+    slow shows as a positive drift), moved_ms() how far the offset moved since the first frames.
     """
     MODES = ('device', 'estimate', 'arrival')
 
-    def __init__(self, mode='device', epoch_s=None, latency_s=0.0, window=200):
+    def __init__(self, mode='device', epoch_s=None, latency_s=0.0, window=200, history=2000):
         if mode not in self.MODES:
             raise ValueError(f'clock.mode must be one of {self.MODES}, got {mode!r}')
         self.mode, self.epoch_s, self.latency_s = mode, epoch_s, float(latency_s)
         self._offsets = collections.deque(maxlen=int(window))
+        self._history = collections.deque(maxlen=int(history))
+        self._first_offsets = []
+
+    def observe(self, t_device, arrival_s):
+        off = arrival_s - ((self.epoch_s or 0.0) + t_device)
+        self._history.append((arrival_s, off))
+        if len(self._first_offsets) < 20:
+            self._first_offsets.append(off)
+
+    def offset_ms(self, n=20):
+        if not self._history:
+            return float('nan')
+        recent = [o for _, o in list(self._history)[-n:]]
+        return float(np.median(recent)) * 1e3
+
+    def moved_ms(self):
+        if len(self._history) < 40:
+            return 0.0
+        return self.offset_ms() - float(np.median(self._first_offsets)) * 1e3
+
+    def drift_ppm(self, min_span_s=1.0):
+        if len(self._history) < 10:
+            return float('nan')
+        a = np.array(self._history)
+        t, o = a[:, 0] - a[0, 0], a[:, 1]
+        if t[-1] < min_span_s:
+            return float('nan')
+        slope = np.polyfit(t, o, 1)[0]
+        return float(slope) * 1e6
 
     def stamp(self, t_device, arrival_s):
         if self.mode == 'device':
@@ -167,8 +205,9 @@ class TipSample:
 
 class TrackerCore:
     def __init__(self, calibration: RigidTransform, clock: ClockMapper, tip_offset_m=(0, 0, 0),
-                 stats_window=100, plausible: PlausibleVolume = None, stale_after_s=1.0):
-        self.calibration, self.clock = calibration, clock
+                 stats_window=100, plausible: PlausibleVolume = None, stale_after_s=1.0,
+                 clock_warn_ms=20.0):
+        self.calibration, self.clock, self.clock_warn_ms = calibration, clock, float(clock_warn_ms)
         self.tip_offset = np.asarray(tip_offset_m, dtype=float).reshape(3)
         self.plausible, self.stale_after_s = plausible, float(stale_after_s)
         self.counters = dict(frames=0, dropouts=0, published=0, bad_frames=0, implausible=0)
@@ -185,6 +224,8 @@ class TrackerCore:
         self.counters['frames'] += 1
         self._arrivals.append(arrival_s)
         self.last_arrival = arrival_s
+        if math.isfinite(frame.time_s):
+            self.clock.observe(frame.time_s, arrival_s)
         if not frame.seen:
             self.counters['dropouts'] += 1
             return None
@@ -249,6 +290,10 @@ class TrackerCore:
         d['latency_median_ms'] = round(float(np.median(lat)) * 1e3, 3) if lat.size else float('nan')
         d['latency_max_ms'] = round(float(lat.max()) * 1e3, 3) if lat.size else float('nan')
         d['last_implausible_m'] = _fmt(self.last_implausible[0]) if self.last_implausible else ''
+        d['clock_mode'] = self.clock.mode
+        d['clock_offset_ms'] = round(self.clock.offset_ms(), 3)
+        d['clock_drift_ppm'] = round(self.clock.drift_ppm(), 1)
+        d['clock_moved_ms'] = round(self.clock.moved_ms(), 3)
         return d
 
     def report(self, now, device_errors=0, device_error=''):
@@ -267,4 +312,8 @@ class TrackerCore:
                          + self.implausible_message(), d
         if d['published'] == 0:
             return WARN, 'marker not seen', d
+        if self.clock.mode == 'device' and abs(d['clock_moved_ms']) > self.clock_warn_ms:
+            return WARN, (f'device clock moved {d["clock_moved_ms"]:+.1f} ms against the host since the start '
+                          f'(drift {d["clock_drift_ppm"]:+.0f} ppm): stamps drift; use clock.mode arrival or '
+                          'estimate'), d
         return OK, f'{d["frame_rate_hz"]} Hz', d

@@ -9,9 +9,12 @@ Datagram format (one frame per datagram, ASCII, fields separated by spaces, opti
 t is on the sender's clock (the tracker node's clock.mode says how it maps to ROS time:
 'device' takes it as Unix time, 'estimate' estimates the offset).  Anything else (other field
 counts, non-numbers, NaN/inf, a zero quaternion, more than 512 bytes, not ASCII) is a malformed
-datagram: counted in stats['malformed'] and dropped.  Example sender:
+datagram: counted in stats['malformed'] and dropped.  A datagram from a source address that is
+not among allowed_sources (default: loopback only) is dropped unread and counted in
+info['rejected_source'] (info['last_rejected_source'] names the sender).  Example sender:
     echo "$(date +%s.%N) 0.01 0.02 0.30" | nc -u -w0 127.0.0.1 5005
 """
+import ipaddress
 import math
 import select
 import socket
@@ -60,14 +63,30 @@ def parse_datagram(data: bytes) -> Frame:
     return Frame(v[0], True, np.array(v[1:4]) * 1000.0, q)
 
 
+def source_networks(allowed):
+    """['127.0.0.1', '192.168.1.0/24'] -> ip networks; ValueError naming a bad entry."""
+    nets = []
+    for a in allowed:
+        try:
+            nets.append(ipaddress.ip_network(a.strip(), strict=False))
+        except ValueError:
+            raise ValueError(f'udp.allowed_sources: {a!r} is not an IP address or network '
+                             '(e.g. 127.0.0.1, 192.168.1.20, 192.168.1.0/24)') from None
+    if not nets:
+        raise ValueError('udp.allowed_sources is empty: no datagram would be accepted')
+    return nets
+
+
 class UdpTrackerBackend(TrackerBackend):
-    def __init__(self, host='127.0.0.1', port=5005):
+    def __init__(self, host='127.0.0.1', port=5005, allowed_sources=('127.0.0.1',)):
         super().__init__()
         if not 0 <= int(port) <= 65535:
             raise ValueError(f'udp.port must be 0..65535, got {port}')
         self.host, self.port = host, int(port)
+        self.allowed = source_networks(allowed_sources)
         self._sock = None
         self.stats = dict(datagrams=0, malformed=0)
+        self.info = dict(rejected_source=0, last_rejected_source='', allowed_sources=', '.join(map(str, self.allowed)))
         self.last_error = ''
 
     def open(self):
@@ -89,15 +108,26 @@ class UdpTrackerBackend(TrackerBackend):
             if not r:
                 return None
             try:
-                data = self._sock.recv(MAX_DATAGRAM + 1)
+                data, (addr, *_) = self._sock.recvfrom(MAX_DATAGRAM + 1)
             except BlockingIOError:
                 continue
             self.stats['datagrams'] += 1
+            if not self.accepts(addr):
+                self.info['rejected_source'] += 1
+                self.info['last_rejected_source'] = addr
+                continue
             try:
                 return parse_datagram(data)
             except ValueError as e:
                 self.stats['malformed'] += 1
                 self.last_error = f'malformed datagram: {e}'
+
+    def accepts(self, addr):
+        try:
+            ip = ipaddress.ip_address(addr)
+        except ValueError:
+            return False
+        return any(ip in net for net in self.allowed)
 
     def close(self):
         if self._sock is not None:

@@ -10,14 +10,17 @@ tracker:
     # backend: mtc | udp                        (required)
     # calibration.translation_m: [x, y, z]      (required: camera origin in chordata_base, m)
     # calibration.rotation_xyzw: [x, y, z, w]   (required: camera orientation in chordata_base)
+    #   (ros2 run chordata_driver calibrate writes both into a params file)
+    autostart: true                 # configure + activate at start; false: lifecycle services
     tip_topic: /chordata/tip
     pose_topic: /chordata/tip_pose
     publish_pose: false
     frame_id: chordata_base
     tip_offset_m: [0.0, 0.0, 0.0]
     clock:
-      mode: device
+      mode: auto                    # mtc: arrival (the device clock drifts), udp: device
       latency_s: 0.0
+      warn_moved_ms: 20.0
     plausible:                      # metres in chordata_base: tips outside are not published
       min_m: [-0.6, -0.6, -0.3]
       max_m: [0.6, 0.6, 0.8]
@@ -26,8 +29,11 @@ tracker:
     diagnostics_period_s: 1.0
     mtc:
       # library, calibration_dir, marker_dir, marker_name: required for backend mtc
-      streaming_mode: [3, 3, 2]
+      streaming_mode: []            # keep the camera's mode (it is read back and reported)
       handle_bits: 64
+      template_index_base: auto
+      rotation: conjugate
     udp:
       host: 127.0.0.1
       port: 5005
+      allowed_sources: [127.0.0.1]

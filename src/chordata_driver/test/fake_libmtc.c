@@ -4,8 +4,24 @@
  * and as strict as the SDK about the order of calls, handles, pointers and enum ranges.
  * It plays back a path instead of looking through cameras:
  *   <calibration dir>/ must contain at least one *.calib file (else mtCannotOpenCalibrationFile),
- *   <calibration dir>/fake_path.txt  lines "t x_mm y_mm z_mm qx qy qz qw seen" (t: s since ResetMTTime)
+ *   <calibration dir>/fake_path.txt  lines "t x_mm y_mm z_mm qx qy qz qw seen" (t: s since ResetMTTime;
+ *                    q: the marker's true orientation in the camera frame, Hamilton, x y z w)
  *   <marker dir>/    every regular file is a marker template named like the file.
+ * The SDK's conventions, as its users document them (not as chordata_driver assumes them):
+ *   - Markers_TemplateItemGet counts from 1 (IGSTK fixed its loop to 1..Markers_TemplatesCount();
+ *     index 0 is mtInvalidIndex), like Collection_Int;
+ *   - Marker_NameGet writes the name's characters and their count, no terminating NUL (the users
+ *     that pass a null length pointer and strlen() the buffer read stale characters);
+ *   - Xform3D_RotQuaternionsGet of Marker2CameraXf gives the conjugate (inverse) of the rotation
+ *     that takes marker coordinates to camera coordinates (IGSTK negates its vector part, the
+ *     Air-Surgical driver inverts the transform before reading it, cisst/saw transposes the
+ *     rotation matrix);
+ *   - Camera_StreamingModeGet reads the mode the camera runs (default: FAKE_MTC_MODE="f,d,b",
+ *     else 1,1,1); Cameras_StreamingModeSet takes the struct by value.
+ * FAKE_MTC_TEMPLATE_BASE=0 plays an SDK that counts templates from 0 instead;
+ * FAKE_MTC_MODE_STICKY=1: Cameras_StreamingModeSet says OK and changes nothing (an SDK whose enum
+ * values mean something else);
+ * FAKE_MTC_DRIFT_PPM=x makes the device clock run fast by x ppm (Camera_FrameMTTimeSecsGet).
  * When a line is "seen", every template is identified; template k (in name order) is reported
  * 100*k mm further along x, so a driver that takes the wrong marker is caught.
  * Cameras_GrabFrame blocks until the frame's time (like the camera), then the path loops.
@@ -37,8 +53,9 @@ typedef struct { int frame_type, decimation, bit_depth; } mtStreamingModeStruct;
 #define XF0 ((mtHandle)0x4001)
 #define NH 64
 
-static int attached, streaming, grabbed, processed, n_frames, n_markers, frame_i = -1, loops;
-static double T[MAXF], P[MAXF][7], period;
+static int attached, streaming, template_base = 1, grabbed, processed, n_frames, n_markers, frame_i = -1, loops;
+static double T[MAXF], P[MAXF][7], period, drift_ppm;
+static mtStreamingModeStruct mode_now;
 static int SEEN[MAXF];
 static char names[MAXM][256];
 static int coll_used[NH], coll_count[NH];
@@ -81,6 +98,13 @@ mtCompletionCode Cameras_AttachAvailableCameras(char *dir) {
   reset_all();
   const char *f = getenv("FAKE_MTC_FAIL");
   fail_at = fail_calls = 0;
+  const char *b = getenv("FAKE_MTC_TEMPLATE_BASE");
+  template_base = (b && atoi(b) == 0) ? 0 : 1;
+  const char *dr = getenv("FAKE_MTC_DRIFT_PPM");
+  drift_ppm = dr ? atof(dr) : 0.0;
+  const char *m = getenv("FAKE_MTC_MODE");
+  mode_now.frame_type = mode_now.decimation = mode_now.bit_depth = 1;
+  if (m) sscanf(m, "%d,%d,%d", &mode_now.frame_type, &mode_now.decimation, &mode_now.bit_depth);
   if (f && strchr(f, '@')) { snprintf(fail_fn, sizeof fail_fn, "%.*s", (int)(strchr(f, '@') - f), f); fail_at = atoi(strchr(f, '@') + 1); }
   INJECT("Cameras_AttachAvailableCameras");
   if (!dir) return err(mtNullPointer, "Cameras_AttachAvailableCameras: null directory");
@@ -129,7 +153,15 @@ mtCompletionCode Cameras_StreamingModeSet(mtStreamingModeStruct mode, int serial
   if (mode.frame_type < 1 || mode.frame_type > 3 || mode.decimation < 1 || mode.decimation > 3 ||
       mode.bit_depth < 1 || mode.bit_depth > 2)
     return err(mtParameterOutOfRange, "Cameras_StreamingModeSet: streaming mode out of range");
-  streaming = 1; return mtOK;
+  streaming = 1;
+  if (!getenv("FAKE_MTC_MODE_STICKY")) mode_now = mode;  /* sticky: OK, but the camera keeps its mode */
+  return mtOK;
+}
+mtCompletionCode Camera_StreamingModeGet(mtHandle cam, mtStreamingModeStruct *out) {
+  INJECT("Camera_StreamingModeGet");
+  if (cam != CAMERA) return err(mtInvalidHandle, "Camera_StreamingModeGet: invalid camera handle");
+  if (!out) return err(mtNullPointer, "Camera_StreamingModeGet: null pointer");
+  *out = mode_now; return mtOK;
 }
 
 static int cmpstr(const void *a, const void *b) { return strcmp((const char *)a, (const char *)b); }
@@ -148,17 +180,20 @@ mtCompletionCode Markers_LoadTemplates(char *dir) {
 int Markers_TemplatesCount(void) { return n_markers; }
 mtCompletionCode Markers_TemplateItemGet(int index, mtHandle *out) {
   if (!out) return err(mtNullPointer, "Markers_TemplateItemGet: null pointer");
-  if (index < 0 || index >= n_markers) return err(mtInvalidIndex, "Markers_TemplateItemGet: invalid index");
-  *out = MARKER0 + index; return mtOK;
+  int k = index - template_base;                        /* 1-based in the SDK (0-based when told) */
+  if (k < 0 || k >= n_markers) return err(mtInvalidIndex, "Markers_TemplateItemGet: invalid index");
+  *out = MARKER0 + k; return mtOK;
 }
 static int marker_index(mtHandle h) { return (h >= MARKER0 && h < MARKER0 + n_markers) ? (int)(h - MARKER0) : -1; }
 mtCompletionCode Marker_NameGet(mtHandle h, char *buf, int size, int *len) {
   int k = marker_index(h);
   if (k < 0) return err(mtInvalidHandle, "Marker_NameGet: invalid marker handle");
   if (!buf) return err(mtNullPointer, "Marker_NameGet: null buffer");
-  if ((int)strlen(names[k]) >= size) return err(mtOutBufferTooSmall, "Marker_NameGet: buffer too small");
-  strcpy(buf, names[k]);
-  if (len) *len = (int)strlen(names[k]);
+  int n = (int)strlen(names[k]);
+  if (n > size) return err(mtOutBufferTooSmall, "Marker_NameGet: buffer too small");
+  memcpy(buf, names[k], n);                               /* the characters only: no NUL, */
+  for (int i = n; i < size && i < n + 4; i++) buf[i] = '?';  /* and whatever follows is not the name */
+  if (len) *len = n;
   return mtOK;
 }
 
@@ -234,12 +269,13 @@ mtCompletionCode Marker_Marker2CameraXfGet(mtHandle marker, mtHandle cam, mtHand
   const double *p = P[frame_i % n_frames];
   if (!SEEN[frame_i % n_frames]) { *ident = 0; return mtOK; }
   xf_shift[i][0] = p[0] + 100.0 * k; xf_shift[i][1] = p[1]; xf_shift[i][2] = p[2];
-  memcpy(xf_quat[i], p + 3, 4 * sizeof(double));
+  /* the SDK's quaternion: the conjugate of the marker -> camera rotation (true, in the path) */
+  xf_quat[i][0] = -p[3]; xf_quat[i][1] = -p[4]; xf_quat[i][2] = -p[5]; xf_quat[i][3] = p[6];
   *ident = CAMERA; return mtOK;
 }
 mtCompletionCode Camera_FrameMTTimeSecsGet(mtHandle cam, double *out) {
   if (cam != CAMERA) return err(mtInvalidHandle, "Camera_FrameMTTimeSecsGet: invalid camera handle");
   if (!out) return err(mtNullPointer, "Camera_FrameMTTimeSecsGet: null pointer");
   if (!grabbed) return err(mtDataNotAvailable, "Camera_FrameMTTimeSecsGet: no frame grabbed");
-  *out = frame_time(); return mtOK;
+  *out = frame_time() * (1.0 + drift_ppm * 1e-6); return mtOK;
 }

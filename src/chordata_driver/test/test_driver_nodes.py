@@ -223,7 +223,7 @@ def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path):
     (calib / 'fake_path.txt').write_text('\n'.join(' '.join(map(str, r)) for r in rows))
     node = TrackerNode(context=ros_node.context, parameter_overrides=params(
         backend='mtc', mtc__library=str(lib), mtc__calibration_dir=str(calib), mtc__marker_dir=str(markers),
-        mtc__marker_name='tip', diagnostics_period_s=0.1,
+        mtc__marker_name='tip', diagnostics_period_s=0.1, clock__mode='device',
         calibration__translation_m=[0.0, 0.0, 0.0], calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
     tips, diags = [], []
     ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)

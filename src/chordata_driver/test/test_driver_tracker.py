@@ -219,7 +219,7 @@ def test_mtc_backend_picks_the_marker_by_name(libmtc, mtc_dirs):
 def test_mtc_errors_name_the_call(libmtc, mtc_dirs, monkeypatch, fail):
     monkeypatch.setenv('FAKE_MTC_FAIL', fail)
     fn = fail.split('@')[0]
-    be = MtcTrackerBackend(libmtc, *mtc_dirs, 'tip')
+    be = MtcTrackerBackend(libmtc, *mtc_dirs, 'tip', streaming_mode=(3, 3, 2))   # set: not the default
     with pytest.raises(MTCError, match=f'{fn} failed with code 3: fake: injected failure in {fn}'):
         be.open()
         for _ in range(4):
