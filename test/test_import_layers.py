@@ -21,6 +21,7 @@ sys.exit(1 if failed else 0)
 
 CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve_core',
          'chordata_driver.serial_protocol', 'chordata_driver.tracker_core', 'chordata_driver.settings',
+         'chordata_driver.arm_protocol', 'chordata_driver.calibration', 'chordata_driver.bringup_check',
          'dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.scaling', 'dkmpc_model.excitation',
          'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_controller.mpc', 'dkmpc_controller.control_loop',
          'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.conversions',
@@ -34,7 +35,8 @@ LAYERS = {
                            'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop']),
     'driver without the simulator or the model': (
         ['chordata_sim', 'dkmpc_model', 'dkmpc_controller'],
-        ['chordata_driver.tracker_node', 'chordata_driver.valves_node', 'chordata_driver.settings']),
+        ['chordata_driver.tracker_node', 'chordata_driver.valves_node', 'chordata_driver.settings',
+         'chordata_driver.calibrate_node', 'chordata_driver.check_node', 'chordata_driver.ros_arm']),
     'simulator without the model or the controller': (
         ['dkmpc_model', 'dkmpc_controller', 'chordata_driver'], ['chordata_sim.sim_node', 'chordata_sim.simulator']),
 }

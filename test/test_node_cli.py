@@ -5,6 +5,8 @@ import pytest
 import dkmpc_testing
 from dkmpc_ros.settings import names
 
+from chordata_driver.calibrate_node import CalibrateSettings
+from chordata_driver.check_node import CheckSettings
 from chordata_driver.settings import TrackerSettings, ValveSettings
 from chordata_sim.config import SimConfig
 from chordata_sim.sim_node import SimNodeSettings
@@ -16,6 +18,8 @@ NODES = {
     ('chordata_sim', 'sim'): [SimNodeSettings, SimConfig],
     ('chordata_driver', 'tracker'): [TrackerSettings],
     ('chordata_driver', 'valves'): [ValveSettings],
+    ('chordata_driver', 'calibrate'): [CalibrateSettings],
+    ('chordata_driver', 'check'): [CheckSettings],
     ('dkmpc_model', 'excite'): [ExciteSettings],
     ('dkmpc_model', 'encoder'): [EncoderSettings],
     ('dkmpc_controller', 'mpc'): [MpcNodeSettings],

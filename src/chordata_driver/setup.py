@@ -24,6 +24,8 @@ setup(
         'console_scripts': [
             'tracker = chordata_driver.tracker_node:main',
             'valves = chordata_driver.valves_node:main',
+            'calibrate = chordata_driver.calibrate_node:main',
+            'check = chordata_driver.check_node:main',
         ],
     },
 )

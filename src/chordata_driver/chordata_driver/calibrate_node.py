@@ -1,0 +1,105 @@
+"""Camera -> chordata_base calibration: `ros2 run chordata_driver calibrate --ros-args -p output:=cal.yaml`.
+
+Records the arm at rest and a few bounded single-channel moves (each channel of `channels` in
+turn: vented for rest_s, ramped to pressure_kpa over ramp_s, held for hold_s, vented), commanded on
+/chordata/pressure_cmd through the valves node, while the tracker publishes the tip in the CAMERA
+frame (run it with an identity calibration and `-p frame_id:=camera`, see the README); or reads
+the same from a bag (`-p bag:=PATH`, nothing is commanded).  It estimates the base axis (the
+normal of the triangle of the three moves of a segment), the rest tip on it (arm_length_m from the
+base), x from the channels' bending directions, and writes a params file for the tracker
+(calibration.translation_m, calibration.rotation_xyzw).  Always vents at the end, on Ctrl-C and on
+errors.  Exit code 1 when the estimate fails (the reason is printed).
+"""
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from rclpy.node import Node
+
+from chordata_driver import calibration as cal
+from chordata_driver.arm_protocol import HARD_MAX_KPA, run_plan
+from chordata_driver.ros_arm import RosArm, read_bag
+from dkmpc_ros.node_main import run_node
+from dkmpc_ros.params import declare_settings
+from dkmpc_ros.settings import param
+
+RESULT = {'rc': 0}
+
+
+@dataclass
+class CalibrateSettings:
+    output: str = param('tracker_calibration.yaml', 'params file to write (for the tracker, after tracker.yaml)')
+    bag: str = param('', 'read the recording from this rosbag2 bag instead of moving the arm')
+    channels: list = param([0, 1, 2], 'channels to move, one at a time (the three of one segment at least)')
+    pressure_kpa: float = param(15.0, 'pressure of each move', lo=1.0, hi=HARD_MAX_KPA, unit='kPa')
+    ramp_s: float = param(1.0, 'ramp up over this long (no ringing)', lo=0.0, hi=10.0, unit='s')
+    hold_s: float = param(4.0, 'hold each move this long', lo=1.0, hi=30.0, unit='s')
+    rest_s: float = param(5.0, 'vented this long before each move (the arm settles)', lo=1.0, hi=60.0, unit='s')
+    average_s: float = param(1.5, 'average the tip over the last this-long of each rest and hold', lo=0.2,
+                             hi=10.0, unit='s')
+    arm_length_m: float = param(0.45, 'rest tip distance from the base origin along the axis (with the marker)',
+                                lo=0.05, hi=3.0, unit='m')
+    bellows_phase_deg: list = param([0.0, 0.0, 0.0], 'angle of bellows 0 of each segment about the base z', length=3,
+                                    unit='deg')
+    n_channels: int = param(9, 'channels of the valve driver', lo=1, hi=32)
+    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand output')
+    tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in camera_frame_id)')
+    camera_frame_id: str = param('camera', 'frame the tips must be in (the tracker run with frame_id:=camera)')
+    wait_s: float = param(20.0, 'wait this long for the valves node and the first tips', lo=0.5, hi=600.0, unit='s')
+    node_name: str = param('tracker', 'node name in the written params file')
+
+
+class CalibrateNode(Node):
+    def __init__(self):
+        super().__init__('calibrate')
+        self.s = declare_settings(self, CalibrateSettings)
+        if len(self.s.channels) < 3:
+            raise ValueError('channels: give the three channels of one segment at least, e.g. [0, 1, 2]')
+        self.arm = None if self.s.bag else RosArm(self, self.s.n_channels, self.s.command_topic,
+                                                   self.s.tip_topic, self.s.camera_frame_id)
+
+    def run(self):
+        s, log = self.s, self.get_logger()
+        if s.bag:
+            rec = read_bag(s.bag, s.tip_topic, s.command_topic, s.camera_frame_id)
+            source = s.bag
+        else:
+            why = self.arm.wait_ready(s.wait_s)
+            if why:
+                log.error(f'not starting: {why}')
+                RESULT['rc'] = 1
+                return
+            steps = cal.plan(s.channels, s.pressure_kpa, s.ramp_s, s.hold_s, s.rest_s)
+            log.info(f'moving channels {list(s.channels)} one at a time to {s.pressure_kpa:g} kPa '
+                     f'(about {sum(x.rest_s + x.ramp_s + x.hold_s for x in steps):.0f} s)')
+            rec = run_plan(self.arm, steps)
+            self.arm.vent()
+            source = ''
+        try:
+            res = cal.estimate(cal.moves_from_recording(rec, s.average_s), s.arm_length_m, s.bellows_phase_deg)
+        except ValueError as e:
+            log.error(str(e))
+            RESULT['rc'] = 1
+            return
+        Path(s.output).write_text(cal.params_yaml(res, s.node_name, source))
+        print(cal.params_yaml(res, s.node_name, source))
+        log.info(f'wrote {s.output}: load it after tracker.yaml (--params-file tracker.yaml --params-file {s.output})')
+        for n in res.notes:
+            log.warn(n)
+
+    def on_exit(self):
+        if self.arm is not None:
+            try:
+                self.arm.vent()
+            except Exception:          # noqa: BLE001 - context gone (Ctrl-C): the valves' watchdog vents
+                pass
+
+
+def main(args=None):
+    RESULT['rc'] = 0
+    rc = run_node('ros2 run chordata_driver calibrate', CalibrateNode, [CalibrateSettings], __doc__, args)
+    return rc or RESULT['rc']
+
+
+if __name__ == '__main__':
+    sys.exit(main())

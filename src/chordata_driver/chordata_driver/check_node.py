@@ -1,0 +1,87 @@
+"""Bring-up check: `ros2 run chordata_driver check` pulses each channel in turn and reports per channel.
+
+With the valves node active and the tracker publishing calibrated tips (chordata_base), each
+channel of `channels` in turn: vented for rest_s, pressure_kpa for pulse_s (bounded), vented. The
+report says per channel whether the tip moved, how far (mm), which direction (azimuth about the
+base z), the delay from the command to the move, and flags dead channels, swapped tubes (two
+channels moving each the way the other should), wrong directions, weak and slow channels against
+the expected directions (channel 3s + j: segment s, bellows j at 120 deg steps, the tip moves away
+from it).  Always vents at the end, on Ctrl-C and on errors.  Exit code 1 when a channel is flagged.
+"""
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from rclpy.node import Node
+
+from chordata_driver import bringup_check as bc
+from chordata_driver.arm_protocol import run_plan
+from chordata_driver.ros_arm import RosArm
+from dkmpc_ros.node_main import run_node
+from dkmpc_ros.params import declare_settings
+from dkmpc_ros.settings import param
+
+RESULT = {'rc': 0}
+
+
+@dataclass
+class CheckSettings:
+    channels: list = param([0, 1, 2, 3, 4, 5, 6, 7, 8], 'channels to pulse, in this order')
+    pressure_kpa: float = param(10.0, 'pulse pressure', lo=1.0, hi=20.0, unit='kPa')
+    pulse_s: float = param(2.0, 'pulse length', lo=0.5, hi=10.0, unit='s')
+    rest_s: float = param(2.5, 'vented before each pulse (the arm settles)', lo=0.5, hi=30.0, unit='s')
+    average_s: float = param(0.5, 'average the tip over the last this-long of each rest and pulse', lo=0.1,
+                             hi=5.0, unit='s')
+    min_move_mm: float = param(1.0, 'a channel that moves the tip less than this is dead', lo=0.1, hi=50.0, unit='mm')
+    direction_tol_deg: float = param(30.0, 'largest accepted direction error', lo=1.0, hi=60.0, unit='deg')
+    slow_after_s: float = param(0.5, 'a delay over this is flagged slow', lo=0.01, hi=5.0, unit='s')
+    bellows_phase_deg: list = param([0.0, 0.0, 0.0], 'angle of bellows 0 of each segment about the base z', length=3,
+                                    unit='deg')
+    n_channels: int = param(9, 'channels of the valve driver', lo=1, hi=32)
+    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand output')
+    tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in frame_id)')
+    frame_id: str = param('chordata_base', 'frame the tips must be in (a calibrated tracker)')
+    wait_s: float = param(20.0, 'wait this long for the valves node and the first tips', lo=0.5, hi=600.0, unit='s')
+    report: str = param('', 'also write the report to this file')
+
+
+class CheckNode(Node):
+    def __init__(self):
+        super().__init__('check')
+        self.s = declare_settings(self, CheckSettings)
+        self.arm = RosArm(self, self.s.n_channels, self.s.command_topic, self.s.tip_topic, self.s.frame_id)
+
+    def run(self):
+        s, log = self.s, self.get_logger()
+        why = self.arm.wait_ready(s.wait_s)
+        if why:
+            log.error(f'not starting: {why}')
+            RESULT['rc'] = 1
+            return
+        steps = bc.plan(s.channels, s.pressure_kpa, s.pulse_s, s.rest_s)
+        log.info(f'pulsing channels {list(s.channels)} one at a time at {s.pressure_kpa:g} kPa')
+        rec = run_plan(self.arm, steps, max_kpa=20.0)
+        self.arm.vent()
+        results = bc.analyse(rec, s.average_s, s.min_move_mm, s.direction_tol_deg, s.bellows_phase_deg,
+                             s.slow_after_s)
+        text = bc.report(results)
+        print(text)
+        if s.report:
+            Path(s.report).write_text(text + '\n')
+        RESULT['rc'] = 0 if results and all(r.ok for r in results) and len(results) == len(s.channels) else 1
+
+    def on_exit(self):
+        try:
+            self.arm.vent()
+        except Exception:          # noqa: BLE001 - context gone (Ctrl-C): the valves' watchdog vents
+            pass
+
+
+def main(args=None):
+    RESULT['rc'] = 0
+    rc = run_node('ros2 run chordata_driver check', CheckNode, [CheckSettings], __doc__, args)
+    return rc or RESULT['rc']
+
+
+if __name__ == '__main__':
+    sys.exit(main())
