@@ -1,11 +1,14 @@
 """A fake valve microcontroller on a pseudo-terminal pair, as strict as the firmware (no rclpy).
 
-It speaks serial_protocol on the master side of a pty; the driver opens `fake.port` (the slave
-device, e.g. /dev/pts/7) as if it were the USB serial port of the real board.  Every frame is
-checked (CRC, length, type, channel count, sequence, per-channel range); frames that break a rule
-are refused with a NAK and recorded in `violations`.  Faults can be injected per request:
-'drop_request' (the frame is lost on the wire), 'corrupt_request' (it arrives with a bad CRC and is
-ignored), 'drop_ack', 'corrupt_ack' (a bit of the ACK flipped), 'junk_ack' (noise before the ACK).
+It speaks the serial frame format on the master side of a pty; the driver opens `fake.port` (the
+slave device, e.g. /dev/pts/7) as if it were the USB serial port of the real board.  It parses and
+builds frames with its OWN code (WireCodec below, written from the README's table, not from
+serial_protocol), so a mistake made the same way in the driver's encoder and decoder still fails.
+Every frame is checked (CRC, length, type, channel count, sequence, per-channel range); frames that
+break a rule are refused with a NAK and recorded in `violations`.  Faults can be injected per
+request, on the bytes (wire_faults): 'drop_request' (the frame is lost on the wire),
+'corrupt_request' (a bit flipped: the fake's decoder must reject it), 'drop_ack', 'corrupt_ack'
+(a bit of the ACK flipped), 'junk_ack' (noise before the ACK), 'truncate_ack' (half an ACK).
 Measured pressures follow the setpoints with a first-order lag.  Used by the tests and for dry runs.
 """
 import math
@@ -17,9 +20,74 @@ import time
 import tty
 from dataclasses import dataclass
 
-from chordata_driver import serial_protocol as sp
+from chordata_driver.wire_faults import FAULTS, FrameSplitter, damage_answer, flip_bit
 
-FAULTS = ('ok', 'drop_request', 'corrupt_request', 'drop_ack', 'corrupt_ack', 'junk_ack')
+SOF, SETPOINTS, VENT, ACK, NAK = 0xA5, 0x01, 0x02, 0x81, 0x82
+FLAG_WATCHDOG = 0x01
+NAK_BAD_TYPE, NAK_BAD_COUNT, NAK_OUT_OF_RANGE = 1, 2, 3
+
+
+def _crc_table():
+    table = []
+    for i in range(256):
+        c = i << 8
+        for _ in range(8):
+            c = (c << 1) ^ 0x1021 if c & 0x8000 else c << 1
+        table.append(c & 0xFFFF)
+    return table
+
+
+class WireCodec:
+    """The frame format, table-driven CRC and hand-built bytes (independent of serial_protocol)."""
+    TABLE = _crc_table()
+
+    @classmethod
+    def crc(cls, data):
+        c = 0xFFFF
+        for b in data:
+            c = ((c << 8) & 0xFFFF) ^ cls.TABLE[(c >> 8) ^ b]
+        return c
+
+    @classmethod
+    def build(cls, ftype, seq, flags, counts=()):
+        body = bytearray([5 + 2 * len(counts), ftype, seq & 0xFF, (seq >> 8) & 0xFF, flags, len(counts)])
+        for c in counts:
+            body += bytes([c & 0xFF, (c >> 8) & 0xFF])
+        crc = cls.crc(body)
+        return bytes([SOF]) + bytes(body) + bytes([crc >> 8, crc & 0xFF])       # CRC high byte first
+
+    def __init__(self):
+        self.buf = bytearray()
+        self.errors = 0                      # bad LEN, bad CRC, N not matching LEN, junk
+
+    def feed(self, data):
+        """-> [(type, seq, flags, counts)]; on any doubt drop one byte and hunt for SOF again."""
+        self.buf += data
+        frames = []
+        while self.buf:
+            if self.buf[0] != SOF:
+                self.errors += 1
+                del self.buf[0]
+                continue
+            if len(self.buf) < 2:
+                break
+            n_body = self.buf[1]
+            if not 5 <= n_body <= 69 or (n_body - 5) % 2:
+                self.errors += 1
+                del self.buf[0]
+                continue
+            if len(self.buf) < n_body + 4:
+                break
+            body = self.buf[1:2 + n_body]
+            crc = self.buf[2 + n_body] << 8 | self.buf[3 + n_body]
+            if self.crc(body) != crc or 2 * body[5] != n_body - 5:
+                self.errors += 1
+                del self.buf[0]
+                continue
+            counts = tuple(body[6 + 2 * i] | body[7 + 2 * i] << 8 for i in range(body[5]))
+            frames.append((body[1], body[2] | body[3] << 8, body[4], counts))
+            del self.buf[:n_body + 4]
+        return frames
 
 
 @dataclass
@@ -49,16 +117,24 @@ class RandomFaults:
         return 'ok'
 
 
+@dataclass
+class _Frame:
+    type: int
+    seq: int
+    flags: int
+    counts: tuple
+
+
 class FakeValveMCU:
     def __init__(self, n_channels=9, max_kpa=40.0, tau_s=0.05, faults=None, watchdog_s=0.5):
         self.n_channels = n_channels
-        self.max_counts = [round(m / sp.UNIT_KPA) for m in
+        self.max_counts = [round(m * 100) for m in
                            (max_kpa if hasattr(max_kpa, '__len__') else [max_kpa] * n_channels)]
         self.tau_s, self.watchdog_s = tau_s, watchdog_s
         self.faults = faults or (lambda i: 'ok')
         self.received = []          # every accepted new request (not the retries)
         self.violations = []        # what the driver did wrong
-        self.counts = dict(requests=0, duplicates=0, seq_gaps=0, watchdog_vents=0,
+        self.counts = dict(requests=0, duplicates=0, seq_gaps=0, watchdog_vents=0, rx_errors=0,
                            **{f: 0 for f in FAULTS})
         self.setpoints = [0.0] * n_channels
         self.measured = [0.0] * n_channels
@@ -68,7 +144,10 @@ class FakeValveMCU:
         self._last_rx = None
         self._flags = 0
         self._ack_flags = 0
-        self._dec = sp.FrameDecoder()
+        self._split = FrameSplitter()          # where the wire faults cut (before our decoder)
+        self._dec = WireCodec()
+        self._broken = False                   # we corrupted a request since the last good frame
+        self._answer_fault = {}
         self._stop = threading.Event()
         self.master, self._slave = os.openpty()
         tty.setraw(self._slave)
@@ -87,6 +166,7 @@ class FakeValveMCU:
         return self
 
     def stop(self):
+        """Close the pty: to the driver, as if the board were unplugged."""
         self._stop.set()
         self._thread.join(timeout=2)
         for fd in (self.master, self._slave):
@@ -106,7 +186,7 @@ class FakeValveMCU:
             self._lag(now)
             if self._last_rx is not None and now - self._last_rx > self.watchdog_s and any(self.setpoints):
                 self.setpoints = [0.0] * self.n_channels        # the firmware's own watchdog
-                self._flags |= sp.FLAG_WATCHDOG
+                self._flags |= FLAG_WATCHDOG
                 with self._lock:
                     self.counts['watchdog_vents'] += 1
             if not r:
@@ -116,15 +196,36 @@ class FakeValveMCU:
             except OSError:              # no process has the slave open at the moment
                 time.sleep(0.01)
                 continue
-            before = self._dec.crc_errors + self._dec.bad_length + self._dec.junk_bytes
-            frames = self._dec.feed(data)
-            after = self._dec.crc_errors + self._dec.bad_length + self._dec.junk_bytes
-            if after != before:
-                with self._lock:
-                    self.violations.append(f'malformed bytes on the wire (crc errors {self._dec.crc_errors}, '
-                                           f'bad length {self._dec.bad_length}, junk {self._dec.junk_bytes})')
-            for f in frames:
-                self._handle(f, time.monotonic())
+            for is_frame, piece in self._split.feed(data):
+                self._receive(self._wire(piece) if is_frame else piece)
+
+    def _wire(self, frame):
+        """One request as the wire delivers it under this request's fault."""
+        with self._lock:
+            index = self.counts['requests']
+            self.counts['requests'] += 1
+            fault = self.faults(index)
+            self.counts[fault] += 1
+        if fault == 'drop_request':
+            return b''
+        if fault == 'corrupt_request':
+            self._broken = True
+            return flip_bit(frame, index)
+        self._answer_fault[frame[3] | frame[4] << 8] = fault
+        return frame
+
+    def _receive(self, data):
+        errors = self._dec.errors
+        frames = self._dec.feed(data)
+        if self._dec.errors != errors:
+            with self._lock:
+                self.counts['rx_errors'] = self._dec.errors
+                if not self._broken:
+                    self.violations.append(f'malformed bytes on the wire ({self._dec.errors} bytes dropped '
+                                           'by the decoder so far)')
+        for f in frames:
+            self._broken = False
+            self._handle(_Frame(*f), time.monotonic())
 
     def _lag(self, now):
         a = 1.0 - math.exp(-(now - self._last_t) / self.tau_s)
@@ -132,16 +233,10 @@ class FakeValveMCU:
         self._last_t = now
 
     def _handle(self, f, now):
-        with self._lock:
-            index = self.counts['requests']
-            self.counts['requests'] += 1
-            fault = self.faults(index)
-            self.counts[fault] += 1
-        if fault in ('drop_request', 'corrupt_request'):
-            return                       # never seen (or dropped by the CRC check) by the firmware
+        fault = self._answer_fault.pop(f.seq, 'ok')
         nak = self._check(f)
         if nak:
-            self._send(sp.Frame(sp.NAK, f.seq, nak), 'ok')
+            self._send(NAK, f.seq, nak, (), 'ok')
             return
         self._last_rx = now
         if f.seq == self._last_seq:
@@ -153,40 +248,32 @@ class FakeValveMCU:
                     self.counts['seq_gaps'] += 1
             self._last_seq = f.seq
             self._ack_flags = self._flags            # reported once, in the ACK of this request
-            self._flags &= ~sp.FLAG_WATCHDOG
-            self.setpoints = [c * sp.UNIT_KPA for c in f.counts] if f.type == sp.SETPOINTS \
-                else [0.0] * self.n_channels
+            self._flags &= ~FLAG_WATCHDOG
+            self.setpoints = [c * 0.01 for c in f.counts] if f.type == SETPOINTS else [0.0] * self.n_channels
             with self._lock:
                 self.received.append(Received(now, f.seq, f.type, tuple(self.setpoints)))
-        counts = sp.kpa_to_counts([max(0.0, m) for m in self.measured])
-        self._send(sp.Frame(sp.ACK, f.seq, self._ack_flags, counts), fault)
+        counts = [min(0xFFFF, math.floor(max(0.0, m) * 100 + 1e-6)) for m in self.measured]
+        self._send(ACK, f.seq, self._ack_flags, counts, fault)
 
     def _check(self, f):
         def bad(code, why):
             with self._lock:
                 self.violations.append(f'frame seq {f.seq}: {why}')
             return code
-        if f.type == sp.SETPOINTS:
+        if f.type == SETPOINTS:
             if len(f.counts) != self.n_channels:
-                return bad(sp.NAK_BAD_COUNT, f'{len(f.counts)} channels, expected {self.n_channels}')
+                return bad(NAK_BAD_COUNT, f'{len(f.counts)} channels, expected {self.n_channels}')
             for i, (c, m) in enumerate(zip(f.counts, self.max_counts)):
                 if c > m:
-                    return bad(sp.NAK_OUT_OF_RANGE, f'channel {i} = {c * sp.UNIT_KPA:.2f} kPa > {m * sp.UNIT_KPA} kPa')
+                    return bad(NAK_OUT_OF_RANGE, f'channel {i} = {c / 100:.2f} kPa > {m / 100} kPa')
             return 0
-        if f.type == sp.VENT:
-            return bad(sp.NAK_BAD_COUNT, 'VENT with channel values') if f.counts else 0
-        return bad(sp.NAK_BAD_TYPE, f'type 0x{f.type:02x} is not a request')
+        if f.type == VENT:
+            return bad(NAK_BAD_COUNT, 'VENT with channel values') if f.counts else 0
+        return bad(NAK_BAD_TYPE, f'type 0x{f.type:02x} is not a request')
 
-    def _send(self, frame, fault):
-        data = bytearray(sp.encode(frame))
-        if fault == 'drop_ack':
-            return
-        if fault == 'corrupt_ack':
-            i = random.Random(frame.seq).randrange(1, len(data))
-            data[i] ^= 1 << (frame.seq % 8)
-        if fault == 'junk_ack':
-            data = bytearray(b'\x00\xa5\xff\x13') + data
+    def _send(self, ftype, seq, flags, counts, fault):
+        data = damage_answer(WireCodec.build(ftype, seq, flags, counts), fault, seq)
         try:
-            os.write(self.master, bytes(data))
+            os.write(self.master, data)
         except OSError:
             pass

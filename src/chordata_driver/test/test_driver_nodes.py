@@ -55,50 +55,50 @@ def test_valve_settings_name_what_is_wrong():
     assert d.core.limits.hi_kpa[-1] == 20.0 and d.core.limits.lo_kpa.tolist() == [0.0] * 9
 
 
-def test_valves_lifecycle_on_the_fake_device(ros_node):
-    with FakeValveMCU() as dev:
-        node = ValvesNode(context=ros_node.context, parameter_overrides=params(
-            backend='serial', serial__port=dev.port, serial__ack_timeout_s=0.2, rate_hz=50.0,
-            watchdog_timeout_s=0.3, max_rate_kpa_s=1000.0, limits__max_kpa=[30.0]))
-        try:
-            states = []
-            ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append,
-                                         qos_profile_sensor_data)
-            pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', 5)
-            node.trigger_configure()
-            assert node.driver is not None and node.driver.opened
-            assert spin_both(ros_node, node, lambda: dev.snapshot()[0], 5.0)
-            assert dev.snapshot()[0][0].type == sp.VENT                # configure vents
-            node.trigger_activate()
-            assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
+def test_valves_lifecycle_on_the_device(ros_node, valve_device):
+    dev = valve_device()
+    node = ValvesNode(context=ros_node.context, parameter_overrides=params(
+        backend='serial', serial__port=dev.port, serial__ack_timeout_s=0.2, rate_hz=50.0,
+        watchdog_timeout_s=0.3, max_rate_kpa_s=1000.0, limits__max_kpa=[30.0]))
+    try:
+        states = []
+        ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append,
+                                     qos_profile_sensor_data)
+        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', 5)
+        node.trigger_configure()
+        assert node.driver is not None and node.driver.opened
+        assert spin_both(ros_node, node, lambda: dev.snapshot()[0], 5.0)
+        assert dev.snapshot()[0][0].type == sp.VENT                # configure vents
+        node.trigger_activate()
+        assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
 
-            def sent_target():
-                pub.publish(conv.pressure_command([50.0] * 8 + [10.0], time.time_ns()))
-                rec = dev.snapshot()[0]
-                return (rec and rec[-1].kpa[0] == pytest.approx(30.0)
-                        and any(not s.vented and s.setpoints_kpa[0] == 30.0 for s in states))
-            assert spin_both(ros_node, node, sent_target, 10.0)
+        def sent_target():
+            pub.publish(conv.pressure_command([50.0] * 8 + [10.0], time.time_ns()))
             rec = dev.snapshot()[0]
-            assert rec[-1].kpa == pytest.approx((30.0,) * 8 + (10.0,))   # clamped to limits.max_kpa
-            s = next(s for s in states if s.setpoints_kpa[0] == 30.0)
-            assert s.status.startswith('ok') and all(math.isfinite(v) and v >= 0 for v in s.pressures_kpa)
-            # no command: the watchdog vents after 0.3 s
-            assert spin_both(ros_node, node, lambda: states and states[-1].vented
-                             and 'watchdog' in states[-1].status, 5.0)
-            assert dev.snapshot()[0][-1].kpa == (0.0,) * 9
-            node.trigger_deactivate()
-            n = len(dev.snapshot()[0])
-            assert dev.snapshot()[0][-1].type == sp.VENT
-            pub.publish(conv.pressure_command([5.0] * 9, time.time_ns()))
-            spin_both(ros_node, node, lambda: False, 0.3)
-            assert len(dev.snapshot()[0]) == n                           # inactive: nothing written
-            assert node.driver.core.counters['rejected'] >= 1
-            node.trigger_shutdown()
-            assert not node.driver.opened
-        finally:
-            node.on_exit()
-            node.destroy_node()
-        _, violations, _ = dev.snapshot()
+            return (rec and rec[-1].kpa[0] == pytest.approx(30.0)
+                    and any(not s.vented and s.setpoints_kpa[0] == 30.0 for s in states))
+        assert spin_both(ros_node, node, sent_target, 10.0)
+        rec = dev.snapshot()[0]
+        assert rec[-1].kpa == pytest.approx((30.0,) * 8 + (10.0,))   # clamped to limits.max_kpa
+        s = next(s for s in states if s.setpoints_kpa[0] == 30.0)
+        assert s.status.startswith('ok') and all(math.isfinite(v) and v >= 0 for v in s.pressures_kpa)
+        # no command: the watchdog vents after 0.3 s
+        assert spin_both(ros_node, node, lambda: states and states[-1].vented
+                         and 'watchdog' in states[-1].status, 5.0)
+        assert dev.snapshot()[0][-1].kpa == (0.0,) * 9
+        node.trigger_deactivate()
+        n = len(dev.snapshot()[0])
+        assert dev.snapshot()[0][-1].type == sp.VENT
+        pub.publish(conv.pressure_command([5.0] * 9, time.time_ns()))
+        spin_both(ros_node, node, lambda: False, 0.3)
+        assert len(dev.snapshot()[0]) == n                           # inactive: nothing written
+        assert node.driver.core.counters['rejected'] >= 1
+        node.trigger_shutdown()
+        assert not node.driver.opened
+    finally:
+        node.on_exit()
+        node.destroy_node()
+    _, violations, _ = dev.snapshot()
     assert violations == []
 
 

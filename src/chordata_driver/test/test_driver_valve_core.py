@@ -190,35 +190,36 @@ def test_values_that_cannot_be_encoded_raise(v):
 
 # --- serial transport through the fake microcontroller ----------------------------------------
 
-def test_serial_transport_round_trip_and_vent():
-    with FakeValveMCU(tau_s=1e-3) as dev:
-        tr = SerialTransport(dev.port, ack_timeout_s=0.5)
-        tr.open()
-        try:
-            m = tr.write_setpoints(np.full(9, 12.0))
-            m = tr.write_setpoints(np.full(9, 12.0))
-            assert m.shape == (9,) and np.all(m > 0)
-            tr.vent()
-        finally:
-            tr.close()
-        rec, violations, counts = dev.snapshot()
+def test_serial_transport_round_trip_and_vent(valve_device):
+    dev = valve_device(tau_s=1e-3) if valve_device.kind == 'fake' else valve_device()
+    tr = SerialTransport(dev.port, ack_timeout_s=0.5)
+    tr.open()
+    try:
+        m = tr.write_setpoints(np.full(9, 12.0))
+        m = tr.write_setpoints(np.full(9, 12.0))
+        assert m.shape == (9,) and np.all(m > 0)
+        tr.vent()
+    finally:
+        tr.close()
+    rec, violations, counts = dev.snapshot()
     assert violations == []
     assert [r.type for r in rec] == [sp.SETPOINTS, sp.SETPOINTS, sp.VENT]
     assert rec[0].kpa == pytest.approx((12.0,) * 9) and rec[2].kpa == (0.0,) * 9
     assert [r.seq for r in rec] == [1, 2, 3] and counts['seq_gaps'] == 0
 
 
-@pytest.mark.parametrize('fault', ['drop_request', 'corrupt_request', 'drop_ack', 'corrupt_ack', 'junk_ack'])
-def test_serial_transport_retries_through_faults(fault):
+@pytest.mark.parametrize('fault', ['drop_request', 'corrupt_request', 'drop_ack', 'corrupt_ack', 'junk_ack',
+                                   'truncate_ack'])
+def test_serial_transport_retries_through_faults(fault, valve_device):
     plan = {1: fault}                                        # the second request meets the fault
-    with FakeValveMCU(faults=lambda i: plan.get(i, 'ok')) as dev:
-        tr = SerialTransport(dev.port, ack_timeout_s=0.2, retries=2)
-        tr.open()
-        try:
-            answers = [tr.write_setpoints(np.full(9, float(k))) for k in range(3)]
-        finally:
-            tr.close()
-        rec, violations, counts = dev.snapshot()
+    dev = valve_device(faults=lambda i: plan.get(i, 'ok'))
+    tr = SerialTransport(dev.port, ack_timeout_s=0.2, retries=2)
+    tr.open()
+    try:
+        answers = [tr.write_setpoints(np.full(9, float(k))) for k in range(3)]
+    finally:
+        tr.close()
+    rec, violations, counts = dev.snapshot()
     assert violations == []
     assert all(a is not None for a in answers)
     assert tr.stats['lost'] == 0
@@ -227,37 +228,41 @@ def test_serial_transport_retries_through_faults(fault):
     else:
         assert tr.stats['retries'] >= 1
     assert [r.seq for r in rec] == [1, 2, 3]                 # each request applied exactly once
-    assert counts['duplicates'] == (1 if fault in ('drop_ack', 'corrupt_ack') else 0)
+    assert counts['duplicates'] == (1 if fault in ('drop_ack', 'corrupt_ack', 'truncate_ack') else 0)
+    assert counts[fault] == 1
+    if fault == 'corrupt_request':                           # the broken bytes met the device's decoder
+        assert counts.get('rx_errors', 1) >= 1
 
 
-def test_serial_transport_gives_up_after_retries_then_recovers():
+def test_serial_transport_gives_up_after_retries_then_recovers(valve_device):
     plan = {1: 'drop_request', 2: 'drop_ack', 3: 'drop_request'}
-    with FakeValveMCU(faults=lambda i: plan.get(i, 'ok')) as dev:
-        tr = SerialTransport(dev.port, ack_timeout_s=0.1, retries=2)
-        tr.open()
-        try:
-            first = tr.write_setpoints(np.full(9, 1.0))
-            lost = tr.write_setpoints(np.full(9, 2.0))
-            after = tr.write_setpoints(np.full(9, 3.0))
-        finally:
-            tr.close()
-        rec, violations, _ = dev.snapshot()
+    dev = valve_device(faults=lambda i: plan.get(i, 'ok'))
+    tr = SerialTransport(dev.port, ack_timeout_s=0.1, retries=2)
+    tr.open()
+    try:
+        first = tr.write_setpoints(np.full(9, 1.0))
+        lost = tr.write_setpoints(np.full(9, 2.0))
+        after = tr.write_setpoints(np.full(9, 3.0))
+    finally:
+        tr.close()
+    rec, violations, _ = dev.snapshot()
     assert first is not None and lost is None and after is not None
     assert tr.stats['lost'] == 1 and tr.stats['retries'] == 2
     assert [r.kpa[0] for r in rec] == pytest.approx([1.0, 2.0, 3.0]) and violations == []
 
 
-def test_fake_device_refuses_out_of_range_frames_with_a_nak():
-    with FakeValveMCU(max_kpa=40.0) as dev:
-        tr = SerialTransport(dev.port, ack_timeout_s=0.5)
-        tr.open()
-        try:
-            with pytest.raises(TransportError, match='NAK code 3'):
-                tr.write_setpoints(np.full(9, 41.0))
-        finally:
-            tr.close()
-        rec, violations, _ = dev.snapshot()
-    assert rec == [] and len(violations) == 1 and 'channel 0 = 41.00 kPa' in violations[0]
+def test_device_refuses_out_of_range_frames_with_a_nak(valve_device):
+    dev = valve_device(max_kpa=40.0) if valve_device.kind == 'fake' else valve_device()
+    tr = SerialTransport(dev.port, ack_timeout_s=0.5)
+    tr.open()
+    try:
+        with pytest.raises(TransportError, match='NAK code 3'):
+            tr.write_setpoints(np.full(9, 41.0))
+    finally:
+        tr.close()
+    rec, violations, _ = dev.snapshot()
+    assert rec == [] and len(violations) == 1
+    assert ('channel 0 = 41.00 kPa' if valve_device.kind == 'fake' else 'NAK 3') in violations[0]
 
 
 def test_serial_open_names_the_port():
@@ -267,40 +272,44 @@ def test_serial_open_names_the_port():
         SerialTransport('')
 
 
-def test_driver_reports_a_silent_link_and_recovers():
+def test_driver_reports_a_silent_link_and_recovers(valve_device):
     mode = {'fault': 'ok'}
-    with FakeValveMCU(faults=lambda i: mode['fault']) as dev:
-        d = ValveDriver(core(max_rate_kpa_s=1e6), SerialTransport(dev.port, ack_timeout_s=0.05, retries=0))
-        d.open()
-        d.activate()
-        try:
-            d.command([5.0] * 9, 0.0)
-            assert d.tick(0.0).measured_kpa is not None and d.consecutive_failures == 0
-            mode['fault'] = 'drop_request'
-            for k in range(3):
-                s = d.tick(0.01 * (k + 1))
-            assert s.measured_kpa is None and d.consecutive_failures == 3
-            assert s.status.startswith('link: 3 writes without an answer')
-            assert d.diagnostics()['no_answer'] == 3 and d.diagnostics()['lost'] == 3
-            mode['fault'] = 'ok'
-            s = d.tick(0.05)
-            assert s.measured_kpa is not None and d.consecutive_failures == 0 and s.status == 'ok'
-        finally:
-            d.close()
+    dev = valve_device(faults=lambda i: mode['fault'])
+    d = ValveDriver(core(max_rate_kpa_s=1e6), SerialTransport(dev.port, ack_timeout_s=0.05, retries=0))
+    d.open()
+    d.activate()
+    try:
+        d.command([5.0] * 9, 0.0)
+        assert d.tick(0.0).measured_kpa is not None and d.consecutive_failures == 0
+        mode['fault'] = 'drop_request'
+        for k in range(3):
+            s = d.tick(0.01 * (k + 1))
+        assert s.measured_kpa is None and d.consecutive_failures == 3
+        assert s.status.startswith('link: 3 writes without an answer')
+        assert d.diagnostics()['no_answer'] == 3 and d.diagnostics()['lost'] == 3
+        mode['fault'] = 'ok'
+        s = d.tick(0.05)
+        assert s.measured_kpa is not None and d.consecutive_failures == 0 and s.status == 'ok'
+    finally:
+        d.close()
 
 
-def test_the_device_watchdog_is_reported_once():
-    with FakeValveMCU(watchdog_s=0.1, tau_s=1e-3) as dev:
-        tr = SerialTransport(dev.port, ack_timeout_s=0.5)
-        tr.open()
-        try:
-            tr.write_setpoints(np.full(9, 5.0))
-            assert tr.stats['device_watchdog'] is False
-            time.sleep(0.4)                                       # the host falls silent
-            m = tr.write_setpoints(np.full(9, 5.0))
-            assert tr.stats['device_watchdog'] is True and np.all(m < 1.0)   # the board had vented
-            tr.write_setpoints(np.full(9, 5.0))
-            assert tr.stats['device_watchdog'] is False
-        finally:
-            tr.close()
-        assert dev.snapshot()[2]['watchdog_vents'] == 1
+def test_the_device_watchdog_is_reported_once(valve_device):
+    dev = valve_device(watchdog_s=0.1, tau_s=1e-3) if valve_device.kind == 'fake' else valve_device()
+    tr = SerialTransport(dev.port, ack_timeout_s=0.5)
+    tr.open()
+    try:
+        tr.write_setpoints(np.full(9, 5.0))
+        assert tr.stats['device_watchdog'] is False
+        time.sleep(dev.watchdog_s + 0.3)                      # the host falls silent
+        m = tr.write_setpoints(np.full(9, 5.0))
+        assert tr.stats['device_watchdog'] is True and np.all(m < 1.0)   # the board had vented
+        tr.write_setpoints(np.full(9, 5.0))
+        assert tr.stats['device_watchdog'] is False
+    finally:
+        tr.close()
+    assert dev.snapshot()[2]['watchdog_vents'] == 1
+    if valve_device.kind == 'firmware':                        # and the valves themselves got 0
+        log = dev.device.log
+        i = next(k for k, line in enumerate(log) if line.startswith('WDT'))
+        assert log[i - 9:i] == [f'PWM {pin} 0' for pin in range(2, 11)], log

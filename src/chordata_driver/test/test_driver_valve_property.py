@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from chordata_driver.fake_valve_mcu import FakeValveMCU, RandomFaults
+from chordata_driver.fake_valve_mcu import RandomFaults
 from chordata_driver.valve_core import ValveDriver, ValveLimits, ValveSafetyCore
 from chordata_driver.valve_transports import SerialTransport
 
@@ -102,11 +102,15 @@ class ThroughSerial:
 
 
 @settings(max_examples=25, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(lim=limits(), events=st.lists(event, min_size=1, max_size=40), seed=st.integers(0, 2**16))
-def test_every_frame_the_device_receives_is_within_limits(lim, events, seed):
-    faults = RandomFaults(seed, drop_request=0.03, corrupt_request=0.03, drop_ack=0.03, corrupt_ack=0.03)
-    with FakeValveMCU(max_kpa=lim.hi_kpa.tolist(), faults=faults) as dev:
+def test_every_frame_the_device_receives_is_within_limits(lim, events, seed, valve_device):
+    """Against the Python model (its limits: the drawn ones) and the firmware (its own 40 kPa)."""
+    faults = RandomFaults(seed, drop_request=0.03, corrupt_request=0.03, drop_ack=0.03, corrupt_ack=0.03,
+                          truncate_ack=0.02)
+    dev = valve_device(faults, max_kpa=lim.hi_kpa.tolist()) if valve_device.kind == 'fake' \
+        else valve_device(faults)
+    try:
         tr = SerialTransport(dev.port, ack_timeout_s=0.03, retries=2)
         w = ThroughSerial(tr)
         core = ValveSafetyCore(lim)
@@ -118,6 +122,8 @@ def test_every_frame_the_device_receives_is_within_limits(lim, events, seed):
         finally:
             w.driver.close()
         received, violations, counts = dev.snapshot()
+    finally:
+        dev.stop()
     assert violations == []
     prev = None
     for r in received:
