@@ -133,6 +133,8 @@ class ValveSettings:
     command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand input')
     state_topic: str = param('/chordata/pressure_state', 'PressureState output')
     diagnostics_period_s: float = param(1.0, 'period of /diagnostics', lo=0.05, hi=60.0, unit='s')
+    reconnect_interval_s: float = param(0.5, 'while the device is gone (unplugged, server down): try to reopen '
+                                        'it this often; vented meanwhile', lo=0.01, hi=60.0, unit='s')
     serial: SerialSettings = section(SerialSettings)
     modbus: ModbusSettings = section(ModbusSettings)
 
@@ -189,4 +191,4 @@ def build_valves(s: ValveSettings):
                              m.measured_address, m.measured_kind, m.scale, n, m.timeout_s)
     else:
         tr = NullTransport(n)
-    return ValveDriver(ValveSafetyCore(limits), tr)
+    return ValveDriver(ValveSafetyCore(limits), tr, s.reconnect_interval_s)

@@ -1,7 +1,9 @@
 """Transports from the valve driver to the valve hardware (no rclpy).
 
 Every transport has open(), write_setpoints(kpa) -> measured kPa (n,) or None, vent() -> measured
-or None, close(), and a `stats` dict for diagnostics.  Backends: serial (the binary frames of
+or None, close(), reconnect(), and a `stats` dict for diagnostics. A device that vanishes (USB
+unplugged, the controller's TCP server gone) raises LinkLost, with the port closed; the driver
+then calls reconnect() now and then until the device is back.  Backends: serial (the binary frames of
 serial_protocol to a microcontroller), modbus (holding registers of a Modbus TCP/RTU valve
 controller), null (accepts and reports setpoints, for dry runs).
 """
@@ -16,6 +18,10 @@ class TransportError(RuntimeError):
     """The device cannot be reached or answered in a way the protocol forbids."""
 
 
+class LinkLost(TransportError):
+    """The device is gone (not merely silent): the transport closed it; reconnect() reopens it."""
+
+
 class ValveTransport:
     name = 'base'
     last_ok = True          # whether the last write reached the device (False: no answer)
@@ -25,6 +31,11 @@ class ValveTransport:
 
     def open(self):
         raise NotImplementedError
+
+    def reconnect(self):
+        """Reopen a lost device; TransportError while it is still gone."""
+        self.close()
+        self.open()
 
     def write_setpoints(self, kpa):
         raise NotImplementedError
@@ -98,11 +109,6 @@ class SerialTransport(ValveTransport):
         self._ser.reset_input_buffer()
         self._dec.reset()
 
-    def close(self):
-        if self._ser is not None:
-            self._ser.close()
-            self._ser = None
-
     def write_setpoints(self, kpa):
         kpa = np.asarray(kpa, dtype=float)
         if kpa.shape != (self.n_channels,):
@@ -113,8 +119,24 @@ class SerialTransport(ValveTransport):
         return self._request(sp.VENT, ())
 
     def _request(self, ftype, counts):
+        import serial
         if self._ser is None:
             raise TransportError('serial transport: write before open')
+        try:
+            return self._exchange(ftype, counts)
+        except (serial.SerialException, OSError) as e:     # unplugged: the port itself failed
+            self.close()
+            raise LinkLost(f'serial transport: lost {self.port}: {e}') from e
+
+    def close(self):
+        if self._ser is not None:
+            try:
+                self._ser.close()
+            except Exception:           # closing a port whose device is gone may fail: it is closed
+                pass
+            self._ser = None
+
+    def _exchange(self, ftype, counts):
         self._seq = (self._seq + 1) & 0xFFFF
         data = sp.encode(sp.Frame(ftype, self._seq, 0, counts))
         for attempt in range(self.retries + 1):
@@ -212,9 +234,13 @@ class ModbusTransport(ValveTransport):
             self._client = None
 
     def write_setpoints(self, kpa):
-        from pymodbus.exceptions import ModbusException
+        from pymodbus.exceptions import ConnectionException, ModbusException
         try:
             return self._write(kpa)
+        except (ConnectionException, OSError) as e:         # the server is gone, not just refusing
+            self.stats['errors'] += 1
+            self.close()
+            raise LinkLost(f'modbus transport: lost {self.host or self.serial_port}: {e}') from e
         except ModbusException as e:
             self.stats['errors'] += 1
             raise TransportError(f'modbus transport: device {self.device_id}: {e}') from e

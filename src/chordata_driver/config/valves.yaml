@@ -18,6 +18,7 @@ valves:
     command_topic: /chordata/pressure_cmd
     state_topic: /chordata/pressure_state
     diagnostics_period_s: 1.0
+    reconnect_interval_s: 0.5 # a vanished device (unplugged, server down) is reopened this often
     serial:
       # port: /dev/ttyACM0    (required for backend serial)
       baudrate: 115200
