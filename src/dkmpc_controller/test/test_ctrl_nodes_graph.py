@@ -56,7 +56,8 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     xyz[:, 0] = 0.02 * np.sin(0.3 * (t - t[0]))
     path_pub.publish(cv.path(t, xyz, cv.to_ns(now()), 'chordata_base'))
     proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
-                  '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8')
+                  '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8',
+                  '-p', 'hold_timeout_s:=600.0')           # 'no pose yet' holds however slow the start
 
     def send(p):
         msg = PointStamped()
@@ -66,7 +67,7 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
         tip_pub.publish(msg)
 
     assert dkmpc_testing.spin_until(ros_node, lambda: len(rec.status) > 0, 60), proc.output()
-    assert rec.status[0].qp_status.startswith('hold: no pose yet')       # later: vent (hold_timeout_s)
+    assert rec.status[-1].qp_status.startswith('hold: no pose yet')
     assert dkmpc_testing.wait_for_subscribers(ros_node, tip_pub, timeout=30), proc.output()
 
     def stream(seconds, point):
