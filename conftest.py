@@ -13,6 +13,13 @@ _claim = dkmpc_testing.claim_domain_id()
 os.environ['ROS_DOMAIN_ID'] = str(_claim.domain_id)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
+for _name in ('ROS_STATIC_PEERS', 'FASTDDS_BUILTIN_TRANSPORTS'):   # a shell set up for two computers
+    os.environ.pop(_name, None)
+# The workspace's Fast DDS profile (the writers' 50 ms heartbeat, dkmpc_ros/qos.py), for the test
+# process's own nodes as for the children (dkmpc_ros.processes.loopback_env).
+_profiles = os.path.join(os.path.dirname(__file__), 'src', 'dkmpc_ros', 'config', 'fastdds.xml')
+if os.path.isfile(_profiles):
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = _profiles
 
 
 @pytest.fixture

@@ -67,12 +67,12 @@ class SimNode(Node):
         self.good_commands = 0
         self.last_reject = ''
         self.status = 'vented: no command yet'
-        self.pub_tip = self.create_publisher(PointStamped, p.tip_topic, qos.SENSOR)
-        self.pub_state = self.create_publisher(PressureState, p.state_topic, qos.SENSOR)
+        self.pub_tip = self.create_publisher(PointStamped, p.tip_topic, qos.STREAM_OUT)
+        self.pub_state = self.create_publisher(PressureState, p.state_topic, qos.STREAM_OUT)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
         self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.rtf > 1.0 else None
         self.pub_markers = self.create_publisher(MarkerArray, p.marker_topic, 1) if p.publish_markers else None
-        self.create_subscription(PressureCommand, p.command_topic, self.on_command, qos.COMMAND)
+        self.create_subscription(PressureCommand, p.command_topic, self.on_command, qos.STREAM_IN)
         # tick often enough that a sample goes out within ~10 ms of its delivery time
         self.create_timer(max(min(0.01, self.sim.tracker_period / self.rtf), 0.0005), self.tick)
         self.diag_last = (time.monotonic(), 0.0)

@@ -45,8 +45,8 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
     node = rclpy.create_node('evaluate_recorder', context=ctx)
     tips, status, paths = [], [], []
     node.create_subscription(PointStamped, '/chordata/tip',
-                             lambda m: tips.append((cv.stamp_s(m), cv.point_to_array(m.point))), qos.SENSOR)
-    node.create_subscription(ControllerStatus, '/dkmpc/status', status.append, qos.COMMAND)
+                             lambda m: tips.append((cv.stamp_s(m), cv.point_to_array(m.point))), qos.STREAM_IN)
+    node.create_subscription(ControllerStatus, '/dkmpc/status', status.append, qos.STATUS)
     node.create_subscription(PathMsg, '/dkmpc/reference', paths.append, qos.LATCHED)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)

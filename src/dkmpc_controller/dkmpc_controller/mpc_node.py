@@ -56,11 +56,11 @@ class MPCNode(Node):
         self.loop = ControlLoop(self.mpc, dt, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s,
                                 s.hold_timeout_s)
         self.name_text = f"{'dkmpc' if self.model.kind == 'deep' else 'kmpc'} {self.model.model_id}"
-        self.cmd_pub = self.create_publisher(PressureCommand, s.command_topic, qos.COMMAND)
-        self.status_pub = self.create_publisher(ControllerStatus, s.status_topic, qos.COMMAND)
-        self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.SENSOR)
+        self.cmd_pub = self.create_publisher(PressureCommand, s.command_topic, qos.STREAM_OUT)
+        self.status_pub = self.create_publisher(ControllerStatus, s.status_topic, qos.STATUS)
+        self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.STREAM_IN)
         self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED)
-        self.create_subscription(PressureState, s.pressure_state_topic, self.on_pressure_state, qos.SENSOR)
+        self.create_subscription(PressureState, s.pressure_state_topic, self.on_pressure_state, qos.STREAM_IN)
         self.timer = self.create_timer(dt, self.on_timer)
         self._encoder_seen = False
         self.create_subscription(String, s.model_info_topic, self.on_model_info, qos.LATCHED)

@@ -27,7 +27,7 @@ class ExciteNode(Node):
         super().__init__('excite')
         s = self.s = declare_settings(self, ExciteSettings)
         self.excitation = Excitation(s.excitation_config())
-        self.pub = self.create_publisher(PressureCommand, s.command_topic, qos.COMMAND)
+        self.pub = self.create_publisher(PressureCommand, s.command_topic, qos.STREAM_OUT)
         self.limit = self.excitation.n_commands()
         self.k = 0
         self.finals_left = None

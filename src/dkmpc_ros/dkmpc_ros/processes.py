@@ -3,7 +3,8 @@
 One harness for the graph tests, `evaluate --graph`, the demo and the benchmarks:
 ``executable_path(pkg, exe)`` finds ``lib/PKG/EXE`` through the ament index with a clear error;
 ``Process`` runs one with its output in a log file and stops it with SIGINT, then SIGKILL;
-``loopback_env()`` is the environment every child gets (DDS on loopback, a ROS_DOMAIN_ID).
+``loopback_env()`` is the environment every child gets (DDS on loopback, a ROS_DOMAIN_ID, the
+workspace's Fast DDS profile); ``peer_env(peers)`` the one for a computer talking to other computers.
 """
 import os
 import signal
@@ -29,15 +30,43 @@ def executable_path(pkg, exe):
     return path
 
 
+def fastdds_profiles_file():
+    """The workspace's Fast DDS XML profile (the writers' heartbeat; see dkmpc_ros/qos.py), or None."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    try:
+        path = Path(get_package_share_directory('dkmpc_ros')) / 'config' / 'fastdds.xml'
+    except PackageNotFoundError:
+        return None
+    return str(path.resolve()) if path.is_file() else None   # --symlink-install: the source file
+
+
 def loopback_env(domain_id=None):
     """os.environ with DDS kept on loopback and a ROS_DOMAIN_ID (the given one, the caller's, or pid-based)."""
     env = os.environ.copy()
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.pop('ROS_LOCALHOST_ONLY', None)
+    for name in PEER_VARS:                    # one computer: discovery on loopback, SHM allowed
+        env.pop(name, None)
+    profiles = fastdds_profiles_file()
+    if profiles:
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = profiles
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     elif not env.get('ROS_DOMAIN_ID'):
         env['ROS_DOMAIN_ID'] = str(os.getpid() % 100 + 1)
+    return env
+
+
+PEER_VARS = ('ROS_STATIC_PEERS', 'FASTDDS_BUILTIN_TRANSPORTS')
+
+
+def peer_env(peers, domain_id=None):
+    """loopback_env() for a computer that talks to `peers` (addresses) too, as `./dkmpc env --peers` sets it:
+    discovery stays LOCALHOST plus the named peers (no multicast onto the network; measured: matching in
+    about 3 s), and UDPv4 only, so that nothing takes shared memory past the link (namespaces share /dev/shm)."""
+    env = loopback_env(domain_id)
+    env['ROS_STATIC_PEERS'] = ';'.join(peers)
+    env['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
     return env
 
 

@@ -1,19 +1,35 @@
 """QoS profiles by role: the one place a dkmpc topic's QoS is chosen (ROS glue).
 
-- SENSOR: periodic measurements (tip, pressure state). Best effort, the newest few: a late
-  sample is worth less than the next one, and a lost one must never stall the stream.
-- COMMAND: pressure commands and the controller status. Reliable with a small depth: every
-  command is delivered in order, but a slow subscriber holds at most a few stale ones.
+The periodic streams (tip, pressure state, pressure command: 20 Hz each) may cross a lossy link
+between a robot PC and a control PC (README "Two computers").  Their writers and readers get
+different profiles on purpose; a reliable writer matches best-effort and reliable readers alike:
+- STREAM_OUT (every writer of a periodic stream): reliable, keep the last 20 (1 s at 20 Hz).
+  Reliable so that a reader that wants every sample (the recorder) can have a lost one repaired;
+  keep-last so that the writer never blocks on a slow or cut-off reader.  The repair comes on the
+  writer's next heartbeat: the workspace's Fast DDS profile (config/fastdds.xml) makes that 50 ms
+  instead of Fast DDS's 3 s, well inside the 1 s of history.
+- STREAM_IN (a reader that acts on the newest sample: the controller's tip and pressure state, the
+  valves' and the simulator's commands): best effort, depth 5.  A lost sample is replaced by the
+  next one 50 ms later; a reliable reader would hold every later sample back until the lost one is
+  repaired (measured: up to 2.9 s under 2 % loss with the default heartbeat), longer than the
+  valve watchdog (0.25 s).  Malformed commands are rejected by the valves whatever the QoS.
+- SENSOR and COMMAND: the names the drivers use (measurements published with SENSOR, commands
+  read with COMMAND); they are STREAM_OUT and STREAM_IN.
+- STATUS: /dkmpc/status, for monitors, not a control input: reliable, depth 10.
 - LATCHED: data a late joiner needs once (the reference path, the model identity).
   Reliable, transient-local, depth 1: the last message is kept for subscribers that join later.
 - DIAGNOSTICS: /diagnostics, reliable, as diagnostic_aggregator expects.
 """
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-SENSOR = qos_profile_sensor_data
-COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.VOLATILE)
+STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+STREAM_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+SENSOR = STREAM_OUT
+COMMAND = STREAM_IN
+STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
