@@ -109,7 +109,10 @@ class Run:
 def one_host_run(namespaces, small_models, tmp_path_factory):
     out = tmp_path_factory.mktemp('one_host')
     local = two_hosts.local_host(out)
-    return Run(local, local, small_models['deep'], out)
+    try:
+        return Run(local, local, small_models['deep'], out)
+    finally:
+        local.stop_all()                 # also when the run failed half-way
 
 
 @pytest.fixture(scope='module')
