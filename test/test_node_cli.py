@@ -43,7 +43,7 @@ def test_excite_help_sends_nothing(ros_node, launch):
     from dkmpc_msgs.msg import PressureCommand
     from dkmpc_ros import qos
     got = []
-    ros_node.create_subscription(PressureCommand, '/chordata/pressure_cmd', got.append, qos.COMMAND)
+    ros_node.create_subscription(PressureCommand, '/chordata/pressure_cmd', got.append, qos.STREAM_IN)
     proc = launch('dkmpc_model', 'excite', '--help', '--ros-args', '-p', 'wait_for_subscriber_s:=0.0')
     assert proc.wait(timeout=30) == 0
     dkmpc_testing.spin_for(ros_node, 1.0)

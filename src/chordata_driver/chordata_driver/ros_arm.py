@@ -22,8 +22,8 @@ class RosArm:
         self.recording = Recording()
         self.wrong_frame = 0
         self.last_wrong_frame = ''
-        self.pub = node.create_publisher(PressureCommand, command_topic, qos.COMMAND)
-        node.create_subscription(PointStamped, tip_topic, self._on_tip, qos.SENSOR)
+        self.pub = node.create_publisher(PressureCommand, command_topic, qos.STREAM_OUT)
+        node.create_subscription(PointStamped, tip_topic, self._on_tip, qos.STREAM_IN)
 
     def now(self):
         return self.node.get_clock().now().nanoseconds * 1e-9

@@ -33,8 +33,8 @@ class TrackerNode(LifecycleNode):
         super().__init__('tracker', **kwargs)
         self.s = s = declare_settings(self, TrackerSettings)
         self.backend, self.core = build_tracker(s)          # ValueError names what is wrong (at start)
-        self.tip_pub = self.create_publisher(PointStamped, s.tip_topic, qos.SENSOR)
-        self.pose_pub = self.create_publisher(PoseStamped, s.pose_topic, qos.SENSOR) if s.publish_pose else None
+        self.tip_pub = self.create_publisher(PointStamped, s.tip_topic, qos.STREAM_OUT)
+        self.pose_pub = self.create_publisher(PoseStamped, s.pose_topic, qos.STREAM_OUT) if s.publish_pose else None
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
         self._lock = threading.Lock()
         self._stop = threading.Event()

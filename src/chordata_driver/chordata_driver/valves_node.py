@@ -55,8 +55,8 @@ class ValvesNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         self.driver = driver
         self._handles = [
-            self.create_subscription(PressureCommand, s.command_topic, self.on_command, qos.COMMAND),
-            self.create_publisher(PressureState, s.state_topic, qos.SENSOR),
+            self.create_subscription(PressureCommand, s.command_topic, self.on_command, qos.STREAM_IN),
+            self.create_publisher(PressureState, s.state_topic, qos.STREAM_OUT),
             self.create_timer(1.0 / s.rate_hz, self.on_tick),
         ]
         self.state_pub = self._handles[1]

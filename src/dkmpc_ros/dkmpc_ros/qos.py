@@ -13,8 +13,6 @@ different profiles on purpose; a reliable writer matches best-effort and reliabl
   next one 50 ms later; a reliable reader would hold every later sample back until the lost one is
   repaired (measured: up to 2.9 s under 2 % loss with the default heartbeat), longer than the
   valve watchdog (0.25 s).  Malformed commands are rejected by the valves whatever the QoS.
-- SENSOR and COMMAND: the names the drivers use (measurements published with SENSOR, commands
-  read with COMMAND); they are STREAM_OUT and STREAM_IN.
 - STATUS: /dkmpc/status, for monitors, not a control input: reliable, depth 10.
 - LATCHED: data a late joiner needs once (the reference path, the model identity).
   Reliable, transient-local, depth 1: the last message is kept for subscribers that join later.
@@ -26,8 +24,6 @@ STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=R
                         durability=DurabilityPolicy.VOLATILE)
 STREAM_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
-SENSOR = STREAM_OUT
-COMMAND = STREAM_IN
 STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
