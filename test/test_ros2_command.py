@@ -59,7 +59,8 @@ def test_pkg_executables(fake_prefix):
     assert 'fakepkg echo_args' in r.stdout.splitlines()
 
 
-@pytest.mark.parametrize('verb', [['topic', 'list'], ['bag', 'record'], ['launch', 'x', 'y'], ['pkg', 'list']])
+@pytest.mark.parametrize('verb', [['topic', 'pub'], ['bag', 'record'], ['launch', 'x', 'y'], ['pkg', 'list'],
+                                  ['node', 'info', '/x']])
 def test_other_verbs_say_they_need_full_ros(verb):
     r = ros2(*verb)
     assert r.returncode != 0

@@ -1,0 +1,146 @@
+"""The workspace's ros2 topic / node / bag verbs against running nodes (the sim, and this test's node)."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+import dkmpc_testing
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+ROS2 = ROOT / 'tools' / 'bin' / 'ros2'
+
+
+def ros2(*args, timeout=60):
+    return subprocess.run([sys.executable, str(ROS2), *args], capture_output=True, text=True, timeout=timeout)
+
+
+def ros2_popen(*args):
+    return subprocess.Popen([sys.executable, str(ROS2), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+
+@pytest.fixture(scope='module')
+def sim(tmp_path_factory):
+    p = dkmpc_testing.Process.start_executable('chordata_sim', 'sim', ['--ros-args', '-p', 'publish_markers:=true'],
+                                               log_dir=tmp_path_factory.mktemp('sim'))
+    # the first calls may race the sim's start: wait until ros2 itself sees it
+    deadline = time.monotonic() + 30
+    while '/chordata/tip' not in ros2('topic', 'list').stdout.split() and time.monotonic() < deadline:
+        time.sleep(0.5)
+    yield p
+    p.stop()
+
+
+def test_topic_list_shows_the_sims_topics_and_types(sim):
+    r = ros2('topic', 'list', '-t')
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    for line in ('/chordata/tip [geometry_msgs/msg/PointStamped]', '/chordata/backbone [visualization_msgs/msg/MarkerArray]',
+                 '/chordata/pressure_state [dkmpc_msgs/msg/PressureState]', '/rosout [rcl_interfaces/msg/Log]'):
+        assert line in lines, r.stdout
+    assert lines == sorted(lines)
+    plain = ros2('topic', 'list').stdout.splitlines()
+    assert plain == [ln.split(' [')[0] for ln in lines]
+
+
+def test_node_list_shows_the_sim_and_not_itself(sim, ros_node):
+    r = ros2('node', 'list')
+    assert r.returncode == 0, r.stderr
+    names = r.stdout.splitlines()
+    assert '/chordata_sim' in names and f'/{ros_node.get_name()}' in names, names
+    assert not any('_ros2cli' in n for n in names)
+    assert ros2('node', 'list', '-c').stdout.strip() == str(len(names))
+
+
+def test_topic_echo_once_prints_a_message_as_yaml(sim):
+    r = ros2('topic', 'echo', '/chordata/tip', '--once')
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.endswith('---\n')
+    msg = yaml.safe_load(r.stdout.split('---')[0])
+    assert list(msg) == ['header', 'point']                           # field order as declared
+    assert msg['header']['frame_id'] == 'chordata_base' and set(msg['header']['stamp']) == {'sec', 'nanosec'}
+    assert 0.3 < msg['point']['z'] < 0.5
+    assert r.stdout.startswith('header:\n  stamp:\n    sec: ')            # block style, two-space indents
+
+
+def test_topic_echo_any_installed_type_with_arrays_truncated_as_ros2cli(ros_node):
+    from dkmpc_msgs.msg import ControllerStatus, PressureCommand
+    from dkmpc_ros import qos
+    cmd = ros_node.create_publisher(PressureCommand, '/verbs/cmd', qos.COMMAND)
+    status = ros_node.create_publisher(ControllerStatus, '/verbs/status', qos.LATCHED)
+    st = ControllerStatus(controller='dkmpc', qp_status='solved', qp_iterations=7, tracking_error_m=0.00125)
+    status.publish(st)                                     # latched: echo gets it however late it joins
+    r = ros2('topic', 'echo', '/verbs/status', '--once')
+    assert r.returncode == 0, r.stderr
+    got = yaml.safe_load(r.stdout.split('---')[0])
+    assert got['controller'] == 'dkmpc' and got['qp_iterations'] == 7 and got['tracking_error_m'] == 0.00125
+    echo = ros2_popen('topic', 'echo', '/verbs/cmd', '--once')
+    msg = PressureCommand(pressures_kpa=[float(k) for k in range(130)])
+    deadline = time.monotonic() + 30
+    while echo.poll() is None and time.monotonic() < deadline:
+        cmd.publish(msg)
+        dkmpc_testing.spin_for(ros_node, 0.1)
+    out, err = echo.communicate(timeout=10)
+    assert echo.returncode == 0, err
+    got = yaml.safe_load(out.split('---')[0])
+    assert got['pressures_kpa'] == [float(k) for k in range(128)] + ['...']     # --truncate-length 128
+
+
+def test_topic_hz_reports_the_tracker_rate(sim):
+    hz = ros2_popen('topic', 'hz', '/chordata/tip')
+    time.sleep(5.0)
+    os.killpg(hz.pid, signal.SIGINT)
+    out, err = hz.communicate(timeout=10)
+    assert hz.returncode == 0, err
+    rates = [float(ln.split(':')[1]) for ln in out.splitlines() if ln.startswith('average rate:')]
+    assert rates and all(15.0 < r < 25.0 for r in rates), out            # the sim's tracker: 20 Hz
+    assert '\tmin: ' in out and ' std dev: ' in out and ' window: ' in out
+
+
+def test_topic_info_counts_endpoints_and_shows_qos(sim, ros_node):
+    from geometry_msgs.msg import PointStamped
+    from dkmpc_ros import qos
+    ros_node.create_subscription(PointStamped, '/chordata/tip', lambda m: None, qos.SENSOR)
+    deadline = time.monotonic() + 30
+    while True:
+        r = ros2('topic', 'info', '/chordata/tip')
+        if 'Subscription count: 1' in r.stdout or time.monotonic() > deadline:
+            break
+    assert r.returncode == 0 and r.stdout.splitlines() == [
+        'Type: geometry_msgs/msg/PointStamped', 'Publisher count: 1', 'Subscription count: 1'], r.stdout + r.stderr
+    v = ros2('topic', 'info', '/chordata/tip', '--verbose').stdout
+    assert v.startswith('Type: geometry_msgs/msg/PointStamped\n\nPublisher count: 1\n\nNode name: chordata_sim\n')
+    pub, sub = v.split('Subscription count: 1')
+    assert 'Endpoint type: PUBLISHER' in pub and 'Reliability: BEST_EFFORT' in pub      # the sensor QoS
+    assert f'Node name: {ros_node.get_name()}' in sub and 'Endpoint type: SUBSCRIPTION' in sub
+    r = ros2('topic', 'info', '/no/such/topic')
+    assert r.returncode == 1 and r.stderr.strip() == "Unknown topic '/no/such/topic'"
+
+
+def test_bag_info_prints_what_ros2_bag_info_prints(tmp_path):
+    bag = tmp_path / 'b'
+    exe = str(dkmpc_testing.executable_path('dkmpc_model', 'collect_sim'))
+    subprocess.run([exe, '--tuples', '20', '--out', str(bag), '--no-progress'], check=True, timeout=120)
+    r = ros2('bag', 'info', str(bag))
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0] == '' and lines[1] == 'Files:             b.mcap'
+    assert [ln[:19] for ln in lines[2:10]] == ['Bag size:          ', 'Storage id:        ', 'ROS Distro:        ',
+                                               'Duration:          ', 'Start:             ', 'End:               ',
+                                               'Messages:          ', 'Topic information: ']
+    assert lines[3] == 'Storage id:        mcap' and lines[4] == 'ROS Distro:        jazzy'
+    assert lines[5] == 'Duration:          1.050000000s'
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert lines[8] == f'Messages:          {meta["message_count"]}'
+    topics = [lines[9][19:]] + [ln[19:] for ln in lines[10:12]]
+    assert 'Topic: /chordata/tip | Type: geometry_msgs/msg/PointStamped | Count: 21 | Serialization Format: cdr' \
+        in topics
+    assert lines[12:] == ['Service:           0', 'Service information: ']
+    r = ros2('bag', 'info', str(tmp_path / 'nope'))
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and 'No storage' in r.stderr

@@ -1,0 +1,156 @@
+"""ros2 topic list | echo | hz | info, with ros2cli's options and output."""
+import argparse
+import math
+import sys
+import time
+
+from . import graph
+from .msg_yaml import message_to_yaml
+
+
+def _spin_time(ap):
+    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
+                    help=f'seconds to wait for discovery (default {graph.DEFAULT_SPIN_TIME})')
+
+
+def _topic(name):
+    return name if name.startswith('/') else '/' + name
+
+
+def cmd_list(argv):
+    ap = argparse.ArgumentParser(prog='ros2 topic list', description='Output a list of available topics')
+    ap.add_argument('-t', '--show-types', action='store_true', help='Additionally show the topic type')
+    ap.add_argument('-c', '--count-topics', action='store_true', help='Only display the number of topics discovered')
+    ap.add_argument('--include-hidden-topics', action='store_true', help='Consider hidden topics as well')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    with graph.graph_node() as node:
+        topics = graph.wait_discovery(node, args.spin_time, lambda: sorted(node.get_topic_names_and_types()))
+    topics = [(n, t) for n, t in topics if args.include_hidden_topics or not graph.hidden(n)]
+    if args.count_topics:
+        print(len(topics))
+        return
+    for name, types in topics:
+        print(f'{name} [{", ".join(types)}]' if args.show_types else name)
+
+
+def cmd_echo(argv):
+    ap = argparse.ArgumentParser(prog='ros2 topic echo', description='Output messages from a topic')
+    ap.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/chatter')")
+    ap.add_argument('message_type', nargs='?', help="Type of the ROS message (e.g. 'std_msgs/msg/String')")
+    ap.add_argument('--once', action='store_true', help='Print the first message received and then exit')
+    ap.add_argument('--times', type=int, default=None, help='Print N messages and then exit')
+    ap.add_argument('--qos-reliability', choices=('reliable', 'best_effort'), help='Quality of service reliability')
+    ap.add_argument('--qos-durability', choices=('volatile', 'transient_local'), help='Quality of service durability')
+    ap.add_argument('--qos-depth', type=int, default=10, help='Queue size setting')
+    ap.add_argument('--no-arr', action='store_true', help="Don't print array fields of messages")
+    ap.add_argument('--no-str', action='store_true', help="Don't print string fields of messages")
+    ap.add_argument('-l', '--truncate-length', type=int, default=128,
+                    help='The length to truncate arrays, bytes, and string to (default: 128)')
+    ap.add_argument('--flow-style', action='store_true', help='Print collections in the block style')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    topic = _topic(args.topic_name)
+    limit = 1 if args.once else args.times
+    with graph.graph_node() as node:
+        type_name = args.message_type or graph.topic_type(node, topic, args.spin_time)[0]
+        cls = graph.message_class(type_name)
+        count = [0]
+
+        def cb(msg):
+            if limit is not None and count[0] >= limit:
+                return
+            print(message_to_yaml(msg, args.truncate_length, args.no_arr, args.no_str, args.flow_style), end='')
+            print('---', flush=True)
+            count[0] += 1
+
+        qos = graph.adapted_qos(node, topic, args.qos_reliability, args.qos_durability, args.qos_depth)
+        node.create_subscription(cls, topic, cb, qos)
+        graph.spin_until_interrupted(node, lambda: limit is not None and count[0] >= limit)
+
+
+class _Rate:
+    """ros2 topic hz's statistics over the last `window` arrival times."""
+
+    def __init__(self, window):
+        self.window, self.times = window, []
+
+    def add(self, t):
+        self.times.append(t)
+        if len(self.times) > self.window + 1:
+            del self.times[0]
+
+    def line(self):
+        if len(self.times) < 2:
+            return None
+        deltas = [b - a for a, b in zip(self.times, self.times[1:])]
+        n = len(deltas)
+        mean = sum(deltas) / n
+        std = math.sqrt(sum((d - mean) ** 2 for d in deltas) / n)
+        return (f'average rate: {1.0 / mean:.3f}\n\tmin: {min(deltas):.3f}s max: {max(deltas):.3f}s '
+                f'std dev: {std:.5f}s window: {n + 1}')
+
+
+def cmd_hz(argv):
+    ap = argparse.ArgumentParser(prog='ros2 topic hz', description='Print the average publishing rate to screen')
+    ap.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/chatter')")
+    ap.add_argument('-w', '--window', type=int, default=10000, help='window size, in # of messages, for '
+                    'calculating rate (default: 10000)')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    topic = _topic(args.topic_name)
+    rate = _Rate(args.window)
+    with graph.graph_node() as node:
+        cls = graph.message_class(graph.topic_type(node, topic, args.spin_time)[0])
+        node.create_subscription(cls, topic, lambda _raw: rate.add(time.monotonic()),
+                                 graph.adapted_qos(node, topic, depth=100), raw=True)
+        last = [time.monotonic()]
+
+        def report():
+            if time.monotonic() - last[0] >= 1.0:
+                last[0] = time.monotonic()
+                line = rate.line()
+                if line:
+                    print(line, flush=True)
+            return False
+        graph.spin_until_interrupted(node, report)
+
+
+def cmd_info(argv):
+    ap = argparse.ArgumentParser(prog='ros2 topic info', description='Print information about a topic')
+    ap.add_argument('topic_name', help="Name of the ROS topic to get info (e.g. '/chatter')")
+    ap.add_argument('-v', '--verbose', action='store_true', help='Prints detailed information like the node '
+                    'name, node namespace, topic type, GUID and QoS Profile of the publishers and subscribers')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    topic = _topic(args.topic_name)
+    end = '\n\n' if args.verbose else '\n'
+    with graph.graph_node() as node:
+        def query():
+            types = dict(node.get_topic_names_and_types()).get(topic)
+            return types, node.count_publishers(topic), node.count_subscribers(topic)
+        types, _, _ = graph.wait_discovery(node, args.spin_time, query)
+        if not types:
+            graph.fail(f"Unknown topic '{topic}'")
+        own = node.get_name()
+        pubs = node.get_publishers_info_by_topic(topic)
+        subs = [s for s in node.get_subscriptions_info_by_topic(topic) if s.node_name != own]
+        print(f'Type: {"; ".join(types)}', end=end)
+        print(f'Publisher count: {len(pubs)}', end=end)
+        if args.verbose:
+            for info in pubs:
+                print(info, end=end)
+        print(f'Subscription count: {len(subs)}', end=end)
+        if args.verbose:
+            for info in subs:
+                print(info, end=end)
+
+
+VERBS = {'list': cmd_list, 'echo': cmd_echo, 'hz': cmd_hz, 'info': cmd_info}
+
+
+def main(argv):
+    if not argv or argv[0] not in VERBS:
+        print(f'usage: ros2 topic {{{",".join(VERBS)}}} ...', file=sys.stderr)
+        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
+    VERBS[argv[0]](argv[1:])
