@@ -8,7 +8,7 @@ from dkmpc_ros.settings import names
 from chordata_driver.settings import TrackerSettings, ValveSettings
 from chordata_sim.config import SimConfig
 from chordata_sim.sim_node import SimNodeSettings
-from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
+from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings, VizSettings
 from dkmpc_model.encoder_node import EncoderSettings
 from dkmpc_model.excitation import ExciteSettings
 
@@ -20,6 +20,7 @@ NODES = {
     ('dkmpc_model', 'encoder'): [EncoderSettings],
     ('dkmpc_controller', 'mpc'): [MpcNodeSettings],
     ('dkmpc_controller', 'reference'): [ReferenceSettings],
+    ('dkmpc_controller', 'viz'): [VizSettings],
 }
 
 
@@ -54,6 +55,7 @@ def test_excite_help_sends_nothing(ros_node, launch):
     ('dkmpc_model', 'excite', 'duration:=20', "unknown parameter 'duration' (did you mean duration_s?)"),
     ('chordata_sim', 'sim', 'arm.payload:=0.1', "unknown parameter 'arm.payload' (did you mean arm.payload_kg?)"),
     ('dkmpc_controller', 'reference', 'trajectry:=T', "(did you mean trajectory?)"),
+    ('dkmpc_controller', 'viz', 'prt:=9000', "unknown parameter 'prt' (did you mean port?)"),
     ('chordata_driver', 'tracker', 'backend:=udp', 'calibration.translation_m is required'),
     ('dkmpc_model', 'encoder', 'max_batch:=many', 'max_batch must be an integer'),
     ('chordata_driver', 'valves', 'limits.max_kpa:=abc', 'limits.max_kpa must be a list'),

@@ -11,7 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -25,6 +25,7 @@ setup(
             'mpc = dkmpc_controller.mpc_node:main',
             'reference = dkmpc_controller.reference_node:main',
             'evaluate = dkmpc_controller.evaluate_cli:main',
+            'viz = dkmpc_controller.viz_node:main',
         ],
     },
 )

@@ -57,3 +57,21 @@ class ReferenceSettings:
                                   '(a CSV in millimetres read as metres)', length=3, unit='m')
     model_info_topic: str = param('/dkmpc/model_info', "the encoder's latched model info: a path leaving the "
                                   'training range of the tip (tip_range_m) is warned about')
+
+
+@dataclass
+class VizSettings:
+    host: str = param('127.0.0.1', 'address the Foxglove WebSocket server binds to (127.0.0.1: this machine only; '
+                      '0.0.0.0: every interface, for the app on another computer)')
+    port: int = param(8765, 'port of the Foxglove WebSocket server (0: any free one, logged at start)',
+                      lo=0, hi=65535)
+    frame_id: str = param('chordata_base', 'frame of the scene when a message has none')
+    trail_length: int = param(200, 'tip positions kept in the trail drawn behind the tip (20 Hz: 10 s)',
+                              lo=0, hi=100000)
+    tip_topic: str = param('/chordata/tip', 'geometry_msgs/PointStamped in (sensor QoS)')
+    reference_topic: str = param('/dkmpc/reference', 'nav_msgs/Path in (latched)')
+    marker_topic: str = param('/chordata/backbone', 'visualization_msgs/MarkerArray of the backbone in '
+                              '(the sim with publish_markers:=true)')
+    command_topic: str = param('/chordata/pressure_cmd', 'dkmpc_msgs/PressureCommand in: commanded pressures')
+    pressure_state_topic: str = param('/chordata/pressure_state', 'dkmpc_msgs/PressureState in: measured pressures')
+    status_topic: str = param('/dkmpc/status', 'dkmpc_msgs/ControllerStatus in')
