@@ -75,7 +75,7 @@ def koopman_losses(net, Xw, Uw, weights=None, decoded_feature_weights=None):
             err2 = err2 * decoded_feature_weights
         out['decoded'] = err2.sum(dim=-1).mean()
     else:
-        out['decoded'] = torch.zeros((), dtype=Xw.dtype)
+        out['decoded'] = torch.zeros((), dtype=Xw.dtype, device=Xw.device)
     out['l2'] = l2_penalty(net.weight_matrices())
     out['total'] = (w.recon * out['recon'] + w.pred * out['pred'] + w.linear * out['linear']
                     + w.l2 * out['l2'] + w.decoded * out['decoded'])

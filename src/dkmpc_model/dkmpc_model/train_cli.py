@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+from . import device
 from .dataset import add_topic_options
 from .scoring import format_table, score
 
@@ -62,8 +63,9 @@ def fit(kind, train, val, args, progress=True, log=print):
     if kind == 'deep':
         from .train_deep import train_deep
         cfg = deep_config(args)
-        result = train_deep(train, val, (x_scaler, u_scaler), cfg, progress, log)
-        info = {'seconds': result.seconds, 'best_epoch': result.best_epoch, 'stopped': result.stopped,
+        dev = device.resolve(getattr(args, 'device', 'cpu'))
+        result = train_deep(train, val, (x_scaler, u_scaler), cfg, progress, log, device=dev)
+        info = {'seconds': result.seconds, 'best_epoch': result.best_epoch, 'stopped': result.stopped, 'device': dev,
                 'epochs_run': len(result.history), 'config': cfg.to_dict(),
                 'history': [{k: h[k] for k in ('epoch', 'time_s', 'train_total', 'val_score')}
                             for h in result.history]}
@@ -119,6 +121,9 @@ def build_parser():
                    '(weighted by the squared axis ranges: the Euclidean tip error)')
     d.add_argument('--paper-loss', action='store_true', help='the paper\'s loss only (lambda-decoded 0)')
     d.add_argument('--patience', type=int, default=6, help='early-stopping patience, epochs (default 6)')
+    d.add_argument('--device', choices=device.CHOICES, default='auto',
+                   help='where to train: auto (CUDA when torch sees a GPU, else CPU; default), cpu, or cuda '
+                   '(an error without a GPU); the model file is the same kind either way')
     d.add_argument('--threads', type=int, default=1, help='torch CPU threads (default 1: on a shared 2-core machine more threads ran up to 17x slower)')
     d.add_argument('--time-limit', type=float, default=270.0,
                    help='stop before an epoch that would end past this many seconds (default 270)')
@@ -166,7 +171,7 @@ def run(args, log=print):
     model, info, history = fit(args.kind, train, val, args, progress=not args.no_progress, log=log)
     metrics = score(model, test, steps=args.steps)
     model.metadata.update(
-        options={k: v for k, v in vars(args).items() if k not in ('bags', 'json', 'no_progress')},
+        options={k: v for k, v in vars(args).items() if k not in ('bags', 'json', 'no_progress', 'device')},
         bags=[str(b) for b in args.bags], bags_hash=bags_hash(args.bags),
         data_fingerprint=trajs.fingerprint(), dt=trajs.dt, tip_topic=args.tip_topic,
         command_topic=args.command_topic,
@@ -202,6 +207,12 @@ def main(argv=None):
     if misplaced:                       # an option of the other kind would be ignored silently
         print(f'train: error: {misplaced}', file=sys.stderr)
         return 2
+    if args.kind == 'deep':
+        try:                            # before the bags are read: a GPU asked for and absent fails at once
+            device.resolve(args.device)
+        except device.DeviceError as e:
+            print(f'train: error: {e}', file=sys.stderr)
+            return 2
     from .dataset import DatasetError
     try:
         run(args)

@@ -100,9 +100,10 @@ def _progress(iterable, enabled, **kw):
     return tqdm(iterable, **kw)
 
 
-def train_deep(train, val, scalers, config=None, progress=True, log=print):
+def train_deep(train, val, scalers, config=None, progress=True, log=print, device='cpu'):
     """Train on `train`, early-stop on `val`. scalers: (x, u) scaling.MinMaxScaler fitted on the
-    training split (train.fit_scalers()). Returns TrainResult."""
+    training split (train.fit_scalers()). device: 'cpu' or 'cuda' (device.resolve); the returned
+    network is on the CPU either way. Returns TrainResult."""
     cfg = copy.deepcopy(config or TrainConfig())
     torch.manual_seed(cfg.seed)
     if cfg.threads:
@@ -114,8 +115,12 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print):
     Xva, Uva = normalise_windows(scalers, *_windows(val, cfg.m))
     net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
     cfg.net = net_cfg
-    net = DeepKoopman(net_cfg)
+    net = DeepKoopman(net_cfg)      # initialised on the CPU: the same weights for a seed on any device
     fw = decoded_weights(cfg.decoded_metric, scalers[0])
+    if device != 'cpu':
+        net = net.to(device)
+        Xtr, Utr, Xva, Uva = (t.to(device) for t in (Xtr, Utr, Xva, Uva))
+        fw = fw.to(device) if fw is not None else None
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     n = len(Xtr)
@@ -124,11 +129,11 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print):
     since_best, since_progress = 0, 0
     t0 = time.monotonic()
     stopped = f'reached {cfg.epochs} epochs'
-    log(f'training the deep Koopman model: {n} training windows, {len(Xva)} validation windows '
+    log(f'training the deep Koopman model on {device}: {n} training windows, {len(Xva)} validation windows '
         f'of m = {cfg.m} steps, batch {cfg.batch_size}, {n_batches} batches per epoch')
     for epoch in range(1, cfg.epochs + 1):
         net.train()
-        perm = torch.randperm(n, generator=gen)
+        perm = torch.randperm(n, generator=gen).to(device)     # drawn on the CPU: same batches anywhere
         running = dict.fromkeys(TERMS, 0.0)
         bar = _progress(range(n_batches), progress, desc=f'epoch {epoch:3d}', leave=False,
                         mininterval=0.5, unit='batch')
@@ -174,6 +179,7 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print):
             stopped = f'time limit {cfg.time_limit_s:.0f} s: the next epoch would pass it'
             break
     net.load_state_dict(best_state)
+    net = net.cpu()
     net.eval()
     return TrainResult(net, history, best_epoch, stopped, time.monotonic() - t0)
 
