@@ -87,7 +87,8 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
             topics=(TIP, CMD, STATE)):
     """Write the bag; returns a dict of counts (tuples, messages, sim seconds, wall seconds)."""
     from chordata_sim.simulator import Simulator
-    from tqdm import tqdm
+
+    from .progress import bar as progress_bar
 
     if tuples < 1:
         raise ValueError(f'--tuples must be >= 1, got {tuples}')
@@ -122,8 +123,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
              'excitation': exc_cfg.to_dict()}, sort_keys=True))
         for topic, typ in ((tip_topic, mf.TIP_TYPE), (cmd_topic, mf.COMMAND_TYPE), (state_topic, mf.STATE_TYPE)):
             w.connection(topic, typ)
-        bar = tqdm(total=int(tuples), unit='tuple', desc='collect_sim', disable=not progress,
-                   mininterval=0.5, file=sys.stderr)
+        bar = progress_bar(int(tuples), 'collect_sim', unit='tuple', enabled=progress, mininterval=0.5)
         now = 0
         try:
             while counter.n < tuples:

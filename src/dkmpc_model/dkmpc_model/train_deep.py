@@ -94,10 +94,9 @@ def evaluate(net, Xw, Uw, weights, batch=4096, fw=None):
 
 
 def _progress(iterable, enabled, **kw):
-    if not enabled:
-        return iterable
-    from tqdm import tqdm
-    return tqdm(iterable, **kw)
+    """A bar per epoch on a terminal only: in a log file the epoch line below says it all."""
+    from .progress import iterate
+    return iterate(iterable, enabled, **kw)
 
 
 def train_deep(train, val, scalers, config=None, progress=True, log=print, device='cpu'):
@@ -135,8 +134,7 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print, devic
         net.train()
         perm = torch.randperm(n, generator=gen).to(device)     # drawn on the CPU: same batches anywhere
         running = dict.fromkeys(TERMS, 0.0)
-        bar = _progress(range(n_batches), progress, desc=f'epoch {epoch:3d}', leave=False,
-                        mininterval=0.5, unit='batch')
+        bar = _progress(range(n_batches), progress, desc=f'epoch {epoch:3d}', leave=False, mininterval=0.5, unit='batch')
         for i in bar:
             idx = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
             out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights, fw)
@@ -145,7 +143,7 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print, devic
             opt.step()
             for t in TERMS:
                 running[t] += float(out[t].detach())
-            if progress and (i % 25 == 0 or i == n_batches - 1):
+            if hasattr(bar, 'set_postfix') and (i % 25 == 0 or i == n_batches - 1):   # a drawn bar
                 k = i + 1
                 bar.set_postfix(loss=f"{running['total'] / k:.2e}", rec=f"{running['recon'] / k:.1e}",
                                 pred=f"{running['pred'] / k:.1e}", dec=f"{running['decoded'] / k:.1e}",
