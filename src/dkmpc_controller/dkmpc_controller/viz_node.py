@@ -58,6 +58,7 @@ class VizNode(Node):
         self.trail = deque(maxlen=max(s.trail_length, 1))
         self.frame = s.frame_id
         self.path = None                          # (times s, xyz m) of the newest reference
+        self.tip_ns = None                        # stamp of the newest tip: the time of a replayed bag too
         self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.SENSOR)
         self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED)
         self.create_subscription(MarkerArray, s.marker_topic, self.on_markers, MARKERS_QOS)
@@ -77,7 +78,7 @@ class VizNode(Node):
         xyz = cv.point_to_array(msg.point)
         self.frame = msg.header.frame_id or self.frame
         self.trail.append(xyz)
-        t_ns = cv.stamp_ns(msg)
+        t_ns = self.tip_ns = cv.stamp_ns(msg)
         self.ch_tip.log(vs.tip_scene(list(self.trail), t_ns, self.frame))
         ref = vs.reference_at(t_ns * 1e-9, *self.path) if self.path else None
         self.ch_tracking.log(vs.tracking_row(xyz, ref))
@@ -90,7 +91,7 @@ class VizNode(Node):
     def publish_reference(self):
         if self.path is None:
             return
-        now = self.now_ns()
+        now = self.tip_ns if self.tip_ns is not None else self.now_ns()
         self.ch_ref.log(vs.reference_scene(self.path[1], vs.reference_at(now * 1e-9, *self.path), now, self.frame))
 
     def on_markers(self, msg):
