@@ -16,6 +16,10 @@ ROOT = Path(__file__).resolve().parents[1]
 ROS2 = ROOT / 'tools' / 'bin' / 'ros2'
 
 
+# discovery on a busy shared 2-core machine can take 3 s (a missed announcement waits for the next)
+SPIN = ('--spin-time', '4')
+
+
 def ros2(*args, timeout=60):
     return subprocess.run([sys.executable, str(ROS2), *args], capture_output=True, text=True, timeout=timeout)
 
@@ -38,24 +42,24 @@ def sim(tmp_path_factory):
 
 
 def test_topic_list_shows_the_sims_topics_and_types(sim):
-    r = ros2('topic', 'list', '-t')
+    r = ros2('topic', 'list', '-t', *SPIN)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     for line in ('/chordata/tip [geometry_msgs/msg/PointStamped]', '/chordata/backbone [visualization_msgs/msg/MarkerArray]',
                  '/chordata/pressure_state [dkmpc_msgs/msg/PressureState]', '/rosout [rcl_interfaces/msg/Log]'):
         assert line in lines, r.stdout
     assert lines == sorted(lines)
-    plain = ros2('topic', 'list').stdout.splitlines()
+    plain = ros2('topic', 'list', *SPIN).stdout.splitlines()
     assert plain == [ln.split(' [')[0] for ln in lines]
 
 
 def test_node_list_shows_the_sim_and_not_itself(sim, ros_node):
-    r = ros2('node', 'list')
+    r = ros2('node', 'list', *SPIN)
     assert r.returncode == 0, r.stderr
     names = r.stdout.splitlines()
     assert '/chordata_sim' in names and f'/{ros_node.get_name()}' in names, names
     assert not any('_ros2cli' in n for n in names)
-    assert ros2('node', 'list', '-c').stdout.strip() == str(len(names))
+    assert ros2('node', 'list', '-c', *SPIN).stdout.strip() == str(len(names))
 
 
 def test_topic_echo_once_prints_a_message_as_yaml(sim):
@@ -109,12 +113,12 @@ def test_topic_info_counts_endpoints_and_shows_qos(sim, ros_node):
     ros_node.create_subscription(PointStamped, '/chordata/tip', lambda m: None, qos.SENSOR)
     deadline = time.monotonic() + 30
     while True:
-        r = ros2('topic', 'info', '/chordata/tip')
+        r = ros2('topic', 'info', '/chordata/tip', *SPIN)
         if 'Subscription count: 1' in r.stdout or time.monotonic() > deadline:
             break
     assert r.returncode == 0 and r.stdout.splitlines() == [
         'Type: geometry_msgs/msg/PointStamped', 'Publisher count: 1', 'Subscription count: 1'], r.stdout + r.stderr
-    v = ros2('topic', 'info', '/chordata/tip', '--verbose').stdout
+    v = ros2('topic', 'info', '/chordata/tip', '--verbose', *SPIN).stdout
     assert v.startswith('Type: geometry_msgs/msg/PointStamped\n\nPublisher count: 1\n\nNode name: chordata_sim\n')
     pub, sub = v.split('Subscription count: 1')
     assert 'Endpoint type: PUBLISHER' in pub and 'Reliability: BEST_EFFORT' in pub      # the sensor QoS

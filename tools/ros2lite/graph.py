@@ -5,7 +5,7 @@ import os
 import sys
 import time
 
-DEFAULT_SPIN_TIME = 1.0      # ros2cli waits 0.5 s without its daemon; a busy 2-core machine needs more
+DEFAULT_SPIN_TIME = 2.0      # ros2cli waits 0.5 s without its daemon; a busy 2-core machine needs more
 
 
 def fail(msg, code=1):
@@ -27,13 +27,13 @@ def graph_node():
 
 
 def wait_discovery(node, spin_time, query):
-    """query() after at least spin_time s, and until its answer stopped changing for 0.3 s (at most 5 s):
-    discovery of the other participants runs in the background, no spinning needed."""
+    """query() after at least spin_time s, and until its answer stopped changing for 0.5 s (at most
+    spin_time + 3 s): discovery runs in the background (no spinning needed), a participant at a time."""
     start = time.monotonic()
     last, last_change = query(), start
     while True:
         now = time.monotonic()
-        if now - start >= spin_time and (now - last_change >= 0.3 or now - start >= max(spin_time, 5.0)):
+        if now - start >= spin_time and (now - last_change >= 0.5 or now - start >= spin_time + 3.0):
             return last
         time.sleep(0.05)
         cur = query()
