@@ -94,15 +94,15 @@ def evaluate(net, Xw, Uw, weights, batch=4096, fw=None):
 
 
 def _progress(iterable, enabled, **kw):
-    if not enabled:
-        return iterable
-    from tqdm import tqdm
-    return tqdm(iterable, **kw)
+    """A bar per epoch on a terminal only: in a log file the epoch line below says it all."""
+    from .progress import iterate
+    return iterate(iterable, enabled, **kw)
 
 
-def train_deep(train, val, scalers, config=None, progress=True, log=print):
+def train_deep(train, val, scalers, config=None, progress=True, log=print, device='cpu'):
     """Train on `train`, early-stop on `val`. scalers: (x, u) scaling.MinMaxScaler fitted on the
-    training split (train.fit_scalers()). Returns TrainResult."""
+    training split (train.fit_scalers()). device: 'cpu' or 'cuda' (device.resolve); the returned
+    network is on the CPU either way. Returns TrainResult."""
     cfg = copy.deepcopy(config or TrainConfig())
     torch.manual_seed(cfg.seed)
     if cfg.threads:
@@ -114,8 +114,12 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print):
     Xva, Uva = normalise_windows(scalers, *_windows(val, cfg.m))
     net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
     cfg.net = net_cfg
-    net = DeepKoopman(net_cfg)
+    net = DeepKoopman(net_cfg)      # initialised on the CPU: the same weights for a seed on any device
     fw = decoded_weights(cfg.decoded_metric, scalers[0])
+    if device != 'cpu':
+        net = net.to(device)
+        Xtr, Utr, Xva, Uva = (t.to(device) for t in (Xtr, Utr, Xva, Uva))
+        fw = fw.to(device) if fw is not None else None
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     n = len(Xtr)
@@ -124,14 +128,13 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print):
     since_best, since_progress = 0, 0
     t0 = time.monotonic()
     stopped = f'reached {cfg.epochs} epochs'
-    log(f'training the deep Koopman model: {n} training windows, {len(Xva)} validation windows '
+    log(f'training the deep Koopman model on {device}: {n} training windows, {len(Xva)} validation windows '
         f'of m = {cfg.m} steps, batch {cfg.batch_size}, {n_batches} batches per epoch')
     for epoch in range(1, cfg.epochs + 1):
         net.train()
-        perm = torch.randperm(n, generator=gen)
+        perm = torch.randperm(n, generator=gen).to(device)     # drawn on the CPU: same batches anywhere
         running = dict.fromkeys(TERMS, 0.0)
-        bar = _progress(range(n_batches), progress, desc=f'epoch {epoch:3d}', leave=False,
-                        mininterval=0.5, unit='batch')
+        bar = _progress(range(n_batches), progress, desc=f'epoch {epoch:3d}', leave=False, mininterval=0.5, unit='batch')
         for i in bar:
             idx = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
             out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights, fw)
@@ -140,7 +143,7 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print):
             opt.step()
             for t in TERMS:
                 running[t] += float(out[t].detach())
-            if progress and (i % 25 == 0 or i == n_batches - 1):
+            if hasattr(bar, 'set_postfix') and (i % 25 == 0 or i == n_batches - 1):   # a drawn bar
                 k = i + 1
                 bar.set_postfix(loss=f"{running['total'] / k:.2e}", rec=f"{running['recon'] / k:.1e}",
                                 pred=f"{running['pred'] / k:.1e}", dec=f"{running['decoded'] / k:.1e}",
@@ -174,6 +177,7 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print):
             stopped = f'time limit {cfg.time_limit_s:.0f} s: the next epoch would pass it'
             break
     net.load_state_dict(best_state)
+    net = net.cpu()
     net.eval()
     return TrainResult(net, history, best_epoch, stopped, time.monotonic() - t0)
 
