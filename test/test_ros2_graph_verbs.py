@@ -76,7 +76,7 @@ def test_topic_echo_once_prints_a_message_as_yaml(sim):
 def test_topic_echo_any_installed_type_with_arrays_truncated_as_ros2cli(ros_node):
     from dkmpc_msgs.msg import ControllerStatus, PressureCommand
     from dkmpc_ros import qos
-    cmd = ros_node.create_publisher(PressureCommand, '/verbs/cmd', qos.COMMAND)
+    cmd = ros_node.create_publisher(PressureCommand, '/verbs/cmd', qos.STREAM_OUT)
     status = ros_node.create_publisher(ControllerStatus, '/verbs/status', qos.LATCHED)
     st = ControllerStatus(controller='dkmpc', qp_status='solved', qp_iterations=7, tracking_error_m=0.00125)
     status.publish(st)                                     # latched: echo gets it however late it joins
@@ -110,7 +110,7 @@ def test_topic_hz_reports_the_tracker_rate(sim):
 def test_topic_info_counts_endpoints_and_shows_qos(sim, ros_node):
     from geometry_msgs.msg import PointStamped
     from dkmpc_ros import qos
-    ros_node.create_subscription(PointStamped, '/chordata/tip', lambda m: None, qos.SENSOR)
+    ros_node.create_subscription(PointStamped, '/chordata/tip', lambda m: None, qos.STREAM_IN)
     deadline = time.monotonic() + 30
     while True:
         r = ros2('topic', 'info', '/chordata/tip', *SPIN)
@@ -121,7 +121,7 @@ def test_topic_info_counts_endpoints_and_shows_qos(sim, ros_node):
     v = ros2('topic', 'info', '/chordata/tip', '--verbose', *SPIN).stdout
     assert v.startswith('Type: geometry_msgs/msg/PointStamped\n\nPublisher count: 1\n\nNode name: chordata_sim\n')
     pub, sub = v.split('Subscription count: 1')
-    assert 'Endpoint type: PUBLISHER' in pub and 'Reliability: BEST_EFFORT' in pub      # the sensor QoS
+    assert 'Endpoint type: PUBLISHER' in pub and 'Reliability: RELIABLE' in pub         # a stream writer (qos.STREAM_OUT)
     assert f'Node name: {ros_node.get_name()}' in sub and 'Endpoint type: SUBSCRIPTION' in sub
     r = ros2('topic', 'info', '/no/such/topic')
     assert r.returncode == 1 and r.stderr.strip() == "Unknown topic '/no/such/topic'"

@@ -59,12 +59,12 @@ class VizNode(Node):
         self.frame = s.frame_id
         self.path = None                          # (times s, xyz m) of the newest reference
         self.tip_ns = None                        # stamp of the newest tip: the time of a replayed bag too
-        self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.SENSOR)
+        self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.STREAM_IN)
         self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED)
         self.create_subscription(MarkerArray, s.marker_topic, self.on_markers, MARKERS_QOS)
-        self.create_subscription(PressureCommand, s.command_topic, self.on_command, qos.COMMAND)
-        self.create_subscription(PressureState, s.pressure_state_topic, self.on_state, qos.SENSOR)
-        self.create_subscription(ControllerStatus, s.status_topic, self.on_status, qos.COMMAND)
+        self.create_subscription(PressureCommand, s.command_topic, self.on_command, qos.STREAM_IN)
+        self.create_subscription(PressureState, s.pressure_state_topic, self.on_state, qos.STREAM_IN)
+        self.create_subscription(ControllerStatus, s.status_topic, self.on_status, qos.STATUS)
         # the SDK keeps no last message: what changes rarely is sent again for apps that connect later
         self.create_timer(1.0, self.republish)
         self.republish()

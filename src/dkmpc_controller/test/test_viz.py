@@ -95,8 +95,8 @@ def test_viz_advertises_its_channels_and_streams_while_the_sim_runs(ros_node, la
     assert dkmpc_testing.spin_until(ros_node, lambda: 'WebSocket server on ws://127.0.0.1:' in viz.output(), 30), \
         viz.output()
     port = int(re.search(r'ws://127\.0\.0\.1:(\d+)', viz.output()).group(1))
-    cmd = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', qos.COMMAND)
-    status = ros_node.create_publisher(ControllerStatus, '/dkmpc/status', qos.COMMAND)
+    cmd = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', qos.STREAM_OUT)
+    status = ros_node.create_publisher(ControllerStatus, '/dkmpc/status', qos.STATUS)
     # viz subscribes what this test publishes: wait for it, so that no message goes before it listens
     assert dkmpc_testing.wait_for_subscribers(ros_node, status, 1, timeout=30.0), viz.output()
     assert dkmpc_testing.wait_for_subscribers(ros_node, cmd, 2, timeout=30.0), viz.output()     # sim + viz

@@ -41,7 +41,7 @@ def sim_bag(tmp_path_factory):
     rclpy.init(context=ctx)
     node = rclpy.create_node('play_fixture', context=ctx)
     try:
-        pub = node.create_publisher(PressureCommand, CMD, qos.COMMAND)
+        pub = node.create_publisher(PressureCommand, CMD, qos.STREAM_OUT)
         assert dkmpc_testing.wait_for_subscribers(node, pub, 2, timeout=30.0), rec.output()   # sim + record
         assert dkmpc_testing.spin_until(node, lambda: rec.output().count('recording /') == 3, 30.0), rec.output()
         for k in range(30):
@@ -99,7 +99,7 @@ class Sink:
         from geometry_msgs.msg import PointStamped
         types = {TIP: PointStamped, CMD: PressureCommand, STATE: PressureState}
         self.got = {t: [] for t in topics}
-        self.subs = [node.create_subscription(types[t], t, self.cb(t), qos.COMMAND if t == CMD else DEEP_SENSOR,
+        self.subs = [node.create_subscription(types[t], t, self.cb(t), qos.STATUS if t == CMD else DEEP_SENSOR,
                                               raw=True) for t in topics]
 
     def cb(self, topic):
