@@ -37,9 +37,9 @@ def test_rest_pose_hanging_straight(sim):
 def test_rest_pose_sags_under_gravity_when_tilted():
     s = make(mount_tilt_deg=45.0)
     rest = s.static_tip(np.zeros(9))
-    # gravity has a +y component: the arm sags that way, 60-110 mm at 45 degrees (estimated stiffness)
+    # gravity has a +y component: the arm sags that way, 81 mm at 45 degrees (README)
     assert rest[0] == pytest.approx(0.0, abs=1e-9)
-    assert 0.06 < rest[1] < 0.11
+    assert rest[1] == pytest.approx(0.0814, abs=0.001)
     assert np.linalg.norm(rest) < L_TOTAL          # inextensible backbone, bent: chord < length
     s.advance(6.0)                                 # starts at the rest pose, stays there
     assert np.linalg.norm(s.tip() - rest) < 1e-6
@@ -96,7 +96,7 @@ def test_step_overshoots_rings_and_settles(sim):
         x.append(sim.tip()[0])
     x = np.array(x)
     overshoot = (x.min() - final) / final
-    assert 0.15 < overshoot < 0.6                  # lightly damped, the lag smooths the step
+    assert overshoot == pytest.approx(0.34, abs=0.01)   # README: about 34 % (damping ratio 0.15)
     # ringing: the error changes sign several times
     err = x - final
     crossings = np.count_nonzero(np.diff(np.sign(err[20:])) != 0)
@@ -104,8 +104,8 @@ def test_step_overshoots_rings_and_settles(sim):
     # settled after 5 s: within the hysteresis of the steady state
     assert abs(x[-1] - final) < 0.02 * abs(final)
     assert np.all(np.abs(x[-100:] - x[-1]) < 2e-4)
-    f = sim.plant.mode_freqs_hz
-    assert 1.0 < f[0] < 4.0
+    # the modes at rest (README: 1.8, 8.2 and 23 Hz, each twice)
+    np.testing.assert_allclose(sim.plant.mode_freqs_hz, np.repeat([1.842, 8.246, 23.17], 2), rtol=2e-3)
 
 
 def test_pneumatic_dead_time_lag_and_saturation():
@@ -130,33 +130,34 @@ def test_hysteresis_up_down_sweep_differs():
     s = Simulator(seed=0)
     up, down = [], []
     levels = np.linspace(0.0, 40.0, 41)
-    for pk in levels:
+    for pk in levels:                                # quasi-static: 3 s per level, settled
         s.command(one_channel(0, pk))
-        s.advance(0.5)
+        s.advance(3.0)
         up.append(s.tip()[0])
     for pk in levels[::-1]:
         s.command(one_channel(0, pk))
-        s.advance(0.5)
+        s.advance(3.0)
         down.append(s.tip()[0])
     up, down = np.array(up), np.array(down)[::-1]
     gap = np.abs(up - down)
     span = abs(up[-1] - up[0])
-    assert 0.005 * span < gap[20] < 0.06 * span      # at 20 kPa: a few percent of the range
-    assert gap.max() < 0.06 * span
+    # README: a loop of 2.5 % of the range, 1.7 mm on a 67 mm sweep of channel 0
+    assert span == pytest.approx(0.0674, abs=0.0005)
+    assert gap.max() == pytest.approx(0.0017, abs=0.0001)
+    assert gap[20] == pytest.approx(0.00154, abs=0.0001)
     # the sweep down stays more bent than the sweep up (the loop is traversed one way)
     assert np.all(down[5:-1] < up[5:-1])
 
 
 def test_more_payload_more_sag():
     sags = [make(mount_tilt_deg=45.0, payload_kg=m).static_tip(np.zeros(9))[1] for m in (0.0, 0.1, 0.2)]
-    assert sags[0] < sags[1] < sags[2]
-    assert sags[2] - sags[0] > 0.02
+    np.testing.assert_allclose(sags, [0.0814, 0.1001, 0.1148], atol=0.001)   # README: 81, 100, 115 mm
     # hanging straight: a bent arm is pulled back towards the vertical and down
     p = np.zeros(9)
     p[[0, 3, 6]] = 30.0
-    tips = [make(payload_kg=m).static_tip(p) for m in (0.0, 0.2)]
-    assert np.hypot(*tips[1][:2]) < np.hypot(*tips[0][:2]) - 0.01
-    assert tips[1][2] > tips[0][2]
+    tips = [make(payload_kg=m).static_tip(p) for m in (0.0, 0.1, 0.2)]
+    np.testing.assert_allclose([np.hypot(*t[:2]) for t in tips], [0.0938, 0.0846, 0.0770], atol=0.0005)
+    assert tips[2][2] > tips[0][2]
 
 
 def test_static_map_is_smooth(sim):
@@ -210,6 +211,26 @@ def test_tracker_noise_latency_and_dropouts():
     assert np.all(np.abs(errs.mean(axis=0)) < 3e-5)
     frac = (s.stats['dropouts'] - drops0) / (s.stats['frames'] - n_frames0)
     assert 0.003 < frac < 0.04                      # 1 % of frames start a dropout of 1.5 frames
+
+
+def test_integration_error_against_a_fine_step():
+    """README, Numerics: 10 s of 40 kPa bang-bang steps, the default 25 ms step against 0.5 ms:
+    0.05 mm RMS, 0.12 mm max."""
+    def run(substep):
+        cfg = SimConfig()
+        cfg.integrator.substep_s = substep
+        s = Simulator(cfg, seed=0)
+        rng = np.random.default_rng(1)
+        out = []
+        for k in range(200):
+            if k % 10 == 0:
+                s.command(rng.choice([0.0, 40.0], 9))
+            s.advance(0.05)
+            out.append(s.tip())
+        return np.array(out)
+    err = np.linalg.norm(run(SimConfig().integrator.substep_s) - run(0.0005), axis=1)
+    assert np.sqrt(np.mean(err ** 2)) == pytest.approx(0.049e-3, abs=0.005e-3)
+    assert err.max() == pytest.approx(0.123e-3, abs=0.01e-3)
 
 
 def test_fast_gravity_matches_the_potential_gradient():
