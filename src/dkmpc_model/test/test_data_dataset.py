@@ -94,6 +94,17 @@ def test_pairs_without_a_command_yet_are_dropped():
     assert segs[0].t[0] == pytest.approx(0.05) and info['no_command'] == 1
 
 
+def test_a_gap_of_exactly_1_5_periods_is_kept_and_a_longer_one_is_a_dropout():
+    # median period 50 ms: 75 ms (1.5x) joins its samples, 76 ms cuts the segment
+    t = np.array([0, 50, 100, 150, 225, 275, 325, 401, 451, 501]) * 1_000_000
+    segs, info = align_samples(t, np.arange(10.0)[:, None], np.array([-10_000_000]), np.ones((1, 1)))
+    assert [s.n_tuples for s in segs] == [6, 2] and info['dropouts'] == 1
+    np.testing.assert_array_equal(segs[1].x[:, 0], [7, 8, 9])
+    segs, info = align_samples(t, np.arange(10.0)[:, None], np.array([-10_000_000]), np.ones((1, 1)),
+                               gap_factor=1.6)
+    assert [s.n_tuples for s in segs] == [9] and info['dropouts'] == 0
+
+
 def test_dropouts_split_segments_and_nothing_is_interpolated(tmp_path):
     tips, cmds = ramp_data(n=30, dropout_at=(10, 20, 21))
     tr = load_bags(write_bag(tmp_path / 'b', tips, cmds))

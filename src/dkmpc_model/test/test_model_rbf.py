@@ -60,23 +60,22 @@ def test_lift_matches_artifact_encoding(tmp_path):
 
 
 def test_unstable_fit_raises_the_ridge():
-    # A noisy random walk with narrow kernels: the plain least-squares A is not stable.
+    # x_{k+1} = 1.02 x_k, no RBFs: with ridge r the fitted a is about 1.02 m2 / (m2 + r), m2 = mean x^2
+    # (1/3): unstable at r = 1e-3 (1.017), stable after one tenfold retry at r = 1e-2 (0.990)
     rng = np.random.default_rng(2)
-    X = np.cumsum(rng.normal(size=(3000, 3)) * 0.05, axis=0)
-    X[:, 2] = np.clip(X[:, 2], -1, 1)
-    U = rng.uniform(0, 1, size=(2999, 2))
-    Xk, Xn = X[:-1], X[1:] * 1.02
-    sx, su = MinMaxScaler.fit(X), MinMaxScaler.fit(U)
-    cfg = RBFConfig(n_centers=150, width=0.05, ridge=0.0, ridge_tries=8)
-    plain = fit_rbf(Xk, U, Xn, sx, su, RBFConfig(n_centers=150, width=0.05, ridge=0.0,
-                                                ridge_tries=0))
-    assert spectral_radius(plain.A) > 1.0
-    fixed = fit_rbf(Xk, U, Xn, sx, su, cfg)
+    X = rng.uniform(-1, 1, (4000, 1))
+    U = rng.uniform(-1, 1, (4000, 1))
+    sx, su = MinMaxScaler(np.array([-1.0]), np.array([1.0])), MinMaxScaler(np.array([-1.0]), np.array([1.0]))
+    m2 = float(np.mean(X ** 2))
+    cfg = dict(n_centers=0, ridge=1e-3)
+    plain = fit_rbf(X, U, 1.02 * X, sx, su, RBFConfig(**cfg, ridge_tries=0))
+    assert plain.metadata['fit']['stable'] is False and plain.metadata['fit']['ridge_used'] == 1e-3
+    assert plain.A[0, 0] == pytest.approx(1.02 * m2 / (m2 + 1e-3), abs=2e-3) and plain.A[0, 0] > 1.01
+    fixed = fit_rbf(X, U, 1.02 * X, sx, su, RBFConfig(**cfg, ridge_tries=3))
     info = fixed.metadata['fit']
-    assert info['ridge_used'] > 0.0
-    assert info['spectral_radius'] == pytest.approx(spectral_radius(fixed.A))
-    assert info['stable'] == (info['spectral_radius'] <= cfg.max_radius)
-    assert info['spectral_radius'] < spectral_radius(plain.A)
+    assert info['stable'] is True and info['ridge_used'] == pytest.approx(1e-2)    # the first retry
+    assert fixed.A[0, 0] == pytest.approx(1.02 * m2 / (m2 + 1e-2), abs=2e-3) and fixed.A[0, 0] < 1.0
+    assert info['spectral_radius'] == pytest.approx(abs(fixed.A[0, 0]))
 
 
 def test_centres_and_bad_options():
