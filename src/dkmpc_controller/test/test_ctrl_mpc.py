@@ -1,4 +1,6 @@
 """KoopmanMPC over an object with the artifact API: bounds, warm start, fallback, offset-free."""
+import types
+
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -26,18 +28,48 @@ def test_step_returns_bounded_kpa_and_status(backend):
     assert mpc.plan_kpa().shape == (10, 9)
 
 
+class RawPlans:
+    """Wraps a solver: keeps the QP's own plans (before the controller's clip)."""
+
+    def __init__(self, solver):
+        self.solver, self.plans = solver, []
+
+    def solve(self, *args, **kw):
+        res = self.solver.solve(*args, **kw)
+        self.plans.append(res.U)
+        return res
+
+    def __getattr__(self, name):
+        return getattr(self.solver, name)
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), scale=st.floats(0.1, 50.0), backend=st.sampled_from(BACKENDS))
 def test_bounds_are_never_violated(seed, scale, backend):
-    """Even for references far outside anything reachable (saturating every input)."""
+    """Even for references far outside anything reachable (saturating every input): the QP itself
+    keeps its plan in the bounds (to its tolerance; the clip only absorbs that), the command is in
+    them exactly, and what the controller remembers as applied is what it sent."""
     m = FakeKoopmanModel(seed=seed % 7)
     mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0))
+    mpc.solver = raw = RawPlans(mpc.solver)
     rng = np.random.default_rng(seed)
     x = m.denormalize_x(rng.uniform(-1, 1, 3))
+    tol = 1e-6 if backend == 'daqp' else 5e-3          # normalised units; OSQP's eps 1e-4
     for _ in range(3):
         u, info = mpc.step(x, m.denormalize_x(scale * rng.standard_normal((5, 3))))
+        assert info['status'].word == 'solved', info['status']
+        assert np.all(raw.plans[-1] >= mpc.lo - tol) and np.all(raw.plans[-1] <= mpc.hi + tol)
         assert np.all(u >= 2.0) and np.all(u <= 35.0), (u, info['status'])
         assert np.all(mpc.plan_kpa() >= 2.0) and np.all(mpc.plan_kpa() <= 35.0)
+        np.testing.assert_allclose(m.denormalize_u(mpc.state.u_hist[-1]), u, atol=1e-9)
+
+
+@pytest.mark.parametrize('backend', BACKENDS)
+def test_far_references_saturate_the_inputs_at_the_bounds(backend):
+    m = FakeKoopmanModel(seed=1)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0))
+    u, _ = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.tile([30.0, -30.0, 30.0], (5, 1))))
+    assert np.isclose(u, 2.0, atol=0.05).any() and np.isclose(u, 35.0, atol=0.05).any(), u
 
 
 def test_set_point_broadcast_and_bad_inputs_are_named():
@@ -211,7 +243,41 @@ def test_daqp_failures_say_what_they_mean():
     mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, time_limit_s=1e-9))
     u, info = mpc.step(x, ref_line(m, 6))
     assert info['status'].text() == 'fallback: daqp exitflag -7 (time limit)'      # DAQP's own limit
-    assert np.all((u >= 0) & (u <= 40))
+    np.testing.assert_allclose(u, 0.0)               # no plan yet: the input assumed applied (u_init_kpa)
     mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1, time_limit_s=0.0))
     _, info = mpc.step(x, ref_line(m, 6))
     assert info['status'].text() == 'fallback: daqp exitflag -4 (iteration limit)', info['status']
+
+
+def test_a_daqp_failure_after_a_solved_step_sends_the_shifted_plan():
+    m = FakeKoopmanModel(seed=3)
+    x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, 6)
+    ok = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4))
+    ok.step(x, refs)
+    plan = ok.plan_kpa()
+    failing = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1))
+    failing.state = ok.state                          # the same controller state, a solver that fails
+    u, info = failing.step(x, refs)
+    assert info['fallback'] and info['status'].text() == 'fallback: daqp exitflag -4 (iteration limit)'
+    np.testing.assert_allclose(u, plan[1])
+    np.testing.assert_allclose(failing.plan_kpa(), np.vstack([plan[1:], plan[-1:]]))
+
+
+def test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback(monkeypatch):
+    """A solve DAQP finishes but that took longer than the node's time_limit_s (20 ms by default)."""
+    from dkmpc_controller import solvers
+    from dkmpc_controller.settings import MpcNodeSettings
+    cfg = MpcNodeSettings(model='m.npz').mpc_config()
+    assert cfg.time_limit_s == 0.02
+    m = FakeKoopmanModel(seed=3)
+    x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, cfg.horizon)
+    mpc = KoopmanMPC(m, cfg)
+    clock = [iter(np.arange(0.0, 100.0, 0.019))]      # each solve "takes" 19 ms: in time
+    monkeypatch.setattr(solvers, 'time', types.SimpleNamespace(perf_counter=lambda: next(clock[0])))
+    _, info = mpc.step(x, refs)
+    assert info['status'].text() == 'solved'
+    plan = mpc.plan_kpa()
+    clock[0] = iter(np.arange(0.0, 100.0, 0.021))     # 21 ms: late
+    u, info = mpc.step(x, refs)
+    assert info['status'].text() == 'fallback: timeout 21.00 ms'
+    np.testing.assert_allclose(u, plan[1])
