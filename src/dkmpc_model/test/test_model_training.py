@@ -188,6 +188,46 @@ def test_time_limit_and_early_stopping_end_training(sim_splits):
     assert len(res.history) == 2 and 'early stop' in res.stopped and res.best_epoch <= 2
 
 
+def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim_splits, monkeypatch):
+    """Scripted validation scores: epoch 3 is the best but improves by less than 0.1 %, so from
+    epoch 3 on there is no progress: the rate halves after epoch 5 (3 epochs), training stops after
+    epoch 8 (6 epochs), and the weights returned are epoch 3's, not the last."""
+    import torch
+    from dkmpc_model import train_deep as td
+    scores = iter([5.0, 3.0, 2.9985] + [3.5] * 20)
+    snapshots = []
+
+    def scripted(net, *args, **kw):
+        snapshots.append({k: v.clone() for k, v in net.state_dict().items()})
+        return dict.fromkeys(td.TERMS, 0.0) | {'total': next(scores)}
+    monkeypatch.setattr(td, 'evaluate', scripted)
+    train, val, _ = sim_splits
+    small = NetConfig(encoder_widths=(8,), decoder_widths=(8,))
+    res = train_deep(train, val, train.fit_scalers(),
+                     TrainConfig(epochs=50, m=2, threads=1, net=small), progress=False, log=lambda s: None)
+    assert [h['lr'] for h in res.history] == [1e-3] * 5 + [5e-4] * 3
+    assert res.best_epoch == 3 and 'early stop' in res.stopped and len(res.history) == 8
+    final = res.net.state_dict()
+    assert all(torch.equal(final[k], snapshots[2][k]) for k in final)
+    assert not all(torch.equal(final[k], snapshots[-1][k]) for k in final)
+
+
+def test_training_is_deterministic_for_a_seed(sim_splits):
+    """Every figure in the READMEs relies on it: same data and seed, the same weights, bit for bit."""
+    import torch
+    train, val, _ = sim_splits
+    small = NetConfig(encoder_widths=(8,), decoder_widths=(8,))
+
+    def weights(seed):
+        res = train_deep(train, val, train.fit_scalers(), TrainConfig(epochs=2, m=2, threads=1, net=small,
+                                                                      seed=seed),
+                         progress=False, log=lambda s: None)
+        return res.net.state_dict(), [h['val_score'] for h in res.history]
+    (a, ha), (b, hb), (c, _) = weights(0), weights(0), weights(1)
+    assert ha == hb and all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
 @pytest.fixture(scope='module')
 def collected_bag(tmp_path_factory):
     """A small collect_sim bag: tip, pressure commands and pressure states, as a live recording."""
