@@ -66,3 +66,29 @@ def test_a_mistyped_parameter_is_one_line_and_exit_2(launch, pkg, exe, arg, word
     out = proc.output()
     assert words in out and 'Traceback' not in out, out
     assert len([line for line in out.splitlines() if line.strip()]) == 1, out
+
+
+def one_line_exit_2(proc):
+    assert proc.wait(timeout=30) == 2, proc.output()
+    out = proc.output()
+    assert 'Traceback' not in out and len([line for line in out.splitlines() if line.strip()]) == 1, out
+    return out
+
+
+def test_the_tracker_names_every_missing_parameter_in_one_line(launch):
+    out = one_line_exit_2(launch('chordata_driver', 'tracker', '--ros-args', '-p', 'backend:=mtc'))
+    for name in ('calibration.translation_m', 'calibration.rotation_xyzw', 'mtc.library', 'mtc.calibration_dir',
+                 'mtc.marker_dir', 'mtc.marker_name'):
+        assert f'{name} is required (backend mtc)' in out, (name, out)
+
+
+@pytest.mark.parametrize('model, words', [
+    (None, 'mpc: model is required'),
+    ('missing.npz', 'missing.npz is missing (no such file)'),
+    ('damaged.npz', 'damaged.npz is truncated or corrupt'),
+])
+def test_the_mpc_without_a_loadable_model_is_one_line_and_exit_2(launch, tmp_path, model, words):
+    (tmp_path / 'damaged.npz').write_bytes(b'PK\x03\x04 not really a zip archive' * 10)
+    args = [] if model is None else ['-p', f'model:={tmp_path / model}']
+    out = one_line_exit_2(launch('dkmpc_controller', 'mpc', '--ros-args', *args))
+    assert words in out, out

@@ -88,6 +88,10 @@ def test_frame_rate_is_zero_once_frames_stop():
     for k in range(10):
         core.process(Frame(0.05 * k, True, np.array([0.0, 0.0, 300.0])), 0.05 * k)
     assert core.diagnostics(0.5)['frame_rate_hz'] == pytest.approx(20.0)
+    level, msg, d = core.report(0.9)                                  # 0.45 s without a frame: fresh
+    assert msg != 'no frames' and d['frame_rate_hz'] > 0.0
+    level, msg, d = core.report(0.96)                                 # 0.51 s > stale_after_s
+    assert d['frame_rate_hz'] == 0.0 and (level, msg) == (WARN, 'no frames')
     level, msg, d = core.report(2.0)                                  # 1.55 s without a frame
     assert d['frame_rate_hz'] == 0.0 and (level, msg) == (WARN, 'no frames')
 

@@ -170,6 +170,36 @@ def test_reference_node_warns_when_the_path_leaves_the_training_range(ros_node, 
 
 
 @pytest.mark.graph
+def test_mpc_node_over_its_time_limit_falls_back_and_says_so(ros_node, launch, tmp_path):
+    """Every solve late (time_limit_s 1 ns): the status says fallback and why, the command stays the
+    shifted plan, here the initial input u_init_kpa, never an unfinished solve's output."""
+    from geometry_msgs.msg import PointStamped
+    from nav_msgs.msg import Path
+
+    from dkmpc_ros import conversions as cv
+    write_rbf_artifact(tmp_path / 'm.npz')
+    rec = Recorder(ros_node)
+    path_pub = ros_node.create_publisher(Path, '/dkmpc/reference', LATCHED)
+    tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
+    now_ns = lambda: ros_node.get_clock().now().nanoseconds
+    path_pub.publish(cv.path([now_ns() * 1e-9], [[0.02, 0.0, 0.42]], now_ns(), 'chordata_base'))
+    proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
+                  '-p', 'time_limit_s:=1e-9', '-p', 'u_init_kpa:=5.0', '-p', 'hold_timeout_s:=600.0',
+                  '-p', 'encoder_check_timeout_s:=0.0')
+    assert dkmpc_testing.wait_for_subscribers(ros_node, tip_pub, timeout=30), proc.output()
+
+    def fallbacks():
+        tip_pub.publish(cv.point_stamped([0.0, 0.0, 0.42], now_ns(), 'chordata_base'))
+        return sum(s.qp_status.startswith('fallback: ') for s in rec.status) >= 5
+    assert dkmpc_testing.spin_until(ros_node, fallbacks, 30, period=0.05), proc.output()
+    late = [s.qp_status for s in rec.status if s.qp_status.startswith('fallback: ')]
+    assert all(s in ('fallback: daqp exitflag -7 (time limit)',) or s.startswith('fallback: timeout ')
+               for s in late), late
+    assert not any(s.qp_status.startswith('solved') for s in rec.status)
+    assert rec.cmds and all(np.all(c == 5.0) for c in rec.cmds), ([s.qp_status for s in rec.status], rec.cmds[-3:])
+
+
+@pytest.mark.graph
 def test_mpc_with_sim_time_waits_for_the_clock(ros_node, launch, tmp_path):
     """use_sim_time: poses before the first /clock are not aged against time 0 (the status once read
     'hold: no pose for 1797292997.56 s'); nothing is commanded until the clock runs."""

@@ -47,7 +47,7 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
     from dkmpc_msgs.srv import Decode, Encode
     from geometry_msgs.msg import Point
     model, path = small_model(tmp_path)
-    proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}')
+    proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}', '-p', 'max_batch:=3')
     enc = ros_node.create_client(Encode, '/dkmpc/encode')
     dec = ros_node.create_client(Decode, '/dkmpc/decode')
 
@@ -78,6 +78,10 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
     assert not bad.success and 'whole rows' in bad.message
     bad = call(ros_node, dec, Decode.Request(latent=[math.inf] + [0.0] * 11, latent_dim=12))
     assert not bad.success and 'not finite' in bad.message
+    bad = call(ros_node, enc, Encode.Request(points=req.points + req.points[:1]))   # max_batch = 3
+    assert not bad.success and bad.message == 'batch of 4 is above max_batch = 3' and not bad.latent
+    bad = call(ros_node, dec, Decode.Request(latent=[0.0] * 48, latent_dim=12))
+    assert not bad.success and bad.message == 'batch of 4 is above max_batch = 3' and not bad.points
     empty = call(ros_node, enc, Encode.Request(points=[]))
     assert empty.success and list(empty.latent) == []
     again = call(ros_node, enc, req)
