@@ -22,7 +22,7 @@ from chordata_driver.udp_backend import format_datagram
 from dkmpc_msgs.msg import PressureCommand, PressureState
 
 CONFIG = os.path.join(get_package_share_directory('chordata_driver'), 'config')
-MAX_KPA, RATE, STEP_DT = 30.0, 100.0, 0.1
+MAX_KPA, RATE, STEP_DT = 30.0, 100.0, 0.02     # STEP_DT = 1 / rate_hz: at most 2 kPa per frame
 Q = 0.01 + 1e-9
 
 

@@ -10,6 +10,7 @@ import sys
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -85,7 +86,9 @@ class ExciteNode(Node):
                 self.finish('stopped by signal')
                 for _ in range(min(self.finals_left, 2)):      # the final pressure, at once
                     self._publish(self.excitation.final())
-        time.sleep(0.2)          # let reliable DDS deliver the last commands
+        # every command delivered before exit: wait until each matched (reliable) subscriber has
+        # acknowledged them all, at most 2 s
+        self.pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
 def main(args=None):

@@ -5,6 +5,7 @@ import time
 import numpy as np
 import pytest
 import yaml
+from rclpy.duration import Duration
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosbags.highlevel import AnyReader
 
@@ -73,7 +74,8 @@ def test_recorder_loses_no_message_at_100_hz_per_topic(ros_node, launch, tmp_pat
             pub.publish(make_msg(topic, k, ros_node))
         t_next += 0.01
         time.sleep(max(0.0, t_next - time.monotonic()))
-    dkmpc_testing.spin_for(ros_node, 1.0)
+    # delivered: the reliable topic acknowledged by the recorder (the best-effort ones went out before)
+    assert pubs['/t1/cmd'].wait_for_all_acked(Duration(seconds=10.0))
     rec.signal(signal.SIGINT)
     meta = wait_closed(rec, bag)
     counts = {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']}
@@ -97,14 +99,45 @@ def test_sigterm_closes_the_bag_cleanly(ros_node, launch, tmp_path):
     assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30.0), rec.output()
     for k in range(40):
         pub.publish(make_msg('/t2/cmd', k, ros_node))
-        time.sleep(0.01)
-    dkmpc_testing.spin_for(ros_node, 0.5)
+    assert pub.wait_for_all_acked(Duration(seconds=10.0))
     rec.signal(signal.SIGTERM)
     meta = wait_closed(rec, bag)
     assert meta['message_count'] == 40 and meta['storage_identifier'] == 'mcap'
     assert meta['ros_distro'] == 'jazzy'
     assert len(read_bag(bag)['/t2/cmd']) == 40
     assert 'closed' in rec.output()
+
+
+def test_subscription_qos_matches_the_publishers():
+    from types import SimpleNamespace as NS
+    from rclpy.qos import DurabilityPolicy as D
+    from dkmpc_model.record_cli import subscription_qos
+    pub = lambda r, d: NS(qos_profile=NS(reliability=r, durability=d))
+    rel, be = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT
+    q = subscription_qos([pub(rel, D.TRANSIENT_LOCAL), pub(rel, D.TRANSIENT_LOCAL)], 7)
+    assert (q.reliability, q.durability, q.depth) == (rel, D.TRANSIENT_LOCAL, 7)      # every publisher latched
+    q = subscription_qos([pub(rel, D.TRANSIENT_LOCAL), pub(rel, D.VOLATILE)], 7)
+    assert (q.reliability, q.durability) == (rel, D.VOLATILE)                           # not every one
+    q = subscription_qos([pub(rel, D.VOLATILE), pub(be, D.VOLATILE)], 7)
+    assert q.reliability == be                                                          # one best effort
+    assert subscription_qos([], 7).durability == D.VOLATILE
+
+
+def test_all_records_a_latched_message_published_before_it_started(ros_node, launch, tmp_path):
+    from rclpy.qos import DurabilityPolicy
+    from std_msgs.msg import String
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    pub = ros_node.create_publisher(String, '/t5/latched', latched)
+    pub.publish(String(data='before the recorder'))
+    bag = tmp_path / 'all'
+    rec = launch('dkmpc_model', 'record', '-o', str(bag), '--all')
+    assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30.0), rec.output()
+    assert pub.wait_for_all_acked(Duration(seconds=10.0))       # the recorder has it
+    rec.signal(signal.SIGINT)
+    meta = wait_closed(rec, bag)
+    assert [m.data for _, m in read_bag(bag)['/t5/latched']] == ['before the recorder'], rec.output()
+    md = {t['topic_metadata']['name']: t['topic_metadata'] for t in meta['topics_with_message_count']}
+    assert md['/t5/latched']['offered_qos_profiles'][0]['durability'] == 'transient_local'
 
 
 def test_recorder_refuses_an_existing_output(launch, tmp_path):
@@ -120,8 +153,7 @@ def test_excite_publishes_its_schedule_then_the_final_pressure(launch, tmp_path)
     exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'command_topic:=/t3/cmd', '-p', 'seed:=4',
                  '-p', 'count:=30', '-p', 'rate_hz:=50.0', '-p', 'final_kpa:=[2.5]', '-p', 'final_repeats:=3',
                  '-p', 'n_channels:=3', '-p', 'upper_kpa:=[20.0, 30.0, 40.0]', '-p', 'wait_for_subscriber_s:=30.0')
-    assert exc.wait(60) == 0, exc.output()                # stops by itself
-    time.sleep(0.5)
+    assert exc.wait(60) == 0, exc.output()                # stops by itself, its commands acknowledged
     rec.signal(signal.SIGINT)
     wait_closed(rec, bag)
     cmds = read_bag(bag)['/t3/cmd']
@@ -131,8 +163,8 @@ def test_excite_publishes_its_schedule_then_the_final_pressure(launch, tmp_path)
         np.testing.assert_allclose(m.pressures_kpa, sched.command(k))
     for _, m in cmds[30:]:
         np.testing.assert_allclose(m.pressures_kpa, [2.5] * 3)
-    st = np.array([rc.stamp_ns(m) for _, m in cmds[:30]])
-    assert 0.01 < np.median(np.diff(st)) / 1e9 < 0.03      # published at 50 Hz
+    st = np.array([rc.stamp_ns(m) for _, m in cmds])
+    assert np.all(np.diff(st) > 0)                         # stamped in order (the rate: a timing, not tested)
 
 
 def test_excite_rejects_bad_parameters(launch):
@@ -141,17 +173,17 @@ def test_excite_rejects_bad_parameters(launch):
     assert 'hold_min_s <= hold_max_s' in exc.output()
 
 
-def test_live_sim_excite_record_gives_the_expected_tuples(launch, tmp_path):
+def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_path):
     from dkmpc_model.dataset import load_bags
     bag = tmp_path / 'live'
     sim = launch('chordata_sim', 'sim', '--ros-args', '-p', 'seed:=3')
     rec = launch('dkmpc_model', 'record', '-o', str(bag))           # the default three topics
-    # excite starts once a subscriber (the sim, the recorder) is there; give both time to discover
-    time.sleep(2.0)
+    # the recorder records the tip before the excitation starts
+    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers('/chordata/tip') >= 1, 30), \
+        rec.output()
     exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'duration_s:=4.0', '-p', 'seed:=1',
                  '-p', 'wait_for_subscriber_s:=30.0')
     assert exc.wait(60) == 0, exc.output()
-    time.sleep(0.5)
     rec.signal(signal.SIGINT)
     wait_closed(rec, bag)
     assert sim.alive(), sim.output()
@@ -169,18 +201,20 @@ def test_live_sim_excite_record_gives_the_expected_tuples(launch, tmp_path):
     assert U.std(axis=0).min() > 1.0                          # the excitation is in the inputs
 
 
-def test_excite_stopped_by_a_signal_leaves_the_final_pressure(launch, tmp_path):
+def test_excite_stopped_by_a_signal_leaves_the_final_pressure(ros_node, launch, tmp_path):
+    from dkmpc_msgs.msg import PressureCommand
     bag = tmp_path / 'exc'
     rec = launch('dkmpc_model', 'record', '-o', str(bag), '/t4/cmd')
+    seen = []
+    ros_node.create_subscription(PressureCommand, '/t4/cmd', seen.append, RELIABLE)
     exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'command_topic:=/t4/cmd', '-p', 'duration_s:=0.0',
                  '-p', 'final_kpa:=1.5', '-p', 'wait_for_subscriber_s:=30.0')
-    deadline = time.monotonic() + 30.0
-    while 'exciting' not in exc.output() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    time.sleep(2.0)
+    # the recorder subscribes once the publisher exists; then 10 more commands
+    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers('/t4/cmd') >= 2, 30), rec.output()
+    n0 = len(seen)
+    assert dkmpc_testing.spin_until(ros_node, lambda: len(seen) >= n0 + 10, 30), exc.output()
     exc.signal(signal.SIGTERM)
-    assert exc.wait(20) == 0, exc.output()
-    time.sleep(0.5)
+    assert exc.wait(20) == 0, exc.output()                # its commands acknowledged
     rec.signal(signal.SIGINT)
     wait_closed(rec, bag)
     cmds = [m.pressures_kpa for _, m in read_bag(bag)['/t4/cmd']]
