@@ -53,3 +53,34 @@ def test_evaluate_errors_are_named(tmp_path, capsys):
     assert 'unknown trajectory' in capsys.readouterr().err
     with pytest.raises(SystemExit, match=r"controller settings: unknown parameter 'horizonn' \(did you mean horizon\?\)"):
         evaluate_cli.main(['--model', a, '--trajectory', 'O', '--set', 'horizonn=3'])
+
+
+def test_the_error_is_each_samples_distance_to_the_reference_at_its_stamp(tmp_path):
+    """Checked against an independent calculation: the same simulator replayed with the run's
+    commands, its tracker samples over the path, the reference interpolated at each stamp."""
+    from chordata_sim.simulator import Simulator
+    from dkmpc_controller.mpc import MPCConfig
+    from dkmpc_controller.sim_closed_loop import run_closed_loop
+    from dkmpc_model.artifact import load_model
+    model = load_model(rbf_artifact(tmp_path / 'a.npz', 0))
+    t_path = np.array([0.0, 1.0, 2.0])
+    xyz = np.array([[0.0, 0.01, 0.4485], [0.01, 0.0, 0.4485], [0.0, -0.01, 0.448]])
+    settle = 0.5
+    res = run_closed_loop(model, (t_path, xyz), MPCConfig(horizon=5), seed=2, settle_s=settle)
+    sim = Simulator(seed=2)
+    samples = []
+    for u in res.u:                                   # a command per tracker period, at once
+        sim.command(u)
+        samples += sim.advance(sim.tracker_period)
+    stamps = np.array([s.stamp for s in samples]) - settle
+    pos = np.array([s.position for s in samples])
+    keep = (stamps >= 0.0) & (stamps <= t_path[-1])
+    ref = np.stack([np.interp(stamps[keep], t_path, xyz[:, k]) for k in range(3)], axis=1)
+    err_mm = np.linalg.norm(pos[keep] - ref, axis=1) * 1e3
+    np.testing.assert_allclose(res.t, stamps[keep], atol=1e-12)
+    met = res.metrics()
+    assert met['samples'] == keep.sum() >= 30
+    assert met['mean_error_mm'] == pytest.approx(err_mm.mean(), rel=1e-12)
+    assert met['rmse_mm'] == pytest.approx(np.sqrt(np.mean(err_mm ** 2)), rel=1e-12)
+    assert met['max_error_mm'] == pytest.approx(err_mm.max(), rel=1e-12)
+    assert met['p95_error_mm'] == pytest.approx(np.percentile(err_mm, 95), rel=1e-12)
