@@ -18,7 +18,7 @@ def ref_line(model, H, seed=0):
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_step_returns_bounded_kpa_and_status(backend):
     m = FakeKoopmanModel(seed=1)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=10, solver=backend, r=1e-4))
+    mpc = KoopmanMPC(m, MPCConfig(horizon=10, solver=backend, r=1e-4, time_limit_s=0.0))   # no timing here
     u, info = mpc.step(m.denormalize_x(np.zeros(3)), ref_line(m, 10))
     assert u.shape == (9,)
     assert np.all(u >= 0.0) and np.all(u <= 40.0)
@@ -50,7 +50,8 @@ def test_bounds_are_never_violated(seed, scale, backend):
     keeps its plan in the bounds (to its tolerance; the clip only absorbs that), the command is in
     them exactly, and what the controller remembers as applied is what it sent."""
     m = FakeKoopmanModel(seed=seed % 7)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0))
+    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0,
+                                  time_limit_s=0.0))
     mpc.solver = raw = RawPlans(mpc.solver)
     rng = np.random.default_rng(seed)
     x = m.denormalize_x(rng.uniform(-1, 1, 3))
@@ -67,7 +68,8 @@ def test_bounds_are_never_violated(seed, scale, backend):
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_far_references_saturate_the_inputs_at_the_bounds(backend):
     m = FakeKoopmanModel(seed=1)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0))
+    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0,
+                                  time_limit_s=0.0))
     u, _ = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.tile([30.0, -30.0, 30.0], (5, 1))))
     assert np.isclose(u, 2.0, atol=0.05).any() and np.isclose(u, 35.0, atol=0.05).any(), u
 
@@ -107,14 +109,14 @@ def receding(mpc, m, steps=25, seed=0):
 @pytest.mark.parametrize('backend', ['daqp', 'osqp'])
 def test_shifted_warm_start_saves_iterations(backend):
     m = FakeKoopmanModel(seed=2)
-    warm = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=True, r=1e-4)), m)
-    cold = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=False, r=1e-4)), m)
+    warm = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=True, r=1e-4, time_limit_s=0.0)), m)
+    cold = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=False, r=1e-4, time_limit_s=0.0)), m)
     assert warm[5:].sum() < cold[5:].sum(), (warm, cold)
 
 
 def test_a_late_solve_falls_back_to_the_shifted_plan():
     m = FakeKoopmanModel(seed=3)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=6, solver='osqp', r=1e-4))
+    mpc = KoopmanMPC(m, MPCConfig(horizon=6, solver='osqp', r=1e-4, time_limit_s=0.0))
     x = m.denormalize_x(np.zeros(3))
     refs = ref_line(m, 6)
     mpc.step(x, refs)
@@ -201,7 +203,7 @@ def test_latent_q_scaling_makes_the_plan_independent_of_the_latent_scale():
     m = FakeKoopmanModel(seed=1)
     big = ScaledLatent(m, 30.0)
     x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, 6)
-    cfg = dict(horizon=6, q=2.0, r=0.01, r_rate=0.5)
+    cfg = dict(horizon=6, q=2.0, r=0.01, r_rate=0.5, time_limit_s=0.0)
     a, _ = KoopmanMPC(m, MPCConfig(**cfg)).step(x, refs)
     b, _ = KoopmanMPC(big, MPCConfig(**cfg)).step(x, refs)
     np.testing.assert_allclose(a, b, atol=1e-6)
@@ -252,7 +254,7 @@ def test_daqp_failures_say_what_they_mean():
 def test_a_daqp_failure_after_a_solved_step_sends_the_shifted_plan():
     m = FakeKoopmanModel(seed=3)
     x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, 6)
-    ok = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4))
+    ok = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, time_limit_s=0.0))
     ok.step(x, refs)
     plan = ok.plan_kpa()
     failing = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1))
