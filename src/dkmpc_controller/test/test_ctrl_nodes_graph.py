@@ -56,7 +56,8 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     xyz[:, 0] = 0.02 * np.sin(0.3 * (t - t[0]))
     path_pub.publish(cv.path(t, xyz, cv.to_ns(now()), 'chordata_base'))
     proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
-                  '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8')
+                  '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8',
+                  '-p', 'hold_timeout_s:=600.0')      # 'no pose yet' holds however late the first status comes
 
     def send(p):
         msg = PointStamped()

@@ -3,7 +3,8 @@
 ROS glue only; the schedule is dkmpc_model.excitation, the parameters ExciteSettings there
 (config/excite.yaml holds the defaults).  Waits for a subscriber (wait_for_subscriber_s), excites
 for duration_s or count commands, then sends final_kpa final_repeats times.  SIGINT / SIGTERM end
-it early with the final pressure; stopped before it began, it sends nothing at all.
+it early with the final pressure; stopped before it began, it sends nothing at all.  It exits once
+every matched subscriber has acknowledged its commands (at most 2 s).
 """
 import signal
 import sys

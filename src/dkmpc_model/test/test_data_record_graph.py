@@ -209,10 +209,14 @@ def test_excite_stopped_by_a_signal_leaves_the_final_pressure(ros_node, launch, 
     ros_node.create_subscription(PressureCommand, '/t4/cmd', seen.append, RELIABLE)
     exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'command_topic:=/t4/cmd', '-p', 'duration_s:=0.0',
                  '-p', 'final_kpa:=1.5', '-p', 'wait_for_subscriber_s:=30.0')
-    # the recorder subscribes once the publisher exists; then 10 more commands
+    # the recorder subscribes once the publisher exists; then commands until the levels changed
     assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers('/t4/cmd') >= 2, 30), rec.output()
     n0 = len(seen)
-    assert dkmpc_testing.spin_until(ros_node, lambda: len(seen) >= n0 + 10, 30), exc.output()
+
+    def excited():
+        got = np.array([m.pressures_kpa for m in seen[n0 + 5:]])
+        return len(got) > 5 and np.ptp(got, axis=0).max() > 1.0
+    assert dkmpc_testing.spin_until(ros_node, excited, 30), exc.output()
     exc.signal(signal.SIGTERM)
     assert exc.wait(20) == 0, exc.output()                # its commands acknowledged
     rec.signal(signal.SIGINT)
