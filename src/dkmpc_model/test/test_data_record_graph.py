@@ -178,9 +178,12 @@ def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_
     bag = tmp_path / 'live'
     sim = launch('chordata_sim', 'sim', '--ros-args', '-p', 'seed:=3')
     rec = launch('dkmpc_model', 'record', '-o', str(bag))           # the default three topics
-    # the recorder records the tip before the excitation starts
-    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers('/chordata/tip') >= 1, 30), \
-        rec.output()
+    # the recorder subscribes to a topic once it has a publisher: a silent one here makes it subscribe
+    # to the commands before excite starts (excite starts when the sim or the recorder subscribed)
+    from dkmpc_msgs.msg import PressureCommand
+    ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', RELIABLE)
+    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers('/chordata/tip') >= 1
+                                    and ros_node.count_subscribers('/chordata/pressure_cmd') >= 2, 30), rec.output()
     exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'duration_s:=4.0', '-p', 'seed:=1',
                  '-p', 'wait_for_subscriber_s:=30.0')
     assert exc.wait(60) == 0, exc.output()
