@@ -3,13 +3,15 @@
 ROS glue only; the schedule is dkmpc_model.excitation, the parameters ExciteSettings there
 (config/excite.yaml holds the defaults).  Waits for a subscriber (wait_for_subscriber_s), excites
 for duration_s or count commands, then sends final_kpa final_repeats times.  SIGINT / SIGTERM end
-it early with the final pressure; stopped before it began, it sends nothing at all.
+it early with the final pressure; stopped before it began, it sends nothing at all.  It exits once
+every matched subscriber has acknowledged its commands (at most 2 s).
 """
 import signal
 import sys
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -85,7 +87,9 @@ class ExciteNode(Node):
                 self.finish('stopped by signal')
                 for _ in range(min(self.finals_left, 2)):      # the final pressure, at once
                     self._publish(self.excitation.final())
-        time.sleep(0.2)          # let reliable DDS deliver the last commands
+        # every command delivered before exit: wait until each matched (reliable) subscriber has
+        # acknowledged them all, at most 2 s
+        self.pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
 def main(args=None):
