@@ -43,7 +43,7 @@ MPC_T = 'src/dkmpc_controller/test/test_ctrl_mpc.py'
 QP_T = 'src/dkmpc_controller/test/test_ctrl_qp.py'
 SERIAL = 'src/chordata_driver/chordata_driver/serial_protocol.py'
 VALVE_T = 'src/chordata_driver/test/test_driver_valve_core.py'
-GOLDEN = 'golden frames (serial protocol branch)'
+GOLDEN_T = 'src/chordata_driver/test/test_driver_golden_frames.py'
 
 MUTANTS = [
     # -- the simulator ---------------------------------------------------------------------------
@@ -89,11 +89,11 @@ MUTANTS = [
     Mutant('serial: CRC byte order, encoder and decoder alike', SERIAL,
            [("struct.pack('>H', crc16_ccitt(body))", "struct.pack('<H', crc16_ccitt(body))"),
             ("crc = struct.unpack('>H', self._buf[2 + length:total])[0]", "crc = struct.unpack('<H', self._buf[2 + length:total])[0]")],
-           [VALVE_T], pending=GOLDEN),
+           [GOLDEN_T]),
     Mutant('serial: CRC coverage without LEN, encoder and decoder alike', SERIAL,
            [("struct.pack('>H', crc16_ccitt(body))", "struct.pack('>H', crc16_ccitt(body[1:]))"),
             ('if crc16_ccitt(body) != crc:', 'if crc16_ccitt(body[1:]) != crc:')],
-           [VALVE_T], pending=GOLDEN),
+           [GOLDEN_T]),
     Mutant('serial: CRC init 0x0000 (CRC-16/XMODEM)', SERIAL, [('def crc16_ccitt(data: bytes, crc: int = 0xFFFF)', 'def crc16_ccitt(data: bytes, crc: int = 0x0000)')], [VALVE_T]),
 ]
 
