@@ -51,6 +51,21 @@ def rbf_config(args):
                      centers=args.center_method, seed=args.seed)
 
 
+def stable_deep(model, log=print):
+    """The deep model with A projected onto spectral radius <= 1 (stability.project_stable); the
+    radius before and after go into the metadata (``stability``) and the report."""
+    from .artifact import KoopmanModel
+    from .stability import project_stable
+    A, info = project_stable(model.A)
+    arrays = dict(model.arrays(), A=A)
+    meta = dict(model.metadata, stability=info)
+    meta.pop('model_id', None)
+    out = KoopmanModel('deep', arrays, meta)
+    log(f"deep Koopman: spectral radius of A {info['spectral_radius']:.5f}"
+        + (f" (trained {info['spectral_radius_trained']:.5f}; {info['method']})" if info['projected'] else ''))
+    return out
+
+
 def fit(kind, train, val, args, progress=True, log=print):
     """Fit a model of `kind` on the splits; returns (KoopmanModel, info dict, history or None).
 
@@ -67,7 +82,8 @@ def fit(kind, train, val, args, progress=True, log=print):
                 'epochs_run': len(result.history), 'config': cfg.to_dict(),
                 'history': [{k: h[k] for k in ('epoch', 'time_s', 'train_total', 'val_score')}
                             for h in result.history]}
-        model = result.net.to_artifact(x_scaler, u_scaler, meta=state)
+        model = stable_deep(result.net.to_artifact(x_scaler, u_scaler, meta=state), log)
+        info['spectral_radius'] = model.metadata['stability']['spectral_radius']
         return model, info, result.history
     if kind == 'rbf':
         from .rbf import fit_rbf
@@ -171,7 +187,7 @@ def run(args, log=print):
         data_fingerprint=trajs.fingerprint(), dt=trajs.dt, tip_topic=args.tip_topic,
         command_topic=args.command_topic,
         split={'train': train.n_tuples, 'val': val.n_tuples, 'test': test.n_tuples},
-        training=info, metrics=metrics,
+        training=info, metrics=metrics, spectral_radius=info['spectral_radius'],
         created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'))
     out = Path(args.out)
     if out.parent and not out.parent.exists():
@@ -183,12 +199,13 @@ def run(args, log=print):
         curve = plot_history(history, out.with_suffix('.png'), f'deep Koopman {model.model_id}')
     log(f"\ntrained {model.kind} model {model.model_id} in {info['seconds']:.1f} s"
         + (f" ({info['epochs_run']} epochs, best {info['best_epoch']}; {info['stopped']})"
-           if args.kind == 'deep' else ''))
+           if args.kind == 'deep' else '') + f"; spectral radius of A {info['spectral_radius']:.5f}")
     log('test split:\n' + format_table(metrics))
     log(f'model written to {out}' + (f', training curve {curve}' if curve else ''))
     report = {'model': str(out), 'model_id': model.model_id, 'kind': model.kind,
               'train_seconds': info['seconds'], 'curve': str(curve) if curve else None,
-              'split': model.metadata['split'], 'metrics': metrics}
+              'split': model.metadata['split'], 'metrics': metrics,
+              'spectral_radius': info['spectral_radius']}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
     return report
