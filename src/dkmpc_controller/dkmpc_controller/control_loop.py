@@ -17,7 +17,16 @@ Rules:
 - The valves report another channel count than the model's n_u: nothing is sent (status
   'refused'), the valve watchdog vents.
 - The references of the horizon are sampled at now + reference_lead_s + k dt, k = 1..H.
+- Latency: every command sent is remembered with its time; with delay_source 'stamps' the MPC
+  predicts the measured state over the commands sent at or after the pose's stamp (the tracker's
+  latency, measured each step); 'fixed': over delay_steps of them.
+- A model whose state has measured pressures (loop.on_pressure): the pose is paired with the last
+  pressure state stamped at or before it, at most pressure_max_age_s older (the training rule).  No
+  pressure state yet, none for longer than pose_timeout_s, or none that pairs with the pose: as no
+  pose (hold, then vent).
 """
+from collections import deque
+
 import numpy as np
 
 from .status import Status
@@ -47,6 +56,30 @@ class ControlLoop:
         self.planning = False          # whether the last tick ran the MPC
         self.unreachable_steps = 0
         self.first_tick_s = None
+        self._no_pressure_since = None
+        self.sent = deque(maxlen=64)   # times of the commands sent, oldest first
+        self.pressures = deque(maxlen=64)   # (stamp_s, pressures_kpa, received_s), oldest first
+        meta = getattr(getattr(mpc, 'model', None), 'metadata', {}) or {}
+        self.pressure_max_age_s = 1.5 * float(meta.get('dt') or dt) + 1e-6
+
+    @property
+    def needs_pressure(self):
+        return bool(getattr(self.mpc, 'needs_pressure', False))
+
+    def on_pressure(self, stamp_s, pressures_kpa, now_s):
+        """A measured pressure state (kPa); non-finite ones are ignored."""
+        p = np.asarray(pressures_kpa, dtype=float)
+        if not np.isfinite(stamp_s) or not np.all(np.isfinite(p)):
+            return False
+        self.pressures.append((float(stamp_s), p, float(now_s)))
+        return True
+
+    def _pressure_for(self, stamp_s):
+        """The pressures paired with a pose stamped stamp_s (the training rule), or None."""
+        for st, p, _ in reversed(self.pressures):
+            if st <= stamp_s + 1e-6:
+                return p if stamp_s - st <= self.pressure_max_age_s else None
+        return None
 
     def on_pose(self, stamp_s, xyz, now_s):
         xyz = np.asarray(xyz, dtype=float)
@@ -77,8 +110,7 @@ class ControlLoop:
 
     def _idle(self, why, vent, pose_fresh, ref_fresh):
         u = np.zeros(self.mpc.n_u) if vent else self.last_cmd.copy()
-        if self.planning or vent:
-            self.mpc.notify_applied(u)   # the plan no longer matches what the arm receives
+        self.mpc.notify_applied(u)   # the plan no longer matches what the arm receives; the input history
         self.planning = False
         self.last_cmd = u
         return u, {'status': Status('vent' if vent else 'hold', why), 'pose_fresh': pose_fresh,
@@ -90,18 +122,25 @@ class ControlLoop:
                 report['status'] = report['status'].with_note(f'{name}={n}')
         return report
 
-    def _lost(self, now_s, age, ref_fresh):
+    def _lost(self, now_s, age, ref_fresh, why=None, lost_since=None):
         """The command while there is no usable pose: hold, then vent after hold_timeout_s."""
-        if self.last_implausible is not None:
+        if why is not None:
+            pass
+        elif self.last_implausible is not None:
             why = f'pose implausible: {self.last_implausible}'
         else:
             why = 'no pose yet' if age is None else f'no pose for {age:.2f} s'
-        lost_since = self.first_tick_s if self.pose is None else self.pose[2] + self.pose_timeout_s
+        if lost_since is None:
+            lost_since = self.first_tick_s if self.pose is None else self.pose[2] + self.pose_timeout_s
         held = now_s - lost_since
         vent = (self.on_pose_timeout == 'vent' and age is not None) or held > self.hold_timeout_s
         if vent and self.on_pose_timeout == 'hold':
             why += f' (held {self.hold_timeout_s:g} s, hold_timeout_s)'
         return self._idle(why, vent, False, ref_fresh)
+
+    def _sent(self, now_s, u):
+        if u is not None:
+            self.sent.append(float(now_s))
 
     def tick(self, now_s):
         if self.first_tick_s is None:
@@ -115,15 +154,38 @@ class ControlLoop:
         age = self.pose_age(now_s)
         if age is None or age > self.pose_timeout_s:
             u, report = self._lost(now_s, age, ref_fresh)
+            self._sent(now_s, u)
             return u, self._with_counts(report)
         if not ref_fresh:
             u, report = self._idle('no reference', False, True, False)
+            self._sent(now_s, u)
             return u, self._with_counts(report)
         stamp, x, _ = self.pose
+        pressure = None
+        if self.needs_pressure:
+            last = self.pressures[-1] if self.pressures else None
+            p_age = None if last is None else now_s - last[2]
+            pressure = None if p_age is None or p_age > self.pose_timeout_s else self._pressure_for(stamp)
+            if pressure is None:
+                why = ('no pressure state yet' if last is None else f'no pressure state for {p_age:.2f} s'
+                       if p_age > self.pose_timeout_s else
+                       f'no pressure state within {self.pressure_max_age_s:.3f} s before the pose')
+                if self._no_pressure_since is None:
+                    self._no_pressure_since = (self.first_tick_s if last is None else
+                                               min(now_s, last[2] + self.pose_timeout_s))
+                u, report = self._lost(now_s, age, ref_fresh, why, self._no_pressure_since)
+                self._sent(now_s, u)
+                return u, self._with_counts(report)
+            self._no_pressure_since = None
         H = self.mpc.horizon
         refs = self.track.horizon(now_s + self.reference_lead_s, self.dt, H)
         ref_now = self.track.sample([stamp])[0]
-        u, info = self.mpc.step(x, refs, ref_now=ref_now)
+        delay = None
+        if getattr(self.mpc.cfg, 'delay_source', 'fixed') == 'stamps':
+            delay = sum(1 for t in self.sent if t >= stamp - 1e-6)
+        u, info = self.mpc.step(x, refs, ref_now=ref_now, pressure=pressure, delay=delay) \
+            if (pressure is not None or delay is not None) else self.mpc.step(x, refs, ref_now=ref_now)
+        self._sent(now_s, u)
         self.planning = True
         self.last_cmd = u
         report = dict(info, pose_fresh=True, reference_fresh=True)

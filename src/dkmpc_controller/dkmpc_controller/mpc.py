@@ -25,6 +25,8 @@ from .solvers import BACKENDS, SolverSettings, make_solver
 from .status import Status
 
 OFFSET_FREE = ('none', 'integral', 'latent')
+DELAY_SOURCES = ('stamps', 'fixed')
+MAX_DELAY = 20        # inputs kept for the latency prediction beyond the state's own
 
 
 @dataclass
@@ -48,7 +50,11 @@ class MPCConfig:
     u_init_kpa: float = param(0.0, 'the input assumed applied before the first step', lo=0.0, hi=1000.0,
                               unit='kPa')
     warm_start: bool = param(True, 'warm-start the solver with the shifted previous plan')
-    delay_steps: int = param(0, 'measurement latency predicted over', lo=0, hi=50, unit='control steps')
+    delay_steps: int = param(0, 'measurement latency predicted over (delay_source fixed)', lo=0, hi=50,
+                             unit='control steps')
+    delay_source: str = param('fixed', 'the inputs the measured state is predicted over: stamps (those sent '
+                              "at or after the pose's stamp: the tracker's latency measured each step) | fixed "
+                              '(the delay_steps newest)', choices=DELAY_SOURCES)
     offset_free: str = param('integral', 'none | integral (reference shift by a bounded integral of the tip '
                              'error) | latent (latent disturbance estimate)', choices=OFFSET_FREE)
     integral_gain: float = param(0.1, 'integral mode: gain per step', lo=0.0, hi=1.0)
@@ -110,10 +116,16 @@ class KoopmanMPC:
         self.n_x, self.n_u, self.n_z = int(model.n_x), int(model.n_u), int(model.n_z)
         # a model whose state is the tip now and `history` earlier samples (newest first)
         self.history = int(getattr(model, 'history', 0) or 0)
-        self.n_tip = int(getattr(model, 'n_tip', self.n_x // (self.history + 1)))
-        if self.n_tip * (self.history + 1) != self.n_x:
+        self.n_pressure = int(getattr(model, 'n_pressure', 0) or 0)          # measured pressures in the state
+        self.input_history = int(getattr(model, 'input_history', 0) or 0)    # previous inputs in the state
+        rest = self.n_x - self.n_pressure - self.input_history * self.n_u
+        self.n_tip = int(getattr(model, 'n_tip', rest // (self.history + 1)))
+        if self.n_tip * (self.history + 1) != rest:
             raise ValueError(f'model {model.model_id}: n_x={self.n_x} is not n_tip={self.n_tip} times '
-                             f'history+1={self.history + 1}')
+                             f'history+1={self.history + 1} plus {self.n_pressure} pressures and '
+                             f'{self.input_history} inputs')
+        if cfg.delay_source not in DELAY_SOURCES:
+            raise ValueError(f'MPCConfig.delay_source={cfg.delay_source!r}: choose one of {DELAY_SOURCES}')
         A, B = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
         if A.shape != (self.n_z, self.n_z) or B.shape != (self.n_z, self.n_u):
             raise ValueError(f'model {model.model_id}: A {A.shape} / B {B.shape} do not match '
@@ -172,7 +184,9 @@ class KoopmanMPC:
 
     def reset(self):
         """Forget the plan, the input history and the offset-free states."""
-        self.state = _State(u_hist=deque([self.u_init_n.copy()], maxlen=max(1, self.cfg.delay_steps + 1)),
+        keep = self.input_history + 1 + (self.cfg.delay_steps if self.cfg.delay_source == 'fixed' else
+                                         max(self.cfg.delay_steps, MAX_DELAY))
+        self.state = _State(u_hist=deque([self.u_init_n.copy()], maxlen=keep),
                             integral=np.zeros(self.n_tip), d=np.zeros(self.n_z))
         self._tips = deque(maxlen=self.history + 1)     # newest first
 
@@ -203,24 +217,57 @@ class KoopmanMPC:
     def reachable(self, points):
         """True where tip points (m, (..., n_tip)) lie within the training data's range (+ margin)."""
         pts = np.asarray(points, dtype=float)
+        if self.n_pressure or self.input_history:       # the tip's own range (the first n_tip coordinates)
+            xn = 2.0 * (pts - self.tip_lo) / np.maximum(self.tip_hi - self.tip_lo, 1e-12) - 1.0
+            return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
         xn = np.asarray(self.model.normalize_x(np.concatenate([pts] * (self.history + 1), axis=-1)))
         return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
 
-    def _state_of(self, x):
-        """The model state for the newest tip x (with the history of earlier tips)."""
-        if self.history == 0:
-            return x
-        self._tips.appendleft(x.copy())
-        tips = list(self._tips) + [self._tips[-1]] * (self.history + 1 - len(self._tips))
-        return np.concatenate(tips)
+    def _past_inputs(self, delay):
+        """The inputs applied before the measurement, newest first (normalised; (K + 1, n_u)): the
+        u_hist entries but the `delay` newest (sent after it), padded with the oldest kept."""
+        h = list(self.state.u_hist)
+        before = h[:max(1, len(h) - delay)]
+        out = before[::-1][:self.input_history + 1]
+        return np.array(out + [out[-1]] * (self.input_history + 1 - len(out)))
 
-    def _ref_states(self, R, r_now):
-        """Reference tips (H, n_tip) -> reference states (H, n_x): each with its own past points."""
+    def _state_of(self, x, pressure=None, past=None):
+        """The model state for the newest tip x: earlier tips, the pressures, the previous inputs."""
         if self.history == 0:
-            return R
-        seq = np.vstack([np.repeat(r_now[None, :], self.history + 1, axis=0), R])   # r_{-D}..r_0, r_1..r_H
-        D = self.history
-        return np.stack([np.concatenate([seq[D + k - j] for j in range(D + 1)]) for k in range(1, self.horizon + 1)])
+            tips = x
+        else:
+            self._tips.appendleft(x.copy())
+            tips = np.concatenate(list(self._tips) + [self._tips[-1]] * (self.history + 1 - len(self._tips)))
+        parts = [tips]
+        if self.n_pressure:
+            parts.append(pressure)
+        if self.input_history:
+            parts.append(np.asarray(self.model.denormalize_u(past[:self.input_history]), float).reshape(-1))
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def _ref_states(self, R, r_now, plan=None, past=None, pressure=None):
+        """Reference tips (H, n_tip) -> reference states (H, n_x): each with its own past points and, in a
+        state with pressures or inputs, those of the plan (the warm start: the previous plan shifted)
+        with the applied inputs before it; pressures taken as the setpoint in effect."""
+        if self.history == 0:
+            Xr = R
+        else:
+            seq = np.vstack([np.repeat(r_now[None, :], self.history + 1, axis=0), R])   # r_{-D}..r_0, r_1..r_H
+            D = self.history
+            Xr = np.stack([np.concatenate([seq[D + k - j] for j in range(D + 1)])
+                           for k in range(1, self.horizon + 1)])
+        if not (self.n_pressure or self.input_history):
+            return Xr
+        K = max(self.input_history, 1)
+        useq = np.asarray(self.model.denormalize_u(np.vstack([past[:K][::-1], plan])), float)   # u_-K..u_-1, plan
+        parts = [Xr]
+        if self.n_pressure == self.n_u:
+            parts.append(useq[K - 1:K - 1 + self.horizon])    # the setpoint in effect
+        elif self.n_pressure:                                 # pressures of other channels: as measured
+            parts.append(np.repeat(pressure[None, :], self.horizon, axis=0))
+        for j in range(1, self.input_history + 1):                         # u_{k-j} of reference step k
+            parts.append(useq[K - j:K - j + self.horizon])
+        return np.hstack(parts)
 
     def notify_applied(self, u_kpa):
         """Tell the controller what was really sent when it was not the step's output (hold, vent)."""
@@ -229,12 +276,19 @@ class KoopmanMPC:
         self.state.plan = None
 
     # -- the control step ------------------------------------------------------------------------
-    def step(self, x_tip, ref_points, ref_now=None):
+    @property
+    def needs_pressure(self):
+        return self.n_pressure > 0
+
+    def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None):
         """One control step -> (u_kpa (n_u,), info dict).
 
-        x_tip: measured tip (n_x,) m.  ref_points: the references for z_1..z_H, (H, n_x) m, or one
+        x_tip: measured tip (n_tip,) m.  ref_points: the references for z_1..z_H, (H, n_tip) m, or one
         point (a set-point).  ref_now: the reference at the measurement's time (for the tracking
-        error and the integral); default ref_points[0].
+        error and the integral); default ref_points[0].  pressure: the measured pressures (kPa) paired
+        with the pose, for a model whose state has them (required then).  delay: how many of the
+        inputs already sent were sent at or after the measurement (ControlLoop counts them from the
+        stamps); default delay_steps.
         """
         t0 = time.perf_counter()
         cfg, s = self.cfg, self.state
@@ -242,6 +296,13 @@ class KoopmanMPC:
         x = np.asarray(x_tip, dtype=float).reshape(-1)
         if x.shape != (self.n_tip,):
             raise ValueError(f'x_tip: expected ({self.n_tip},), got {np.shape(x_tip)}')
+        if self.n_pressure:
+            pressure = np.asarray(pressure if pressure is not None else np.full(self.n_pressure, np.nan),
+                                  dtype=float).reshape(-1)
+            if pressure.shape != (self.n_pressure,):
+                raise ValueError(f'pressure: expected ({self.n_pressure},) kPa, got {pressure.shape}')
+        delay = cfg.delay_steps if delay is None else int(delay)
+        delay = min(max(delay, 0), len(s.u_hist) - 1)
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
         err = float(np.linalg.norm(x - r_now)) if np.all(np.isfinite(x)) else float('nan')
         reach = bool(np.all(self.reachable(R)))
@@ -252,6 +313,8 @@ class KoopmanMPC:
 
         if not np.all(np.isfinite(x)):
             plan, status = warm, Status('fallback', 'non-finite tip')
+        elif self.n_pressure and not np.all(np.isfinite(pressure)):
+            plan, status = warm, Status('fallback', 'no finite pressure state')
         else:
             if cfg.offset_free == 'integral':
                 e = r_now - x
@@ -263,8 +326,10 @@ class KoopmanMPC:
                     s.integral = np.clip(s.integral + cfg.integral_gain * e,
                                          -cfg.integral_limit_m, cfg.integral_limit_m)
                 R = R + s.integral
-            xs = self._state_of(x)
-            Xr = self._ref_states(R, r_now + (s.integral if cfg.offset_free == 'integral' else 0.0))
+            past = self._past_inputs(delay) if (self.input_history or self.n_pressure) else None
+            xs = self._state_of(x, pressure, past)
+            Xr = self._ref_states(R, r_now + (s.integral if cfg.offset_free == 'integral' else 0.0), warm, past,
+                                  pressure)
             Zall = np.asarray(self.model.encode(np.vstack([xs[None, :], Xr])), dtype=float)
             z_meas, Zr = Zall[0], Zall[1:]
             d = None
@@ -275,8 +340,8 @@ class KoopmanMPC:
                 s.z_prev = z_meas
                 d = s.d
             z0 = z_meas
-            if cfg.delay_steps > 0:   # inputs sent after the measurement was taken, oldest first
-                hist = list(s.u_hist)[-cfg.delay_steps:]
+            if delay > 0:   # inputs sent after the measurement was taken, oldest first
+                hist = list(s.u_hist)[-delay:]
                 for u in hist:
                     z0 = self.problem.A @ z0 + self.problem.B @ u + (0 if d is None else d)
             res = self.solver.solve(z0, Zr, u_prev, d, warm if cfg.warm_start else None)

@@ -38,6 +38,7 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     true_at = {}
     for k in range(n_ticks):
         now = sim.t
+        loop.on_pressure(now, sim.pressures_kpa(), now)     # the sim's pressure state, once per period
         u, rep = loop.tick(now)
         statuses[rep['status'].word] = statuses.get(rep['status'].word, 0) + 1
         if 'step_time_s' in rep:

@@ -9,7 +9,9 @@ A numpy ``.npz`` archive, read with ``allow_pickle=False``, holding
     ``format_version``, ``kind`` (``'deep'`` | ``'rbf'``), ``model_id``, ``n_x``, ``n_u``, ``n_z``,
     ``activation`` (deep: ``'relu'``), ``rbf_kernel`` / ``rbf_width`` (rbf), and free-form
     ``history`` / ``n_tip`` (the state is the tip now and ``history`` earlier samples, newest
-    first: n_x = n_tip (history + 1); history 0, the paper's model, by default), and free-form
+    first: n_x = n_tip (history + 1); history 0, the paper's model, by default), ``n_pressure``
+    / ``input_history`` (then the measured pressures and the previous inputs: n_x = n_tip
+    (history + 1) + n_pressure + input_history n_u; history.py), and free-form
     entries written by training: ``options``, ``bags`` (names), ``bags_hash``, ``metrics``,
     ``dt``, ``created``.
 ``A`` (n_z, n_z), ``B`` (n_z, n_u)
@@ -205,17 +207,24 @@ class KoopmanModel:
         self.C = getattr(self.lifting, 'C', None)           # the RBF output map; None for deep
         self.model_id = model_id_for(kind, self._arrays)
         self.history = int(self.metadata.get('history', 0) or 0)
-        self.n_tip = int(self.metadata.get('n_tip', self.n_x // (self.history + 1)))
-        if self.history < 0 or self.n_tip * (self.history + 1) != self.n_x:
+        self.input_history = int(self.metadata.get('input_history', 0) or 0)
+        self.n_pressure = int(self.metadata.get('n_pressure', 0) or 0)
+        rest = self.n_x - self.n_pressure - self.input_history * self.n_u
+        self.n_tip = int(self.metadata.get('n_tip', rest // (self.history + 1)))
+        if self.history < 0 or self.input_history < 0 or self.n_pressure < 0 or \
+                self.n_tip * (self.history + 1) != rest:
             raise ArtifactError(f'mismatched dimensions: n_x = {self.n_x} is not n_tip = {self.n_tip} '
-                                f'times history + 1 = {self.history + 1}')
+                                f'times history + 1 = {self.history + 1}, plus n_pressure = '
+                                f'{self.n_pressure}, plus input_history = {self.input_history} times '
+                                f'n_u = {self.n_u}')
         for key, val in (('n_x', self.n_x), ('n_u', self.n_u), ('n_z', self.n_z)):
             if key in self.metadata and self.metadata[key] != val:
                 raise ArtifactError(
                     f'mismatched dimensions: metadata says {key} = {self.metadata[key]}, arrays give {val}')
         self.metadata.update(format=FORMAT, format_version=FORMAT_VERSION, kind=kind,
                              model_id=self.model_id, n_x=self.n_x, n_u=self.n_u, n_z=self.n_z,
-                             history=self.history, n_tip=self.n_tip)
+                             history=self.history, n_tip=self.n_tip, input_history=self.input_history,
+                             n_pressure=self.n_pressure)
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -265,7 +274,28 @@ class KoopmanModel:
         if r.shape[-2:] != (self.history + 1, self.n_tip):
             raise ValueError(f'recent tips must be (..., {self.history + 1}, {self.n_tip}) newest '
                              f'first, got shape {r.shape}')
-        return r.reshape(*r.shape[:-2], self.n_x)
+        return r.reshape(*r.shape[:-2], (self.history + 1) * self.n_tip)
+
+    @property
+    def needs_pressure(self):
+        return self.n_pressure > 0
+
+    def state_of(self, recent, pressure=None, inputs=None):
+        """The model state from its parts (history.py): recent tips (history+1, n_tip) newest
+        first, the measured pressures (n_pressure,) kPa, the previous inputs (input_history, n_u)
+        kPa newest first (u_{k-1} first). Each part must have its size; a missing one is refused."""
+        parts = [self.stack_history(recent)]
+        for name, val, shape in (('pressure', pressure, (self.n_pressure,)),
+                                 ('inputs', inputs, (self.input_history, self.n_u))):
+            if np.prod(shape) == 0:
+                continue
+            if val is None:
+                raise ValueError(f'model {self.model_id} needs {name} of shape {shape} in its state')
+            v = np.asarray(val, dtype=np.float64)
+            if v.shape != shape:
+                raise ValueError(f'{name} must be {shape} for model {self.model_id}, got {v.shape}')
+            parts.append(v.reshape(-1))
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
     def tip_of(self, x):
         """The current tip (..., n_tip) of model states (..., n_x)."""

@@ -21,6 +21,13 @@ period (default 1.5) is a dropout; the pair across it is dropped, never interpol
 with no command stamped before t_{k+1} are dropped too.  Tip samples are sorted by stamp
 (messages can arrive out of order); a repeated stamp keeps the first sample received.
 Segments are the maximal runs of kept pairs; they never span a dropout or a bag boundary.
+
+Measured pressures (optional, ``pressure_topic``): each tip sample k is paired with the LAST
+pressure state whose stamp is at or before t_k (the pressures when the tip was measured, what a
+controller holding that pose has too), if it is at most ``pressure_max_age`` s older (default:
+gap_factor times the median tip period); a sample without one is treated as a dropout (its pairs
+are dropped, counted as ``no_pressure``).  The sample's x is then [tip, pressures] (n_x = n_tip +
+n_pressure; Trajectories.n_pressure says how many trailing values are pressures).
 """
 from __future__ import annotations
 
@@ -88,6 +95,8 @@ class Trajectories:
     x_names: list = field(default_factory=list)
     u_names: list = field(default_factory=list)
     sources: list = field(default_factory=list)     # one dict per bag: path, counts, dropouts, ...
+    n_pressure: int = 0                              # trailing values of x that are measured pressures
+    pressure_topic: str = ''
 
     @property
     def n_tuples(self) -> int:
@@ -135,7 +144,7 @@ class Trajectories:
     def subset(self, segments) -> 'Trajectories':
         return Trajectories(list(segments), self.n_x, self.n_u, self.dt, self.tip_topic,
                             self.command_topic, list(self.x_names), list(self.u_names),
-                            list(self.sources))
+                            list(self.sources), self.n_pressure, self.pressure_topic)
 
     def fingerprint(self) -> str:
         """sha256 over the data (x, u, t of every segment): identifies the training set."""
@@ -147,8 +156,9 @@ class Trajectories:
 
     def summary(self) -> str:
         lines = [f'{self.n_tuples} tuples in {len(self.segments)} segments from {len(self.sources)} bag(s); '
-                 f'n_x={self.n_x} ({self.tip_topic}), n_u={self.n_u} ({self.command_topic}), '
-                 f'dt={self.dt * 1e3:.1f} ms']
+                 f'n_x={self.n_x} ({self.tip_topic}'
+                 + (f' + {self.n_pressure} pressures from {self.pressure_topic}' if self.n_pressure else '')
+                 + f'), n_u={self.n_u} ({self.command_topic}), dt={self.dt * 1e3:.1f} ms']
         for src in self.sources:
             lines.append(f"  {src['path']}: {src['n_tip']} tip samples, {src['n_command']} commands, "
                          f"{src['n_tuples']} tuples, {src['dropouts']} dropouts, "
@@ -264,9 +274,12 @@ def _check_finite(vals, stamps, bag, topic, on_nan):
                        'them as dropouts')
 
 
-def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_next', max_gap=None):
+def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_next', max_gap=None,
+                  pressure=None):
     """Segments from sample stamps/values and command stamps/values of one bag (the rule above).
 
+    pressure: optional (stamps_ns, P (n, n_p), max_age_s or None): each sample gets the last
+    pressure stamped at or before it, at most max_age_s older (default gap_factor periods).
     Returns (segments, info) where info counts dropouts, repeated stamps, out-of-order samples.
     """
     if align not in ALIGN_RULES:
@@ -277,6 +290,8 @@ def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_ne
     U = np.asarray(U, dtype=np.float64).reshape(len(cmd_ns), -1)
     info = {'out_of_order': int(np.sum(np.diff(tip_ns) < 0)), 'duplicates': 0, 'dropouts': 0,
             'no_command': 0}
+    if pressure is not None:
+        info['no_pressure'] = 0
     order = np.argsort(tip_ns, kind='stable')
     tip_ns, X = tip_ns[order], X[order]
     keep = np.ones(len(tip_ns), dtype=bool)
@@ -298,6 +313,20 @@ def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_ne
     has_cmd = cidx >= 0
     info['no_command'] = int((gap_ok & ~has_cmd).sum())
     valid = gap_ok & has_cmd
+    if pressure is not None:
+        p_ns, P, max_age = pressure
+        p_ns = np.asarray(p_ns, dtype=np.int64)
+        P = np.asarray(P, dtype=np.float64).reshape(len(p_ns), -1)
+        porder = np.argsort(p_ns, kind='stable')
+        p_ns, P = p_ns[porder], P[porder]
+        age_limit = max_age * 1e9 if max_age is not None else gap_factor * period
+        pidx = np.searchsorted(p_ns, tip_ns, side='right') - 1       # last stamp <= t_k
+        has_p = pidx >= 0
+        has_p[has_p] = (tip_ns[has_p] - p_ns[pidx[has_p]]) <= age_limit
+        X = np.hstack([X, np.where(has_p[:, None], P[np.maximum(pidx, 0)], np.nan)])
+        p_ok = has_p[:-1] & has_p[1:]
+        info['no_pressure'] = int((valid & ~p_ok).sum())
+        valid = valid & p_ok
     segments = []
     k, n = 0, len(valid)
     while k < n:
@@ -314,7 +343,8 @@ def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_ne
 
 def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressure_cmd', *,
               tip_fields=None, command_fields=None, gap_factor=1.5, max_gap=None,
-              align='before_next', on_nan='raise', min_tuples=1, expect_types=None) -> Trajectories:
+              align='before_next', on_nan='raise', min_tuples=1, expect_types=None,
+              pressure_topic=None, pressure_fields=None, pressure_max_age=None) -> Trajectories:
     """Load one or more bags (folders, or a str) into Trajectories, by the module's alignment rule.
 
     tip_fields / command_fields: dotted float fields to use (default: every float field but the
@@ -323,6 +353,9 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
     a dropout (or max_gap in s).  on_nan: 'raise' (default) or 'drop' (treat as dropouts).
     expect_types: {'tip': msgtype, 'command': msgtype} (STANDARD_TYPES for train and score): a
     topic of another type whose fields are not named is refused (default: any type).
+    pressure_topic: also pair each sample with the measured pressures (module doc; fields
+    ``pressures_kpa`` of a PressureState unless pressure_fields names others); a bag without the
+    topic is refused, naming bag and topic.
     Raises DatasetError naming the bag and topic for every problem.
     """
     if isinstance(paths, (str, Path)):
@@ -335,8 +368,13 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
     segments, sources, periods = [], [], []
     dims = None
     fields = {'tip': tip_fields, 'command': command_fields}
+    topics = {'tip': tip_topic, 'command': command_topic}
+    if pressure_topic:
+        topics['pressure'] = pressure_topic
+        fields['pressure'] = list(pressure_fields or ['pressures_kpa'])
+    p_names, n_p = [], 0
     for path in paths:
-        data = _read_topics(path, {'tip': tip_topic, 'command': command_topic}, fields, expect_types)
+        data = _read_topics(path, topics, fields, expect_types)
         tip_ns, X, x_names, tip_log = data['tip']
         cmd_ns, U, u_names, cmd_log = data['command']
         if len(tip_ns) < 2:
@@ -353,8 +391,19 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
         elif (X.shape[1], U.shape[1]) != dims[:2]:
             raise DatasetError(f'bag {path} has n_x={X.shape[1]}, n_u={U.shape[1]}; the bags before it '
                                f'had n_x={dims[0]}, n_u={dims[1]}')
+        pressure = None
+        if pressure_topic:
+            p_ns, P, p_names, _ = data['pressure']
+            okp = _check_finite(P, p_ns, path, pressure_topic, on_nan)
+            if not okp.any():
+                raise DatasetError(f"bag {path}: topic '{pressure_topic}' (the pressure topic) has no messages")
+            if n_p and P.shape[1] != n_p:
+                raise DatasetError(f'bag {path} has {P.shape[1]} pressures on {pressure_topic}; the bags '
+                                   f'before it had {n_p}')
+            n_p = P.shape[1]
+            pressure = (p_ns[okp], P[okp], pressure_max_age)
         segs, info = align_samples(tip_ns, X, cmd_ns, U, bag=str(path), gap_factor=gap_factor,
-                                   align=align, max_gap=max_gap)
+                                   align=align, max_gap=max_gap, pressure=pressure)
         if not math.isnan(info['period']):
             periods.append(np.diff(np.sort(np.unique(tip_ns))) / 1e9)
         segments.extend(segs)
@@ -362,9 +411,10 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
                             n_tuples=int(sum(s.n_tuples for s in segs)), nan_dropped=int((~ok).sum()
                             + (~okc).sum()), stamps_from_log_time=[t for t, f in
                             ((tip_topic, tip_log), (command_topic, cmd_log)) if f], **info))
-    trajs = Trajectories(segments, dims[0], dims[1],
+    trajs = Trajectories(segments, dims[0] + n_p, dims[1],
                          float(np.median(np.concatenate(periods))) if periods else math.nan,
-                         tip_topic, command_topic, list(dims[2]), list(dims[3]), sources)
+                         tip_topic, command_topic, list(dims[2]) + list(p_names), list(dims[3]), sources,
+                         n_p, pressure_topic or '')
     if trajs.n_tuples < min_tuples:
         raise DatasetError(f'{trajs.n_tuples} usable tuples in {", ".join(map(str, paths))} '
                            f'(fewer than {min_tuples}):\n{trajs.summary()}')
@@ -396,7 +446,7 @@ def load_from_args(args) -> Trajectories:
     """load_bags with the options of add_topic_options; other message types need named fields."""
     return load_bags(args.bags, tip_topic=args.tip_topic, command_topic=args.command_topic,
                      tip_fields=args.tip_fields, command_fields=args.command_fields,
-                     expect_types=STANDARD_TYPES)
+                     expect_types=STANDARD_TYPES, pressure_topic=getattr(args, 'pressure_topic', None) or None)
 
 
 # ---------------------------------------------------------------------------------------------

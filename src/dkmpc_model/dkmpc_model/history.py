@@ -1,38 +1,115 @@
-"""An optional state with history: x_k^h = [x_k, x_{k-1}, ..., x_{k-D}] (newest first).
+"""The model's state: the tip alone (the paper), or with tip history, past inputs and pressures.
 
-The paper's state is the tip alone (D = 0). On the simulated arm the tip alone is not a state:
-its pneumatic lag and lightly damped bending modes make x_{k+1} depend on how the tip is moving,
-and a past sample carries that (see the README, "## Models"). `train --history D` trains on
-these stacked states; the model file records ``history`` and ``n_tip``, and a controller builds
-the state with ``KoopmanModel.stack_history`` from its last D + 1 tip samples.
+    x_k = [tip_k, tip_{k-1}, ..., tip_{k-D},  p_k,  u_{k-1}, ..., u_{k-K}]
+
+D = ``history`` earlier tip samples (newest first), p_k the measured pressures paired with tip
+sample k (``n_pressure`` values; dataset.py: the last pressure state stamped at or before t_k),
+and K = ``input_history`` previous commands (u_{k-1} is the command of the interval before t_k,
+the dataset's pairing; newest first). The paper's state is D = K = 0 and no pressures.
+
+On the simulated arm the tip alone is not a state: its pneumatic lag and dead time and its
+lightly damped bending modes make x_{k+1} depend on how the tip is moving and on the pressures
+under way, which one tip sample cannot tell (see the README, "## Models"). `train --history D
+--input-history K --pressure-topic T` trains on these states; the model file records
+``history``, ``n_tip``, ``input_history``, ``n_pressure`` and ``pressure_topic``, and a
+controller builds the state with ``KoopmanModel.state_of``.
 """
+from dataclasses import dataclass
+
 import numpy as np
 
 from .dataset import Segment
 
 
-def stack_segment(seg, history):
-    """A Segment of tips -> the same stretch with stacked states, D samples shorter at the start."""
-    D = int(history)
-    if D == 0:
+@dataclass(frozen=True)
+class StateSpec:
+    n_tip: int = 3
+    history: int = 0
+    n_pressure: int = 0
+    input_history: int = 0
+    n_u: int = 0
+
+    @property
+    def n_x(self):
+        return self.n_tip * (self.history + 1) + self.n_pressure + self.input_history * self.n_u
+
+    @property
+    def raw_width(self):
+        """Width of a loaded sample: the tip and, with pressures, the pressures."""
+        return self.n_tip + self.n_pressure
+
+    @property
+    def start(self):
+        """Samples a segment loses at its start: the past the first state needs."""
+        return max(self.history, self.input_history)
+
+    @property
+    def plain(self):
+        return self.history == 0 and self.input_history == 0
+
+    @classmethod
+    def of(cls, model):
+        n_u = int(model.n_u)
+        return cls(int(getattr(model, 'n_tip', model.n_x)), int(getattr(model, 'history', 0) or 0),
+                   int(getattr(model, 'n_pressure', 0) or 0), int(getattr(model, 'input_history', 0) or 0), n_u)
+
+    def describe(self):
+        parts = [f'tip{" + " + str(self.history) + " past tips" if self.history else ""}']
+        if self.n_pressure:
+            parts.append(f'{self.n_pressure} pressures')
+        if self.input_history:
+            parts.append(f'{self.input_history} past inputs')
+        return ' + '.join(parts) + f' (n_x = {self.n_x})'
+
+
+def stack_state(seg, spec):
+    """A Segment of loaded samples ([tip, pressures]) -> the same stretch with model states,
+    spec.start samples shorter at the start (None if too short)."""
+    D, K, n_tip, n_p = spec.history, spec.input_history, spec.n_tip, spec.n_pressure
+    if spec.plain:
         return seg
+    s0 = spec.start
     T1 = len(seg.x)
-    if T1 <= D + 1:
+    if T1 <= s0 + 1:
         return None
-    x = np.concatenate([seg.x[D - i:T1 - i] for i in range(D + 1)], axis=1)
-    return Segment(x, seg.u[D:], seg.t[D:], seg.bag)
+    n = T1 - s0
+    tips = [seg.x[s0 - i:s0 - i + n, :n_tip] for i in range(D + 1)]
+    parts = tips + ([seg.x[s0:, n_tip:n_tip + n_p]] if n_p else [])
+    parts += [seg.u[s0 - j:s0 - j + n] for j in range(1, K + 1)]    # u_{k-j} for k = s0..T
+    return Segment(np.concatenate(parts, axis=1), seg.u[s0:], seg.t[s0:], seg.bag)
+
+
+def stack_segment(seg, history):
+    """A Segment of tips -> the same stretch with stacked tips, D samples shorter at the start."""
+    return stack_state(seg, StateSpec(seg.x.shape[1], int(history)))
+
+
+def state_names(trajs, spec):
+    names = trajs.x_names or [f'x{j}' for j in range(trajs.n_x)]
+    tip, p = names[:spec.n_tip], names[spec.n_tip:spec.n_tip + spec.n_pressure]
+    u = trajs.u_names or [f'u{j}' for j in range(trajs.n_u)]
+    out = [f'{n}[k-{i}]' if spec.history else n for i in range(spec.history + 1) for n in tip]
+    return out + list(p) + [f'{n}[k-{j}]' for j in range(1, spec.input_history + 1) for n in u]
+
+
+def with_state(trajs, history=0, input_history=0):
+    """Loaded Trajectories (tips, and pressures if loaded) -> Trajectories of model states."""
+    D, K = int(history), int(input_history)
+    if D < 0 or K < 0:
+        raise ValueError(f'history and input_history must be >= 0, got {history} and {input_history}')
+    n_p = int(getattr(trajs, 'n_pressure', 0) or 0)
+    spec = StateSpec(trajs.n_x - n_p, D, n_p, K, trajs.n_u)
+    if spec.plain:
+        return trajs
+    segs = [s for s in (stack_state(seg, spec) for seg in trajs.segments) if s is not None]
+    out = trajs.subset(segs)
+    out.x_names = state_names(trajs, spec)
+    out.n_x = spec.n_x
+    return out
 
 
 def with_history(trajs, history):
     """Trajectories (tips) -> Trajectories with stacked states; segments too short are dropped."""
-    D = int(history)
-    if D < 0:
+    if int(history) < 0:
         raise ValueError(f'history must be >= 0, got {history}')
-    if D == 0:
-        return trajs
-    segs = [s for s in (stack_segment(seg, D) for seg in trajs.segments) if s is not None]
-    out = trajs.subset(segs)
-    out.n_x = trajs.n_x * (D + 1)
-    out.x_names = [f'{n}[k-{i}]' for i in range(D + 1) for n in (trajs.x_names or
-                                                                   [f'x{j}' for j in range(trajs.n_x)])]
-    return out
+    return with_state(trajs, history, 0)

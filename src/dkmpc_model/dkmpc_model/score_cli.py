@@ -23,6 +23,9 @@ def build_parser():
     p.add_argument('--steps', type=int, default=10, help='prediction horizon N (default 10)')
     p.add_argument('--json', metavar='OUT', help='write the figures as JSON here')
     add_topic_options(p)
+    p.add_argument('--pressure-topic', default=None, metavar='TOPIC',
+                   help='measured pressures, for a model whose state has them (default: the topic it was '
+                   'trained with)')
     return p
 
 
@@ -31,6 +34,10 @@ def main(argv=None):
     from .dataset import DatasetError, load_from_args
     try:
         model = load_model(args.model)
+        if model.n_pressure and not args.pressure_topic:
+            args.pressure_topic = model.metadata.get('pressure_topic') or '/chordata/pressure_state'
+        elif not model.n_pressure:
+            args.pressure_topic = None
         trajs = load_from_args(args)
         result = score(model, trajs, steps=args.steps)
     except (ArtifactError, DatasetError, ScoringError) as e:

@@ -9,8 +9,8 @@ All figures use the same starts, so `samples` is the number of (start, N-step wi
 - ``n_step_rmse_mm`` / ``n_step_mean_mm``: RMSE / mean of |x_hat_{k+N} - x_{k+N}|, mm;
 - ``rmse_by_step_mm``: the RMSE at each horizon j = 1..N;
 - ``persistence_*``: the same for the trivial predictor x_hat_{k+j} = x_k.
-For a model with history (its state stacks past tips), plain tip segments are stacked first
-(history.stack_segment) and the errors are those of the current tip, the first n_tip values.
+For a model with history, past inputs or pressures, loaded segments ([tip, pressures]) are
+stacked first (history.stack_state) and the errors are those of the current tip, the first n_tip values.
 """
 import numpy as np
 
@@ -46,10 +46,11 @@ def score(model, segments, steps=10, chunk=4096):
     if steps < 1:
         raise ScoringError(f'steps must be >= 1, got {steps}')
     segments = list(getattr(segments, 'segments', segments))
-    n_tip, history = getattr(model, 'n_tip', model.n_x), getattr(model, 'history', 0)
-    if history and segments and np.shape(segments[0].x)[1] == n_tip:
-        from .history import stack_segment
-        segments = [s for s in (stack_segment(seg, history) for seg in segments) if s is not None]
+    from .history import StateSpec, stack_state
+    spec = StateSpec.of(model)
+    n_tip = spec.n_tip
+    if not spec.plain and segments and np.shape(segments[0].x)[1] == spec.raw_width:
+        segments = [s for s in (stack_state(seg, spec) for seg in segments) if s is not None]
     X0, U, Xt = windows(segments, steps)
     if X0.shape[1] != model.n_x or U.shape[2] != model.n_u:
         raise ScoringError(f'the data has n_x = {X0.shape[1]}, n_u = {U.shape[2]}; the model '

@@ -18,6 +18,62 @@ from .dataset import add_topic_options
 from .scoring import format_table, score
 
 
+# The default state, chosen by measurement (README, "The state"); without pressures in the bags
+# the best state without them.
+DEFAULT_PRESSURE_TOPIC = '/chordata/pressure_state'
+DEFAULT_STATE = {'history': 0, 'input_history': 0, 'pressure': False}
+DEFAULT_STATE_NO_PRESSURE = {'history': 0, 'input_history': 0}
+
+
+def resolve_state(args, bags_have_topic=None, log=print):
+    """Fill args.history / input_history / pressure_topic from the options and the defaults.
+
+    bags_have_topic(topic) -> bool: whether every bag holds the topic (only asked for the default)."""
+    if args.paper_state:
+        given = [n for n, v in (('--history', args.history), ('--input-history', args.input_history),
+                                ('--pressure-topic', args.pressure_topic)) if v not in (None, 0, 'none')]
+        if given:
+            raise ValueError(f'--paper-state is the tip alone: drop {", ".join(given)}')
+        args.history, args.input_history, args.pressure_topic = 0, 0, None
+        return args
+    explicit = args.pressure_topic is not None
+    if explicit:
+        args.pressure_topic = None if args.pressure_topic.lower() in ('none', '') else args.pressure_topic
+    elif DEFAULT_STATE['pressure']:
+        if bags_have_topic is None or bags_have_topic(DEFAULT_PRESSURE_TOPIC):
+            args.pressure_topic = DEFAULT_PRESSURE_TOPIC
+        else:
+            d = DEFAULT_STATE_NO_PRESSURE
+            log(f'train: the bags have no {DEFAULT_PRESSURE_TOPIC}: training the best state without measured '
+                f'pressures (history {args.history if args.history is not None else d["history"]}, '
+                f'input history {args.input_history if args.input_history is not None else d["input_history"]})')
+            for k in ('history', 'input_history'):
+                if getattr(args, k) is None:
+                    setattr(args, k, d[k])
+    for k in ('history', 'input_history'):
+        if getattr(args, k) is None:
+            setattr(args, k, DEFAULT_STATE[k])
+        if getattr(args, k) < 0:
+            raise ValueError(f'--{k.replace("_", "-")} must be >= 0, got {getattr(args, k)}')
+    return args
+
+
+def bags_have(paths):
+    """topic -> whether every bag has it (read from the bags' connections)."""
+    def check(topic):
+        from rosbags.highlevel import AnyReader
+        for p in map(Path, paths):
+            p = p.parent if p.is_file() else p
+            try:
+                with AnyReader([p]) as r:
+                    if topic not in {c.topic for c in r.connections}:
+                        return False
+            except Exception:      # noqa: BLE001 - the loader reports unreadable bags itself
+                return True
+        return True
+    return check
+
+
 def bags_hash(paths):
     """sha256 over the files of the bags (names relative to each bag, and bytes), in order."""
     h = hashlib.sha256()
@@ -71,8 +127,14 @@ def fit(kind, train, val, args, progress=True, log=print):
 
     With args.history D > 0 the splits must hold stacked states (history.with_history)."""
     x_scaler, u_scaler = train.fit_scalers()
-    D = getattr(args, 'history', 0)
-    state = {'history': D, 'n_tip': train.n_x // (D + 1)}
+    D, K = getattr(args, 'history', 0) or 0, getattr(args, 'input_history', 0) or 0
+    n_p = int(getattr(train, 'n_pressure', 0) or 0)
+    state = {'history': D, 'input_history': K, 'n_pressure': n_p,
+             'n_tip': (train.n_x - n_p - K * train.n_u) // (D + 1)}
+    if n_p:
+        state.update(pressure_topic=getattr(args, 'pressure_topic', None) or train.pressure_topic,
+                     pressure_pairing='last pressure state stamped at or before the tip sample, at most '
+                     '1.5 tip periods older')
     t0 = time.monotonic()
     if kind == 'deep':
         from .train_deep import train_deep
@@ -111,9 +173,18 @@ def build_parser():
     p.add_argument('--val-fraction', type=float, default=0.15)
     p.add_argument('--test-fraction', type=float, default=0.15)
     p.add_argument('--blocks', type=int, default=20, help='time blocks of the random split (default 20)')
-    p.add_argument('--history', type=int, default=0, metavar='D',
-                   help='state = the tip now and D earlier samples (default 0: the paper\'s state, '
-                   'the tip alone); see the README')
+    p.add_argument('--history', type=int, default=None, metavar='D',
+                   help=f'state: the tip now and D earlier samples (default {DEFAULT_STATE["history"]}; '
+                   '0 with the options below: the paper\'s state, the tip alone); see the README')
+    p.add_argument('--input-history', type=int, default=None, metavar='K',
+                   help=f'state: also the K previous inputs u_(k-1)..u_(k-K) (default {DEFAULT_STATE["input_history"]})')
+    p.add_argument('--pressure-topic', default=None, metavar='TOPIC',
+                   help='state: also the measured pressures of this dkmpc_msgs/PressureState topic, paired '
+                   'with each tip sample (the last stamped at or before it); "none": no pressures (default: '
+                   + (f'{DEFAULT_PRESSURE_TOPIC}, and the best state without pressures, said in one line, '
+                      'if the bags have no such topic)' if DEFAULT_STATE['pressure'] else 'none)'))
+    p.add_argument('--paper-state', action='store_true',
+                   help='the paper\'s state, the tip alone (--history 0 --input-history 0 --pressure-topic none)')
     p.add_argument('--json', metavar='OUT', help='also write the training report as JSON')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
     d = p.add_argument_group('deep model (defaults: the paper, Table II, plus measured choices)')
@@ -170,12 +241,15 @@ def misplaced_options(parser, argv, kind):
 def run(args, log=print):
     """Everything `train` does; returns the report dict."""
     from .dataset import load_from_args, split_blocks
+    resolve_state(args, bags_have(args.bags), log)
     trajs = load_from_args(args)
     log(trajs.summary())
-    if args.history:
-        from .history import with_history
-        trajs = with_history(trajs, args.history)
-        log(f'state with history {args.history}: n_x = {trajs.n_x}, {trajs.n_tuples} tuples')
+    if args.history or args.input_history or args.pressure_topic:
+        from .history import with_state
+        trajs = with_state(trajs, args.history, args.input_history)
+        log(f'state: tip + {args.history} past tips'
+            + (f' + {trajs.n_pressure} pressures ({args.pressure_topic})' if args.pressure_topic else '')
+            + f' + {args.input_history} past inputs: n_x = {trajs.n_x}, {trajs.n_tuples} tuples')
     fr = (1.0 - args.val_fraction - args.test_fraction, args.val_fraction, args.test_fraction)
     train, val, test = split_blocks(trajs, fractions=fr, seed=args.seed, n_blocks=args.blocks)
     log(f'split: train {train.n_tuples}, validation {val.n_tuples}, test {test.n_tuples} tuples')

@@ -1,0 +1,81 @@
+"""The controller with a model whose state has measured pressures and past inputs: the pressure
+state is required (missing or stale: hold, then vent, as without a pose), the latency is counted
+from the stamps, and the state's inputs are those applied before the measurement."""
+import numpy as np
+
+from dkmpc_controller.control_loop import ControlLoop
+from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
+from dkmpc_controller.reference_track import ReferenceTrack
+from dkmpc_model.artifact import KoopmanModel
+
+TIP = np.array([0.0, 0.0, 0.445])
+
+
+def pressure_model(seed=0):
+    rng = np.random.default_rng(seed)
+    n_x, n_c = 3 + 9 + 9, 5
+    n_z = n_x + n_c
+    x_lo = np.r_[[-0.06, -0.06, 0.40], np.zeros(18)]
+    x_hi = np.r_[[0.06, 0.06, 0.46], np.full(18, 40.0)]
+    A = 0.9 * np.eye(n_z)
+    B = rng.normal(scale=0.05, size=(n_z, 9))
+    C = np.hstack([np.eye(n_x), np.zeros((n_x, n_c))])
+    return KoopmanModel.rbf(rng.uniform(-1, 1, (n_c, n_x)), 0.5, A, B, C, (x_lo, x_hi),
+                            (np.zeros(9), np.full(9, 40.0)),
+                            meta={'history': 0, 'n_tip': 3, 'n_pressure': 9, 'input_history': 1, 'dt': 0.05})
+
+
+def loop_for(model, **kw):
+    mpc = KoopmanMPC(model, MPCConfig(horizon=5, delay_source='stamps', q_scaling='none'))
+    loop = ControlLoop(mpc, 0.05, pose_timeout_s=0.5, hold_timeout_s=1.0, **kw)
+    loop.on_reference(ReferenceTrack(np.array([0.0, 100.0]), np.vstack([TIP, TIP])))
+    return mpc, loop
+
+
+def test_no_pressure_state_holds_then_vents_and_a_fresh_one_resumes():
+    m = pressure_model()
+    assert m.needs_pressure and m.n_x == 21
+    mpc, loop = loop_for(m)
+    t = 0.0
+    words = []
+    for k in range(40):                          # poses, never a pressure state
+        loop.on_pose(t - 0.05, TIP, t)
+        u, rep = loop.tick(t)
+        words.append(rep['status'].word)
+        t += 0.05
+    assert words[0] == 'hold' and 'no pressure state yet' in str(loop.tick(t)[1]['status'])
+    assert words[-1] == 'vent'
+    for k in range(5):                           # pressure states arrive: planning resumes
+        loop.on_pressure(t - 0.05, np.full(9, 5.0), t)
+        loop.on_pose(t - 0.05, TIP, t)
+        u, rep = loop.tick(t)
+        t += 0.05
+    assert rep['status'].word == 'solved', rep['status']
+    assert np.all((u >= 0) & (u <= 40))
+    for k in range(12):                          # pressures stop, poses go on: stale after 0.5 s
+        loop.on_pose(t - 0.05, TIP, t)
+        u, rep = loop.tick(t)
+        t += 0.05
+    assert rep['status'].word == 'hold' and 'no pressure state for' in str(rep['status'])
+
+
+def test_latency_counted_from_stamps_and_inputs_before_the_measurement():
+    m = pressure_model(1)
+    mpc, loop = loop_for(m)
+    seen = []
+    real = mpc.step
+
+    def spy(*a, **kw):
+        seen.append(kw.get('delay'))
+        return real(*a, **kw)
+    mpc.step = spy
+    t = 0.0
+    for k in range(6):
+        loop.on_pressure(t, np.full(9, 5.0), t)
+        loop.on_pose(t - 0.05, TIP, t)           # one tracker period of latency
+        loop.tick(t)
+        t += 0.05
+    assert seen[-1] == 1                          # the command sent at the pose's stamp
+    hist = list(mpc.state.u_hist)
+    past = mpc._past_inputs(1)
+    np.testing.assert_allclose(past[0], hist[-2])      # u_(k-1): the one before the newest

@@ -1,0 +1,99 @@
+"""State options: past inputs (--input-history) and measured pressures (--pressure-topic), from the
+bag through training to the model file and the controller's state."""
+import numpy as np
+import pytest
+
+from dkmpc_model.artifact import load_model
+from dkmpc_model.dataset import DatasetError, Segment, Trajectories, align_samples, load_bags
+from dkmpc_model.history import StateSpec, stack_state, with_state
+
+PT = '/chordata/pressure_state'
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    """A collect_sim bag with pressure states, and one whose state topic has another name."""
+    from dkmpc_model.collect_sim import collect
+    d = tmp_path_factory.mktemp('state_bags')
+    collect(d / 'with', 400, seed=5, progress=False)
+    collect(d / 'without', 400, seed=6, progress=False,
+            topics=('/chordata/tip', '/chordata/pressure_cmd', '/elsewhere/state'))
+    return d / 'with', d / 'without'
+
+
+def test_pressures_pair_with_the_last_state_at_or_before_each_sample():
+    ms = lambda v: (np.asarray(v) * 1e6).astype(np.int64)
+    t = ms([0, 50, 100, 150, 200])
+    X = np.arange(5.0)[:, None] * np.ones(3)
+    cmd = ms([-10, 40, 90, 140, 190])
+    U = np.arange(5.0)[:, None] * np.ones(2)
+    p_ns = ms([0, 49, 100, 199])          # none for 150 within 75 ms? 150 - 100 = 50: yes; 200: 199
+    P = np.array([[10.0], [11.0], [12.0], [13.0]])
+    segs, info = align_samples(t, X, cmd, U, pressure=(p_ns, P, None))
+    assert len(segs) == 1 and info['no_pressure'] == 0
+    np.testing.assert_array_equal(segs[0].x[:, 3], [10, 11, 12, 12, 13])
+    # a sample whose last pressure is older than the limit is a dropout
+    segs, info = align_samples(t, X, cmd, U, pressure=(ms([0, 49]), P[:2], 0.06))
+    assert info['no_pressure'] == 2 and [len(s.x) for s in segs] == [3]
+
+
+def test_state_stacking_tips_pressures_and_past_inputs():
+    x = np.hstack([np.arange(6.0)[:, None] * [1, 1, 1], 100 + np.arange(6.0)[:, None]])   # tip 3, p 1
+    u = 1000 + np.arange(5.0)[:, None] * [1, 1]
+    seg = Segment(x, u, np.arange(6) * 0.05, 'b')
+    spec = StateSpec(3, history=1, n_pressure=1, input_history=2, n_u=2)
+    s = stack_state(seg, spec)
+    assert spec.n_x == 3 * 2 + 1 + 2 * 2 and s.x.shape == (4, spec.n_x) and len(s.u) == 3
+    # state at sample k = 2: tip_2, tip_1, p_2, u_1, u_0
+    np.testing.assert_array_equal(s.x[0], [2, 2, 2, 1, 1, 1, 102, 1001, 1001, 1000, 1000])
+    np.testing.assert_array_equal(s.u[0], u[2])
+    tr = with_state(Trajectories([seg], 4, 2, 0.05, n_pressure=1), 1, 2)
+    assert tr.n_x == 11 and tr.n_tuples == 3
+
+
+def test_a_bag_without_the_pressure_topic_is_an_error_naming_bag_and_topic(bags):
+    _, without = bags
+    with pytest.raises(DatasetError) as e:
+        load_bags([without], pressure_topic=PT)
+    assert str(without) in str(e.value) and f"'{PT}'" in str(e.value)
+
+
+def test_train_with_inputs_and_pressures_end_to_end(bags, tmp_path, capsys):
+    from dkmpc_model import score_cli, train_cli
+    with_p, without = bags
+    out = tmp_path / 'm.npz'
+    rbf = ['--kind', 'rbf', '--centers', '20', '--no-progress']
+    assert train_cli.main([str(with_p), '--out', str(out), '--history', '1', '--input-history', '2',
+                           '--pressure-topic', PT, *rbf]) == 0
+    m = load_model(out)
+    assert (m.history, m.input_history, m.n_pressure, m.n_tip) == (1, 2, 9, 3)
+    assert m.n_x == 6 + 9 + 18 and m.metadata['pressure_topic'] == PT
+    x = m.state_of(np.full((2, 3), [0, 0, 0.45]), np.full(9, 10.0), np.full((2, 9), 10.0))
+    assert x.shape == (m.n_x,) and np.isfinite(m.encode(x)).all()
+    with pytest.raises(ValueError, match='pressure'):
+        m.state_of(np.full((2, 3), [0, 0, 0.45]), None, np.full((2, 9), 10.0))
+    assert score_cli.main(['--model', str(out), str(with_p)]) == 0       # pairs the pressures itself
+    capsys.readouterr()
+    # an explicit pressure topic the bag lacks: an error naming bag and topic
+    assert train_cli.main([str(without), '--out', str(tmp_path / 'x.npz'), '--pressure-topic', PT, *rbf]) == 2
+    err = capsys.readouterr().err
+    assert str(without) in err and PT in err and not (tmp_path / 'x.npz').exists()
+    # the paper's state is one option away
+    assert train_cli.main([str(with_p), '--out', str(out), '--paper-state', *rbf]) == 0
+    m = load_model(out)
+    assert (m.n_x, m.history, m.input_history, m.n_pressure) == (3, 0, 0, 0)
+
+
+def test_the_default_state_without_pressures_in_the_bags_says_so_and_trains(bags, tmp_path, capsys, monkeypatch):
+    from dkmpc_model import train_cli
+    _, without = bags
+    monkeypatch.setitem(train_cli.DEFAULT_STATE, 'pressure', True)
+    out = tmp_path / 'd.npz'
+    assert train_cli.main([str(without), '--out', str(out), '--kind', 'rbf', '--centers', '20',
+                           '--no-progress']) == 0
+    said = [line for line in capsys.readouterr().out.splitlines() if 'no /chordata/pressure_state' in line]
+    assert len(said) == 1 and 'without measured pressures' in said[0]
+    m = load_model(out)
+    assert m.n_pressure == 0
+    assert (m.history, m.input_history) == tuple(train_cli.DEFAULT_STATE_NO_PRESSURE[k]
+                                                 for k in ('history', 'input_history'))
