@@ -18,6 +18,7 @@ mpc:
     u_min_kpa: 0.0
     u_max_kpa: 40.0
     delay_steps: 0
+    delay_source: fixed
     offset_free: integral
     integral_gain: 0.1
     integral_limit_m: 0.02

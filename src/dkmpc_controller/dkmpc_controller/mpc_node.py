@@ -1,7 +1,9 @@
 """ROS glue for the Koopman MPC: `ros2 run dkmpc_controller mpc --ros-args -p model:=PATH`.
 
 Subscribes the tip (sensor QoS), the reference path (latched) and the valves' pressure state (its
-channel count is checked against the model's), runs ControlLoop at the control rate (hold, then
+channel count is checked against the model's; for a model whose state has measured pressures they
+are paired with each pose, and a missing or stale pressure state holds, then vents, as a missing
+pose does), runs ControlLoop at the control rate (hold, then
 vent, without a usable pose), publishes the pressure command and a ControllerStatus per tick.  Parameters:
 MpcNodeSettings (settings.py; config/mpc.yaml holds the defaults).  The model artifact is loaded
 locally; the encoder's latched model identity (/dkmpc/model_info), if an encoder runs, is compared
@@ -102,6 +104,10 @@ class MPCNode(Node):
     def on_pressure_state(self, msg):
         before = self.loop.channel_mismatch
         self.loop.on_channels(len(msg.setpoints_kpa), self.s.pressure_state_topic)
+        if self.loop.needs_pressure:      # the model's state has the measured pressures
+            now = self.now_ns()
+            if now and len(msg.pressures_kpa) == self.mpc.n_pressure:
+                self.loop.on_pressure(cv.stamp_s(msg), list(msg.pressures_kpa), now * 1e-9)
         if self.loop.channel_mismatch and not before:
             self.get_logger().error(f'no commands sent: {self.loop.channel_mismatch}')
 

@@ -66,6 +66,16 @@ def tip_range(model):
     return {'lo': model.tip_of(sx.lo).tolist(), 'hi': model.tip_of(sx.hi).tolist()}
 
 
+def state_layout(m):
+    """The layout of a model's state, in words."""
+    parts = [f'{m.history + 1} x {m.n_tip} tip values newest first']
+    if m.n_pressure:
+        parts.append(f'{m.n_pressure} pressures kPa')
+    if m.input_history:
+        parts.append(f'{m.input_history} x {m.n_u} previous inputs kPa newest first')
+    return ', then '.join(parts)
+
+
 def first_bad_row(A):
     bad = ~np.isfinite(A).all(axis=-1)
     return int(np.flatnonzero(bad)[0]) if bad.any() else None
@@ -108,6 +118,8 @@ class EncoderNode(Node):
         # 'loaded' and 'error' stay for readers of older messages: a running encoder has a model
         return {'loaded': True, 'error': '', 'model_id': m.model_id, 'kind': m.kind, 'n_x': m.n_x,
                 'n_u': m.n_u, 'n_z': m.n_z, 'history': m.history, 'n_tip': m.n_tip, 'path': self.path,
+                'input_history': m.input_history, 'n_pressure': m.n_pressure,
+                'pressure_topic': m.metadata.get('pressure_topic', ''), 'state_layout': state_layout(m),
                 'format_version': m.metadata.get('format_version'), 'dt': m.metadata.get('dt'),
                 'metrics': {k: metrics[k] for k in ('steps', 'one_step_rmse_mm', 'n_step_rmse_mm')
                             if k in metrics}, 'tip_range_m': tip_range(m)}
@@ -129,15 +141,30 @@ class EncoderNode(Node):
         return True
 
     def on_encode(self, request, response):
+        m = self.model
+        if len(request.states):                                   # full states, row-major
+            S = np.asarray(request.states, dtype=np.float64)
+            if S.size % m.n_x:
+                return self._refuse(response, f'states has {S.size} values, not whole rows of the state size '
+                                              f'n_x = {m.n_x} of model {m.model_id} ({state_layout(m)})')
+            X = S.reshape(-1, m.n_x)
+            if not self._batch_ok(len(X), response):
+                return response
+            return self._encoded(X, response)
         if not self._batch_ok(len(request.points), response):
             return response
-        m = self.model
+        if m.n_pressure or m.input_history:
+            return self._refuse(response, f'model {m.model_id} has a state of n_x = {m.n_x} ({state_layout(m)}): '
+                                          'send it in states, not points')
         X = cv.points_to_array(request.points)[:, :m.n_tip]      # a planar model ignores z
         if m.history:                                             # states of D + 1 points each
             if len(X) % (m.history + 1):
                 return self._refuse(response, f'model {m.model_id} has history {m.history}: send groups '
                                               f'of {m.history + 1} points (newest first), got {len(X)}')
             X = X.reshape(-1, m.n_x)
+        return self._encoded(X, response)
+
+    def _encoded(self, X, response):
         bad = first_bad_row(X)
         if bad is not None:
             return self._refuse(response, f'point {bad} is not finite: {X[bad].tolist()}')
@@ -168,7 +195,10 @@ class EncoderNode(Node):
         response.success, response.message = True, ''
         if not np.isfinite(X).all():
             return self._refuse(response, 'the decoded points are not finite (latent far out of range)')
-        X = X.reshape(-1, self.model.n_tip)                          # with history: D + 1 per state
+        response.states = X.ravel().tolist()
+        response.state_dim = self.model.n_x
+        m = self.model
+        X = X[:, :m.n_tip * (m.history + 1)].reshape(-1, m.n_tip)   # the tips: with history D + 1 per state
         if X.shape[1] == 2:                                          # planar: z = 0
             X = np.hstack([X, np.zeros((len(X), 1))])
         response.points = cv.array_to_points(X) if len(X) else []

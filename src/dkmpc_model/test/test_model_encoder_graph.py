@@ -168,3 +168,39 @@ def test_the_tip_range_of_a_planar_model_has_two_values():
                              (np.array([-0.1, 0.2, -0.3, 0.4]), np.array([0.1, 0.5, 0.3, 0.6])),
                              (np.zeros(9), np.full(9, 40.0)), meta={'history': 1, 'n_tip': 2})
     assert tip_range(model) == {'lo': [-0.1, 0.2], 'hi': [0.1, 0.5]}
+
+
+def test_encoder_takes_full_states_and_refuses_a_wrong_size_by_name(tmp_path, launch, ros_node):
+    """A model whose state has pressures and past inputs: Encode takes flat states, Decode returns them."""
+    from dkmpc_msgs.srv import Decode, Encode
+    from geometry_msgs.msg import Point
+    rng = np.random.default_rng(8)
+    n_x = 3 + 9 + 9
+
+    def mlp(sizes):
+        return [(rng.normal(size=(o, i)) / np.sqrt(i), rng.normal(size=o) * 0.1)
+                for i, o in zip(sizes[:-1], sizes[1:])]
+
+    lo = np.r_[[-0.1, -0.1, 0.3], np.zeros(18)]
+    hi = np.r_[[0.1, 0.1, 0.45], np.full(18, 40.0)]
+    model = KoopmanModel.deep(mlp([n_x, 16, 12]), mlp([12, 16, n_x]), np.eye(12), rng.normal(size=(12, 9)),
+                              (lo, hi), (np.zeros(9), np.full(9, 40.0)),
+                              meta={'n_pressure': 9, 'input_history': 1, 'history': 0, 'n_tip': 3})
+    path = model.save(tmp_path / 'state_model.npz')
+    launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}')
+    enc = ros_node.create_client(Encode, '/dkmpc/encode')
+    dec = ros_node.create_client(Decode, '/dkmpc/decode')
+    S = rng.uniform(lo, hi, size=(2, n_x))
+    res = call(ros_node, enc, Encode.Request(states=S.ravel().tolist()), timeout=30.0)
+    assert res.success, res.message
+    Z = np.array(res.latent).reshape(2, 12)
+    assert np.allclose(Z, model.encode(S))
+    back = call(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=12))
+    assert back.success and back.state_dim == n_x and len(back.points) == 2
+    assert np.allclose(np.array(back.states).reshape(2, n_x), model.decode(Z))
+    bad = call(ros_node, enc, Encode.Request(states=S.ravel().tolist()[:-1]))
+    assert not bad.success and 'states has 41 values' in bad.message and 'n_x = 21' in bad.message
+    pts = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)]))
+    assert not pts.success and 'send it in states' in pts.message
+    info = latched_info(ros_node, '/dkmpc/model_info')
+    assert info['n_pressure'] == 9 and info['input_history'] == 1
