@@ -90,9 +90,9 @@ class Run:
         lo, hi = lo or self.t0, hi or self.t1
         return [h.msg for h in self.control_bag.get('/dkmpc/status', []) if lo <= h.stamp_ns <= hi]
 
-    def mean_error_mm(self, lo=None, hi=None):
+    def mean_error_mm(self, lo=None, hi=None, stat=np.mean):
         e = [m.tracking_error_m for m in self.status(lo, hi) if m.qp_status.startswith('solved')]
-        return 1e3 * float(np.mean(e)) if e else float('nan')
+        return 1e3 * float(stat(e)) if e else float('nan')
 
     def valve_states(self, lo, hi):
         """The valve driver's states the robot host's recorder heard between log times lo and hi."""
@@ -185,10 +185,13 @@ def test_dkmpc_tracks_O_over_a_lossy_link_without_venting(one_host_run, lossy_ru
     assert vents == [], vents
     solved = [m for m in lossy_run.status() if m.qp_status.startswith('solved')]
     assert len(solved) > 0.9 * DURATION_S * 20, len(solved)
-    # after the first 2 s of the path: the pull-in from rest depends on when the path starts against
-    # the arm's settling (process timing on a shared machine), not on the link
-    base, lossy = (r.mean_error_mm(r.t0 + int(2.0 / S), r.t1) for r in (one_host_run, lossy_run))
-    assert np.isfinite(base) and lossy <= 1.5 * base, (base, lossy)
+    # After the first 2 s of the path (the pull-in from rest depends on when the path starts against
+    # the arm's settling: process timing, not the link), the median (a few late ticks on a loaded
+    # 2-core host are not the link either), and 0.5 mm of slack: with the small test model, runs of
+    # the same graph on one host scatter by up to 2x (measured: 0.9-3.0 mm means), more than the
+    # link changes them.
+    base, lossy = (r.mean_error_mm(r.t0 + int(2.0 / S), r.t1, stat=np.median) for r in (one_host_run, lossy_run))
+    assert np.isfinite(base) and lossy <= 1.5 * base + 0.5, (base, lossy)
     assert tip[99] < 500.0, tip                                           # a 3 s heartbeat would show here
 
 

@@ -184,7 +184,7 @@ def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_
     ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', RELIABLE)
     assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers('/chordata/tip') >= 1
                                     and ros_node.count_subscribers('/chordata/pressure_cmd') >= 2, 30), rec.output()
-    exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'duration_s:=4.0', '-p', 'seed:=1',
+    exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'duration_s:=6.0', '-p', 'seed:=1',
                  '-p', 'wait_for_subscriber_s:=30.0')
     assert exc.wait(60) == 0, exc.output()
     rec.signal(signal.SIGINT)
@@ -198,7 +198,9 @@ def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_
     expected = sum(1 for a, b in zip(tips, tips[1:]) if abs((b - a) - 50_000_000) < 1_000_000 and b > first_cmd)
     tr = load_bags(bag)
     assert tr.n_tuples == expected, tr.summary()
-    assert expected >= 0.75 * 4.0 * 20, tr.summary()          # most of the 4 s of excitation
+    # excite starts once one subscriber (the sim) matched; the recorder may match it up to a few
+    # seconds later on a loaded host: at least half of the 6 s of excitation
+    assert expected >= 0.5 * 6.0 * 20, tr.summary()
     assert (tr.n_x, tr.n_u) == (3, 9) and tr.dt == pytest.approx(0.05, abs=1e-3)
     U = tr.tuples()[1]
     assert U.std(axis=0).min() > 1.0                          # the excitation is in the inputs

@@ -43,7 +43,7 @@ def test_training_stores_a_stable_A_even_when_the_net_learnt_an_unstable_one(mon
     """Fails if the projection in train_cli.fit is removed: the trained net's A is made unstable."""
     trajs = _tiny_trajectories()
 
-    def unstable_train(train, val, scalers, cfg, progress, log):
+    def unstable_train(train, val, scalers, cfg, progress, log, **kw):
         net = DeepKoopman(NetConfig(n_x=3, n_u=9, n_z=4, encoder_widths=(8,), decoder_widths=(8,)))
         with torch.no_grad():
             net.A.weight.copy_(torch.eye(4) * 1.0005)
