@@ -287,8 +287,12 @@ def describe(leaf, default):
     parts = [m['type']]
     if default is None:
         req = m.get('required')
-        parts.append('required' if req is True else f'required for {m["required_by"]} '
-                     + ' | '.join(req) if req else 'no default')
+        if req is True:
+            parts.append('required')
+        elif req:
+            parts.append(f'required for {m["required_by"]} ' + ' | '.join(req))
+        else:
+            parts.append('no default')
     else:
         parts.append(f'default {default!r}')
     if m.get('choices'):
