@@ -8,7 +8,8 @@
 - Any other argument outside ``--ros-args`` is refused (``mpc model:=x`` forgot ``--ros-args -p``).
 - A node that cannot be built (a bad or unknown parameter, a model file that does not load, a
   device that does not open) ends with one line and exit code 2.
-- Ctrl-C and external shutdown end it quietly (exit 0); an error while it runs keeps its traceback.
+- Ctrl-C, SIGTERM and external shutdown end it quietly (exit 0), also when the shutdown catches a
+  callback mid-publish; an error while it runs keeps its traceback.
 - A node may define ``run()`` (its own spin loop) and ``on_exit()`` (venting, final commands,
   reader threads), called in that order before it is destroyed.
 """
@@ -61,7 +62,13 @@ def run_node(prog, factory, settings, description, args=None, signal_handler_opt
             print(f'{name}: {type(e).__name__}: {e}', file=sys.stderr)
             return 2
         run = getattr(node, 'run', None)
-        run() if run is not None else rclpy.spin(node)
+        try:
+            run() if run is not None else rclpy.spin(node)
+        except Exception:  # noqa: BLE001
+            if node.context.ok():
+                raise
+            # SIGTERM shut the context down under a callback in flight (its publish then fails):
+            # a clean end, not an error
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -96,3 +96,28 @@ def test_a_construction_error_is_one_line_and_exit_2(capsys):
         raise FileNotFoundError('no such model: m.npz')
     assert run_node('ros2 run pkg demo', factory2, [Demo], '', ['demo']) == 2
     assert capsys.readouterr().err == 'demo: FileNotFoundError: no such model: m.npz\n'
+
+
+def test_a_callback_caught_by_the_shutdown_is_a_clean_end_other_errors_are_not():
+    class Node:
+        def __init__(self, shut_down_first):
+            self.context, self.shut_down_first, self.exited = rclpy.get_default_context(), shut_down_first, False
+
+        def run(self):
+            if self.shut_down_first:
+                rclpy.shutdown()                 # what SIGTERM does under a running callback
+            raise RuntimeError("Failed to publish: publisher's context is invalid")
+
+        def on_exit(self):
+            self.exited = True
+
+        def destroy_node(self):
+            pass
+
+    made = []
+    factory = lambda flag: (lambda: made.append(Node(flag)) or made[-1])
+    assert run_node('ros2 run pkg demo', factory(True), [Demo], '', ['demo']) == 0
+    assert made[-1].exited
+    with pytest.raises(RuntimeError, match='context is invalid'):
+        run_node('ros2 run pkg demo', factory(False), [Demo], '', ['demo'])
+    assert made[-1].exited and not rclpy.ok()
