@@ -23,7 +23,6 @@ from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
 
-RESULT = {'rc': 0}
 
 
 @dataclass
@@ -67,8 +66,7 @@ class CalibrateNode(Node):
             why = self.arm.wait_ready(s.wait_s)
             if why:
                 log.error(f'not starting: {why}')
-                RESULT['rc'] = 1
-                return
+                return 1
             steps = cal.plan(s.channels, s.pressure_kpa, s.ramp_s, s.hold_s, s.rest_s)
             log.info(f'moving channels {list(s.channels)} one at a time to {s.pressure_kpa:g} kPa '
                      f'(about {sum(x.rest_s + x.ramp_s + x.hold_s for x in steps):.0f} s)')
@@ -79,8 +77,7 @@ class CalibrateNode(Node):
             res = cal.estimate(cal.moves_from_recording(rec, s.average_s), s.arm_length_m, s.bellows_phase_deg)
         except ValueError as e:
             log.error(str(e))
-            RESULT['rc'] = 1
-            return
+            return 1
         Path(s.output).write_text(cal.params_yaml(res, s.node_name, source))
         print(cal.params_yaml(res, s.node_name, source))
         log.info(f'wrote {s.output}: load it after tracker.yaml (--params-file tracker.yaml --params-file {s.output})')
@@ -89,16 +86,11 @@ class CalibrateNode(Node):
 
     def on_exit(self):
         if self.arm is not None:
-            try:
-                self.arm.vent()
-            except Exception:          # noqa: BLE001 - context gone (Ctrl-C): the valves' watchdog vents
-                pass
+            self.arm.vent_at_exit()
 
 
 def main(args=None):
-    RESULT['rc'] = 0
-    rc = run_node('ros2 run chordata_driver calibrate', CalibrateNode, [CalibrateSettings], __doc__, args)
-    return rc or RESULT['rc']
+    return run_node('ros2 run chordata_driver calibrate', CalibrateNode, [CalibrateSettings], __doc__, args)
 
 
 if __name__ == '__main__':

@@ -21,7 +21,6 @@ from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
 
-RESULT = {'rc': 0}
 
 
 @dataclass
@@ -56,8 +55,7 @@ class CheckNode(Node):
         why = self.arm.wait_ready(s.wait_s)
         if why:
             log.error(f'not starting: {why}')
-            RESULT['rc'] = 1
-            return
+            return 1
         steps = bc.plan(s.channels, s.pressure_kpa, s.pulse_s, s.rest_s)
         log.info(f'pulsing channels {list(s.channels)} one at a time at {s.pressure_kpa:g} kPa')
         rec = run_plan(self.arm, steps, max_kpa=20.0)
@@ -68,19 +66,14 @@ class CheckNode(Node):
         print(text)
         if s.report:
             Path(s.report).write_text(text + '\n')
-        RESULT['rc'] = 0 if results and all(r.ok for r in results) and len(results) == len(s.channels) else 1
+        return 0 if results and all(r.ok for r in results) and len(results) == len(s.channels) else 1
 
     def on_exit(self):
-        try:
-            self.arm.vent()
-        except Exception:          # noqa: BLE001 - context gone (Ctrl-C): the valves' watchdog vents
-            pass
+        self.arm.vent_at_exit()
 
 
 def main(args=None):
-    RESULT['rc'] = 0
-    rc = run_node('ros2 run chordata_driver check', CheckNode, [CheckSettings], __doc__, args)
-    return rc or RESULT['rc']
+    return run_node('ros2 run chordata_driver check', CheckNode, [CheckSettings], __doc__, args)
 
 
 if __name__ == '__main__':

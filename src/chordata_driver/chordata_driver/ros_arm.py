@@ -71,6 +71,13 @@ class RosArm:
             self.command(np.zeros(self.n_channels))
             self.wait(0.02)
 
+    def vent_at_exit(self):
+        """vent() as a tool ends; with the context already gone (Ctrl-C) the valves' watchdog vents."""
+        try:
+            self.vent()
+        except Exception:          # noqa: BLE001
+            pass
+
 
 def read_bag(path, tip_topic='/chordata/tip', command_topic='/chordata/pressure_cmd', frame_id=None):
     """A recording from a rosbag2 bag (the message definitions are those stored in it): commands by

@@ -10,8 +10,9 @@
   device that does not open) ends with one line and exit code 2.
 - Ctrl-C, SIGTERM and external shutdown end it quietly (exit 0), also when the shutdown catches a
   callback mid-publish; an error while it runs keeps its traceback.
-- A node may define ``run()`` (its own spin loop) and ``on_exit()`` (venting, final commands,
-  reader threads), called in that order before it is destroyed.
+- A node may define ``run()`` (its own spin loop; an int it returns is the exit code) and
+  ``on_exit()`` (venting, final commands, reader threads), called in that order before it is
+  destroyed.
 """
 import sys
 
@@ -63,7 +64,9 @@ def run_node(prog, factory, settings, description, args=None, signal_handler_opt
             return 2
         run = getattr(node, 'run', None)
         try:
-            run() if run is not None else rclpy.spin(node)
+            rc = run() if run is not None else rclpy.spin(node)
+            if isinstance(rc, int):   # a tool's run() returns its exit code (check: a channel flagged)
+                return rc
         except Exception:  # noqa: BLE001
             if node.context.ok():
                 raise
