@@ -127,7 +127,7 @@ class HostFirmware:
             if self._last_seq is not None and seq != (self._last_seq + 1) & 0xFFFF:
                 self.counts['seq_gaps'] += 1
             self._last_seq = seq
-            self.received.append(Received(time.monotonic(), seq, code, tuple(c * 0.01 for c in nums[2:])))
+            self.received.append(Received(time.monotonic(), seq, code, tuple(c / 100 for c in nums[2:])))
 
 
 def open_raw(port):

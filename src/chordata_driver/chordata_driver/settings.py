@@ -11,8 +11,11 @@ import numpy as np
 
 from dkmpc_ros.settings import param, section
 
-from chordata_driver.tracker_core import ClockMapper, PlausibleVolume, RigidTransform, TrackerCore
-from chordata_driver.valve_core import ValveDriver, ValveLimits, ValveSafetyCore
+from chordata_driver.rigid_transform import RigidTransform
+from chordata_driver.tracker_clock import ClockMapper
+from chordata_driver.tracker_core import PlausibleVolume, TrackerCore
+from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
+from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_transports import ModbusTransport, NullTransport, SerialTransport
 
 CAMERAS = ('mtc', 'udp')

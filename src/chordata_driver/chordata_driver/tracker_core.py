@@ -14,6 +14,10 @@ import numpy as np
 
 from dkmpc_ros.conversions import ERROR, OK, WARN
 
+from chordata_driver.rigid_transform import (RigidTransform, fmt_vector, quat_multiply,  # noqa: F401
+                                             quat_normalized, quat_to_matrix, unit_quaternion)
+from chordata_driver.tracker_clock import ClockMapper  # noqa: F401 - imported from here by the settings
+
 # No tracker measures this far (MicronTracker: about 2 m); a camera point beyond it that becomes
 # plausible once divided by 1000 was sent in millimetres where metres were expected.
 MM_AS_M_MIN_M = 10.0
@@ -54,130 +58,6 @@ class TrackerBackend:
         raise NotImplementedError
 
 
-def quat_normalized(q, what='quaternion'):
-    q = np.asarray(q, dtype=float).reshape(-1)
-    if q.size != 4 or not np.all(np.isfinite(q)):
-        raise ValueError(f'{what}: need 4 finite values (x, y, z, w), got {q.tolist()}')
-    n = np.linalg.norm(q)
-    if n < 1e-9:
-        raise ValueError(f'{what}: zero quaternion')
-    return q / n
-
-
-def unit_quaternion(q, name, tol=1e-3):
-    """A quaternion parameter: refused when zero or when its norm is off 1 by more than tol (a typo,
-    not rounding), normalised silently within tol; the error names the parameter and the norm."""
-    q = np.asarray(q, dtype=float).reshape(-1)
-    if q.size != 4 or not np.all(np.isfinite(q)):
-        raise ValueError(f'{name} needs 4 finite values [x, y, z, w], got {q.tolist()}')
-    n = float(np.linalg.norm(q))
-    if n < 1e-9:
-        raise ValueError(f'{name} {q.tolist()} is a zero quaternion (norm 0), not a rotation; '
-                         'give a unit quaternion [x, y, z, w] (no rotation: [0.0, 0.0, 0.0, 1.0])')
-    if abs(n - 1.0) > tol:
-        raise ValueError(f'{name} {q.tolist()} has norm {n:.6g}, not 1: normalise it '
-                         f'({_fmt(q / n)})')
-    return q / n
-
-
-def _fmt(v):
-    return '[' + ', '.join(f'{x + 0.0:.4g}' for x in v) + ']'         # + 0.0: no '-0'
-
-
-def quat_to_matrix(q):
-    x, y, z, w = quat_normalized(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def quat_multiply(a, b):
-    """Hamilton product a * b, both (x, y, z, w)."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
-    return np.array([aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw,
-                     aw * bw - ax * bx - ay * by - az * bz])
-
-
-class RigidTransform:
-    """p_target = R(q) p_source + t; metres."""
-
-    def __init__(self, translation_m, rotation_xyzw, what='calibration'):
-        t = np.asarray(translation_m, dtype=float).reshape(-1)
-        if t.size != 3 or not np.all(np.isfinite(t)):
-            raise ValueError(f'{what}.translation_m needs 3 finite values in metres, got {t.tolist()}')
-        self.t = t
-        self.q = unit_quaternion(rotation_xyzw, f'{what}.rotation_xyzw')
-        self.R = quat_to_matrix(self.q)
-
-    def apply(self, p):
-        return self.R @ np.asarray(p, dtype=float) + self.t
-
-    def rotate_quat(self, q):
-        return quat_multiply(self.q, quat_normalized(q))
-
-
-class ClockMapper:
-    """Device time -> host time.
-
-    mode 'device': stamp = epoch + t (epoch from the backend, 0 if it has none: t is host time);
-    mode 'estimate': the offset is the smallest (arrival - t) over the last `window` frames (the
-      frame that travelled fastest), plus latency_s, the known minimum delivery latency;
-    mode 'arrival': stamp = arrival - latency_s (the device time is ignored).
-
-    Whatever the mode, observe() keeps (arrival, arrival - (epoch + t)) of recent frames:
-    offset_ms() is how far the device clock (mapped with the epoch) is behind the host now,
-    drift_ppm() the rate at which that changes (a least-squares slope; a device clock that runs
-    slow shows as a positive drift), moved_ms() how far the offset moved since the first frames.
-    """
-    MODES = ('device', 'estimate', 'arrival')
-
-    def __init__(self, mode='device', epoch_s=None, latency_s=0.0, window=200, history=2000):
-        if mode not in self.MODES:
-            raise ValueError(f'clock.mode must be one of {self.MODES}, got {mode!r}')
-        self.mode, self.epoch_s, self.latency_s = mode, epoch_s, float(latency_s)
-        self._offsets = collections.deque(maxlen=int(window))
-        self._history = collections.deque(maxlen=int(history))
-        self._first_offsets = []
-
-    def observe(self, t_device, arrival_s):
-        off = arrival_s - ((self.epoch_s or 0.0) + t_device)
-        self._history.append((arrival_s, off))
-        if len(self._first_offsets) < 20:
-            self._first_offsets.append(off)
-
-    def offset_ms(self, n=20):
-        if not self._history:
-            return float('nan')
-        recent = [o for _, o in list(self._history)[-n:]]
-        return float(np.median(recent)) * 1e3
-
-    def moved_ms(self):
-        if len(self._history) < 40:
-            return 0.0
-        return self.offset_ms() - float(np.median(self._first_offsets)) * 1e3
-
-    def drift_ppm(self, min_span_s=1.0):
-        if len(self._history) < 10:
-            return float('nan')
-        a = np.array(self._history)
-        t, o = a[:, 0] - a[0, 0], a[:, 1]
-        if t[-1] < min_span_s:
-            return float('nan')
-        slope = np.polyfit(t, o, 1)[0]
-        return float(slope) * 1e6
-
-    def stamp(self, t_device, arrival_s):
-        if self.mode == 'device':
-            return (self.epoch_s or 0.0) + t_device
-        if self.mode == 'arrival':
-            return arrival_s - self.latency_s
-        self._offsets.append(arrival_s - t_device)
-        return t_device + min(self._offsets) - self.latency_s
-
-
 class PlausibleVolume:
     """The box in chordata_base (metres, per axis min..max) where a real tip can be."""
 
@@ -193,7 +73,7 @@ class PlausibleVolume:
         return bool(np.all(p >= self.lo) and np.all(p <= self.hi))
 
     def describe(self):
-        return f'{self.what}.min_m {_fmt(self.lo)} .. {self.what}.max_m {_fmt(self.hi)}'
+        return f'{self.what}.min_m {fmt_vector(self.lo)} .. {self.what}.max_m {fmt_vector(self.hi)}'
 
 
 @dataclass
@@ -267,7 +147,7 @@ class TrackerCore:
         if self.last_implausible is None:
             return ''
         p, looks_mm = self.last_implausible
-        msg = f'implausible tip {_fmt(p)} m not published (outside {self.plausible.describe()})'
+        msg = f'implausible tip {fmt_vector(p)} m not published (outside {self.plausible.describe()})'
         if looks_mm:
             msg += ('; about 1000x a plausible tip: millimetres sent as metres? '
                     '(udp frames are in metres)')
@@ -289,7 +169,7 @@ class TrackerCore:
         d['frame_rate_hz'] = round(self.frame_rate_hz(now), 2)
         d['latency_median_ms'] = round(float(np.median(lat)) * 1e3, 3) if lat.size else float('nan')
         d['latency_max_ms'] = round(float(lat.max()) * 1e3, 3) if lat.size else float('nan')
-        d['last_implausible_m'] = _fmt(self.last_implausible[0]) if self.last_implausible else ''
+        d['last_implausible_m'] = fmt_vector(self.last_implausible[0]) if self.last_implausible else ''
         d['clock_mode'] = self.clock.mode
         d['clock_offset_ms'] = round(self.clock.offset_ms(), 3)
         d['clock_drift_ppm'] = round(self.clock.drift_ppm(), 1)

@@ -9,7 +9,9 @@ from pymodbus.client import ModbusTcpClient
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from chordata_driver.valve_core import ERROR, WARN, ValveDriver, ValveLimits, ValveSafetyCore
+from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
+from chordata_driver.valve_driver import ValveDriver
+from dkmpc_ros.conversions import ERROR, WARN
 from chordata_driver.valve_transports import ModbusTransport, TransportError
 
 DEVICE_ID = 3

@@ -6,7 +6,9 @@ import os
 import numpy as np
 
 from chordata_driver import serial_protocol as sp
-from chordata_driver.valve_core import ERROR, WARN, ValveDriver, ValveLimits, ValveSafetyCore
+from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
+from chordata_driver.valve_driver import ValveDriver
+from dkmpc_ros.conversions import ERROR, WARN
 from chordata_driver.valve_transports import SerialTransport
 
 
