@@ -5,6 +5,7 @@ mpc:
   ros__parameters:
     control_rate_hz: 20.0
     horizon: 10
+    cost: latent
     q: [1.0]
     q_scaling: latent
     r: [0.01]

@@ -40,6 +40,10 @@ class FakeKoopmanModel:
         xn = self.normalize_x(x)
         return np.concatenate([xn, np.tanh(xn @ self.W.T + self.b)], axis=-1)
 
+    def tip_readout(self):
+        """The exact linear readout x_n = [I 0] z (the artifact's API: (W, b))."""
+        return np.eye(self.n_x, self.n_z), np.zeros(self.n_x)
+
     def decode(self, z):
         return self.denormalize_x(np.asarray(z, float)[..., :self.n_x])
 
@@ -50,3 +54,19 @@ class FakeKoopmanModel:
             z = self.A @ z + self.B @ self.normalize_u(u)
             out.append(self.decode(z))
         return np.array(out)
+
+
+def pressure_model(seed=0):
+    """A real KoopmanModel (rbf, exact readout) whose state is the tip, 9 pressures and 1 past input."""
+    from dkmpc_model.artifact import KoopmanModel
+    rng = np.random.default_rng(seed)
+    n_x, n_c = 3 + 9 + 9, 5
+    n_z = n_x + n_c
+    x_lo = np.r_[[-0.06, -0.06, 0.40], np.zeros(18)]
+    x_hi = np.r_[[0.06, 0.06, 0.46], np.full(18, 40.0)]
+    A = 0.9 * np.eye(n_z)
+    B = rng.normal(scale=0.05, size=(n_z, 9))
+    C = np.hstack([np.eye(n_x), np.zeros((n_x, n_c))])
+    return KoopmanModel.rbf(rng.uniform(-1, 1, (n_c, n_x)), 0.5, A, B, C, (x_lo, x_hi),
+                            (np.zeros(9), np.full(9, 40.0)),
+                            meta={'history': 0, 'n_tip': 3, 'n_pressure': 9, 'input_history': 1, 'dt': 0.05})

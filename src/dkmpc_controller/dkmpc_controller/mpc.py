@@ -25,6 +25,7 @@ from .solvers import BACKENDS, SolverSettings, make_solver
 from .status import Status
 
 OFFSET_FREE = ('none', 'integral', 'latent')
+COSTS = ('latent', 'tip')
 DELAY_SOURCES = ('stamps', 'fixed')
 MAX_DELAY = 20        # inputs kept for the latency prediction beyond the state's own
 
@@ -33,9 +34,14 @@ MAX_DELAY = 20        # inputs kept for the latency prediction beyond the state'
 class MPCConfig:
     """The controller's settings; the mpc node declares them as its parameters (same names)."""
     horizon: int = param(10, 'MPC horizon H', lo=1, hi=200, unit='steps')
-    q: list = param([1.0], 'latent tracking weight Q: one value or n_z values', lo=0.0)
+    cost: str = param('latent', "what the tracking cost weighs: latent (the paper: z_k - phi(x_ref,k)) | tip "
+                      "(the tip through the model's linear readout, in units of the training box's largest "
+                      'half-width: for states that hold more than the tip)', choices=COSTS)
+    q: list = param([1.0], 'tracking weight Q: one value, or n_z values (cost latent) / n_tip values (cost tip)',
+                    lo=0.0)
     q_scaling: str = param('latent', "latent: Q divided by the latent's mean variance over the training "
-                           'box (so q means the same for every model) | none', choices=('latent', 'none'))
+                           'box (so q means the same for every model) | none (cost tip: always none)',
+                           choices=('latent', 'none'))
     r: list = param([0.01], 'input weight R (normalised units): one value or n_u values', lo=0.0)
     r_rate: list = param([3.0], 'input-rate weight S on u_k - u_(k-1): one value or n_u values', lo=0.0)
     terminal_weight: float = param(1.0, 'Q_H = terminal_weight * Q', lo=0.0, hi=1e6)
@@ -137,8 +143,17 @@ class KoopmanMPC:
         self.lo, self.hi = np.minimum(a, b), np.maximum(a, b)
         if cfg.q_scaling not in ('latent', 'none'):
             raise ValueError(f"MPCConfig.q_scaling={cfg.q_scaling!r}: choose 'latent' or 'none'")
-        self.latent_scale = latent_variance(model) if cfg.q_scaling == 'latent' else 1.0
-        self.problem = MPCProblem(A, B, as_diag(cfg.q, self.n_z, 'q') / self.latent_scale, as_diag(cfg.r, self.n_u, 'r'),
+        if cfg.cost not in COSTS:
+            raise ValueError(f'MPCConfig.cost={cfg.cost!r}: choose one of {", ".join(COSTS)}')
+        self.tip_cost = cfg.cost == 'tip'
+        if self.tip_cost:
+            A, B, q = self._tip_coordinates(model, A, B)
+            self.latent_scale = 1.0
+        else:
+            self.T = None
+            q = as_diag(cfg.q, self.n_z, 'q')
+            self.latent_scale = latent_variance(model) if cfg.q_scaling == 'latent' else 1.0
+        self.problem = MPCProblem(A, B, q / self.latent_scale, as_diag(cfg.r, self.n_u, 'r'),
                                   as_diag(cfg.r_rate, self.n_u, 'r_rate'), cfg.horizon,
                                   self.lo, self.hi, cfg.terminal_weight)
         self.condensed = Condensed(self.problem)
@@ -149,6 +164,31 @@ class KoopmanMPC:
         self.u_init_n = np.clip(np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_init_kpa)), float),
                                 self.lo, self.hi)
         self.reset()
+
+    def _tip_coordinates(self, model, A, B):
+        """cost tip: the latent in coordinates whose first n_tip are the tip readout, (A', B', q).
+
+        With y = Cy z + cy the tip in units of the box's largest half-width s (y = (tip - mid) / s)
+        and T = [Cy; N] (N an orthonormal basis of the rest), z' = T z has y - cy as its first n_tip
+        coordinates: weighing those alone is the tip cost, and the QP keeps a diagonal Q."""
+        ro = model.tip_readout() if hasattr(model, 'tip_readout') else None
+        if ro is None:
+            raise ValueError(f'model {model.model_id} has no tip readout (a deep model trained before it '
+                             'was stored): retrain it, or use cost: latent')
+        W, b = (np.asarray(v, dtype=float) for v in ro)
+        half = (self.tip_hi - self.tip_lo) / 2.0
+        self.tip_mid, self.tip_scale = (self.tip_hi + self.tip_lo) / 2.0, float(np.max(half))
+        Cy = (half / self.tip_scale)[:, None] * W
+        self.cy = half / self.tip_scale * b
+        N = np.linalg.svd(Cy)[2][self.n_tip:]
+        T = np.vstack([Cy, N])
+        if np.linalg.cond(T) > 1e8:
+            raise ValueError(f'model {model.model_id}: its tip readout has rank below {self.n_tip}; '
+                             'use cost: latent')
+        self.T, Ti = T, np.linalg.inv(T)
+        q = np.zeros(self.n_z)
+        q[:self.n_tip] = as_diag(self.cfg.q, self.n_tip, 'q (cost tip: one value or n_tip values)')
+        return T @ A @ Ti, T @ B, q
 
     def _check_input_range(self, model, cfg):
         """Bounds outside what the model was trained on are refused: it knows nothing of the arm there."""
@@ -217,7 +257,7 @@ class KoopmanMPC:
     def reachable(self, points):
         """True where tip points (m, (..., n_tip)) lie within the training data's range (+ margin)."""
         pts = np.asarray(points, dtype=float)
-        if self.n_pressure or self.input_history:       # the tip's own range (the first n_tip coordinates)
+        if self.n_pressure or self.input_history or self.tip_cost:   # the tip's own range
             xn = 2.0 * (pts - self.tip_lo) / np.maximum(self.tip_hi - self.tip_lo, 1e-12) - 1.0
             return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
         xn = np.asarray(self.model.normalize_x(np.concatenate([pts] * (self.history + 1), axis=-1)))
@@ -328,10 +368,15 @@ class KoopmanMPC:
                 R = R + s.integral
             past = self._past_inputs(delay) if (self.input_history or self.n_pressure) else None
             xs = self._state_of(x, pressure, past)
-            Xr = self._ref_states(R, r_now + (s.integral if cfg.offset_free == 'integral' else 0.0), warm, past,
-                                  pressure)
-            Zall = np.asarray(self.model.encode(np.vstack([xs[None, :], Xr])), dtype=float)
-            z_meas, Zr = Zall[0], Zall[1:]
+            if self.tip_cost:
+                z_meas = self.T @ np.asarray(self.model.encode(xs), dtype=float)
+                Zr = np.zeros((self.horizon, self.n_z))
+                Zr[:, :self.n_tip] = (R - self.tip_mid) / self.tip_scale - self.cy
+            else:
+                Xr = self._ref_states(R, r_now + (s.integral if cfg.offset_free == 'integral' else 0.0), warm,
+                                      past, pressure)
+                Zall = np.asarray(self.model.encode(np.vstack([xs[None, :], Xr])), dtype=float)
+                z_meas, Zr = Zall[0], Zall[1:]
             d = None
             if cfg.offset_free == 'latent':
                 if s.z_prev is not None and len(s.u_hist) >= 1:

@@ -4,25 +4,11 @@ from the stamps, and the state's inputs are those applied before the measurement
 import numpy as np
 
 from dkmpc_controller.control_loop import ControlLoop
+from dkmpc_controller.fake_model import pressure_model
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
-from dkmpc_model.artifact import KoopmanModel
 
 TIP = np.array([0.0, 0.0, 0.445])
-
-
-def pressure_model(seed=0):
-    rng = np.random.default_rng(seed)
-    n_x, n_c = 3 + 9 + 9, 5
-    n_z = n_x + n_c
-    x_lo = np.r_[[-0.06, -0.06, 0.40], np.zeros(18)]
-    x_hi = np.r_[[0.06, 0.06, 0.46], np.full(18, 40.0)]
-    A = 0.9 * np.eye(n_z)
-    B = rng.normal(scale=0.05, size=(n_z, 9))
-    C = np.hstack([np.eye(n_x), np.zeros((n_x, n_c))])
-    return KoopmanModel.rbf(rng.uniform(-1, 1, (n_c, n_x)), 0.5, A, B, C, (x_lo, x_hi),
-                            (np.zeros(9), np.full(9, 40.0)),
-                            meta={'history': 0, 'n_tip': 3, 'n_pressure': 9, 'input_history': 1, 'dt': 0.05})
 
 
 def loop_for(model, **kw):

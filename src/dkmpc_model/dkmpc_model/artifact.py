@@ -24,6 +24,9 @@ deep: ``enc_W0, enc_b0, ..., dec_W0, dec_b0, ...``
     MLP layers in torch layout (W: (out, in)); ReLU between layers, none after the last.
 rbf: ``centers`` (n_c, n_x) in normalised units, ``C`` (n_x, n_z)
     lifted state ``z = [x_n; exp(-|x_n - c_i|^2 / (2 w^2))]``, ``x_n = C z``.
+``readout`` (n_tip, n_z + 1), optional (deep models written by training)
+    the linear tip readout ``tip_n ~= readout[:, :n_z] z + readout[:, n_z]`` (readout.py); the RBF
+    model's is the first n_tip rows of C.
 
 The model id is ``<kind>-<12 hex digits>``: a SHA-256 over the names, shapes and bytes of all
 arrays except ``meta``; loading recomputes it, so a damaged archive is reported as such.
@@ -221,6 +224,9 @@ class KoopmanModel:
             if key in self.metadata and self.metadata[key] != val:
                 raise ArtifactError(
                     f'mismatched dimensions: metadata says {key} = {self.metadata[key]}, arrays give {val}')
+        if 'readout' in a and a['readout'].shape != (self.n_tip, self.n_z + 1):
+            raise ArtifactError(f'mismatched dimensions: readout is {a["readout"].shape}, expected '
+                                f'({self.n_tip}, {self.n_z + 1})')
         self.metadata.update(format=FORMAT, format_version=FORMAT_VERSION, kind=kind,
                              model_id=self.model_id, n_x=self.n_x, n_u=self.n_u, n_z=self.n_z,
                              history=self.history, n_tip=self.n_tip, input_history=self.input_history,
@@ -296,6 +302,15 @@ class KoopmanModel:
                 raise ValueError(f'{name} must be {shape} for model {self.model_id}, got {v.shape}')
             parts.append(v.reshape(-1))
         return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+    def tip_readout(self):
+        """(W (n_tip, n_z), b (n_tip,)) with tip_n ~= W z + b (normalised tip), or None (readout.py)."""
+        if 'readout' in self._arrays:
+            r = self._arrays['readout']
+            return r[:, :self.n_z].copy(), r[:, self.n_z].copy()
+        if self.C is not None:
+            return self.C[:self.n_tip].copy(), np.zeros(self.n_tip)
+        return None
 
     def tip_of(self, x):
         """The current tip (..., n_tip) of model states (..., n_x)."""

@@ -148,6 +148,10 @@ def fit(kind, train, val, args, progress=True, log=print):
                             for h in result.history]}
         model = stable_deep(result.net.to_artifact(x_scaler, u_scaler, meta=state), log)
         info['spectral_radius'] = model.metadata['stability']['spectral_radius']
+        from .readout import with_readout
+        model, info['readout'] = with_readout(model, train.tuples()[0])
+        log('tip readout (linear, for the MPC\'s cost: tip): RMSE on the training states '
+            + ' / '.join(f'{1e3 * v:.2f}' for v in info['readout']['rmse_m']) + ' mm per axis')
         return model, info, result.history
     if kind == 'rbf':
         from .rbf import fit_rbf

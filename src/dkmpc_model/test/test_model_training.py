@@ -145,6 +145,8 @@ def test_train_and_score_executables_on_bags(tmp_path):
     assert meta['options']['epochs'] == 2 and meta['options']['m'] == 4
     assert meta['net']['encoder_widths'] == [32, 32]
     assert meta['metrics']['steps'] == 10 and meta['metrics']['samples'] > 0
+    assert model.tip_readout()[0].shape == (3, model.n_z) and 'tip readout' in r.stdout
+    assert meta['readout']['fit_states'] > 1000 and max(meta['readout']['rmse_m']) < 0.05
     assert json.loads((tmp_path / 'report.json').read_text())['model_id'] == model.model_id
 
     js = tmp_path / 'score.json'
