@@ -1,14 +1,16 @@
-"""Table I on the simulator: DK-MPC vs K-MPC trained on the same 45,607-tuple dataset.
+"""Table I on the simulator: DK-MPC vs K-MPC of the paper's state, trained on the same 45,607 tuples.
 
     ./dkmpc bench table1 [--seed 0] [--tuples 45607] [--trajectory O,T,H,U] [--fresh]
 
-The dataset and both models come from the demo's cache (runs/cache/seed<S>-n<N>/: sim_dataset,
-dkmpc.npz, kmpc.npz); what is missing is made with `collect_sim` and `train` (minutes).  Then
-`evaluate` runs in-process for:
-  1. both models with the controller defaults (config/mpc.yaml: integral offset-free option on),
+The dataset comes from the demo's cache (runs/cache/seed<S>-n<N>/sim_dataset); both models are
+trained there with `train --paper-state` (the tip alone, latent 12: the paper's model) as
+dkmpc-paper.npz and kmpc-paper.npz (minutes, once).  The default state's figures are
+`./dkmpc bench dynamics`.  Then `evaluate` runs in-process for:
+  1. both models with config/paper_state.yaml on config/mpc.yaml (the paper's latent cost; the
+     integral offset-free option on),
   2. both models without the offset-free option (the paper's plain Eq. 11 controller),
-  3. K-MPC with settings tuned for it (heavier input-rate penalty), since the defaults were
-     chosen on DK-MPC,
+  3. K-MPC with settings tuned for it (config/kmpc.yaml: heavier input-rate penalty), since the
+     paper-state settings were chosen on DK-MPC,
 and prints each table; results.json and plots go to runs/bench_table1/<config>/.
 """
 import os
@@ -46,18 +48,18 @@ def ensure_models(seed, tuples, fresh):
                         '--seed', str(seed), '--no-progress'], check=True)
     models = {}
     for name, kind in (('dkmpc', 'deep'), ('kmpc', 'rbf')):
-        path = cache / f'{name}.npz'
+        path = cache / f'{name}-paper.npz'
         if not path.exists():
-            print(f'=== training {name} ({kind}) -> {path}', flush=True)
+            print(f'=== training {name} ({kind}, the paper\'s state) -> {path}', flush=True)
             subprocess.run([exe('dkmpc_model', 'train'), str(bag), '--kind', kind, '--out', str(path),
-                            '--seed', str(seed), '--no-progress'], check=True)
+                            '--paper-state', '--seed', str(seed), '--no-progress'], check=True)
         models[name] = path
     return models
 
 
-def kmpc_config():
+def config_file(name):
     from ament_index_python.packages import get_package_share_directory
-    return str(Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'kmpc.yaml')
+    return str(Path(get_package_share_directory('dkmpc_controller')) / 'config' / name)
 
 
 def main(argv=None):
@@ -72,11 +74,12 @@ def main(argv=None):
     models = ensure_models(args.seed, args.tuples, args.fresh)
     both = ['--model', str(models['dkmpc']), '--model', str(models['kmpc'])]
     common = ['--trajectory', args.trajectory, '--seed', str(args.seed)]
-    runs = [('defaults', 'controller defaults (config/mpc.yaml)', both, []),
+    paper = ['--config', config_file('paper_state.yaml')]
+    runs = [('paper_state', "the paper's state's settings (config/paper_state.yaml)", both, paper),
             ('no_offset_free', 'without the offset-free option (offset_free=none)', both,
-             ['--set', 'offset_free=none']),
+             paper + ['--set', 'offset_free=none']),
             ('kmpc_tuned', 'K-MPC with its own settings (config/kmpc.yaml)', ['--model', str(models['kmpc'])],
-             ['--config', kmpc_config()])]
+             ['--config', config_file('kmpc.yaml')])]
     for key, title, model_args, extra in runs:
         print(f'\n##### {title}', flush=True)
         rc = evaluate_cli.main(model_args + common + extra + ['--out', str(Path(args.out) / key)])

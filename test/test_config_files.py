@@ -26,6 +26,7 @@ FILES = {
     'dkmpc_model/config/excite.yaml': ('excite', [ExciteSettings], True),
     'dkmpc_controller/config/mpc.yaml': ('mpc', [MpcNodeSettings], True),
     'dkmpc_controller/config/kmpc.yaml': ('mpc', [MpcNodeSettings], False),
+    'dkmpc_controller/config/paper_state.yaml': ('mpc', [MpcNodeSettings], False),
     'dkmpc_controller/config/reference.yaml': ('reference', [ReferenceSettings], True),
 }
 

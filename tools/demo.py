@@ -1,15 +1,17 @@
 """./dkmpc demo: the paper on the simulator, end to end.
 
 1. collect the paper's dataset (45,607 tuples) from the simulator in-process (collect_sim)
-2. train DK-MPC (deep Koopman) and K-MPC (RBF Koopman) on it (train)
+2. train DK-MPC (deep Koopman) and K-MPC (RBF Koopman) on it (train, the default state: the tip
+   now and 2 earlier samples with the 2 previous inputs)
 3. run the trajectory experiments O, T, H, U, targets and print Table I (evaluate): both
-   models with the same controller settings, as in the paper; then K-MPC with settings
-   tuned for it (config/kmpc.yaml)
+   models with the same controller settings (config/mpc.yaml), as in the paper; then both on
+   the fast paths (circle and figure-8 at 100 mm/s) and 60 mm set-point steps
 4. bring up the real node graph (sim, reference, mpc) for a short live run of "O" over DDS
    and print its error (evaluate --graph)
 
 The dataset and the models are cached under runs/cache/ (keyed by seed and size), so a second
-run skips steps 1-2 unless --fresh.  Every run writes into a new folder runs/<time>/.
+run skips steps 1-2 unless --fresh.  The paper's own state (the tip alone) is
+`./dkmpc bench table1`; every state side by side is `./dkmpc bench dynamics`.  Every run writes into a new folder runs/<time>/.
 """
 import argparse
 import json
@@ -64,7 +66,9 @@ def main():
         shutil.rmtree(cache)
     cache.mkdir(parents=True, exist_ok=True)
     bag = cache / 'sim_dataset'
-    models = {'dkmpc': cache / 'dkmpc.npz', 'kmpc': cache / 'kmpc.npz'}
+    from dkmpc_model.train_cli import DEFAULT_STATE
+    tag = f"h{DEFAULT_STATE['history']}i{DEFAULT_STATE['input_history']}" + ('p' if DEFAULT_STATE['pressure'] else '')
+    models = {'dkmpc': cache / f'dkmpc-{tag}.npz', 'kmpc': cache / f'kmpc-{tag}.npz'}   # the default state
     timings = {}
 
     if (bag / 'metadata.yaml').exists():
@@ -87,13 +91,13 @@ def main():
                                 [exe('dkmpc_controller', 'evaluate'), *model_args,
                                  '--trajectory', args.trajectories, '--out', str(run_dir),
                                  '--seed', str(args.seed)])
-    from ament_index_python.packages import get_package_share_directory
-    kmpc_cfg = Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'kmpc.yaml'
-    timings['evaluate_kmpc_tuned_s'] = run('K-MPC with settings tuned for it (config/kmpc.yaml; the defaults '
-                                           'were chosen on DK-MPC)',
-                                           [exe('dkmpc_controller', 'evaluate'), '--model', str(models['kmpc']),
-                                            '--config', str(kmpc_cfg), '--trajectory', 'O,T,H,U',
-                                            '--out', str(run_dir / 'kmpc_tuned'), '--seed', str(args.seed)])
+    timings['evaluate_fast_s'] = run('fast paths at 100 mm/s',
+                                     [exe('dkmpc_controller', 'evaluate'), *model_args, '--trajectory',
+                                      'circle,figure8', '--speed', '0.1', '--out', str(run_dir / 'fast'),
+                                      '--seed', str(args.seed)])
+    timings['evaluate_steps_s'] = run('60 mm set-point steps',
+                                      [exe('dkmpc_controller', 'evaluate'), *model_args, '--trajectory', 'steps',
+                                       '--step-size', '0.06', '--out', str(run_dir / 'steps'), '--seed', str(args.seed)])
     if not args.no_live:
         timings['live_s'] = run('live run of "O" over DDS (sim, reference, mpc as processes)',
                                 [exe('dkmpc_controller', 'evaluate'), '--model', str(models['dkmpc']),

@@ -1,15 +1,16 @@
 # Parameters of `ros2 run dkmpc_controller mpc --ros-args --params-file config/mpc.yaml -p model:=PATH`.
 # The model path has no default: it is given on the command line.  Values chosen by measurement
-# on the simulator (see the package README, "Tuning").
+# on the simulator for the default state (./dkmpc bench dynamics; the package README, "Tuning");
+# for a model of the paper's state (the tip alone) add config/paper_state.yaml on top.
 mpc:
   ros__parameters:
     control_rate_hz: 20.0
     horizon: 10
-    cost: latent
-    q: [1.0]
+    cost: tip
+    q: [100.0]
     q_scaling: latent
     r: [0.01]
-    r_rate: [3.0]
+    r_rate: [10.0]
     terminal_weight: 1.0
     solver: daqp
     eps_abs: 0.0001
@@ -21,7 +22,7 @@ mpc:
     delay_steps: 0
     delay_source: fixed
     offset_free: integral
-    integral_gain: 0.1
+    integral_gain: 0.03
     integral_limit_m: 0.02
     integral_window_m: 0.005
     disturbance_gain: 0.2

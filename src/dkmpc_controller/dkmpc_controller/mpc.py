@@ -34,16 +34,16 @@ MAX_DELAY = 20        # inputs kept for the latency prediction beyond the state'
 class MPCConfig:
     """The controller's settings; the mpc node declares them as its parameters (same names)."""
     horizon: int = param(10, 'MPC horizon H', lo=1, hi=200, unit='steps')
-    cost: str = param('latent', "what the tracking cost weighs: latent (the paper: z_k - phi(x_ref,k)) | tip "
+    cost: str = param('tip', "what the tracking cost weighs: latent (the paper: z_k - phi(x_ref,k)) | tip "
                       "(the tip through the model's linear readout, in units of the training box's largest "
                       'half-width: for states that hold more than the tip)', choices=COSTS)
-    q: list = param([1.0], 'tracking weight Q: one value, or n_z values (cost latent) / n_tip values (cost tip)',
+    q: list = param([100.0], 'tracking weight Q: one value, or n_z values (cost latent) / n_tip values (cost tip)',
                     lo=0.0)
     q_scaling: str = param('latent', "latent: Q divided by the latent's mean variance over the training "
                            'box (so q means the same for every model) | none (cost tip: always none)',
                            choices=('latent', 'none'))
     r: list = param([0.01], 'input weight R (normalised units): one value or n_u values', lo=0.0)
-    r_rate: list = param([3.0], 'input-rate weight S on u_k - u_(k-1): one value or n_u values', lo=0.0)
+    r_rate: list = param([10.0], 'input-rate weight S on u_k - u_(k-1): one value or n_u values', lo=0.0)
     terminal_weight: float = param(1.0, 'Q_H = terminal_weight * Q', lo=0.0, hi=1e6)
     solver: str = param('daqp', 'QP backend', choices=BACKENDS)
     eps_abs: float = param(1e-4, 'OSQP absolute tolerance', lo=1e-10, hi=1.0)
@@ -63,7 +63,7 @@ class MPCConfig:
                               '(the delay_steps newest)', choices=DELAY_SOURCES)
     offset_free: str = param('integral', 'none | integral (reference shift by a bounded integral of the tip '
                              'error) | latent (latent disturbance estimate)', choices=OFFSET_FREE)
-    integral_gain: float = param(0.1, 'integral mode: gain per step', lo=0.0, hi=1.0)
+    integral_gain: float = param(0.03, 'integral mode: gain per step', lo=0.0, hi=1.0)
     integral_limit_m: float = param(0.02, 'integral mode: bound of the reference shift per axis', lo=0.0,
                                     hi=1.0, unit='m')
     integral_window_m: float = param(0.005, 'integral mode: the error integrated is clipped to this norm '

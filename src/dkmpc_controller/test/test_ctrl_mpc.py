@@ -10,6 +10,9 @@ from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.solvers import BACKENDS
 
 
+LATENT = dict(cost='latent', q=[1.0], r_rate=[3.0])     # the paper's cost, as these cases were set for
+
+
 def ref_line(model, H, seed=0):
     rng = np.random.default_rng(seed)
     return model.denormalize_x(rng.uniform(-1, 1, (H, model.n_x)))
@@ -109,8 +112,8 @@ def receding(mpc, m, steps=25, seed=0):
 @pytest.mark.parametrize('backend', ['daqp', 'osqp'])
 def test_shifted_warm_start_saves_iterations(backend):
     m = FakeKoopmanModel(seed=2)
-    warm = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=True, r=1e-4, time_limit_s=0.0)), m)
-    cold = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=False, r=1e-4, time_limit_s=0.0)), m)
+    warm = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=True, r=1e-4, time_limit_s=0.0, **LATENT)), m)
+    cold = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=False, r=1e-4, time_limit_s=0.0, **LATENT)), m)
     assert warm[5:].sum() < cold[5:].sum(), (warm, cold)
 
 
@@ -203,7 +206,7 @@ def test_latent_q_scaling_makes_the_plan_independent_of_the_latent_scale():
     m = FakeKoopmanModel(seed=1)
     big = ScaledLatent(m, 30.0)
     x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, 6)
-    cfg = dict(horizon=6, q=2.0, r=0.01, r_rate=0.5, time_limit_s=0.0)
+    cfg = dict(horizon=6, q=2.0, r=0.01, r_rate=0.5, time_limit_s=0.0, cost='latent')
     a, _ = KoopmanMPC(m, MPCConfig(**cfg)).step(x, refs)
     b, _ = KoopmanMPC(big, MPCConfig(**cfg)).step(x, refs)
     np.testing.assert_allclose(a, b, atol=1e-6)
@@ -218,7 +221,7 @@ def test_a_model_with_tip_history_gets_stacked_states():
     seen = []
     enc = m.encode
     m.encode = lambda X: (seen.append(np.array(X)), enc(X))[1]
-    mpc = KoopmanMPC(m, MPCConfig(horizon=3, offset_free='none'))
+    mpc = KoopmanMPC(m, MPCConfig(horizon=3, offset_free='none', cost='latent'))
     a, b = np.array([0.01, 0, 0.4]), np.array([0.02, 0, 0.4])
     refs = np.array([[0, 0, 0.41], [0, 0, 0.42], [0, 0, 0.43]])
     mpc.step(a, refs, ref_now=np.array([0, 0, 0.40]))

@@ -22,8 +22,13 @@ from .scoring import format_table, score
 # The default state, chosen by measurement (README, "The state"); without pressures in the bags
 # the best state without them.
 DEFAULT_PRESSURE_TOPIC = '/chordata/pressure_state'
-DEFAULT_STATE = {'history': 0, 'input_history': 0, 'pressure': False}
-DEFAULT_STATE_NO_PRESSURE = {'history': 0, 'input_history': 0}
+# Measured (./dkmpc bench dynamics): the tip now and 2 earlier samples with the 2 previous inputs,
+# latent 32, tracks as well as or better than the same with measured pressures, and needs no
+# pressure sensors.
+DEFAULT_STATE = {'history': 2, 'input_history': 2, 'pressure': False}
+DEFAULT_STATE_NO_PRESSURE = {'history': 2, 'input_history': 2}
+PAPER_LATENT = 12           # the paper's Table II
+DEFAULT_LATENT = 32         # with the default state's 27 coordinates
 
 
 def resolve_state(args, bags_have_topic=None, log=print):
@@ -94,7 +99,9 @@ def deep_config(args):
     from .train_deep import TrainConfig
     weights = LossWeights(recon=args.lambda_recon, pred=args.lambda_pred, linear=args.lambda_linear,
                           l2=args.lambda_l2, decoded=0.0 if args.paper_loss else args.lambda_decoded)
-    net = NetConfig(n_z=args.latent, encoder_widths=tuple(args.widths),
+    latent = args.latent or (PAPER_LATENT if not (args.history or args.input_history or args.pressure_topic)
+                             else DEFAULT_LATENT)
+    net = NetConfig(n_z=latent, encoder_widths=tuple(args.widths),
                     decoder_widths=tuple(args.decoder_widths or args.widths))
     return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, m=args.m,
                        patience=args.patience, seed=args.seed, threads=args.threads,
@@ -198,7 +205,8 @@ def build_parser():
     d.add_argument('--batch-size', type=int, default=64)
     d.add_argument('--lr', type=float, default=1e-3)
     d.add_argument('--m', type=int, default=10, help='prediction steps of the m-step losses (default 10)')
-    d.add_argument('--latent', type=int, default=12, help='latent size n_z (default 12)')
+    d.add_argument('--latent', type=int, default=None,
+                   help=f'latent size n_z (default {DEFAULT_LATENT}; {PAPER_LATENT}, the paper\'s, with the paper\'s state)')
     d.add_argument('--widths', type=int, nargs='+', default=[128, 256], help='encoder hidden widths')
     d.add_argument('--decoder-widths', type=int, nargs='+', help='decoder hidden widths (default: --widths)')
     d.add_argument('--lambda-recon', type=float, default=1.0, help='lambda1, Eq. 7 (default 1)')

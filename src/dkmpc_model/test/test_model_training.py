@@ -161,7 +161,7 @@ def test_train_and_score_executables_on_bags(tmp_path):
 
     rbf = tmp_path / 'rbf.npz'
     r = run_exe('train_cli', bag, '--kind', 'rbf', '--out', rbf, '--centers', '30', '--blocks', '10',
-                '--history', '1')
+                '--history', '1', '--input-history', '0')
     assert r.returncode == 0, r.stderr + r.stdout
     hist = load_model(rbf)
     assert hist.kind == 'rbf' and (hist.history, hist.n_tip, hist.n_x) == (1, 3, 6)
