@@ -1,6 +1,6 @@
 """State variants of the model on the same data and seeds: one table (issue 11, item 5).
 
-    ./dkmpc bench dynamics [--variants paper,h2,h2i2,h2i2p] [--time-limit 300] [--fresh] [--quick]
+    ./dkmpc bench dynamics [--variants paper,h2,h2i2,h2i2p] [--time-limit 270] [--fresh] [--quick]
 
 Training data: the demo's dataset (runs/cache/seed0-n45607/sim_dataset, collected with
 `collect_sim --tuples 45607 --seed 0` if missing, as bench_table1 does); test data: a second bag
@@ -38,21 +38,22 @@ ROOT = Path(__file__).resolve().parents[1]
 # ---- what is compared: edit here -----------------------------------------------------------
 # name -> train options of the state, and per kind the controller settings: `sets` are evaluate's
 # --set KEY=VALUE overrides (on top of config/mpc.yaml), `config` an mpc parameter file for
-# evaluate's --config ('kmpc.yaml': the installed dkmpc_controller/config/kmpc.yaml; else a path).
-DEEP_TIP = ['cost=tip', 'q=[100]']      # deep rows of the non-paper states (to be tuned)
+# evaluate's --config (a bare file name: the installed dkmpc_controller/config/<name>; else a path).
+# The richer states use config/mpc.yaml as it is (its defaults were chosen on h2i2, both kinds);
+# the paper's state its own files (the latent cost; K-MPC with a heavier input-rate penalty).
 VARIANTS = {
     'paper': {'train': ['--paper-state'],
-              'deep': {'sets': []},
+              'deep': {'sets': [], 'config': 'paper_state.yaml'},
               'rbf': {'sets': [], 'config': 'kmpc.yaml'}},
-    'h2': {'train': ['--history', '2'],
-           'deep': {'sets': DEEP_TIP},
-           'rbf': {'sets': [], 'config': 'kmpc.yaml'}},
-    'h2i2': {'train': ['--history', '2', '--input-history', '2'],
-             'deep': {'sets': DEEP_TIP},
-             'rbf': {'sets': [], 'config': 'kmpc.yaml'}},
+    'h2': {'train': ['--history', '2', '--input-history', '0'],
+           'deep': {'sets': []},
+           'rbf': {'sets': []}},
+    'h2i2': {'train': ['--history', '2', '--input-history', '2'],          # the default state
+             'deep': {'sets': []},
+             'rbf': {'sets': []}},
     'h2i2p': {'train': ['--history', '2', '--input-history', '2', '--pressure-topic', '/chordata/pressure_state'],
-              'deep': {'sets': DEEP_TIP},
-              'rbf': {'sets': [], 'config': 'kmpc.yaml'}},
+              'deep': {'sets': []},
+              'rbf': {'sets': []}},
 }
 KINDS = ('deep', 'rbf')
 CONTROLLER = {'deep': 'DK-MPC', 'rbf': 'K-MPC'}
@@ -261,9 +262,9 @@ def ensure_model(models_dir, bag, variant, kind, seed, time_limit, epochs, fresh
 def controller_args(settings):
     args = [a for s in settings.get('sets', []) for a in ('--set', s)]
     config = settings.get('config')
-    if config == 'kmpc.yaml':
+    if config and '/' not in config:
         from ament_index_python.packages import get_package_share_directory
-        config = str(Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'kmpc.yaml')
+        config = str(Path(get_package_share_directory('dkmpc_controller')) / 'config' / config)
     return args + (['--config', config] if config else [])
 
 
@@ -334,7 +335,7 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--variants', default=None, help=f'comma list of {",".join(VARIANTS)} (default all; '
                     f'--quick: {",".join(QUICK_VARIANTS)})')
-    ap.add_argument('--time-limit', type=float, default=300.0, help='deep training time limit, s (default 300)')
+    ap.add_argument('--time-limit', type=float, default=270.0, help="deep training time limit, s (default 270, train's own)")
     ap.add_argument('--fresh', action='store_true', help='train the models again (the seeded datasets are kept)')
     ap.add_argument('--quick', action='store_true', help='a tiny run that checks the bench works (minutes)')
     ap.add_argument('--seed', type=int, default=0, help='training data, training and simulator seed (default 0)')
