@@ -65,7 +65,7 @@ def cpu_s(pid):
 def default_model():
     """The demo's DK-MPC model if it ran, else a small one (8,000 tuples, 20 epochs, about a minute;
     the test suite's small_models), trained once into runs/bench-soak/."""
-    found = sorted(glob.glob(str(ROOT / 'runs' / 'cache' / '*' / 'dkmpc.npz')))
+    found = sorted(glob.glob(str(ROOT / 'runs' / 'cache' / '*' / 'dkmpc-*.npz')))
     if found:
         return found[0]
     import subprocess
