@@ -146,6 +146,11 @@ class KoopmanMPC:
         if cfg.cost not in COSTS:
             raise ValueError(f'MPCConfig.cost={cfg.cost!r}: choose one of {", ".join(COSTS)}')
         self.tip_cost = cfg.cost == 'tip'
+        self.warnings = []
+        if self.tip_cost and not (self.history or self.n_pressure or self.input_history):
+            self.warnings.append(f"model {model.model_id} has the paper's state (the tip alone): with cost: tip "
+                                 'and its default weight such a model rang unstable on the simulator; use '
+                                 'config/paper_state.yaml (cost: latent)')
         if self.tip_cost:
             A, B, q = self._tip_coordinates(model, A, B)
             self.latent_scale = 1.0
@@ -174,7 +179,8 @@ class KoopmanMPC:
         ro = model.tip_readout() if hasattr(model, 'tip_readout') else None
         if ro is None:
             raise ValueError(f'model {model.model_id} has no tip readout (a deep model trained before it '
-                             'was stored): retrain it, or use cost: latent')
+                             'was stored): retrain it, or use cost: latent (config/paper_state.yaml for a '
+                             "model of the paper's state)")
         W, b = (np.asarray(v, dtype=float) for v in ro)
         half = (self.tip_hi - self.tip_lo) / 2.0
         self.tip_mid, self.tip_scale = (self.tip_hi + self.tip_lo) / 2.0, float(np.max(half))

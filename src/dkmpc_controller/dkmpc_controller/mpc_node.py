@@ -54,6 +54,8 @@ class MPCNode(Node):
         from dkmpc_model.artifact import load_model
         self.model = load_model(s.model)
         self.mpc = KoopmanMPC(self.model, s.mpc_config())
+        for text in self.mpc.warnings:
+            self.get_logger().warn(text)
         dt = 1.0 / s.control_rate_hz
         self.loop = ControlLoop(self.mpc, dt, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s,
                                 s.hold_timeout_s)

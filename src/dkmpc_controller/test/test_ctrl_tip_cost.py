@@ -95,6 +95,13 @@ def test_a_deep_model_without_a_readout_is_refused_by_name():
     KoopmanMPC(m, MPCConfig(cost='latent'))          # the paper's cost needs none
 
 
+def test_a_model_of_the_papers_state_with_the_tip_cost_is_warned_about():
+    m = FakeKoopmanModel(seed=1)                    # the tip alone
+    assert "the paper's state" in KoopmanMPC(m, MPCConfig(cost='tip')).warnings[0]
+    assert KoopmanMPC(m, MPCConfig(cost='latent')).warnings == []
+    assert KoopmanMPC(pressure_model(), MPCConfig(cost='tip')).warnings == []
+
+
 def test_q_has_one_value_or_one_per_tip_axis_with_cost_tip():
     m = FakeKoopmanModel(seed=1)
     KoopmanMPC(m, MPCConfig(cost='tip', q=[1.0, 2.0, 3.0]))
