@@ -54,6 +54,7 @@ class ControlLoop:
         self.channel_mismatch = None
         self.last_cmd = mpc.initial_command_kpa()
         self.planning = False          # whether the last tick ran the MPC
+        self._planned_stamp, self._stale = None, 0   # the pose last planned on; ticks on it since
         self.unreachable_steps = 0
         self.first_tick_s = None
         self._no_pressure_since = None
@@ -180,11 +181,15 @@ class ControlLoop:
         H = self.mpc.horizon
         refs = self.track.horizon(now_s + self.reference_lead_s, self.dt, H)
         ref_now = self.track.sample([stamp])[0]
-        delay = None
+        # A pose planned on before (a dropped tracker frame): the state is as of that pose, and the
+        # inputs sent since are predicted over, as for latency (and it is not a new history sample).
+        self._stale = self._stale + 1 if stamp == self._planned_stamp else 0
+        self._planned_stamp = stamp
         if getattr(self.mpc.cfg, 'delay_source', 'fixed') == 'stamps':
             delay = sum(1 for t in self.sent if t >= stamp - 1e-6)
-        u, info = self.mpc.step(x, refs, ref_now=ref_now, pressure=pressure, delay=delay) \
-            if (pressure is not None or delay is not None) else self.mpc.step(x, refs, ref_now=ref_now)
+        else:
+            delay = getattr(self.mpc.cfg, 'delay_steps', 0) + self._stale
+        u, info = self.mpc.step(x, refs, ref_now=ref_now, pressure=pressure, delay=delay, fresh=self._stale == 0)
         self._sent(now_s, u)
         self.planning = True
         self.last_cmd = u

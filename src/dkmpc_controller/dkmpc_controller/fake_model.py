@@ -42,7 +42,8 @@ class FakeKoopmanModel:
 
     def tip_readout(self):
         """The exact linear readout x_n = [I 0] z (the artifact's API: (W, b))."""
-        return np.eye(self.n_x, self.n_z), np.zeros(self.n_x)
+        n = getattr(self, 'n_tip', self.n_x)        # a state with history: the newest tip comes first
+        return np.eye(n, self.n_z), np.zeros(n)
 
     def decode(self, z):
         return self.denormalize_x(np.asarray(z, float)[..., :self.n_x])

@@ -277,12 +277,14 @@ class KoopmanMPC:
         out = before[::-1][:self.input_history + 1]
         return np.array(out + [out[-1]] * (self.input_history + 1 - len(out)))
 
-    def _state_of(self, x, pressure=None, past=None):
-        """The model state for the newest tip x: earlier tips, the pressures, the previous inputs."""
+    def _state_of(self, x, pressure=None, past=None, fresh=True):
+        """The model state for the newest tip x: earlier tips, the pressures, the previous inputs.
+        A pose seen before (fresh False) is not a new sample of the history."""
         if self.history == 0:
             tips = x
         else:
-            self._tips.appendleft(x.copy())
+            if fresh or not self._tips:
+                self._tips.appendleft(x.copy())
             tips = np.concatenate(list(self._tips) + [self._tips[-1]] * (self.history + 1 - len(self._tips)))
         parts = [tips]
         if self.n_pressure:
@@ -326,7 +328,7 @@ class KoopmanMPC:
     def needs_pressure(self):
         return self.n_pressure > 0
 
-    def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None):
+    def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None, fresh=True):
         """One control step -> (u_kpa (n_u,), info dict).
 
         x_tip: measured tip (n_tip,) m.  ref_points: the references for z_1..z_H, (H, n_tip) m, or one
@@ -334,7 +336,8 @@ class KoopmanMPC:
         error and the integral); default ref_points[0].  pressure: the measured pressures (kPa) paired
         with the pose, for a model whose state has them (required then).  delay: how many of the
         inputs already sent were sent at or after the measurement (ControlLoop counts them from the
-        stamps); default delay_steps.
+        stamps); default delay_steps.  fresh: False for a pose already planned on (a dropped tracker
+        frame): it is not appended to the tip history again.
         """
         t0 = time.perf_counter()
         cfg, s = self.cfg, self.state
@@ -373,7 +376,7 @@ class KoopmanMPC:
                                          -cfg.integral_limit_m, cfg.integral_limit_m)
                 R = R + s.integral
             past = self._past_inputs(delay) if (self.input_history or self.n_pressure) else None
-            xs = self._state_of(x, pressure, past)
+            xs = self._state_of(x, pressure, past, fresh)
             if self.tip_cost:
                 z_meas = self.T @ np.asarray(self.model.encode(xs), dtype=float)
                 Zr = np.zeros((self.horizon, self.n_z))

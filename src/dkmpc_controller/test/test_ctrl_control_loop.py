@@ -65,9 +65,9 @@ def test_horizon_references_are_sampled_by_time_with_lead():
     seen = {}
     orig = loop.mpc.step
 
-    def spy(x, refs, ref_now=None):
+    def spy(x, refs, ref_now=None, **kw):
         seen['refs'], seen['now'] = refs, ref_now
-        return orig(x, refs, ref_now=ref_now)
+        return orig(x, refs, ref_now=ref_now, **kw)
     loop.mpc.step = spy
     x0 = m.denormalize_x(np.zeros(3))
     loop.on_reference(ReferenceTrack([10.0, 11.0], [x0, x0 + [0.1, 0, 0]]))

@@ -65,3 +65,30 @@ def test_latency_counted_from_stamps_and_inputs_before_the_measurement():
     hist = list(mpc.state.u_hist)
     past = mpc._past_inputs(1)
     np.testing.assert_allclose(past[0], hist[-2])      # u_(k-1): the one before the newest
+
+
+def test_a_dropped_frame_is_not_a_new_history_sample_and_is_predicted_over():
+    from dkmpc_controller.fake_model import FakeKoopmanModel
+    m = FakeKoopmanModel(n_x=6, n_z=10, x_lo=(-0.1, -0.1, 0.3) * 2, x_hi=(0.1, 0.1, 0.45) * 2)
+    m.history, m.n_tip = 1, 3
+    seen = []
+    enc = m.encode
+    m.encode = lambda X: (seen.append(np.array(X)), enc(X))[1]
+    mpc = KoopmanMPC(m, MPCConfig(horizon=3, offset_free='none'))
+    calls = []
+    step = mpc.step
+    mpc.step = lambda *a, **kw: (calls.append(kw), step(*a, **kw))[1]
+    loop = ControlLoop(mpc, 0.05, pose_timeout_s=0.5)
+    loop.on_reference(ReferenceTrack(np.array([0.0, 100.0]), np.vstack([[0, 0, 0.4]] * 2)))
+    a, b = np.array([0.01, 0, 0.40]), np.array([0.02, 0, 0.41])
+    loop.on_pose(0.00, a, 0.00)
+    loop.tick(0.01)
+    loop.on_pose(0.05, b, 0.05)
+    loop.tick(0.06)
+    loop.tick(0.11)                       # the frame of 0.10 was dropped: b again
+    loop.on_pose(0.15, a, 0.15)
+    loop.tick(0.16)
+    np.testing.assert_allclose(seen[1], np.r_[b, a])
+    np.testing.assert_allclose(seen[2], np.r_[b, a])          # not [b, b]
+    np.testing.assert_allclose(seen[3], np.r_[a, b])
+    assert [(c['delay'], c['fresh']) for c in calls] == [(0, True), (0, True), (1, False), (0, True)]
