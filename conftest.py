@@ -55,23 +55,32 @@ def launch(tmp_path):
         p.stop()
 
 
-@pytest.fixture(scope='session')
-def small_models(tmp_path_factory):
-    """A small simulator dataset and a deep (DK-MPC) model trained on it.
-
-    8,000 tuples from `collect_sim` (seed 3); the deep model trains for 20 epochs (about 25 s
-    on one core).  Shared by every test that needs real models; built once per test session.
-    Returns a dict of paths: bag, deep.
-    """
+def _run_model_tool(cwd, exe, *args):
+    """Run an installed dkmpc_model executable (as `ros2 run` would); it must exit 0."""
     import subprocess
+    cmd = [str(dkmpc_testing.executable_path('dkmpc_model', exe)), *map(str, args)]
+    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, f'{cmd} failed:\n{r.stdout}\n{r.stderr}'
+    return r
+
+
+@pytest.fixture(scope='session')
+def small_bag(tmp_path_factory):
+    """A small simulator dataset: 8,000 tuples from `collect_sim` (seed 3; tip, pressure commands and
+    pressure states, about 5 s).  Built once per test session; the path of the bag."""
+    d = tmp_path_factory.mktemp('small_bag')
+    _run_model_tool(d, 'collect_sim', '--tuples', 8000, '--out', d / 'bag', '--seed', 3, '--no-progress')
+    return d / 'bag'
+
+
+@pytest.fixture(scope='session')
+def small_models(tmp_path_factory, small_bag):
+    """The small simulator dataset (`small_bag`) and a deep (DK-MPC) model trained on it.
+
+    The deep model trains for 20 epochs (about 25 s on one core).  Shared by every test that needs
+    real models; built once per test session.  Returns a dict of paths: bag, deep.
+    """
     d = tmp_path_factory.mktemp('small_models')
-
-    def run(exe, *args):
-        cmd = [str(dkmpc_testing.executable_path('dkmpc_model', exe)), *map(str, args)]
-        r = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=600)
-        assert r.returncode == 0, f'{cmd} failed:\n{r.stdout}\n{r.stderr}'
-
-    run('collect_sim', '--tuples', 8000, '--out', d / 'bag', '--seed', 3, '--no-progress')
-    run('train', d / 'bag', '--kind', 'deep', '--out', d / 'deep.npz', '--no-progress', '--epochs', 20,
-        '--time-limit', 120, '--threads', 1)
-    return {'bag': d / 'bag', 'deep': d / 'deep.npz'}
+    _run_model_tool(d, 'train', small_bag, '--kind', 'deep', '--out', d / 'deep.npz', '--no-progress',
+                    '--epochs', 20, '--time-limit', 120, '--threads', 1)
+    return {'bag': small_bag, 'deep': d / 'deep.npz'}
