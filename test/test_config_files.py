@@ -14,7 +14,8 @@ from chordata_sim.sim_node import SimNodeSettings
 from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
 from dkmpc_model.encoder_node import EncoderSettings
 from dkmpc_model.excitation import ExciteSettings
-from dkmpc_ros.settings import check_value, leaves, read_params_file, unknown_error
+from dkmpc_ros.params_files import read_params_file
+from dkmpc_ros.settings import check_value, leaves, unknown_error
 
 ROOT = Path(__file__).resolve().parents[1]
 # file -> (node name, settings classes, defaults file?)

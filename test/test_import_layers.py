@@ -19,12 +19,12 @@ print('\\n'.join(failed))
 sys.exit(1 if failed else 0)
 '''
 
-CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve_core',
+CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve_core', 'chordata_driver.valve_modbus',
          'chordata_driver.serial_protocol', 'chordata_driver.tracker_core', 'chordata_driver.settings',
          'chordata_driver.arm_protocol', 'chordata_driver.calibration', 'chordata_driver.bringup_check',
          'dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.scaling', 'dkmpc_model.excitation',
-         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_controller.mpc', 'dkmpc_controller.control_loop',
-         'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.conversions',
+         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_model.readout', 'dkmpc_controller.mpc', 'dkmpc_controller.control_loop',
+         'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.params_files', 'dkmpc_ros.settings_help', 'dkmpc_ros.conversions',
          'dkmpc_ros.processes']
 LAYERS = {
     'cores without rclpy': (['rclpy'], CORES),

@@ -45,11 +45,14 @@ def __getattr__(name):
     raise AttributeError(name)
 
 
-def spin_until(node, predicate, timeout, period=0.01):
-    """Spin `node` until predicate() is true; returns whether it became true in time."""
+def spin_until(node, predicate, timeout, period=0.01, others=()):
+    """Spin `node` (and `others`, e.g. a node under test in this process) until predicate() is true;
+    returns whether it became true in time."""
     import rclpy
     executor = rclpy.executors.SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
+    nodes = [node, *others]
+    for n in nodes:
+        executor.add_node(n)
     try:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -58,7 +61,19 @@ def spin_until(node, predicate, timeout, period=0.01):
             executor.spin_once(timeout_sec=period)
         return bool(predicate())
     finally:
-        executor.remove_node(node)
+        for n in nodes:
+            executor.remove_node(n)
+
+
+def spin_both(node, other, predicate, timeout):
+    """spin_until with a second node (the node under test, created in the test process)."""
+    return spin_until(node, predicate, timeout, others=[other])
+
+
+def node_params(**kw):
+    """Parameter overrides for a node built in-process: a__b=1 -> Parameter('a.b', value=1)."""
+    from rclpy.parameter import Parameter
+    return [Parameter(k.replace('__', '.'), value=v) for k, v in kw.items()]
 
 
 def spin_for(node, seconds):

@@ -16,7 +16,8 @@ from chordata_driver.tracker_clock import ClockMapper
 from chordata_driver.tracker_core import PlausibleVolume, TrackerCore
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
-from chordata_driver.valve_transports import ModbusTransport, NullTransport, SerialTransport
+from chordata_driver.valve_modbus import ModbusTransport
+from chordata_driver.valve_transports import NullTransport, SerialTransport
 
 CAMERAS = ('mtc', 'udp')
 

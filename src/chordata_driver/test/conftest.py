@@ -8,7 +8,8 @@ from chordata_driver import host_firmware
 from chordata_driver.fake_valve_mcu import FakeValveMCU
 from chordata_driver.wire_faults import FaultyWire
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[1] / 'firmware'
+HERE = Path(__file__).resolve().parent
+FIRMWARE_DIR = HERE.parent / 'firmware'
 FIRMWARE_WATCHDOG_S = 0.3          # -DWATCHDOG_MS=300 for the host build (the board's default: 500 ms)
 
 
@@ -19,6 +20,17 @@ def firmware_exe(tmp_path_factory):
         pytest.skip('g++ not found: the firmware host build needs a C++ compiler (apt install g++)')
     exe = tmp_path_factory.mktemp('firmware') / 'chordata_valves_host'
     return host_firmware.build(FIRMWARE_DIR, exe, defines=[f'WATCHDOG_MS={int(FIRMWARE_WATCHDOG_S * 1000)}UL'])
+
+
+@pytest.fixture(scope='session')
+def libmtc(tmp_path_factory):
+    """test/fake_libmtc.c built as a shared library (the tracker's mtc backend loads it as libMTC.so)."""
+    import subprocess
+    gcc = shutil.which('gcc') or shutil.which('cc')
+    assert gcc, 'a C compiler is needed to build the fake libMTC.so'
+    out = tmp_path_factory.mktemp('mtc') / 'libMTC.so'
+    subprocess.run([gcc, '-shared', '-fPIC', '-O1', '-o', str(out), str(HERE / 'fake_libmtc.c')], check=True)
+    return str(out)
 
 
 class _Device:

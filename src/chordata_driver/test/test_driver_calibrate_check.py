@@ -70,7 +70,7 @@ def test_calibration_from_a_bag_and_the_calibrate_cli(tmp_path, launch):
     `ros2 run chordata_driver calibrate -p bag:=...`: the params file it writes is the tracker's."""
     from dkmpc_model.bag_io import BagWriter, typestore
     from dkmpc_ros import conversions as cv
-    from dkmpc_ros.settings import read_params_file
+    from dkmpc_ros.params_files import read_params_file
     rec, _ = calibration_recording(2)
     t0 = 1.7e9
     ts = typestore()

@@ -12,7 +12,8 @@ from pymodbus.simulator import DataType, SimData, SimDevice
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from dkmpc_ros.conversions import ERROR, WARN
-from chordata_driver.valve_transports import ModbusTransport, TransportError
+from chordata_driver.valve_modbus import ModbusTransport
+from chordata_driver.valve_transports import TransportError
 
 DEVICE_ID = 3
 SETPOINTS_AT, MEASURED_AT = 10, 40

@@ -3,15 +3,11 @@
 streaming mode read back, the device clock's drift; the udp backend's source filter; the tracker
 as a lifecycle node."""
 import math
-import shutil
 import socket
-import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from geometry_msgs.msg import PointStamped
 from diagnostic_msgs.msg import DiagnosticArray
@@ -21,37 +17,8 @@ from chordata_driver.settings import TrackerSettings, build_tracker
 from chordata_driver.tracker_core import WARN, ClockMapper, RigidTransform, TrackerCore, quat_to_matrix
 from chordata_driver.udp_backend import UdpTrackerBackend, format_datagram
 from dkmpc_ros import conversions as conv
+from dkmpc_testing import node_params as params, spin_both
 from dkmpc_ros.settings import from_flat
-
-HERE = Path(__file__).parent
-
-
-@pytest.fixture(scope='module')
-def libmtc(tmp_path_factory):
-    gcc = shutil.which('gcc') or shutil.which('cc')
-    assert gcc, 'a C compiler is needed to build the fake libMTC.so'
-    out = tmp_path_factory.mktemp('mtc') / 'libMTC.so'
-    subprocess.run([gcc, '-shared', '-fPIC', '-O1', '-o', str(out), str(HERE / 'fake_libmtc.c')], check=True)
-    return str(out)
-
-
-def params(**kw):
-    return [Parameter(k.replace('__', '.'), value=v) for k, v in kw.items()]
-
-
-def spin_both(ros_node, other, pred, timeout):
-    import rclpy
-    ex = rclpy.executors.SingleThreadedExecutor(context=ros_node.context)
-    ex.add_node(ros_node)
-    ex.add_node(other)
-    deadline = time.monotonic() + timeout
-    try:
-        while time.monotonic() < deadline and not pred():
-            ex.spin_once(timeout_sec=0.01)
-    finally:
-        ex.remove_node(ros_node)
-        ex.remove_node(other)
-    return pred()
 
 TIP_OFFSET_MM = np.array([20.0, -10.0, 35.0])          # tip in the marker frame
 PIVOT_MM = np.array([15.0, -30.0, 420.0])              # where the tip stays, camera frame

@@ -5,13 +5,12 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped
-from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 
 from dkmpc_ros import conversions as conv
+from dkmpc_testing import node_params as params, spin_both
 from chordata_driver import serial_protocol as sp
 from chordata_driver.fake_valve_mcu import FakeValveMCU
 from chordata_driver.settings import ValveSettings, build_valves
@@ -20,24 +19,6 @@ from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
 from dkmpc_msgs.msg import PressureCommand, PressureState
-
-
-def params(**kw):
-    return [Parameter(k.replace('__', '.'), value=v) for k, v in kw.items()]
-
-
-def spin_both(ros_node, other, pred, timeout):
-    ex = rclpy.executors.SingleThreadedExecutor(context=ros_node.context)
-    ex.add_node(ros_node)
-    ex.add_node(other)
-    deadline = time.monotonic() + timeout
-    try:
-        while time.monotonic() < deadline and not pred():
-            ex.spin_once(timeout_sec=0.01)
-    finally:
-        ex.remove_node(ros_node)
-        ex.remove_node(other)
-    return pred()
 
 
 def test_valve_settings_name_what_is_wrong():
@@ -208,13 +189,8 @@ def test_tracker_does_not_publish_millimetres_as_metres(ros_node):
     assert tips == []
 
 
-def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path):
-    import shutil
-    import subprocess
-    from pathlib import Path
-    lib = tmp_path / 'libMTC.so'
-    subprocess.run([shutil.which('gcc') or 'cc', '-shared', '-fPIC', '-O1', '-o', str(lib),
-                    str(Path(__file__).parent / 'fake_libmtc.c')], check=True)
+def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path, libmtc):
+    lib = libmtc
     calib, markers = tmp_path / 'calib', tmp_path / 'markers'
     calib.mkdir(), markers.mkdir()
     (calib / 'HXC_1.calib').write_text('')

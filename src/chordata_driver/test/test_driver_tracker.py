@@ -1,8 +1,6 @@
 """The tracker core, the UDP backend over loopback and the mtc backend against a fake libMTC.so."""
 import math
-import shutil
 import socket
-import subprocess
 import time
 from pathlib import Path
 
@@ -14,7 +12,6 @@ from chordata_driver.settings import Plausible
 from chordata_driver.tracker_core import OK, WARN, ClockMapper, Frame, PlausibleVolume, RigidTransform, TrackerCore
 from chordata_driver.udp_backend import UdpTrackerBackend, format_datagram, parse_datagram
 
-HERE = Path(__file__).parent
 Z90 = [0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]      # +90 deg about z, (x, y, z, w)
 
 
@@ -159,15 +156,6 @@ def test_udp_backend_over_loopback_drops_malformed():
 
 PATH = [(0.01 * i, 5.0 * i, -2.0 * i, 400.0 + i, 0.0, 0.0, math.sin(0.05 * i), math.cos(0.05 * i),
          0 if i in (3, 4) else 1) for i in range(8)]
-
-
-@pytest.fixture(scope='module')
-def libmtc(tmp_path_factory):
-    gcc = shutil.which('gcc') or shutil.which('cc')
-    assert gcc, 'a C compiler is needed to build the fake libMTC.so'
-    out = tmp_path_factory.mktemp('mtc') / 'libMTC.so'
-    subprocess.run([gcc, '-shared', '-fPIC', '-O1', '-o', str(out), str(HERE / 'fake_libmtc.c')], check=True)
-    return str(out)
 
 
 @pytest.fixture

@@ -42,7 +42,8 @@ def default_excite_yaml():
 
 def load_excite_config(path) -> ExcitationConfig:
     """ExcitationConfig from an excite parameter file (``excite: ros__parameters:``) or a plain mapping."""
-    from dkmpc_ros.settings import SettingsError, from_flat, read_params_file
+    from dkmpc_ros.params_files import read_params_file
+    from dkmpc_ros.settings import SettingsError, from_flat
     if path is None:
         return ExcitationConfig()
     try:

@@ -16,7 +16,8 @@
 """
 import sys
 
-from .settings import SettingsError, help_lines
+from .settings import SettingsError
+from .settings_help import help_lines
 
 
 def help_text(prog, description, settings):

@@ -19,8 +19,9 @@ choices; length (a list of exactly that many values); type (only for a field wit
 required (True, or the values of the field named required_by for which a missing value is an
 error); read_only (default True: the value is read at start; False: changeable at run time).
 Other keys (e.g. estimate) are kept for the owner.  A node declares its ROS parameters from these
-(dkmpc_ros.params), config/*.yaml files are checked against them in the tests, and ``--help``
-lists them, so a default lives in one place.
+(dkmpc_ros.params), ROS parameter files are read and layered onto them (params_files.py),
+config/*.yaml files are checked against them in the tests, and ``--help``
+lists them (settings_help.py), so a default lives in one place.
 """
 from __future__ import annotations
 
@@ -28,7 +29,6 @@ import copy
 import dataclasses
 import difflib
 import math
-from pathlib import Path
 
 KINDS = ('bool', 'integer', 'double', 'string', 'double_array', 'integer_array', 'string_array')
 
@@ -233,80 +233,3 @@ def from_flat(cls, values, where='settings', base=None):
 
 def to_flat(obj):
     return {leaf.name: leaf.get(obj) for leaf in leaves(obj)}
-
-
-def flatten(nested, prefix=''):
-    """{'a': {'b': 1}} -> {'a.b': 1} (how ROS parameter files nest dotted names)."""
-    out = {}
-    for k, v in (nested or {}).items():
-        if isinstance(v, dict):
-            out.update(flatten(v, f'{prefix}{k}.'))
-        else:
-            out[f'{prefix}{k}'] = v
-    return out
-
-
-def read_params_file(path, node_name, plain_ok=False):
-    """The flat parameters a ROS 2 parameter file gives node ``node_name`` ('/**' entries included).
-
-    plain_ok: a file without any ``ros__parameters`` is read as a plain (nested) mapping."""
-    import yaml
-    path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as e:
-        raise SettingsError(f'cannot read parameter file {path}: {e}') from e
-    if not isinstance(data, dict):
-        raise SettingsError(f'{path}: not a ROS 2 parameter file (expected <node>: ros__parameters: ...)')
-    if plain_ok and not any(isinstance(v, dict) and 'ros__parameters' in v for v in data.values()):
-        return flatten(data)
-    flat, found = {}, False
-    for key, entry in data.items():
-        if str(key).lstrip('/') in ('**', node_name) or str(key).endswith('/' + node_name):
-            if not isinstance(entry, dict) or 'ros__parameters' not in entry:
-                raise SettingsError(f'{path}: {key}: expected ros__parameters')
-            flat.update(flatten(entry['ros__parameters']))
-            found = True
-    if not found:
-        raise SettingsError(f'{path}: no parameters for node {node_name!r} (keys: {", ".join(map(str, data))})')
-    return flat
-
-
-def from_params_files(cls, paths, node_name, overrides=None, where=None):
-    """Defaults, then each parameter file in turn (later wins), then overrides: as the node layers them."""
-    flat = {}
-    for p in paths:
-        flat.update(read_params_file(p, node_name))
-    flat.update(overrides or {})
-    return from_flat(cls, flat, where or node_name)
-
-
-def describe(leaf, default):
-    """One line of documentation: type, default, range or choices, unit, meaning."""
-    m = leaf.meta
-    parts = [m['type']]
-    if default is None:
-        req = m.get('required')
-        if req is True:
-            parts.append('required')
-        elif req:
-            parts.append(f'required for {m["required_by"]} ' + ' | '.join(req))
-        else:
-            parts.append('no default')
-    else:
-        parts.append(f'default {default!r}')
-    if m.get('choices'):
-        parts.append('one of ' + ' | '.join(map(str, m['choices'])))
-    elif m.get('lo') is not None or m.get('hi') is not None:
-        parts.append(f'range [{"-inf" if m["lo"] is None else m["lo"]}, '
-                     f'{"inf" if m["hi"] is None else m["hi"]}]')
-    if m.get('unit'):
-        parts.append(m['unit'])
-    if not m.get('read_only', True):
-        parts.append('changeable at run time')
-    return f'{leaf.name} ({", ".join(parts)}): {m["desc"]}'
-
-
-def help_lines(cls, defaults=None):
-    obj = defaults if defaults is not None else cls()
-    return [describe(leaf, leaf.get(obj)) for leaf in leaves(cls)]
