@@ -19,6 +19,7 @@ from rclpy.node import Node
 from chordata_driver import calibration as cal
 from chordata_driver.arm_protocol import HARD_MAX_KPA, run_plan
 from chordata_driver.ros_arm import RosArm, read_bag
+from chordata_driver.settings import ArmToolSettings
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
@@ -26,7 +27,7 @@ from dkmpc_ros.settings import param
 
 
 @dataclass
-class CalibrateSettings:
+class CalibrateSettings(ArmToolSettings):
     output: str = param('tracker_calibration.yaml', 'params file to write (for the tracker, after tracker.yaml)')
     bag: str = param('', 'read the recording from this rosbag2 bag instead of moving the arm')
     channels: list = param([0, 1, 2], 'channels to move, one at a time (the three of one segment at least)')
@@ -38,13 +39,8 @@ class CalibrateSettings:
                              hi=10.0, unit='s')
     arm_length_m: float = param(0.45, 'rest tip distance from the base origin along the axis (with the marker)',
                                 lo=0.05, hi=3.0, unit='m')
-    bellows_phase_deg: list = param([0.0, 0.0, 0.0], 'angle of bellows 0 of each segment about the base z', length=3,
-                                    unit='deg')
-    n_channels: int = param(9, 'channels of the valve driver', lo=1, hi=32)
-    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand output')
     tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in camera_frame_id)')
     camera_frame_id: str = param('camera', 'frame the tips must be in (the tracker run with frame_id:=camera)')
-    wait_s: float = param(20.0, 'wait this long for the valves node and the first tips', lo=0.5, hi=600.0, unit='s')
     node_name: str = param('tracker', 'node name in the written params file')
 
 

@@ -17,6 +17,7 @@ from rclpy.node import Node
 from chordata_driver import bringup_check as bc
 from chordata_driver.arm_protocol import run_plan
 from chordata_driver.ros_arm import RosArm
+from chordata_driver.settings import ArmToolSettings
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
@@ -24,7 +25,7 @@ from dkmpc_ros.settings import param
 
 
 @dataclass
-class CheckSettings:
+class CheckSettings(ArmToolSettings):
     channels: list = param([0, 1, 2, 3, 4, 5, 6, 7, 8], 'channels to pulse, in this order')
     pressure_kpa: float = param(10.0, 'pulse pressure', lo=1.0, hi=20.0, unit='kPa')
     pulse_s: float = param(2.0, 'pulse length', lo=0.5, hi=10.0, unit='s')
@@ -34,13 +35,8 @@ class CheckSettings:
     min_move_mm: float = param(1.0, 'a channel that moves the tip less than this is dead', lo=0.1, hi=50.0, unit='mm')
     direction_tol_deg: float = param(30.0, 'largest accepted direction error', lo=1.0, hi=60.0, unit='deg')
     slow_after_s: float = param(0.5, 'a delay over this is flagged slow', lo=0.01, hi=5.0, unit='s')
-    bellows_phase_deg: list = param([0.0, 0.0, 0.0], 'angle of bellows 0 of each segment about the base z', length=3,
-                                    unit='deg')
-    n_channels: int = param(9, 'channels of the valve driver', lo=1, hi=32)
-    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand output')
     tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in frame_id)')
     frame_id: str = param('chordata_base', 'frame the tips must be in (a calibrated tracker)')
-    wait_s: float = param(20.0, 'wait this long for the valves node and the first tips', lo=0.5, hi=600.0, unit='s')
     report: str = param('', 'also write the report to this file')
 
 

@@ -23,6 +23,16 @@ CAMERAS = ('mtc', 'udp')
 
 
 @dataclass
+class ArmToolSettings:
+    """What the bring-up tools (calibrate, check) share: how they reach the valves and the arm."""
+    bellows_phase_deg: list = param([0.0, 0.0, 0.0], 'angle of bellows 0 of each segment about the base z', length=3,
+                                    unit='deg')
+    n_channels: int = param(9, 'channels of the valve driver', lo=1, hi=32)
+    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand output')
+    wait_s: float = param(20.0, 'wait this long for the valves node and the first tips', lo=0.5, hi=600.0, unit='s')
+
+
+@dataclass
 class Calibration:
     translation_m: list = param(None, 'camera origin in chordata_base [x, y, z] (p_base = R p_camera + t)',
                                 type='double_array', length=3, unit='m', required=CAMERAS)
