@@ -23,7 +23,7 @@ CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve
          'chordata_driver.serial_protocol', 'chordata_driver.tracker_core', 'chordata_driver.settings',
          'chordata_driver.arm_protocol', 'chordata_driver.calibration', 'chordata_driver.bringup_check',
          'dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.scaling', 'dkmpc_model.excitation',
-         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_model.readout', 'dkmpc_controller.mpc', 'dkmpc_controller.control_loop',
+         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_model.readout', 'dkmpc_model.residuals', 'dkmpc_model.history', 'dkmpc_controller.mpc', 'dkmpc_controller.estimator', 'dkmpc_controller.targets', 'dkmpc_controller.control_loop',
          'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.params_files', 'dkmpc_ros.settings_help', 'dkmpc_ros.conversions',
          'dkmpc_ros.processes']
 LAYERS = {

@@ -3,12 +3,13 @@
 Decision variables: the inputs u_0..u_{H-1} (normalised units, n_u each).  Predicted latents
 z_1..z_H follow z_{k+1} = A z_k + B u_k (+ d, an optional constant latent disturbance).
 
-    J = sum_{k=1..H} (z_k - zr_k)' Q_k (z_k - zr_k) + sum_{k=0..H-1} u_k' R u_k
+    J = sum_{k=1..H} (z_k - zr_k)' Q_k (z_k - zr_k) + sum_{k=0..H-1} (u_k - us_k)' R (u_k - us_k)
         + sum_{k=0..H-1} (u_k - u_{k-1})' S (u_k - u_{k-1}),      u_{-1} = the last applied input
     s.t. lo <= u_k <= hi
 
-Q_H = terminal_weight * Q.  Condensed: J = 0.5 U' Hc U + f' U + c with
-f = F_z0 z0 + F_zr (Zr - Psi d) + F_up u_prev.  No solver and no rclpy here.
+Q_H = terminal_weight * Q; us_k the input targets of offset-free MPC (targets.py; 0 without).
+Condensed: J = 0.5 U' Hc U + f' U + c with f = F_z0 z0 + F_zr (Zr - Psi d) + F_up u_prev - 2 R Us.
+No solver and no rclpy here.
 """
 from dataclasses import dataclass
 
@@ -112,16 +113,20 @@ class Condensed:
             zr = zr - self.Psi @ d
         return zr
 
-    def linear_term(self, z0, Zr, u_prev, d=None):
-        return self.F_z0 @ z0 + self.F_zr @ self.effective_reference(Zr, d) + self.F_up @ u_prev
+    def linear_term(self, z0, Zr, u_prev, d=None, u_ref=None):
+        f = self.F_z0 @ z0 + self.F_zr @ self.effective_reference(Zr, d) + self.F_up @ u_prev
+        if u_ref is not None:
+            f = f - 2.0 * self.Rb * np.asarray(u_ref, dtype=float).reshape(-1)
+        return f
 
-    def cost(self, U, z0, Zr, u_prev, d=None):
+    def cost(self, U, z0, Zr, u_prev, d=None, u_ref=None):
         """J of the module docstring for a plan U (H, n_u) (the paper's cost, not halved)."""
         U = np.asarray(U, dtype=float).reshape(-1)
         e = self.Phi @ z0 + self.Gamma @ U - self.effective_reference(Zr, d)
         du = self.D @ U
         du[:self.p.n_u] -= u_prev
-        return float(e @ (self.Qb * e) + U @ (self.Rb * U) + du @ (self.Sb * du))
+        eu = U if u_ref is None else U - np.asarray(u_ref, dtype=float).reshape(-1)
+        return float(e @ (self.Qb * e) + eu @ (self.Rb * eu) + du @ (self.Sb * du))
 
     def predict(self, U, z0, d=None):
         """Predicted latents z_1..z_H (H, n_z) for a plan U."""

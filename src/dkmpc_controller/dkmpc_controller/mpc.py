@@ -14,17 +14,21 @@ Works with any object exposing the artifact API (kind, model_id, n_x, n_u, n_z, 
 encode, normalize_u, denormalize_u, normalize_x).
 """
 import time
-from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 import numpy as np
 
 from dkmpc_ros.settings import from_flat, param
 
+from dkmpc_model.history import StateBuffer, StateSpec
+
 from .condense import Condensed, MPCProblem, as_diag
+from .estimator import (DISTURBANCES, IntegralEstimator, KalmanEstimator, LatentFilterEstimator, ObserverTuning,
+                        PlainEstimator, encoder_noise_cov)
 from .solvers import BACKENDS, SolverSettings, make_solver
 from .status import Status
+from .targets import TargetCalculator
 
-OFFSET_FREE = ('none', 'integral', 'latent')
+OFFSET_FREE = ('none', 'integral', 'latent', 'kalman')
 COSTS = ('latent', 'tip')
 DELAY_SOURCES = ('stamps', 'fixed')
 MAX_DELAY = 20        # inputs kept for the latency prediction beyond the state's own
@@ -62,7 +66,23 @@ class MPCConfig:
                               "at or after the pose's stamp: the tracker's latency measured each step) | fixed "
                               '(the delay_steps newest)', choices=DELAY_SOURCES)
     offset_free: str = param('integral', 'none | integral (reference shift by a bounded integral of the tip '
-                             'error) | latent (latent disturbance estimate)', choices=OFFSET_FREE)
+                             'error) | latent (a filtered one-step latent residual) | kalman (a Kalman filter on '
+                             'the model augmented with a disturbance, and a steady-state target; estimator.py)',
+                             choices=OFFSET_FREE)
+    observer_disturbance: str = param('latent', 'kalman: the disturbance estimated: output (a tip offset) | input '
+                                      '(an input offset) | both | latent (every latent coordinate and the tip)',
+                                      choices=DISTURBANCES)
+    observer_tip_noise_m: float = param(2.5e-4, "kalman: the tracker's noise per axis (the measurement noise)",
+                                        lo=1e-6, hi=0.1, unit='m')
+    observer_output_rate_m: float = param(1e-4, 'kalman: how fast the tip offset may drift (its random walk per '
+                                          'step)', lo=0.0, hi=0.1, unit='m')
+    observer_input_rate_kpa: float = param(0.2, 'kalman: how fast the input offset may drift (its random walk '
+                                           'per step)', lo=0.0, hi=100.0, unit='kPa')
+    observer_encoder_noise_scale: float = param(1.0, "kalman: the encoded state's measurement noise, times the "
+                                                "tracker's noise through the encoder (large: the latent follows "
+                                                'the model, corrected by the tip)', lo=1e-3, hi=1e9)
+    observer_latent_ratio: float = param(0.1, "kalman, latent: the latent disturbance's random walk as a "
+                                         "fraction of the model's one-step residual covariance", lo=0.0, hi=100.0)
     integral_gain: float = param(0.03, 'integral mode: gain per step', lo=0.0, hi=1.0)
     integral_limit_m: float = param(0.02, 'integral mode: bound of the reference shift per axis', lo=0.0,
                                     hi=1.0, unit='m')
@@ -99,10 +119,7 @@ def latent_variance(model, n=512, seed=0):
 @dataclass
 class _State:
     plan: np.ndarray = None            # (H, n_u) last plan, normalised, clipped
-    u_hist: deque = field(default_factory=deque)   # applied inputs, normalised, newest last
-    integral: np.ndarray = None        # (n_x,) reference shift, m
-    d: np.ndarray = None               # (n_z,) latent disturbance
-    z_prev: np.ndarray = None          # latent of the previous measurement
+    estimate: object = None            # the estimator's last Estimate
     steps: int = 0
     fallbacks: int = 0
 
@@ -168,7 +185,38 @@ class KoopmanMPC:
                                   self.condensed)
         self.u_init_n = np.clip(np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_init_kpa)), float),
                                 self.lo, self.hi)
+        self.spec = StateSpec(self.n_tip, self.history, self.n_pressure, self.input_history, self.n_u)
+        self.estimator, self.targets = self._estimator(model, cfg)
         self.reset()
+
+    def _estimator(self, model, cfg):
+        """The estimator of offset_free and, for kalman, its target calculation (estimator.py, targets.py)."""
+        A, B = self.problem.A, self.problem.B
+        if cfg.offset_free == 'none':
+            return PlainEstimator(A, B), None
+        if cfg.offset_free == 'integral':
+            return IntegralEstimator(A, B, self.n_tip, cfg.integral_gain, cfg.integral_limit_m,
+                                     cfg.integral_window_m), None
+        if cfg.offset_free == 'latent':
+            return LatentFilterEstimator(A, B, cfg.disturbance_gain), None
+        if not self.tip_cost:
+            raise ValueError('offset_free: kalman needs cost: tip (the observer and the target weigh the tip '
+                             'through the readout)')
+        W = model.residual_cov() if hasattr(model, 'residual_cov') else None
+        Vz = encoder_noise_cov(model, self.T, cfg.observer_tip_noise_m)
+        if W is None:
+            self.warnings.append(f'model {model.model_id} has no residual_cov (trained before it was stored): '
+                                 "the observer takes the encoder's noise as the model's process noise; retrain it")
+            W = Vz
+        else:
+            W = self.T @ W @ self.T.T
+        half_u = float(np.mean(np.asarray(model.denormalize_u(np.ones(self.n_u)), float)
+                               - np.asarray(model.denormalize_u(-np.ones(self.n_u)), float))) / 2.0
+        tuning = ObserverTuning(cfg.observer_disturbance, cfg.observer_tip_noise_m / self.tip_scale,
+                                cfg.observer_output_rate_m / self.tip_scale, cfg.observer_input_rate_kpa / half_u,
+                                cfg.observer_latent_ratio)
+        est = KalmanEstimator(A, B, self.n_tip, W, cfg.observer_encoder_noise_scale * Vz, tuning)
+        return est, TargetCalculator(A, B, self.n_tip, self.lo, self.hi, est.Bd, est.Cd)
 
     def _tip_coordinates(self, model, A, B):
         """cost tip: the latent in coordinates whose first n_tip are the tip readout, (A', B', q).
@@ -229,12 +277,12 @@ class KoopmanMPC:
         return self.cfg.horizon
 
     def reset(self):
-        """Forget the plan, the input history and the offset-free states."""
-        keep = self.input_history + 1 + (self.cfg.delay_steps if self.cfg.delay_source == 'fixed' else
-                                         max(self.cfg.delay_steps, MAX_DELAY))
-        self.state = _State(u_hist=deque([self.u_init_n.copy()], maxlen=keep),
-                            integral=np.zeros(self.n_tip), d=np.zeros(self.n_z))
-        self._tips = deque(maxlen=self.history + 1)     # newest first
+        """Forget the plan, the state buffer and the estimator's state."""
+        keep = self.cfg.delay_steps if self.cfg.delay_source == 'fixed' else max(self.cfg.delay_steps, MAX_DELAY)
+        self.buffer = StateBuffer(self.spec, self.initial_command_kpa(), keep_inputs=keep)
+        self.state = _State()
+        self.estimator.reset()
+        self._stale = 0          # poses planned on again since the last fresh one
 
     # -- helpers ---------------------------------------------------------------------------------
     def _refs(self, ref_points):
@@ -257,7 +305,7 @@ class KoopmanMPC:
     def _shifted_plan(self):
         s = self.state
         if s.plan is None:
-            return np.repeat(s.u_hist[-1][None, :], self.horizon, axis=0)
+            return np.repeat(self.last_input_n[None, :], self.horizon, axis=0)
         return np.vstack([s.plan[1:], s.plan[-1:]])
 
     def reachable(self, points):
@@ -269,29 +317,8 @@ class KoopmanMPC:
         xn = np.asarray(self.model.normalize_x(np.concatenate([pts] * (self.history + 1), axis=-1)))
         return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
 
-    def _past_inputs(self, delay):
-        """The inputs applied before the measurement, newest first (normalised; (K + 1, n_u)): the
-        u_hist entries but the `delay` newest (sent after it), padded with the oldest kept."""
-        h = list(self.state.u_hist)
-        before = h[:max(1, len(h) - delay)]
-        out = before[::-1][:self.input_history + 1]
-        return np.array(out + [out[-1]] * (self.input_history + 1 - len(out)))
-
-    def _state_of(self, x, pressure=None, past=None, fresh=True):
-        """The model state for the newest tip x: earlier tips, the pressures, the previous inputs.
-        A pose seen before (fresh False) is not a new sample of the history."""
-        if self.history == 0:
-            tips = x
-        else:
-            if fresh or not self._tips:
-                self._tips.appendleft(x.copy())
-            tips = np.concatenate(list(self._tips) + [self._tips[-1]] * (self.history + 1 - len(self._tips)))
-        parts = [tips]
-        if self.n_pressure:
-            parts.append(pressure)
-        if self.input_history:
-            parts.append(np.asarray(self.model.denormalize_u(past[:self.input_history]), float).reshape(-1))
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+    def _norm_u(self, inputs_kpa):
+        return [np.asarray(self.model.normalize_u(u), dtype=float) for u in inputs_kpa]
 
     def _ref_states(self, R, r_now, plan=None, past=None, pressure=None):
         """Reference tips (H, n_tip) -> reference states (H, n_x): each with its own past points and, in a
@@ -319,8 +346,7 @@ class KoopmanMPC:
 
     def notify_applied(self, u_kpa):
         """Tell the controller what was really sent when it was not the step's output (hold, vent)."""
-        u_n = np.clip(np.asarray(self.model.normalize_u(np.asarray(u_kpa, float)), float), self.lo, self.hi)
-        self.state.u_hist.append(u_n)
+        self.buffer.push_input(np.asarray(u_kpa, dtype=float))
         self.state.plan = None
 
     # -- the control step ------------------------------------------------------------------------
@@ -340,7 +366,7 @@ class KoopmanMPC:
         frame): it is not appended to the tip history again.
         """
         t0 = time.perf_counter()
-        cfg, s = self.cfg, self.state
+        cfg, s, buf = self.cfg, self.state, self.buffer
         R = self._refs(ref_points)
         x = np.asarray(x_tip, dtype=float).reshape(-1)
         if x.shape != (self.n_tip,):
@@ -351,11 +377,11 @@ class KoopmanMPC:
             if pressure.shape != (self.n_pressure,):
                 raise ValueError(f'pressure: expected ({self.n_pressure},) kPa, got {pressure.shape}')
         delay = cfg.delay_steps if delay is None else int(delay)
-        delay = min(max(delay, 0), len(s.u_hist) - 1)
+        delay = min(max(delay, 0), len(buf.inputs) - 1)
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
         err = float(np.linalg.norm(x - r_now)) if np.all(np.isfinite(x)) else float('nan')
         reach = bool(np.all(self.reachable(R)))
-        u_prev = s.u_hist[-1]
+        u_prev = self.last_input_n
         warm = self._shifted_plan()
         info = {'tracking_error_m': err, 'reference_reachable': reach, 'iterations': 0,
                 'solve_time_s': 0.0, 'cost': float('nan'), 'fallback': False}
@@ -365,54 +391,51 @@ class KoopmanMPC:
         elif self.n_pressure and not np.all(np.isfinite(pressure)):
             plan, status = warm, Status('fallback', 'no finite pressure state')
         else:
-            if cfg.offset_free == 'integral':
-                e = r_now - x
-                if cfg.integral_window_m > 0:   # a bounded increment: no wind-up in transients
-                    n = float(np.linalg.norm(e))
-                    if n > cfg.integral_window_m:
-                        e = e * (cfg.integral_window_m / n)
-                if reach:          # anti-windup: no integration towards an unreachable reference
-                    s.integral = np.clip(s.integral + cfg.integral_gain * e,
-                                         -cfg.integral_limit_m, cfg.integral_limit_m)
-                R = R + s.integral
-            past = self._past_inputs(delay) if (self.input_history or self.n_pressure) else None
-            xs = self._state_of(x, pressure, past, fresh)
+            buf.push_tip(x, fresh)
+            xs = buf.state(delay, pressure)
+            z_m = np.asarray(self.model.encode(xs), dtype=float)
+            if self.T is not None:
+                z_m = self.T @ z_m
+            y_m = (x - self.tip_mid) / self.tip_scale - self.cy if self.tip_cost else None
+            n_new = self._stale + 1       # samples since the previous fresh one (dropped frames between)
+            self._stale = 0 if fresh else self._stale + 1
+            before = self._norm_u(buf.inputs_before(delay, n_new)[::-1])
+            after = self._norm_u(buf.inputs_after(delay))
+            est = self.estimator.update(z_m, y_m, before, after, fresh, reach, r_now - x)
+            s.estimate = est
+            if est.ref_shift_m is not None:
+                R = R + est.ref_shift_m
+            u_ref = None
             if self.tip_cost:
-                z_meas = self.T @ np.asarray(self.model.encode(xs), dtype=float)
                 Zr = np.zeros((self.horizon, self.n_z))
                 Zr[:, :self.n_tip] = (R - self.tip_mid) / self.tip_scale - self.cy
+                if self.targets is not None:
+                    u_ref, target_ok = self.targets.inputs(Zr[:, :self.n_tip], est.d, est.z, u_prev)
+                    info['target_reachable'] = target_ok
+                    Zr[:, :self.n_tip] -= est.tip_offset
             else:
-                Xr = self._ref_states(R, r_now + (s.integral if cfg.offset_free == 'integral' else 0.0), warm,
-                                      past, pressure)
-                Zall = np.asarray(self.model.encode(np.vstack([xs[None, :], Xr])), dtype=float)
-                z_meas, Zr = Zall[0], Zall[1:]
-            d = None
-            if cfg.offset_free == 'latent':
-                if s.z_prev is not None and len(s.u_hist) >= 1:
-                    resid = z_meas - (self.problem.A @ s.z_prev + self.problem.B @ s.u_hist[-1])
-                    s.d = (1 - cfg.disturbance_gain) * s.d + cfg.disturbance_gain * resid
-                s.z_prev = z_meas
-                d = s.d
-            z0 = z_meas
-            if delay > 0:   # inputs sent after the measurement was taken, oldest first
-                hist = list(s.u_hist)[-delay:]
-                for u in hist:
-                    z0 = self.problem.A @ z0 + self.problem.B @ u + (0 if d is None else d)
-            res = self.solver.solve(z0, Zr, u_prev, d, warm if cfg.warm_start else None)
+                past = self._norm_u(buf.inputs_before(delay, self.input_history + 1))
+                Xr = self._ref_states(R, r_now + (est.ref_shift_m if est.ref_shift_m is not None else 0.0),
+                                      warm, past, pressure)
+                Zr = np.asarray(self.model.encode(Xr), dtype=float)
+            z0, d = est.z0, est.d_latent
+            res = self.solver.solve(z0, Zr, u_prev, d, warm if cfg.warm_start else None, u_ref)
             info['iterations'] = res.iterations
             info['solve_time_s'] = res.solve_time_s
             if res.ok:
                 plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')
-                info['cost'] = self.condensed.cost(plan, z0, Zr, u_prev, d)
+                info['cost'] = self.condensed.cost(plan, z0, Zr, u_prev, d, u_ref)
             else:
                 plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
         if status.word == 'fallback':
             info['fallback'] = True
             s.fallbacks += 1
+        if info.get('target_reachable') is False:
+            status = status.with_note('target unreachable: the nearest steady state in the input bounds')
         s.plan = plan
-        s.u_hist.append(plan[0].copy())
-        s.steps += 1
         u_kpa = self._to_kpa(plan[0])
+        buf.push_input(u_kpa)
+        s.steps += 1
         info['status'] = status
         info['step_time_s'] = time.perf_counter() - t0
         return u_kpa, info
@@ -420,6 +443,11 @@ class KoopmanMPC:
     def initial_command_kpa(self):
         """The input assumed applied before the first step, kPa, within the bounds."""
         return self._to_kpa(self.u_init_n)
+
+    @property
+    def last_input_n(self):
+        """The input applied last, normalised (clipped to the bounds)."""
+        return np.clip(np.asarray(self.model.normalize_u(self.buffer.inputs[-1]), float), self.lo, self.hi)
 
     def plan_kpa(self):
         """The last plan (H, n_u) in kPa, or None before the first step."""

@@ -5,7 +5,7 @@ step receives only vectors: the initial latent z0, the latent reference (H, n_z)
 applied input, an optional latent disturbance d and a warm start (the shifted previous plan).
 
     solver = make_solver('daqp', problem, SolverSettings())
-    res = solver.solve(z0, Zr, u_prev, d=None, warm_U=None)   # QPResult
+    res = solver.solve(z0, Zr, u_prev, d=None, warm_U=None, u_ref=None)   # QPResult
 
 Backends:
 - 'daqp'            condensed QP, box bounds, DAQP dual active-set (exact); warm start = the
@@ -53,7 +53,7 @@ class QPSolver:
         self.settings = settings
         self.c = condensed if condensed is not None else Condensed(problem)
 
-    def solve(self, z0, Zr, u_prev, d=None, warm_U=None) -> QPResult:
+    def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None) -> QPResult:
         raise NotImplementedError
 
     def _timed_out(self, elapsed):
@@ -95,8 +95,8 @@ class DAQPSolver(QPSolver):
         sense[u <= self.c.lb + tol] = self._ACTIVE | self._LOWER
         return sense
 
-    def solve(self, z0, Zr, u_prev, d=None, warm_U=None):
-        f = self.c.linear_term(z0, Zr, u_prev, d)
+    def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None):
+        f = self.c.linear_term(z0, Zr, u_prev, d, u_ref)
         t0 = time.perf_counter()
         if warm_U is not None:
             self.model.update(f=f, sense=self._sense(warm_U))
@@ -160,14 +160,17 @@ class OSQPSparseSolver(_OSQPBase):
         self.prob.setup(sp.triu(P, format='csc'), np.zeros(self.nZ + self.nU), Acon, self.l, self.u,
                         **self._osqp_settings())
 
-    def solve(self, z0, Zr, u_prev, d=None, warm_U=None):
+    def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None):
         nz = self.p.n_z
         beq = np.zeros(self.nZ) if d is None else np.tile(d, self.p.horizon)
         beq[:nz] += self.p.A @ z0
         self.l[:self.nZ] = beq
         self.u[:self.nZ] = beq
         zr = np.asarray(Zr, dtype=float).reshape(-1)
-        q = np.concatenate([-2.0 * self.c.Qb * zr, self.c.F_up @ u_prev])
+        qu = self.c.F_up @ u_prev
+        if u_ref is not None:
+            qu = qu - 2.0 * self.c.Rb * np.asarray(u_ref, dtype=float).reshape(-1)
+        q = np.concatenate([-2.0 * self.c.Qb * zr, qu])
         t0 = time.perf_counter()
         self.prob.update(q=q, l=self.l, u=self.u)
         if warm_U is not None:
@@ -189,8 +192,8 @@ class OSQPCondensedSolver(_OSQPBase):
         self.prob.setup(sp.triu(sp.csc_matrix(self.c.Hc), format='csc'), np.zeros(n),
                         sp.eye(n, format='csc'), self.c.lb, self.c.ub, **self._osqp_settings())
 
-    def solve(self, z0, Zr, u_prev, d=None, warm_U=None):
-        f = self.c.linear_term(z0, Zr, u_prev, d)
+    def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None):
+        f = self.c.linear_term(z0, Zr, u_prev, d, u_ref)
         t0 = time.perf_counter()
         self.prob.update(q=f)
         if warm_U is not None:

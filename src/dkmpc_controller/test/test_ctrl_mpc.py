@@ -65,7 +65,7 @@ def test_bounds_are_never_violated(seed, scale, backend):
         assert np.all(raw.plans[-1] >= mpc.lo - tol) and np.all(raw.plans[-1] <= mpc.hi + tol)
         assert np.all(u >= 2.0) and np.all(u <= 35.0), (u, info['status'])
         assert np.all(mpc.plan_kpa() >= 2.0) and np.all(mpc.plan_kpa() <= 35.0)
-        np.testing.assert_allclose(m.denormalize_u(mpc.state.u_hist[-1]), u, atol=1e-9)
+        np.testing.assert_allclose(mpc.buffer.inputs[-1], u, atol=1e-9)
 
 
 @pytest.mark.parametrize('backend', BACKENDS)
@@ -147,7 +147,7 @@ def test_unreachable_reference_is_reported_and_commands_stay_bounded():
     u, info = mpc.step(m.denormalize_x(np.zeros(3)), far)
     assert info['reference_reachable'] is False
     assert np.all((u >= 0) & (u <= 40))
-    assert np.all(mpc.state.integral == 0)        # no wind-up towards it
+    assert np.all(mpc.estimator.integral == 0)        # no wind-up towards it
     _, info = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.zeros(3)))
     assert info['reference_reachable'] is True
 
@@ -179,11 +179,11 @@ def test_delay_compensation_predicts_over_the_sent_inputs():
     x = m.denormalize_x(np.zeros(3))
     for _ in range(3):
         mpc.step(x, x)
-    hist = list(mpc.state.u_hist)
+    hist = list(mpc.buffer.inputs)
     assert len(hist) == 3        # delay_steps + 1 inputs remembered
     mpc.notify_applied(np.zeros(9))
     assert mpc.state.plan is None
-    np.testing.assert_allclose(mpc.state.u_hist[-1], m.normalize_u(np.zeros(9)))
+    np.testing.assert_allclose(mpc.buffer.inputs[-1], np.zeros(9))
 
 
 class ScaledLatent:
@@ -225,11 +225,11 @@ def test_a_model_with_tip_history_gets_stacked_states():
     a, b = np.array([0.01, 0, 0.4]), np.array([0.02, 0, 0.4])
     refs = np.array([[0, 0, 0.41], [0, 0, 0.42], [0, 0, 0.43]])
     mpc.step(a, refs, ref_now=np.array([0, 0, 0.40]))
-    np.testing.assert_allclose(seen[-1][0], np.r_[a, a])          # no earlier tip yet: padded
+    np.testing.assert_allclose(seen[-2], np.r_[a, a])          # no earlier tip yet: padded
     mpc.step(b, refs, ref_now=np.array([0, 0, 0.40]))
-    np.testing.assert_allclose(seen[-1][0], np.r_[b, a])          # newest first
-    np.testing.assert_allclose(seen[-1][1:, 2], [0.41, 0.42, 0.43])
-    np.testing.assert_allclose(seen[-1][1:, 5], [0.40, 0.41, 0.42])   # each reference with its past point
+    np.testing.assert_allclose(seen[-2], np.r_[b, a])          # newest first
+    np.testing.assert_allclose(seen[-1][:, 2], [0.41, 0.42, 0.43])
+    np.testing.assert_allclose(seen[-1][:, 5], [0.40, 0.41, 0.42])   # each reference with its past point
     with pytest.raises(ValueError, match=r'x_tip: expected \(3,\)'):
         mpc.step(np.zeros(6), refs)
 

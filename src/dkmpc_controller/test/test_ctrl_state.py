@@ -62,8 +62,8 @@ def test_latency_counted_from_stamps_and_inputs_before_the_measurement():
         loop.tick(t)
         t += 0.05
     assert seen[-1] == 1                          # the command sent at the pose's stamp
-    hist = list(mpc.state.u_hist)
-    past = mpc._past_inputs(1)
+    hist = list(mpc.buffer.inputs)
+    past = mpc.buffer.inputs_before(1, 1)
     np.testing.assert_allclose(past[0], hist[-2])      # u_(k-1): the one before the newest
 
 

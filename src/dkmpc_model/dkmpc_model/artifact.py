@@ -28,6 +28,10 @@ rbf: ``centers`` (n_c, n_x) in normalised units, ``C`` (n_x, n_z)
     the linear tip readout ``tip_n ~= readout[:, :n_z] z + readout[:, n_z]`` (readout.py); the RBF
     model's is the first n_tip rows of C.
 
+``residual_cov`` (n_z, n_z), optional (written by training)
+    the covariance of the one-step latent residuals phi(x+) - A phi(x) - B u_n on the training
+    tuples (residuals.py): the process noise of the controller's observer.
+
 The model id is ``<kind>-<12 hex digits>``: a SHA-256 over the names, shapes and bytes of all
 arrays except ``meta``; loading recomputes it, so a damaged archive is reported as such.
 """
@@ -227,6 +231,9 @@ class KoopmanModel:
         if 'readout' in a and a['readout'].shape != (self.n_tip, self.n_z + 1):
             raise ArtifactError(f'mismatched dimensions: readout is {a["readout"].shape}, expected '
                                 f'({self.n_tip}, {self.n_z + 1})')
+        if 'residual_cov' in a and a['residual_cov'].shape != (self.n_z, self.n_z):
+            raise ArtifactError(f'mismatched dimensions: residual_cov is {a["residual_cov"].shape}, expected '
+                                f'({self.n_z}, {self.n_z})')
         self.metadata.update(format=FORMAT, format_version=FORMAT_VERSION, kind=kind,
                              model_id=self.model_id, n_x=self.n_x, n_u=self.n_u, n_z=self.n_z,
                              history=self.history, n_tip=self.n_tip, input_history=self.input_history,
@@ -311,6 +318,11 @@ class KoopmanModel:
         if self.C is not None:
             return self.C[:self.n_tip].copy(), np.zeros(self.n_tip)
         return None
+
+    def residual_cov(self):
+        """(n_z, n_z) covariance of the one-step latent residuals on the training data, or None."""
+        r = self._arrays.get('residual_cov')
+        return None if r is None else r.copy()
 
     def tip_of(self, x):
         """The current tip (..., n_tip) of model states (..., n_x)."""

@@ -11,9 +11,11 @@ On the simulated arm the tip alone is not a state: its pneumatic lag and dead ti
 lightly damped bending modes make x_{k+1} depend on how the tip is moving and on the pressures
 under way, which one tip sample cannot tell (see the README, "## Models"). `train --history D
 --input-history K --pressure-topic T` trains on these states; the model file records
-``history``, ``n_tip``, ``input_history``, ``n_pressure`` and ``pressure_topic``, and a
-controller builds the state with ``KoopmanModel.state_of``.
+``history``, ``n_tip``, ``input_history``, ``n_pressure`` and ``pressure_topic``.  Training and
+scoring build the states with ``stack_state``; the controller builds the same rows online with a
+``StateBuffer`` (a parity test replays a bag through both, to the bit).
 """
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,6 +79,52 @@ def stack_state(seg, spec):
     parts = tips + ([seg.x[s0:, n_tip:n_tip + n_p]] if n_p else [])
     parts += [seg.u[s0 - j:s0 - j + n] for j in range(1, K + 1)]    # u_{k-j} for k = s0..T
     return Segment(np.concatenate(parts, axis=1), seg.u[s0:], seg.t[s0:], seg.bag)
+
+
+class StateBuffer:
+    """The state online, as ``stack_state`` builds it from a recording: push each tip sample and each
+    input applied, read the state of the newest sample.
+
+    Until enough samples have arrived the oldest tip and input kept stand in for the missing ones
+    (training drops those first rows instead).  The inputs are kept in kPa, as sent (what the
+    recording holds); ``delay`` counts the inputs sent after the newest tip sample (latency), which
+    are not yet part of its state."""
+
+    def __init__(self, spec, u_init_kpa, keep_inputs=0):
+        self.spec = spec
+        self.tips = deque(maxlen=spec.history + 1)          # newest first
+        self.inputs = deque([np.array(u_init_kpa, dtype=float)],
+                            maxlen=spec.input_history + 1 + int(keep_inputs))   # newest last
+
+    def push_tip(self, tip, fresh=True):
+        """A tip sample (n_tip,) m; fresh False: the sample pushed last, seen again (not a new sample)."""
+        if fresh or not self.tips:
+            self.tips.appendleft(np.array(tip, dtype=float))
+
+    def push_input(self, u_kpa):
+        self.inputs.append(np.array(u_kpa, dtype=float))
+
+    def inputs_before(self, delay, n):
+        """The n inputs applied before the newest sample, newest first (n, n_u) kPa: all but the `delay`
+        newest, padded with the oldest kept."""
+        h = list(self.inputs)
+        before = h[:max(1, len(h) - delay)][::-1][:n]
+        return before + [before[-1]] * (n - len(before))
+
+    def inputs_after(self, delay):
+        """The `delay` newest inputs (sent after the newest sample), oldest first."""
+        return list(self.inputs)[len(self.inputs) - delay:] if delay > 0 else []
+
+    def state(self, delay=0, pressure=None):
+        """The model state (n_x,) of the newest tip sample: [tips newest first, pressures, u_{k-1}..u_{k-K}]."""
+        spec = self.spec
+        tips = list(self.tips)
+        parts = tips + [tips[-1]] * (spec.history + 1 - len(tips))
+        if spec.n_pressure:
+            parts.append(np.asarray(pressure, dtype=float).reshape(spec.n_pressure))
+        if spec.input_history:
+            parts += self.inputs_before(delay, spec.input_history)
+        return np.concatenate(parts) if len(parts) > 1 else parts[0].copy()
 
 
 def stack_segment(seg, history):

@@ -130,6 +130,14 @@ def stable_deep(model, log=print):
     return out
 
 
+def with_residuals(model, train, info, log=print):
+    """The model with its one-step latent residual covariance on the training tuples (residuals.py)."""
+    from .residuals import with_residual_cov
+    model, info['residuals'] = with_residual_cov(model, *train.tuples())
+    log(f"one-step latent residuals (the observer's process noise): trace {info['residuals']['trace']:.3g}")
+    return model
+
+
 def fit(kind, train, val, args, progress=True, log=print):
     """Fit a model of `kind` on the splits; returns (KoopmanModel, info dict, history or None).
 
@@ -159,7 +167,7 @@ def fit(kind, train, val, args, progress=True, log=print):
         model, info['readout'] = with_readout(model, train.tuples()[0])
         log('tip readout (linear, for the MPC\'s cost: tip): RMSE on the training states '
             + ' / '.join(f'{1e3 * v:.2f}' for v in info['readout']['rmse_m']) + ' mm per axis')
-        return model, info, result.history
+        return with_residuals(model, train, info, log), info, result.history
     if kind == 'rbf':
         from .rbf import fit_rbf
         cfg = rbf_config(args)
@@ -169,7 +177,7 @@ def fit(kind, train, val, args, progress=True, log=print):
         log(f"RBF EDMDc: {cfg.n_centers} centres ({cfg.centers}), width {cfg.width}, ridge "
             f"{info['ridge_used']:g}, spectral radius of A {info['spectral_radius']:.5f}"
             f"{'' if info['stable'] else ' (UNSTABLE: above the limit after every ridge tried)'}")
-        return model, info, None
+        return with_residuals(model, train, info, log), info, None
     raise ValueError(f"unknown kind {kind!r} (use 'deep' or 'rbf')")
 
 

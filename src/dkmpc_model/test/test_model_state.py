@@ -97,3 +97,33 @@ def test_the_default_state_without_pressures_in_the_bags_says_so_and_trains(bags
     assert m.n_pressure == 0
     assert (m.history, m.input_history) == tuple(train_cli.DEFAULT_STATE_NO_PRESSURE[k]
                                                  for k in ('history', 'input_history'))
+
+
+@pytest.mark.parametrize('spec', [StateSpec(3, 2, 0, 2, 9), StateSpec(3, 1, 9, 2, 9), StateSpec(3, 0, 0, 0, 9),
+                                  StateSpec(3, 2, 0, 0, 9)])
+def test_the_online_state_buffer_builds_what_training_stacked_to_the_bit(bags, spec):
+    """Parity of train and serve: a recorded bag replayed sample by sample through the controller's
+    StateBuffer (push the tip, read the state, push the command sent) gives every row that training's
+    stack_state built for the same sample, bit for bit; dropped frames (a tip seen again) are not new
+    samples."""
+    from dkmpc_model.history import StateBuffer
+    with_p, _ = bags
+    trajs = load_bags([with_p], pressure_topic=PT if spec.n_pressure else None)
+    seg = trajs.segments[0]
+    stacked = stack_state(seg, spec)
+    buf = StateBuffer(spec, seg.u[0])
+    rows = []
+    for k in range(len(seg.x)):
+        buf.push_tip(seg.x[k, :3])
+        if k % 7 == 3:
+            buf.push_tip(seg.x[k, :3], fresh=False)      # the same frame again
+        rows.append(buf.state(0, seg.x[k, 3:3 + spec.n_pressure] if spec.n_pressure else None))
+        if k < len(seg.u):
+            buf.push_input(seg.u[k])
+    online = np.array(rows[spec.start:])
+    assert online.shape == stacked.x.shape
+    np.testing.assert_array_equal(online, stacked.x)
+    # with latency: the `delay` newest commands are not yet in the state of the newest sample
+    buf.push_input(seg.u[-1] + 1.0)
+    np.testing.assert_array_equal(buf.state(1, seg.x[-1, 3:3 + spec.n_pressure] if spec.n_pressure else None),
+                                  rows[-1])

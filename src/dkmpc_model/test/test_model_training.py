@@ -147,6 +147,10 @@ def test_train_and_score_executables_on_bags(tmp_path):
     assert meta['metrics']['steps'] == 10 and meta['metrics']['samples'] > 0
     assert model.tip_readout()[0].shape == (3, model.n_z) and 'tip readout' in r.stdout
     assert meta['readout']['fit_states'] > 1000 and max(meta['readout']['rmse_m']) < 0.05
+    # the observer's process noise: the one-step latent residuals' covariance on the training tuples
+    W = model.residual_cov()
+    assert W.shape == (model.n_z, model.n_z) and np.allclose(W, W.T) and np.all(np.linalg.eigvalsh(W) > -1e-12)
+    assert meta['residuals']['tuples'] > 1000 and np.isclose(meta['residuals']['trace'], np.trace(W))
     assert json.loads((tmp_path / 'report.json').read_text())['model_id'] == model.model_id
 
     js = tmp_path / 'score.json'
