@@ -21,7 +21,13 @@ mpc:
     u_max_kpa: 40.0
     delay_steps: 0
     delay_source: fixed
-    offset_free: integral
+    offset_free: integral           # kalman: README, "Offset-free MPC by an observer" (with delay_source: stamps)
+    observer_disturbance: latent
+    observer_tip_noise_m: 0.00025
+    observer_output_rate_m: 0.0001
+    observer_input_rate_kpa: 0.2
+    observer_encoder_noise_scale: 1.0
+    observer_latent_ratio: 0.3
     integral_gain: 0.03
     integral_limit_m: 0.02
     integral_window_m: 0.005

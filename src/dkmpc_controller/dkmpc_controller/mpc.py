@@ -81,7 +81,7 @@ class MPCConfig:
     observer_encoder_noise_scale: float = param(1.0, "kalman: the encoded state's measurement noise, times the "
                                                 "tracker's noise through the encoder (large: the latent follows "
                                                 'the model, corrected by the tip)', lo=1e-3, hi=1e9)
-    observer_latent_ratio: float = param(0.1, "kalman, latent: the latent disturbance's random walk as a "
+    observer_latent_ratio: float = param(0.3, "kalman, latent: the latent disturbance's random walk as a "
                                          "fraction of the model's one-step residual covariance", lo=0.0, hi=100.0)
     integral_gain: float = param(0.03, 'integral mode: gain per step', lo=0.0, hi=1.0)
     integral_limit_m: float = param(0.02, 'integral mode: bound of the reference shift per axis', lo=0.0,
