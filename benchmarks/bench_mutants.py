@@ -54,6 +54,7 @@ MUTANTS = [
     Mutant('sim: hysteresis play widths halved', SIM + 'config.py', [('[0.0, 0.5, 1.0, 1.5]', '[0.0, 0.25, 0.5, 0.75]')], [PHYS]),
     Mutant('sim: no corrector step', SIM + 'plant.py', [('self._x = xp + G1 @ (r1 - r0)', 'self._x = xp')], [PHYS]),
     Mutant('sim: tracker noise +30 %', SIM + 'config.py', [('noise_std_m: float = _p(2.5e-4,', 'noise_std_m: float = _p(3.25e-4,')], [PHYS]),
+    Mutant('sim: tracker bias not applied', SIM + 'tracker.py', [('self.source() + self.bias + self.noise', 'self.source() + self.noise')], [PHYS]),
     # -- the dataset -----------------------------------------------------------------------------
     Mutant('dataset: gap boundary exclusive (1.5x is a dropout)', DS, [('gap_ok = gaps <= limit', 'gap_ok = gaps < limit')], [DS_T]),
     Mutant('dataset: alignment off by one (command <= t_{k+1})', DS, [("side = 'left' if align == 'before_next' else 'right'", "side = 'right'")], [DS_T]),

@@ -114,6 +114,10 @@ class TrackerConfig:
                              0.0, 0.9, '')
     dropout_mean_frames: float = _p(1.5, 'mean length of a dropout in frames (geometric)',
                                     1.0, 100.0, 'frames')
+    bias_m: list = _p(
+        [0.0, 0.0, 0.0], 'constant calibration error added to every reported tip sample (x, y, z '
+        'in chordata_base), after the true tip and before the noise; 0: a calibrated tracker',
+        -0.1, 0.1, 'm', estimate=False, length=3)
 
 
 @dataclass

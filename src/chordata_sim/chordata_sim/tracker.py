@@ -22,7 +22,8 @@ class Tracker:
     Every frame draws its noise and its dropout decision from the tracker's own random streams,
     whether or not it is dropped, so one seed gives the same noise sequence whatever happens.
     Dropouts: a frame starts one with probability ``dropout_rate``; a dropout lasts a
-    geometric number of frames with mean ``dropout_mean_frames``.
+    geometric number of frames with mean ``dropout_mean_frames``.  Every reported position is
+    the true tip plus ``bias_m`` (a calibration error, constant) plus the noise.
     """
 
     def __init__(self, config: TrackerConfig, source: Callable[[], np.ndarray], seed=0):
@@ -30,6 +31,7 @@ class Tracker:
         self.source = source
         self.period = 1.0 / config.rate_hz
         self.noise = float(config.noise_std_m)
+        self.bias = np.asarray(config.bias_m, dtype=float).reshape(3)
         self.latency = float(config.latency_s)
         self.p_start = float(config.dropout_rate)
         self.p_continue = 1.0 - 1.0 / float(config.dropout_mean_frames)
@@ -52,4 +54,4 @@ class Tracker:
         if self._in_dropout:
             self.dropouts += 1
             return None
-        return TipSample(float(t), float(t) + self.latency, self.source() + self.noise * n)
+        return TipSample(float(t), float(t) + self.latency, self.source() + self.bias + self.noise * n)

@@ -42,5 +42,6 @@
       latency_s: 0.05   # s
       dropout_rate: 0.01   # 
       dropout_mean_frames: 1.5   # frames
+      bias_m: [0.0, 0.0, 0.0]   # m
     integrator:
       substep_s: 0.025   # s

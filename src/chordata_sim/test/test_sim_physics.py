@@ -213,6 +213,27 @@ def test_tracker_noise_latency_and_dropouts():
     assert 0.003 < frac < 0.04                      # 1 % of frames start a dropout of 1.5 frames
 
 
+
+def test_tracker_bias_offsets_every_sample_and_not_the_arm():
+    """tracker.bias_m: each reported sample is the same run's sample plus the bias (the same noise,
+    the same dropouts), and the arm itself does not move."""
+    bias = [0.003, -0.002, 0.001]
+    runs = []
+    for b in ([0.0, 0.0, 0.0], bias):
+        s = Simulator(SimConfig().with_overrides({'tracker.bias_m': b}), seed=5)
+        s.command(np.tile([10.0, 30.0, 0.0], 3))
+        samples, tips = [], []
+        for _ in range(60):
+            samples += s.advance(0.05)
+            tips.append(s.tip())
+        runs.append((np.array([g.stamp for g in samples]), np.array([g.position for g in samples]),
+                     np.array(tips)))
+    (t0, p0, tip0), (t1, p1, tip1) = runs
+    assert len(t0) >= 50 and np.array_equal(t0, t1)
+    np.testing.assert_allclose(p1 - p0, np.tile(bias, (len(p0), 1)), rtol=0, atol=1e-12)
+    assert np.array_equal(tip0, tip1)
+
+
 def test_integration_error_against_a_fine_step():
     """README, Numerics: 10 s of 40 kPa bang-bang steps, the default 25 ms step against 0.5 ms:
     0.05 mm RMS, 0.12 mm max."""
