@@ -31,7 +31,7 @@ LAYERS = {
     'model and controller without the simulator': (
         ['chordata_sim'], ['dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.train_cli',
                            'dkmpc_model.encoder_node', 'dkmpc_model.collect_sim', 'dkmpc_controller.mpc',
-                           'dkmpc_controller.evaluate_cli', 'dkmpc_controller.mpc_node',
+                           'dkmpc_controller.evaluate_cli', 'dkmpc_controller.plant_changes', 'dkmpc_controller.mpc_node',
                            'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop']),
     'driver without the simulator or the model': (
         ['chordata_sim', 'dkmpc_model', 'dkmpc_controller'],

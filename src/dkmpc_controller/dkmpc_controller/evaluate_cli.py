@@ -7,6 +7,12 @@ same experiment runs through the real nodes (chordata_sim sim, reference, mpc) a
 DDS on loopback.  Prints Table I (mean error, mm) and a detail table (RMSE, p95, max, step time),
 writes OUT/results.json (one row per model and trajectory) and OUT/<trajectory>.png plots like
 the paper's Fig. 7-8 (reference vs actual, error over time).
+
+    evaluate --model runs/dkmpc.npz --model runs/kmpc.npz --plant-changes --out results/plants/
+
+runs the built-in list of plant changes (plant_changes.py: payload, stiffness, damping, valves,
+latency, tip offset, and the nominal plant) on "O", the circle at 0.05 m/s and the 60 mm steps,
+without retraining, and prints one table against the nominal plant.
 """
 import os
 
@@ -22,6 +28,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from . import plant_changes
 
 CONTROLLER = {'deep': 'DK-MPC', 'rbf': 'K-MPC'}
 
@@ -62,6 +70,16 @@ def load_settings(config, sets, model_path):
                                  where='evaluate: controller settings'), files
     except (SettingsError, yaml.YAMLError) as e:
         raise SystemExit(str(e))
+
+
+def controller_config(config, sets, model_path, graph=False):
+    """(MPCConfig, reference_lead_s, MpcNodeSettings, parameter files) as evaluate runs them: in-process
+    without a wall-clock cut-off (time_limit_s 0, unless --set names it), so a seed gives one result."""
+    settings, param_files = load_settings(config, sets, model_path)
+    cfg = settings.mpc_config()
+    if not graph and 'time_limit_s' not in sets:
+        cfg.time_limit_s = 0.0
+    return cfg, settings.reference_lead_s, settings, param_files
 
 
 def parse_trajectories(text):
@@ -169,8 +187,8 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--model', action='append', required=True, metavar='M',
                     help='model artifact (.npz); repeat for several (e.g. DK-MPC and K-MPC)')
-    ap.add_argument('--trajectory', default='O,T,H,U', help='comma list of O,T,H,U,targets,circle,figure8,steps '
-                    'or CSV paths (default O,T,H,U)')
+    ap.add_argument('--trajectory', default=None, help='comma list of O,T,H,U,targets,circle,figure8,steps '
+                    'or CSV paths (default O,T,H,U; with --plant-changes: O, circle at 0.05 m/s, steps 0.06 m)')
     ap.add_argument('--speed', type=float, default=None, metavar='V',
                     help='letters, circle and figure8 at V m/s along the path (default: 25 s per figure)')
     ap.add_argument('--step-size', type=float, default=None, metavar='M',
@@ -178,6 +196,10 @@ def main(argv=None):
     ap.add_argument('--sim-set', action='append', default=[], metavar='SECTION.NAME=VALUE',
                     help='evaluate on a changed plant without retraining, e.g. --sim-set arm.payload_kg=0.2 '
                     '(any simulator parameter)')
+    ap.add_argument('--plant-changes', nargs='?', const='all', default=None, metavar='NAMES',
+                    help='run the built-in plant changes without retraining (all, or a comma list of '
+                    + ', '.join(c.name for c in plant_changes.PLANT_CHANGES) + '; the nominal plant always) '
+                    'and print one table against the nominal plant; on top of any --sim-set')
     ap.add_argument('--out', default=None, metavar='DIR', help='write results.json, plots and each run\'s time '
                     'series (series/<controller>_<trajectory>.csv: t,x,y,z,x_ref,y_ref,z_ref in s and m) here')
     ap.add_argument('--seed', type=int, default=0, help='simulator seed (default 0)')
@@ -192,20 +214,33 @@ def main(argv=None):
 
     from dkmpc_model.artifact import ArtifactError, load_model
 
-    from .sim_closed_loop import run_closed_loop
-    from .references import make_trajectory
     sets = parse_sets(args.set)
-    settings, param_files = load_settings(args.config, sets, args.model[0])
-    cfg, lead = settings.mpc_config(), settings.reference_lead_s
-    if not args.graph and 'time_limit_s' not in sets:
-        cfg.time_limit_s = 0.0   # in-process: no wall-clock cut-off, so a seed gives one result
-    trajs = parse_trajectories(args.trajectory)
+    cfg, lead, _, param_files = controller_config(args.config, sets, args.model[0], args.graph)
     sim_sets = parse_sets(args.sim_set)
     try:
         sim_config = sim_config_for(sim_sets)
     except ValueError as e:
         print(f'evaluate: --sim-set: {e}', file=sys.stderr)
         return 2
+    if args.plant_changes is not None:
+        if args.graph:
+            print('evaluate: --plant-changes runs in-process only (seeded, reproducible); drop --graph',
+                  file=sys.stderr)
+            return 2
+        try:
+            changes = plant_changes.select(args.plant_changes)
+        except ValueError as e:
+            print(f'evaluate: --plant-changes: {e}', file=sys.stderr)
+            return 2
+        if args.trajectory is None and (args.speed is not None or args.step_size is not None):
+            print('evaluate: --plant-changes runs O, the circle at 0.05 m/s and the 0.06 m steps; to change '
+                  'their speed or size name them: --trajectory circle --speed V', file=sys.stderr)
+            return 2
+        plan = [(name, dict(shape)) for name, shape in plant_changes.TRAJECTORIES] if args.trajectory is None else \
+            [(t, trajectory_options(t, args.speed, args.step_size)) for t in parse_trajectories(args.trajectory)]
+    else:
+        plan = [(t, trajectory_options(t, args.speed, args.step_size))
+                for t in parse_trajectories(args.trajectory or 'O,T,H,U')]
     models = []
     for path in args.model:
         try:
@@ -218,42 +253,70 @@ def main(argv=None):
         base = CONTROLLER.get(m.kind, m.kind)
         labels[path] = base if sum(CONTROLLER.get(x.kind) == base for _, x in models) == 1 else \
             f'{base} {m.model_id}'
-    rows, runs = [], {t: [] for t in trajs}
-    for traj_name in trajs:
-        shape = trajectory_options(traj_name, args.speed, args.step_size)
+    ctx = dict(models=models, labels=labels, cfg=cfg, lead=lead, seed=args.seed, settle=args.settle,
+               graph=args.graph, param_files=param_files, sets=sets, sim_sets=sim_sets)
+    if args.plant_changes is not None:
+        return plant_changes.run(changes, plan, sim_config, ctx, args.out, args.no_plots)
+    try:
+        rows, runs = run_plan(plan, sim_config, ctx, speed_mps=args.speed, sim_set=sim_sets or None)
+    except ValueError as e:
+        print(f'evaluate: {e}', file=sys.stderr)
+        return 2
+    print_tables(rows, [t for t, _ in plan])
+    if args.out:
+        out = Path(args.out)
+        write_outputs(out, rows, runs, args.no_plots)
+        print(f'\nwrote {out / "results.json"}, series/' + ('' if args.no_plots else ' and plots'), file=sys.stderr)
+    return 0
+
+
+def run_plan(plan, sim_config, ctx, **extra):
+    """Every (trajectory, options) of plan with every model on one plant -> (rows, {trajectory: [(label,
+    result)]}).  Rows carry extra's fields; without speed_mps there, each trajectory's own speed_mps and
+    step_size_m (from its options).  ValueError ('--trajectory NAME: ...') for one make_trajectory refuses."""
+    from .references import make_trajectory
+    from .sim_closed_loop import run_closed_loop
+    rows, runs = [], {}
+    for traj_name, shape in plan:
         try:
             traj = make_trajectory(traj_name, **shape)
         except ValueError as e:
-            print(f'evaluate: --trajectory {traj_name}: {e}', file=sys.stderr)
-            return 2
-        for path, m in models:
+            raise ValueError(f'--trajectory {traj_name}: {e}') from None
+        for path, m in ctx['models']:
+            label = ctx['labels'][path]
             t0 = time.perf_counter()
-            if args.graph:
+            if ctx['graph']:
                 from .graph_run import run_graph
-                res = run_graph(path, m, traj_name, param_files, sets, args.seed, args.settle,
-                                reference_params=shape, sim_params=sim_sets)
+                res = run_graph(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
+                                reference_params=shape, sim_params=ctx['sim_sets'])
             else:
-                res = run_closed_loop(m, traj, cfg, seed=args.seed, settle_s=args.settle, reference_lead_s=lead,
-                                      sim_config=sim_config)
-            rows.append(row_for(m, path, labels[path], traj_name, res, cfg, lead, args.seed,
-                                'graph' if args.graph else 'in-process', speed_mps=args.speed,
-                                sim_set=sim_sets or None))
-            runs[traj_name].append((labels[path], res))
-            print(f'{labels[path]} on {traj_name}: mean {rows[-1]["mean_error_mm"]:.2f} mm '
+                res = run_closed_loop(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
+                                      reference_lead_s=ctx['lead'], sim_config=sim_config)
+            fields = extra if 'speed_mps' in extra else dict(extra, speed_mps=shape.get('speed'),
+                                                              step_size_m=shape.get('size'))
+            rows.append(row_for(m, path, label, traj_name, res, ctx['cfg'], ctx['lead'], ctx['seed'],
+                                'graph' if ctx['graph'] else 'in-process', **fields))
+            runs.setdefault(traj_name, []).append((label, res))
+            print(f'{label} on {traj_name}: mean {rows[-1]["mean_error_mm"]:.2f} mm '
                   f'({time.perf_counter() - t0:.1f} s)', file=sys.stderr)
-    print_tables(rows, trajs)
-    if args.out:
-        out = Path(args.out)
+    return rows, runs
+
+
+def write_outputs(out, rows, runs, no_plots):
+    """OUT/results.json, OUT/series/<controller>_<trajectory>.csv and (unless no_plots) OUT/<trajectory>.png."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'results.json').write_text(json.dumps(rows, indent=1))
+    write_runs(out, runs, no_plots)
+
+
+def write_runs(out, runs, no_plots):
+    for traj_name, rr in runs.items():
+        for label, res in rr:
+            write_series(out / 'series' / f'{label.replace(" ", "_")}_{trajectory_stem(traj_name)}.csv', res)
+    if not no_plots:
         out.mkdir(parents=True, exist_ok=True)
-        (out / 'results.json').write_text(json.dumps(rows, indent=1))
         for traj_name, rr in runs.items():
-            for label, res in rr:
-                write_series(out / 'series' / f'{label.replace(" ", "_")}_{trajectory_stem(traj_name)}.csv', res)
-        if not args.no_plots:
-            for traj_name, rr in runs.items():
-                plot_trajectory(out / f'{trajectory_stem(traj_name)}.png', traj_name, rr)
-        print(f'\nwrote {out / "results.json"}, series/' + ('' if args.no_plots else ' and plots'), file=sys.stderr)
-    return 0
+            plot_trajectory(out / f'{trajectory_stem(traj_name)}.png', traj_name, rr)
 
 
 if __name__ == '__main__':

@@ -115,3 +115,58 @@ def test_the_error_is_each_samples_distance_to_the_reference_at_its_stamp(tmp_pa
     assert met['rmse_mm'] == pytest.approx(np.sqrt(np.mean(err_mm ** 2)), rel=1e-12)
     assert met['max_error_mm'] == pytest.approx(err_mm.max(), rel=1e-12)
     assert met['p95_error_mm'] == pytest.approx(np.percentile(err_mm, 95), rel=1e-12)
+
+
+def test_every_plant_change_builds_its_simulator():
+    """The built-in plant changes (evaluate --plant-changes): each a valid SimConfig that differs from its
+    base in exactly its own parameters, by the documented amounts; "+25 %" is relative to the base."""
+    from chordata_sim.config import SimConfig
+    from dkmpc_controller import plant_changes
+    expect = {'nominal': {},
+              'payload': {('arm', 'payload_kg'): 0.2},
+              'stiffness': {('arm', 'bending_stiffness_nm_per_rad'): [5.0, 3.0, 1.625]},
+              'damping': {('arm', 'damping_ratio'): 0.075},
+              'valves': {('pneumatics', 'tau_fill_s'): 0.18, ('pneumatics', 'tau_vent_s'): 0.24},
+              'latency': {('tracker', 'latency_s'): 0.08, ('pneumatics', 'dead_time_s'): 0.04},
+              'tip_offset': {('tracker', 'bias_m'): [0.003, 0.0, 0.0]}}
+    assert [c.name for c in plant_changes.PLANT_CHANGES] == list(expect)
+    base = SimConfig().to_dict()
+    for change in plant_changes.PLANT_CHANGES:
+        got = change.config(SimConfig()).to_dict()
+        diff = {(s, k): got[s][k] for s in got for k in got[s] if got[s][k] != base[s][k]}
+        assert diff == expect[change.name], change.name
+    heavy = SimConfig().with_overrides({'arm.bending_stiffness_nm_per_rad': [2.0, 2.0, 2.0]})
+    assert plant_changes.BY_NAME['stiffness'].config(heavy).arm.bending_stiffness_nm_per_rad == [2.5, 2.5, 2.5]
+    assert [c.name for c in plant_changes.select('valves,payload')] == ['nominal', 'valves', 'payload']
+    with pytest.raises(ValueError, match='unknown plant change.*known: all, nominal, payload'):
+        plant_changes.select('paylod')
+
+
+def test_plant_changes_run_each_changed_plant_and_compare_to_nominal(tmp_path, capsys):
+    a = rbf_artifact(tmp_path / 'a.npz', 0)
+    csv = tmp_path / 'short.csv'
+    csv.write_text('t,x,y,z\n0,0,0.01,0.4485\n2,0.01,0.0,0.4485\n')
+    args = ['--model', a, '--plant-changes', '--trajectory', str(csv), '--settle', '0.5', '--set', 'horizon=5',
+            '--no-plots', '--out', str(tmp_path / 'o')]
+    assert evaluate_cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert 'Plant changes' in out and 'latency 80 ms + dead time 40 ms' in out
+    rows = json.loads((tmp_path / 'o' / 'results.json').read_text())
+    from dkmpc_controller.plant_changes import PLANT_CHANGES
+    assert [r['plant_change'] for r in rows] == [c.name for c in PLANT_CHANGES]
+    assert rows[0]['ratio_mean_error'] == 1.0 and rows[0]['plant_overrides'] == {}
+    nominal = rows[0]['mean_error_mm']
+    for r in rows[1:]:                           # every change was applied: another plant, another run
+        assert r['plant_overrides'] and r['mean_error_mm'] != nominal, r['plant_change']
+        assert r['ratio_mean_error'] == pytest.approx(r['mean_error_mm'] / nominal)
+    assert rows[-1]['plant_overrides'] == {'tracker.bias_m': [0.003, 0.0, 0.0]}
+    assert (tmp_path / 'o' / 'plant_changes.md').read_text().count('| K-MPC |') == len(PLANT_CHANGES)
+    assert (tmp_path / 'o' / 'tip_offset' / 'series' / 'K-MPC_short.csv').exists()
+    # the same seed gives the same table (in-process, no wall clock)
+    assert evaluate_cli.main(args[:-1] + [str(tmp_path / 'again')]) == 0
+    again = json.loads((tmp_path / 'again' / 'results.json').read_text())
+    assert [r['mean_error_mm'] for r in again] == [r['mean_error_mm'] for r in rows]
+    assert evaluate_cli.main(['--model', a, '--plant-changes', 'nope']) == 2
+    assert 'unknown plant change' in capsys.readouterr().err
+    assert evaluate_cli.main(['--model', a, '--plant-changes', '--graph']) == 2
+    assert evaluate_cli.main(['--model', a, '--plant-changes', '--speed', '0.1']) == 2
