@@ -54,6 +54,7 @@ MUTANTS = [
     Mutant('sim: hysteresis play widths halved', SIM + 'config.py', [('[0.0, 0.5, 1.0, 1.5]', '[0.0, 0.25, 0.5, 0.75]')], [PHYS]),
     Mutant('sim: no corrector step', SIM + 'plant.py', [('self._x = xp + G1 @ (r1 - r0)', 'self._x = xp')], [PHYS]),
     Mutant('sim: tracker noise +30 %', SIM + 'config.py', [('noise_std_m: float = _p(2.5e-4,', 'noise_std_m: float = _p(3.25e-4,')], [PHYS]),
+    Mutant('sim: tracker bias not applied', SIM + 'tracker.py', [('self.source() + self.bias + self.noise', 'self.source() + self.noise')], [PHYS]),
     # -- the dataset -----------------------------------------------------------------------------
     Mutant('dataset: gap boundary exclusive (1.5x is a dropout)', DS, [('gap_ok = gaps <= limit', 'gap_ok = gaps < limit')], [DS_T]),
     Mutant('dataset: alignment off by one (command <= t_{k+1})', DS, [("side = 'left' if align == 'before_next' else 'right'", "side = 'right'")], [DS_T]),
@@ -74,6 +75,7 @@ MUTANTS = [
     Mutant('mpc: integral winds up towards unreachable references', MPC, [('                if reach:          # anti-windup', '                if True:          # anti-windup')], [MPC_T]),
     Mutant('control loop: hold timeout doubled', 'src/dkmpc_controller/dkmpc_controller/control_loop.py', [('held > self.hold_timeout_s', 'held > 2 * self.hold_timeout_s')], ['src/dkmpc_controller/test/test_ctrl_control_loop.py']),
     Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/sim_closed_loop.py', [('ref = track.sample(stamps[keep])', 'ref = track.sample(stamps[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
+    Mutant('evaluate: the plant changes run on the base plant', 'src/dkmpc_controller/dkmpc_controller/plant_changes.py', [('run_plan(plan, plant, ctx', 'run_plan(plan, base, ctx')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     # -- ROS glue --------------------------------------------------------------------------------
     Mutant('qos: stream writers best effort', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
     Mutant('qos: latched topics volatile', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('                     durability=DurabilityPolicy.TRANSIENT_LOCAL)', '                     durability=DurabilityPolicy.VOLATILE)')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
