@@ -51,6 +51,10 @@ def declare_settings(node, cls, defaults=None, where=None, last=True):
             values[leaf.name] = node.get_parameter(leaf.name).value
         except ParameterUninitializedException:
             values[leaf.name] = None
+        if (values[leaf.name] is None and leaf.meta['type'].endswith('_array')
+                and leaf.name in getattr(node, '_parameter_overrides', {})):
+            # rcl cannot type an empty list (`x: []` in a parameter file, `-p x:=[]`): it arrives unset
+            values[leaf.name] = []
     if last:              # a typo first: it explains a "required" or a default that did not change
         refuse_unknown(node)
     result = from_flat(cls, values, where or node.get_name(), base=obj)
