@@ -1,16 +1,22 @@
 #!/usr/bin/env python3
 """Mutation check: a curated list of mutations of the cores, each must make its tests fail.
 
-Each mutant is a textual replacement in one source file (every `old` must occur exactly once).
-It is applied to a copy of that file's Python package in a temporary folder, which goes first on
-PYTHONPATH (the in-process tests and the executables the graph tests start both import it from
-there; the checkout is never modified), and only the tests that cover it run (pytest -x).
+Each mutant is a textual replacement in one source file (every `old` must occur exactly once), and
+optionally in more files with it (`also`).  A change to a Python module is applied to a copy of its
+package in a temporary folder, which goes first on PYTHONPATH (the in-process tests and the
+executables the graph tests start both import it from there); a change to a config file
+(src/PKG/config/FILE.yaml) is applied to a copy of the package's installed share folder in an
+overlay prefix that goes first on AMENT_PREFIX_PATH, so `install/PKG/share/PKG/config/FILE.yaml` as
+the tests and nodes find it (get_package_share_directory) is the mutated one.  The checkout is never
+modified; only the tests that cover the mutant run (pytest -x).
+The `default ...` mutants change a documented safety, convention or timing default (README "Safety",
+the defaults table) in the dataclass and the shipped yaml together; the fast-lane tests must notice.
 A mutant is killed when they fail; one that survives is printed as SURVIVED (exit status 1),
 unless it is marked pending (killed by work on another branch; listed, not counted).
 
     ./dkmpc bench mutants             # all (about 5 minutes on 2 cores)
     ./dkmpc bench mutants --list      # names and tests only
-    ./dkmpc bench mutants NAME ...    # some of them
+    ./dkmpc bench mutants NAME ...    # some of them (names containing NAME: `default` for the defaults)
 """
 import argparse
 import os
@@ -32,7 +38,11 @@ class Mutant:
     edits: list                   # [(old, new)]: each old occurs exactly once
     tests: list                   # pytest arguments (files, ::names, -k ...)
     pending: str = ''             # why it may survive here (killed by work elsewhere)
+    also: list = field(default_factory=list)   # [(path, [(old, new)])]: files changed with it (code or yaml)
     killed_by: str = field(default='', repr=False)
+
+    def changes(self):
+        return [(self.path, self.edits), *self.also]
 
 
 SIM, PHYS = 'src/chordata_sim/chordata_sim/', 'src/chordata_sim/test/test_sim_physics.py'
@@ -98,30 +108,174 @@ MUTANTS = [
 ]
 
 
+# -- documented defaults, changed in the dataclass and the shipped yaml together (README "Safety") --
+DRV_SET, DRV_CFG = 'src/chordata_driver/chordata_driver/settings.py', 'src/chordata_driver/config/'
+CTL_SET, CTL_CFG = 'src/dkmpc_controller/dkmpc_controller/settings.py', 'src/dkmpc_controller/config/'
+DRV_D = 'src/chordata_driver/test/test_driver_defaults.py::'
+CTL_D = 'src/dkmpc_controller/test/test_ctrl_defaults.py::'
+SIM_TIME = CTL_D + 'TestTheNodeOnSimTime::'
+QOS = 'src/dkmpc_ros/dkmpc_ros/qos.py'
+
+
+def default(name, code, edit, yaml=None, yaml_edit=None, tests=()):
+    """A default mutant: `edit` in the code, `yaml_edit` in the shipped yaml (where the yaml has it)."""
+    return Mutant('default ' + name, code, [edit], list(tests),
+                  also=[(yaml, [yaml_edit])] if yaml else [])
+
+
+DEFAULT_MUTANTS = [
+    # -- the valve driver (valves.yaml) ---------------------------------------------------------------
+    default('valves: watchdog_timeout_s 0.25 -> 0.5 s', DRV_SET, ('watchdog_timeout_s: float = param(0.25,', 'watchdog_timeout_s: float = param(0.5,'),
+            DRV_CFG + 'valves.yaml', ('watchdog_timeout_s: 0.25', 'watchdog_timeout_s: 0.5'),
+            [DRV_D + 'test_valves_vent_after_the_documented_silence_and_not_before']),
+    default('valves: watchdog_timeout_s 0.25 -> 0.1 s', DRV_SET, ('watchdog_timeout_s: float = param(0.25,', 'watchdog_timeout_s: float = param(0.1,'),
+            DRV_CFG + 'valves.yaml', ('watchdog_timeout_s: 0.25', 'watchdog_timeout_s: 0.1'),
+            [DRV_D + 'test_valves_vent_after_the_documented_silence_and_not_before']),
+    default('valves: limits.max_kpa 40 -> 35 kPa', DRV_SET, ('max_kpa: list = param([40.0],', 'max_kpa: list = param([35.0],'),
+            DRV_CFG + 'valves.yaml', ('max_kpa: [40.0]', 'max_kpa: [35.0]'), [DRV_D + 'test_valves_clamp_to_the_documented_range']),
+    default('valves: limits.min_kpa 0 -> 2 kPa', DRV_SET, ('min_kpa: list = param([0.0],', 'min_kpa: list = param([2.0],'),
+            DRV_CFG + 'valves.yaml', ('min_kpa: [0.0]', 'min_kpa: [2.0]'), [DRV_D + 'test_valves_clamp_to_the_documented_range']),
+    default('valves: rated_max_kpa 40 -> 50 kPa (not in the yaml)', DRV_SET, ('rated_max_kpa: float = param(40.0,', 'rated_max_kpa: float = param(50.0,'),
+            tests=[DRV_D + 'test_valves_refuse_limits_above_the_rated_pressure']),
+    default('valves: max_rate_kpa_s 200 -> 400 kPa/s', DRV_SET, ('max_rate_kpa_s: float = param(200.0,', 'max_rate_kpa_s: float = param(400.0,'),
+            DRV_CFG + 'valves.yaml', ('max_rate_kpa_s: 200.0', 'max_rate_kpa_s: 400.0'),
+            [DRV_D + 'test_valves_ramp_at_the_documented_rate_and_a_stall_does_not_jump']),
+    default('valves: max_step_dt_s 0.1 -> 0.5 s', DRV_SET, ('max_step_dt_s: float = param(0.1,', 'max_step_dt_s: float = param(0.5,'),
+            DRV_CFG + 'valves.yaml', ('max_step_dt_s: 0.1', 'max_step_dt_s: 0.5'),
+            [DRV_D + 'test_valves_ramp_at_the_documented_rate_and_a_stall_does_not_jump']),
+    default('valves: n_channels 9 -> 8', DRV_SET, ("n_channels: int = param(9, 'number of pressure channels'", "n_channels: int = param(8, 'number of pressure channels'"),
+            DRV_CFG + 'valves.yaml', ('n_channels: 9', 'n_channels: 8'), [DRV_D + 'test_valves_take_nine_channels']),
+    default('valves: autostart false -> true', DRV_SET, ('autostart: bool = param(False,', 'autostart: bool = param(True,'),
+            DRV_CFG + 'valves.yaml', ('autostart: false', 'autostart: true'), [DRV_D + 'test_valves_wait_unconfigured_without_autostart']),
+    # -- QoS of the streams (dkmpc_ros/qos.py; no yaml) ---------------------------------------------------
+    default('qos: stream readers (STREAM_IN) reliable', QOS,
+            ('STREAM_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT', 'STREAM_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE'),
+            tests=[DRV_D + 'test_the_valves_read_commands_best_effort_and_write_their_state_reliable', SIM_TIME + 'test_the_command_stream_qos']),
+    default('qos: stream writers (STREAM_OUT) best effort', QOS,
+            ('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT'),
+            tests=[DRV_D + 'test_the_valves_read_commands_best_effort_and_write_their_state_reliable', SIM_TIME + 'test_the_command_stream_qos']),
+    default('qos: stream writers (STREAM_OUT) keep the last 5, not 20', QOS,
+            ('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,'),
+            tests=[SIM_TIME + 'test_the_command_stream_qos']),
+    # -- the tracker (tracker.yaml) ---------------------------------------------------------------------
+    default('tracker: plausible.max_m z 0.8 -> 1.0 m', DRV_SET, ('max_m: list = param([0.6, 0.6, 0.8],', 'max_m: list = param([0.6, 0.6, 1.0],'),
+            DRV_CFG + 'tracker.yaml', ('max_m: [0.6, 0.6, 0.8]', 'max_m: [0.6, 0.6, 1.0]'), [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
+    default('tracker: plausible.min_m x, y -0.6 -> -0.7 m', DRV_SET, ('min_m: list = param([-0.6, -0.6, -0.3],', 'min_m: list = param([-0.7, -0.7, -0.3],'),
+            DRV_CFG + 'tracker.yaml', ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.7, -0.7, -0.3]'), [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
+    default('tracker: stale_after_s 1 -> 5 s', DRV_SET, ('stale_after_s: float = param(1.0,', 'stale_after_s: float = param(5.0,'),
+            DRV_CFG + 'tracker.yaml', ('stale_after_s: 1.0', 'stale_after_s: 5.0'), [DRV_D + 'test_diagnostics_say_no_frames_after_the_documented_silence']),
+    default('tracker: mtc.rotation conjugate -> as_read', DRV_SET, ("rotation: str = param('conjugate',", "rotation: str = param('as_read',"),
+            DRV_CFG + 'tracker.yaml', ('rotation: conjugate', 'rotation: as_read'), [DRV_D + 'test_a_marker_turning_about_the_tip_gives_the_true_tip']),
+    default('tracker: mtc.template_index_base auto -> 1', DRV_SET, ("template_index_base: str = param('auto',", "template_index_base: str = param('1',"),
+            DRV_CFG + 'tracker.yaml', ('template_index_base: auto', "template_index_base: '1'"),
+            [DRV_D + 'test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from']),
+    default('tracker: mtc.template_index_base auto -> 0', DRV_SET, ("template_index_base: str = param('auto',", "template_index_base: str = param('0',"),
+            DRV_CFG + 'tracker.yaml', ('template_index_base: auto', "template_index_base: '0'"),
+            [DRV_D + 'test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from']),
+    default('tracker: clock.mode auto -> arrival', DRV_SET, ("mode: str = param('auto',", "mode: str = param('arrival',"),
+            DRV_CFG + 'tracker.yaml', ('mode: auto', 'mode: arrival'), [DRV_D + 'test_frames_are_stamped_by_the_documented_clock']),
+    default('tracker: clock.mode auto -> device', DRV_SET, ("mode: str = param('auto',", "mode: str = param('device',"),
+            DRV_CFG + 'tracker.yaml', ('mode: auto', 'mode: device'), [DRV_D + 'test_frames_are_stamped_by_the_documented_clock']),
+    default('tracker: udp.allowed_sources loopback -> any', DRV_SET, ("allowed_sources: list = param(['127.0.0.1'],", "allowed_sources: list = param(['0.0.0.0/0'],"),
+            DRV_CFG + 'tracker.yaml', ('allowed_sources: [127.0.0.1]', 'allowed_sources: [0.0.0.0/0]'), [DRV_D + 'test_only_loopback_senders_are_heard']),
+    default('tracker: units, UDP frames read as millimetres', 'src/chordata_driver/chordata_driver/udp_backend.py',
+            ('return Frame(v[0], True, np.array(v[1:4]) * 1000.0, q)', 'return Frame(v[0], True, np.array(v[1:4]), q)'),
+            tests=[DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
+    default('tracker: units, the MTC shift read as metres', 'src/chordata_driver/chordata_driver/mtc_backend.py',
+            ('return Frame(t.value, True, np.array(shift[:]), q)', 'return Frame(t.value, True, np.array(shift[:]) * 1000.0, q)'),
+            tests=[DRV_D + 'test_a_marker_turning_about_the_tip_gives_the_true_tip']),
+    # -- the controller (mpc.yaml, reference.yaml) -------------------------------------------------------
+    default('mpc: control_rate_hz 20 -> 10 Hz', CTL_SET, ('control_rate_hz: float = param(20.0,', 'control_rate_hz: float = param(10.0,'),
+            CTL_CFG + 'mpc.yaml', ('control_rate_hz: 20.0', 'control_rate_hz: 10.0'), [SIM_TIME + 'test_the_mpc_commands_at_the_documented_control_rate']),
+    default('mpc: pose_timeout_s 0.5 -> 1.0 s', CTL_SET, ('pose_timeout_s: float = param(0.5,', 'pose_timeout_s: float = param(1.0,'),
+            CTL_CFG + 'mpc.yaml', ('pose_timeout_s: 0.5', 'pose_timeout_s: 1.0'), [SIM_TIME + 'test_the_mpc_stops_planning_after_the_documented_pose_timeout']),
+    default('mpc: on_pose_timeout hold -> vent', CTL_SET, ("on_pose_timeout: str = param('hold',", "on_pose_timeout: str = param('vent',"),
+            CTL_CFG + 'mpc.yaml', ('on_pose_timeout: hold', 'on_pose_timeout: vent'),
+            [SIM_TIME + 'test_the_mpc_holds_the_last_command_then_vents_after_the_documented_hold_timeout']),
+    default('mpc: hold_timeout_s 2 -> 5 s', CTL_SET, ('hold_timeout_s: float = param(2.0,', 'hold_timeout_s: float = param(5.0,'),
+            CTL_CFG + 'mpc.yaml', ('hold_timeout_s: 2.0', 'hold_timeout_s: 5.0'),
+            [SIM_TIME + 'test_the_mpc_holds_the_last_command_then_vents_after_the_documented_hold_timeout']),
+    default('mpc: time_limit_s 20 -> 40 ms', CTL_SET, ('time_limit_s: float = param(0.02,', 'time_limit_s: float = param(0.04,'),
+            CTL_CFG + 'mpc.yaml', ('time_limit_s: 0.02', 'time_limit_s: 0.04'),
+            [MPC_T + '::test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback']),
+    default('mpc: pose_margin_m 0.1 -> 0.2 m (not in the yaml)', MPC, ('pose_margin_m: float = param(0.1,', 'pose_margin_m: float = param(0.2,'),
+            tests=[CTL_D + 'test_poses_further_than_the_documented_margin_outside_the_training_range_are_no_pose']),
+    default('mpc: pose_limit_m 2 -> 5 m (not in the yaml)', MPC, ('pose_limit_m: float = param(2.0,', 'pose_limit_m: float = param(5.0,'),
+            tests=[CTL_D + 'test_poses_further_than_the_documented_distance_from_the_base_are_no_pose']),
+    default('mpc: u_max_kpa 40 -> 30 kPa', MPC, ('u_max_kpa: float = param(40.0,', 'u_max_kpa: float = param(30.0,'),
+            CTL_CFG + 'mpc.yaml', ('u_max_kpa: 40.0', 'u_max_kpa: 30.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
+    default('mpc: u_min_kpa 0 -> 5 kPa', MPC, ('u_min_kpa: float = param(0.0,', 'u_min_kpa: float = param(5.0,'),
+            CTL_CFG + 'mpc.yaml', ('u_min_kpa: 0.0', 'u_min_kpa: 5.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
+    default('reference: plausible_max_m z 0.8 -> 1.0 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
+            ('PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)', 'PLAUSIBLE_MAX_M = (0.6, 0.6, 1.0)'),
+            CTL_CFG + 'reference.yaml', ('plausible_max_m: [0.6, 0.6, 0.8]', 'plausible_max_m: [0.6, 0.6, 1.0]'),
+            [CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']),
+    default('reference: plausible_min_m z -0.3 -> -0.5 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
+            ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.5)'),
+            CTL_CFG + 'reference.yaml', ('plausible_min_m: [-0.6, -0.6, -0.3]', 'plausible_min_m: [-0.6, -0.6, -0.5]'),
+            [CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']),
+]
+MUTANTS += DEFAULT_MUTANTS
+
+
 def package_dir(rel):
     """src/PKG/PKG/mod.py -> (ROOT/src/PKG/PKG, 'PKG', 'mod.py' relative to it)."""
     parts = Path(rel).parts
     return ROOT.joinpath(*parts[:3]), parts[2], Path(*parts[3:])
 
 
-def apply(m: Mutant, tmp: Path):
-    pkg_src, pkg, inner = package_dir(m.path)
-    dst = tmp / pkg
-    shutil.copytree(pkg_src, dst, ignore=shutil.ignore_patterns('__pycache__'))
-    f = dst / inner
+def edit(f: Path, m: Mutant, rel, edits):
     text = f.read_text()
-    for old, new in m.edits:
+    for old, new in edits:
         n = text.count(old)
         if n != 1:
-            raise SystemExit(f'mutant {m.name!r}: {old!r} occurs {n} times in {m.path} (must be once)')
+            raise SystemExit(f'mutant {m.name!r}: {old!r} occurs {n} times in {rel} (must be once)')
         text = text.replace(old, new)
     f.write_text(text)
-    return pkg, inner
+
+
+def overlay_share(tmp: Path, pkg):
+    """tmp/prefix: an ament prefix holding a copy of PKG's installed share folder (the files, not the
+    symlinks of --symlink-install) and its lib folder (a link: the executables); -> the share copy."""
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+    prefix = tmp / 'prefix'
+    share = prefix / 'share' / pkg
+    if not share.exists():
+        real = Path(get_package_prefix(pkg))
+        shutil.copytree(get_package_share_directory(pkg), share)
+        marker = prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / pkg
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.write_text('')
+        (prefix / 'lib').mkdir(exist_ok=True)
+        if (real / 'lib' / pkg).exists():
+            (prefix / 'lib' / pkg).symlink_to(real / 'lib' / pkg)
+    return share
+
+
+def apply(m: Mutant, tmp: Path):
+    """The mutant's files in tmp -> (modules that must import from tmp, packages whose share must be tmp's)."""
+    modules, shares = [], []
+    for rel, edits in m.changes():
+        parts = Path(rel).parts
+        if len(parts) > 3 and parts[0] == 'src' and parts[2] == 'config':      # src/PKG/config/FILE
+            f = overlay_share(tmp, parts[1]) / Path(*parts[2:])
+            shares.append(parts[1])
+        else:
+            pkg_src, pkg, inner = package_dir(rel)
+            dst = tmp / pkg
+            if not dst.exists():
+                shutil.copytree(pkg_src, dst, ignore=shutil.ignore_patterns('__pycache__'))
+            f = dst / inner
+            modules.append('.'.join((pkg, *inner.with_suffix('').parts)))
+        edit(f, m, rel, edits)
+    return modules, shares
 
 
 def env_with(tmp):
     env = os.environ.copy()
     env['PYTHONPATH'] = f'{tmp}:{env.get("PYTHONPATH", "")}'
+    if (Path(tmp) / 'prefix').is_dir():
+        env['AMENT_PREFIX_PATH'] = f'{tmp}/prefix:{env.get("AMENT_PREFIX_PATH", "")}'
     env['PYTHONDONTWRITEBYTECODE'] = '1'
     return env
 
@@ -139,13 +293,17 @@ def run_tests(args, env, timeout):
 
 def run_mutant(m: Mutant, timeout):
     with tempfile.TemporaryDirectory(prefix='dkmpc-mutant-') as tmp:
-        pkg, inner = apply(m, Path(tmp))
+        modules, shares = apply(m, Path(tmp))
         env = env_with(tmp)
-        mod = '.'.join((pkg, *inner.with_suffix('').parts))
-        where = subprocess.run([sys.executable, '-c', f'import {mod} as m; print(m.__file__)'], env=env,
-                               capture_output=True, text=True, cwd='/')
-        if not where.stdout.strip().startswith(tmp):
-            raise SystemExit(f'mutant {m.name!r}: {mod} was not imported from the copy: {where.stdout}{where.stderr}')
+        probe = ''.join(f'import {mod}; print({mod}.__file__)\n' for mod in modules)
+        probe += ''.join(f'print(get_package_share_directory({pkg!r}))\n' for pkg in shares)
+        if shares:
+            probe = 'from ament_index_python.packages import get_package_share_directory\n' + probe
+        where = subprocess.run([sys.executable, '-c', probe], env=env, capture_output=True, text=True, cwd='/')
+        seen = where.stdout.split()
+        if len(seen) != len(modules) + len(shares) or not all(p.startswith(tmp) for p in seen):
+            raise SystemExit(f'mutant {m.name!r}: not all of {modules + shares} come from the copy: '
+                             f'{where.stdout}{where.stderr}')
         rc, what = run_tests(m.tests, env, timeout)
     return rc, what
 

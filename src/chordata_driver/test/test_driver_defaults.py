@@ -313,17 +313,18 @@ def test_a_marker_turning_about_the_tip_gives_the_true_tip(ros_node, tracker, li
 @pytest.mark.parametrize('sdk_base', ['1', '0'])
 def test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from(ros_node, tracker, libmtc,
                                                                                 tmp_path, monkeypatch, sdk_base):
-    """mtc.template_index_base auto: the marker named `tip` is found among three templates on an SDK
-    that counts from 1 (IGSTK) and on one that counts from 0.  The fake reports template k 100 k mm
-    further along x: the tip, the third, is 200 mm along."""
+    """mtc.template_index_base auto: the marker named `tip`, the first of three templates, is found on
+    an SDK that counts from 1 (IGSTK: index 0 refused) and on one that counts from 0 (the last index
+    refused), so neither end may be skipped blindly.  The fake reports template k 100 k mm further
+    along x: the tip's position shows the right one was taken."""
     monkeypatch.setenv('FAKE_MTC_TEMPLATE_BASE', sdk_base)
     rows = [(0.02 * i, 0.0, 0.0, 400.0, 0, 0, 0, 1, 1) for i in range(10)]
-    node = tracker(backend='mtc', mtc__library=libmtc, **fake_camera(tmp_path, rows, markers=('base', 'probe', 'tip')),
+    node = tracker(backend='mtc', mtc__library=libmtc, **fake_camera(tmp_path, rows, markers=('tip', 'tool', 'wand')),
                    **BELOW)
     tips = collect_tips(ros_node, node, 3)
     assert len(tips) >= 3
     for m in tips:
-        assert cv.point_to_array(m.point) == pytest.approx(below_to_base([0.2, 0.0, 0.4]), abs=1e-9)
+        assert cv.point_to_array(m.point) == pytest.approx(below_to_base([0.0, 0.0, 0.4]), abs=1e-9)
 
 
 def udp_sender(host='127.0.0.1'):
