@@ -39,7 +39,8 @@ def table_rows():
         cells = [c.strip() for c in line.strip('|').split(' | ')]
         assert len(cells) == 5, line
         node, name = re.fullmatch(r'`([\w]+)` `([\w.]+)`', cells[0]).groups()
-        rows.append(dict(node=node, name=name, value=cells[1], unit=cells[2], tests=re.findall(r'`([^`]+::[^`]+)`', cells[4])))
+        rows.append(dict(node=node, name=name, value=cells[1], unit=cells[2],
+                         tests=re.findall(r'`([^`]+::[^`]+)`', cells[4])))
     return rows
 
 

@@ -164,10 +164,10 @@ def sim_time_run(tmp_path_factory):
             t += STEP
         spin(ex, lambda: len(cmds) >= len(node.ticks) and len(status) >= len(node.ticks),
              what=f'{len(node.ticks)} commands and status (got {len(cmds)}, {len(status)})')
-        endpoints = {
-            'cmd_writer': {i.node_name: i.qos_profile for i in tester.get_publishers_info_by_topic('/chordata/pressure_cmd')},
-            'tip_reader': {i.node_name: i.qos_profile for i in tester.get_subscriptions_info_by_topic('/chordata/tip')},
-        }
+        writers = tester.get_publishers_info_by_topic('/chordata/pressure_cmd')
+        readers = tester.get_subscriptions_info_by_topic('/chordata/tip')
+        endpoints = {'cmd_writer': {i.node_name: i.qos_profile for i in writers},
+                     'tip_reader': {i.node_name: i.qos_profile for i in readers}}
         yield types.SimpleNamespace(ticks=list(node.ticks), tips=node.tips, cmds=cmds, status=status,
                                     endpoints=endpoints, cmd_depth=node.cmd_pub.qos_profile.depth)
     finally:
