@@ -2,9 +2,9 @@
 and the mechanics M q'' + C q' + f(q) = tau(p) with lightly damped modes.
 
 Integration: a fixed step h (``integrator.substep_s``) on a global time grid, split only where a
-delayed command takes effect.  Per channel the pressure follows its (delayed, clamped)
-setpoint in closed form, p(t+h) = s + (p - s) exp(-h/tau), with tau_fill or tau_vent by
-direction (constant within a step, so exact).  The hysteresis is a Prandtl-Ishlinskii sum of
+delayed command takes effect.  The pneumatics live in pneumatics.py (shared with the rod plant):
+per channel the pressure follows its (delayed, clamped) setpoint in closed form,
+p(t+h) = s + (p - s) exp(-h/tau), with tau_fill or tau_vent by direction (exact).  The hysteresis is a Prandtl-Ishlinskii sum of
 play operators on that pressure.  The mechanics are split as
 
     M q'' + C q' + K0 (q - q0) = tau_act(p_eff) + [g(q) - f_el(q, p_eff) + K0 (q - q0)]
@@ -19,34 +19,16 @@ are exact.
 """
 from __future__ import annotations
 
-from collections import OrderedDict, deque
+from collections import OrderedDict
 
 import numpy as np
 import scipy.linalg
 
 from .config import N_CHANNELS, SimConfig
 from .model import ArmModel
+from .pneumatics import NS, Pneumatics, check_pressures, to_ns
 
-NS = 1_000_000_000
-
-
-def to_ns(seconds):
-    return int(round(float(seconds) * NS))
-
-
-def check_pressures(pressures_kpa, where='pressures_kpa'):
-    """(9,) float array, or ValueError naming what is wrong."""
-    try:
-        p = np.array(pressures_kpa, dtype=float)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f'{where}: not an array of numbers ({e})') from None
-    if p.shape != (N_CHANNELS,):
-        raise ValueError(f'{where}: expected {N_CHANNELS} channels (shape ({N_CHANNELS},)), '
-                         f'got shape {p.shape}')
-    bad = np.flatnonzero(~np.isfinite(p))
-    if bad.size:
-        raise ValueError(f'{where}: non-finite value(s) {p[bad].tolist()} on channel(s) {bad.tolist()}')
-    return p
+__all__ = ['ChordataPlant', 'NS', 'check_pressures', 'to_ns']
 
 
 class ChordataPlant:
@@ -56,14 +38,9 @@ class ChordataPlant:
         self.config = config if config is not None else SimConfig()
         self.config.validate()
         self.model = ArmModel(self.config)
-        pn = self.config.pneumatics
-        self.p_lo, self.p_hi = float(pn.pressure_min_kpa), float(pn.pressure_max_kpa)
-        self.tau_fill, self.tau_vent = float(pn.tau_fill_s), float(pn.tau_vent_s)
-        self.dead_ns = to_ns(pn.dead_time_s)
+        self.pn = Pneumatics(self.config.pneumatics, seed)
+        self.p_lo, self.p_hi = self.pn.p_lo, self.pn.p_hi
         self.h_ns = to_ns(self.config.integrator.substep_s)
-        self.play_r = np.asarray(pn.hysteresis_widths_kpa, float)
-        self.play_w = np.asarray(pn.hysteresis_weights, float)
-        self.sensor_noise = float(pn.sensor_noise_kpa)
         # linearisation at the zero-pressure rest pose
         self.q_rest = self.model.equilibrium(np.zeros(N_CHANNELS))
         self.M = self.model.mass_matrix(self.q_rest)
@@ -86,18 +63,11 @@ class ChordataPlant:
     # -- state --------------------------------------------------------------------------------
     def reset(self, seed=None):
         """Back to the rest pose, zero pressures, t = 0; ``seed`` reseeds the pressure sensors."""
-        if seed is not None or not hasattr(self, '_rng'):
+        if seed is not None or not hasattr(self, 'seed'):
             self.seed = seed
-            self._rng = np.random.default_rng(np.random.SeedSequence(
-                [0 if seed is None else int(seed), 1]))
+        self.pn.reset(seed)
         self.t_ns = 0
         self._x = np.zeros(12)                       # [q - q_rest, q']
-        self._p = np.zeros(N_CHANNELS)               # pneumatic state (true pressure), kPa
-        self._play = np.zeros((N_CHANNELS, self.play_r.size))
-        self._peff = np.zeros(N_CHANNELS)
-        self._target = np.zeros(N_CHANNELS)          # setpoint acting on the valves now
-        self._setpoint = np.zeros(N_CHANNELS)        # last commanded (clamped) setpoint
-        self._queue = deque()                        # (activation ns, setpoint) in time order
         self._r0 = None                              # nonlinear remainder at the step start
         self.n_steps = 0
 
@@ -118,37 +88,31 @@ class ChordataPlant:
         return self.model.tip(self.q)
 
     def true_pressures_kpa(self):
-        return self._p.copy()
+        return self.pn.p.copy()
 
     def effective_pressures_kpa(self):
         """The pressures after the hysteresis (what bends the arm)."""
-        return self._peff.copy()
+        return self.pn.peff.copy()
 
     def pressures_kpa(self):
         """(9,) measured pressures: the lagged pressure plus sensor noise."""
-        if self.sensor_noise > 0:
-            return self._p + self.sensor_noise * self._rng.standard_normal(N_CHANNELS)
-        return self._p.copy()
+        return self.pn.measured()
 
     def setpoints_kpa(self):
-        return self._setpoint.copy()
+        return self.pn.setpoint.copy()
+
+    def backbone(self, n_per_segment=8):
+        """(3 n + 1, 3) m: points along the backbone now, base first."""
+        return self.model.backbone(self.q, n_per_segment)
 
     # -- commands and stepping ----------------------------------------------------------------
     def clamp(self, pressures_kpa, where='pressures_kpa'):
         """(clamped array, number of clamped channels); ValueError on bad input."""
-        p = check_pressures(pressures_kpa, where)
-        c = np.clip(p, self.p_lo, self.p_hi)
-        return c, int(np.count_nonzero(c != p))
+        return self.pn.clamp(pressures_kpa, where)
 
     def command(self, pressures_kpa):
         """Set the setpoints from now on (they reach the valves after the dead time)."""
-        p, _ = self.clamp(pressures_kpa)
-        self._setpoint = p
-        if self.dead_ns == 0:
-            self._target = p
-        else:
-            self._queue.append((self.t_ns + self.dead_ns, p))
-        return p.copy()
+        return self.pn.command(pressures_kpa, self.t_ns)
 
     def step(self, pressures_kpa, dt):
         """Command ``pressures_kpa`` and advance ``dt`` seconds; returns the tip (3,)."""
@@ -164,13 +128,13 @@ class ChordataPlant:
         h = self.h_ns
         while self.t_ns < t_end_ns:
             stop = min(t_end_ns, (self.t_ns // h + 1) * h)
-            if self._queue and self._queue[0][0] < stop:
-                stop = max(self._queue[0][0], self.t_ns)
+            nxt = self.pn.next_activation()
+            if nxt is not None and nxt < stop:
+                stop = max(nxt, self.t_ns)
             if stop > self.t_ns:
                 self._integrate(stop - self.t_ns)
                 self.t_ns = stop
-            while self._queue and self._queue[0][0] <= self.t_ns:
-                self._target = self._queue.popleft()[1]
+            self.pn.activate_due(self.t_ns)
 
     def _discretisation(self, step_ns):
         d = self._disc.get(step_ns)
@@ -187,8 +151,7 @@ class ChordataPlant:
             # x+ = Phi x + G0 c0 + G1 c1 + G2 c2, as one (12, 30) matrix
             G = np.hstack([F[:n, :n], F[:n, n:n + 6], F[:n, n + 6:n + 12], 2.0 * F[:n, n + 12:]])
             G1 = np.ascontiguousarray(F[:n, n + 6:n + 12])
-            half = (np.exp(-0.5 * h / self.tau_fill), np.exp(-0.5 * h / self.tau_vent))
-            d = (G, G1, half)
+            d = (G, G1)
             self._disc[step_ns] = d
             if len(self._disc) > 64:
                 self._disc.popitem(last=False)
@@ -200,28 +163,19 @@ class ChordataPlant:
         return self.model.gravity_force(q) - self.model.elastic_force(q, peff) + self.K0 @ x[:6]
 
     def _integrate(self, step_ns):
-        G, G1, (hf, hv) = self._discretisation(step_ns)
-        tgt, p0 = self._target, self._p
-        # pressures at the middle and the end of the step (closed form, direction is fixed)
-        dec = np.where(tgt > p0, hf, hv)
-        pm = tgt + (p0 - tgt) * dec
-        p1 = tgt + (pm - tgt) * dec
-        r, w = self.play_r, self.play_w
-        pm2, p12 = pm[:, None], p1[:, None]
-        play = np.minimum(np.maximum(self._play, pm2 - r), pm2 + r)
-        peff_m = play @ w
-        play = np.minimum(np.maximum(play, p12 - r), p12 + r)
-        peff1 = play @ w
+        G, G1 = self._discretisation(step_ns)
+        peff0 = self.pn.peff
+        # effective pressures at the middle and the end of the step (closed form)
+        peff_m, peff1 = self.pn.step(step_ns)
         # actuation moments at the three points: a quadratic over the step
-        t0, tm, t1 = (self._B_act_pa @ np.stack([self._peff, peff_m, peff1], axis=1)).T
+        t0, tm, t1 = (self._B_act_pa @ np.stack([peff0, peff_m, peff1], axis=1)).T
         x = self._x
-        r0 = self._r0 if self._r0 is not None else self._remainder(x, self._peff)
+        r0 = self._r0 if self._r0 is not None else self._remainder(x, peff0)
         c = np.concatenate([x, t0 + r0, 4.0 * tm - 3.0 * t0 - t1, 2.0 * (t0 + t1) - 4.0 * tm])
         xp = G @ c                                   # predictor: remainder held
         r1 = self._remainder(xp, peff1)
         self._x = xp + G1 @ (r1 - r0)                # corrector: remainder linear over the step
         self._r0 = r1      # reused at the next step start (P-E-C: one statics evaluation a step)
-        self._p, self._play, self._peff = p1, play, peff1
         self.n_steps += 1
 
     # -- statics ------------------------------------------------------------------------------
