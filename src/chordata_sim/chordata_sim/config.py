@@ -2,7 +2,7 @@
 
 ``SimConfig()`` holds the defaults (``config/sim.yaml`` holds the same values);
 ``SimConfig.from_yaml(path)`` reads either a plain file with the sections ``arm``,
-``pneumatics``, ``tracker``, ``integrator`` at the top, or a ROS 2 parameter file
+``pneumatics``, ``tracker``, ``integrator`` (and ``rod``) at the top, or a ROS 2 parameter file
 (``<node>: ros__parameters: {...}``) with the same sections among the node's parameters.
 Every field carries metadata: its unit, its physical meaning, whether the value is an
 estimate, and the range a validator accepts.  The node declares its ROS parameters from the
@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dkmpc_ros.settings import SettingsError, param, section, validate
+
+from .rod_config import RodConfig
 
 N_SEGMENTS = 3
 N_CHANNELS = 9
@@ -126,7 +128,7 @@ class IntegratorConfig:
 
 
 SECTIONS = {'arm': ArmConfig, 'pneumatics': PneumaticsConfig, 'tracker': TrackerConfig,
-            'integrator': IntegratorConfig}
+            'integrator': IntegratorConfig, 'rod': RodConfig}
 
 
 @dataclass
@@ -135,6 +137,7 @@ class SimConfig:
     pneumatics: PneumaticsConfig = section(PneumaticsConfig)
     tracker: TrackerConfig = section(TrackerConfig)
     integrator: IntegratorConfig = section(IntegratorConfig)
+    rod: RodConfig = section(RodConfig)          # plant 'rod' only (rod_config.py)
 
     # -- construction -------------------------------------------------------------------------
     @classmethod

@@ -1,6 +1,6 @@
 """The simulator as other packages use it in-process: the plant plus the tracker.
 
-    sim = Simulator(config=None, seed=0)
+    sim = Simulator(config=None, seed=0)      # plant='rod': the Cosserat rod (rod_plant.py)
     applied = sim.command(pressures_kpa)      # clamped (9,), in effect from sim.t on
     samples = sim.advance(0.05)               # list[TipSample] delivered in (t, t + 0.05]
 
@@ -16,15 +16,29 @@ from .config import N_CHANNELS, SimConfig
 from .plant import NS, ChordataPlant, to_ns
 from .tracker import TipSample, Tracker
 
-__all__ = ['Simulator', 'TipSample', 'SimConfig']
+__all__ = ['Simulator', 'TipSample', 'SimConfig', 'PLANTS', 'make_plant']
+
+# The mechanics behind the one Simulator API: 'pcc' (piecewise constant curvature, plant.py)
+# and 'rod' (a Cosserat rod in PyElastica, rod_plant.py; imported only when asked for).
+PLANTS = ('pcc', 'rod')
+
+
+def make_plant(plant, config, seed):
+    if plant == 'pcc':
+        return ChordataPlant(config, seed)
+    if plant == 'rod':
+        from .rod_plant import RodPlant
+        return RodPlant(config, seed)
+    raise ValueError(f'unknown plant {plant!r}; known: {", ".join(PLANTS)}')
 
 
 class Simulator:
     n_channels = N_CHANNELS
 
-    def __init__(self, config: SimConfig | None = None, seed: int | None = 0):
+    def __init__(self, config: SimConfig | None = None, seed: int | None = 0, plant: str = 'pcc'):
         self.config = config if config is not None else SimConfig()
-        self.plant = ChordataPlant(self.config, seed)
+        self.plant_name = plant
+        self.plant = make_plant(plant, self.config, seed)
         self.tracker = Tracker(self.config.tracker, self.plant.tip, seed)
         self.period_ns = to_ns(1.0 / self.config.tracker.rate_hz)
         self.latency_ns = to_ns(self.config.tracker.latency_s)
@@ -120,4 +134,4 @@ class Simulator:
 
     def backbone(self, n_per_segment=8):
         """(3 n + 1, 3) m: points along the backbone now, base first."""
-        return self.model.backbone(self.plant.q, n_per_segment)
+        return self.plant.backbone(n_per_segment)

@@ -1,5 +1,5 @@
 # Parameters of the Chordata simulator node (ros2 run chordata_sim sim --ros-args --params-file ...).
-# SimConfig.from_yaml() reads the physical sections (arm, pneumatics, tracker, integrator) from
+# SimConfig.from_yaml() reads the physical sections (arm, pneumatics, tracker, integrator, rod) from
 # this file too; its values are the defaults of SimConfig().  Units and meanings: README.md.
 /**:
   ros__parameters:
@@ -44,3 +44,10 @@
       dropout_mean_frames: 1.5   # frames
     integrator:
       substep_s: 0.025   # s
+    rod:                 # plant 'rod' only (the Cosserat rod); the PCC plant ignores it
+      elements_per_segment: [11, 10, 9]
+      time_step_s: 0.00025   # s
+      axial_stiffness_n: 2000.0   # N
+      shear_stiffness_n: 2000.0   # N
+      torsion_ratio: 0.667   # GJ / EI
+      damping_anchor_hz: [1.98, 6.4]   # Hz
