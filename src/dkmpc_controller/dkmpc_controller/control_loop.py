@@ -4,7 +4,7 @@
     loop.on_pose(stamp_s, xyz, now_s)         # NaN and implausible poses are counted and ignored
     loop.on_reference(track)                   # a ReferenceTrack (absolute times) or None
     loop.on_channels(n)                        # the channel count the valves report
-    u_kpa, report = loop.tick(now_s)           # the command (None: send nothing) and a status dict
+    u_kpa, report = loop.tick(now_s)           # the command (None: send nothing) and a StepReport
 
 Rules:
 - A pose is used only if finite and plausible (KoopmanMPC.implausible: within the training range
@@ -26,23 +26,33 @@ Rules:
   pose (hold, then vent).
 """
 from collections import deque
+from dataclasses import replace
 
 import numpy as np
 
-from .status import Status
+from .status import Status, StepReport
 
 ON_TIMEOUT = ('hold', 'vent')
 
 
+def pressure_max_age_for(model, dt):
+    """The training rule for pairing a pose with a pressure state: at most 1.5 of the model's tip
+    periods older (dataset.align_samples; the control period where the model does not say)."""
+    return 1.5 * float((getattr(model, 'metadata', None) or {}).get('dt') or dt) + 1e-6
+
+
 class ControlLoop:
     def __init__(self, mpc, dt, pose_timeout_s=0.5, on_pose_timeout='hold', reference_lead_s=0.0,
-                 hold_timeout_s=2.0):
+                 hold_timeout_s=2.0, delay_source='fixed', delay_steps=0, pressure_max_age_s=None):
         if on_pose_timeout not in ON_TIMEOUT:
             raise ValueError(f'on_pose_timeout={on_pose_timeout!r}: choose one of {ON_TIMEOUT}')
         if dt <= 0 or pose_timeout_s <= 0 or hold_timeout_s < 0:
             raise ValueError(f'dt ({dt}) and pose_timeout_s ({pose_timeout_s}) must be > 0, '
                              f'hold_timeout_s ({hold_timeout_s}) >= 0')
+        if delay_source not in ('stamps', 'fixed') or delay_steps < 0:
+            raise ValueError(f"delay_source={delay_source!r} (stamps | fixed), delay_steps={delay_steps} (>= 0)")
         self.mpc, self.dt = mpc, float(dt)
+        self.delay_source, self.delay_steps = delay_source, int(delay_steps)
         self.pose_timeout_s, self.on_pose_timeout = float(pose_timeout_s), on_pose_timeout
         self.hold_timeout_s = float(hold_timeout_s)
         self.reference_lead_s = float(reference_lead_s)
@@ -60,12 +70,12 @@ class ControlLoop:
         self._no_pressure_since = None
         self.sent = deque(maxlen=64)   # times of the commands sent, oldest first
         self.pressures = deque(maxlen=64)   # (stamp_s, pressures_kpa, received_s), oldest first
-        meta = getattr(getattr(mpc, 'model', None), 'metadata', {}) or {}
-        self.pressure_max_age_s = 1.5 * float(meta.get('dt') or dt) + 1e-6
+        self.pressure_max_age_s = (pressure_max_age_for(None, self.dt) if pressure_max_age_s is None
+                                   else float(pressure_max_age_s))
 
     @property
     def needs_pressure(self):
-        return bool(getattr(self.mpc, 'needs_pressure', False))
+        return self.mpc.needs_pressure
 
     def on_pressure(self, stamp_s, pressures_kpa, now_s):
         """A measured pressure state (kPa); non-finite ones are ignored."""
@@ -114,13 +124,13 @@ class ControlLoop:
         self.mpc.notify_applied(u)   # the plan no longer matches what the arm receives; the input history
         self.planning = False
         self.last_cmd = u
-        return u, {'status': Status('vent' if vent else 'hold', why), 'pose_fresh': pose_fresh,
-                   'reference_fresh': ref_fresh, 'tracking_error_m': float('nan')}
+        return u, StepReport(Status('vent' if vent else 'hold', why), pose_fresh=pose_fresh,
+                             reference_fresh=ref_fresh)
 
     def _with_counts(self, report):
         for name, n in (('nan_poses', self.nan_poses), ('implausible_poses', self.implausible_poses)):
             if n:
-                report['status'] = report['status'].with_note(f'{name}={n}')
+                report.status = report.status.with_note(f'{name}={n}')
         return report
 
     def _lost(self, now_s, age, ref_fresh, why=None, lost_since=None):
@@ -149,9 +159,8 @@ class ControlLoop:
         ref_fresh = self.track is not None
         if self.channel_mismatch is not None:
             self.planning = False
-            return None, self._with_counts({'status': Status('refused', self.channel_mismatch),
-                                            'pose_fresh': False, 'reference_fresh': ref_fresh,
-                                            'tracking_error_m': float('nan')})
+            return None, self._with_counts(StepReport(Status('refused', self.channel_mismatch),
+                                                      reference_fresh=ref_fresh))
         age = self.pose_age(now_s)
         if age is None or age > self.pose_timeout_s:
             u, report = self._lost(now_s, age, ref_fresh)
@@ -185,16 +194,16 @@ class ControlLoop:
         # inputs sent since are predicted over, as for latency (and it is not a new history sample).
         self._stale = self._stale + 1 if stamp == self._planned_stamp else 0
         self._planned_stamp = stamp
-        if getattr(self.mpc.cfg, 'delay_source', 'fixed') == 'stamps':
+        if self.delay_source == 'stamps':
             delay = sum(1 for t in self.sent if t >= stamp - 1e-6)
         else:
-            delay = getattr(self.mpc.cfg, 'delay_steps', 0) + self._stale
+            delay = self.delay_steps + self._stale
         u, info = self.mpc.step(x, refs, ref_now=ref_now, pressure=pressure, delay=delay, fresh=self._stale == 0)
         self._sent(now_s, u)
         self.planning = True
         self.last_cmd = u
-        report = dict(info, pose_fresh=True, reference_fresh=True)
-        if not info['reference_reachable']:
+        report = replace(info, pose_fresh=True, reference_fresh=True)
+        if not info.reference_reachable:
             self.unreachable_steps += 1
-            report['status'] = report['status'].with_note('reference unreachable (outside the training data)')
+            report.status = report.status.with_note('reference unreachable (outside the training data)')
         return u, self._with_counts(report)

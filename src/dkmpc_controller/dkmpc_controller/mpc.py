@@ -2,13 +2,13 @@
 
     from dkmpc_model.artifact import load_model
     mpc = KoopmanMPC(load_model('runs/dk.npz'), MPCConfig(horizon=20))
-    u_kpa, info = mpc.step(x_tip, ref_points)     # x_tip (n_x,) m, ref_points (H, n_x) m
+    u_kpa, report = mpc.step(x_tip, ref_points)   # x_tip (n_tip,) m, ref_points (H, n_tip) m; a StepReport
 
 Per step: z0 = phi(x_tip) (optionally predicted forward over the measurement latency with the
 inputs already sent), z_ref = phi(ref_points) (optionally shifted by an integral of the tracking
 error), one QP solve warm-started with the shifted previous plan, the first input clipped to
 the bounds and returned in kPa.  A failed or late solve returns the shifted previous plan
-(clipped) with info['status'] a Status with the word 'fallback'.
+(clipped) with report.status a Status with the word 'fallback'.
 
 Works with any object exposing the artifact API (kind, model_id, n_x, n_u, n_z, A, B,
 encode, normalize_u, denormalize_u, normalize_x).
@@ -25,7 +25,7 @@ from .condense import Condensed, MPCProblem, as_diag
 from .estimator import (DISTURBANCES, IntegralEstimator, KalmanEstimator, LatentFilterEstimator, ObserverTuning,
                         PlainEstimator, encoder_noise_cov)
 from .solvers import BACKENDS, SolverSettings, make_solver
-from .status import Status
+from .status import Status, StepReport
 from .targets import TargetCalculator
 
 OFFSET_FREE = ('none', 'integral', 'latent', 'kalman')
@@ -355,7 +355,7 @@ class KoopmanMPC:
         return self.n_pressure > 0
 
     def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None, fresh=True):
-        """One control step -> (u_kpa (n_u,), info dict).
+        """One control step -> (u_kpa (n_u,), StepReport).
 
         x_tip: measured tip (n_tip,) m.  ref_points: the references for z_1..z_H, (H, n_tip) m, or one
         point (a set-point).  ref_now: the reference at the measurement's time (for the tracking
@@ -383,8 +383,7 @@ class KoopmanMPC:
         reach = bool(np.all(self.reachable(R)))
         u_prev = self.last_input_n
         warm = self._shifted_plan()
-        info = {'tracking_error_m': err, 'reference_reachable': reach, 'iterations': 0,
-                'solve_time_s': 0.0, 'cost': float('nan'), 'fallback': False}
+        info = StepReport(Status('solved'), tracking_error_m=err, reference_reachable=reach)
 
         if not np.all(np.isfinite(x)):
             plan, status = warm, Status('fallback', 'non-finite tip')
@@ -411,7 +410,7 @@ class KoopmanMPC:
                 Zr[:, :self.n_tip] = (R - self.tip_mid) / self.tip_scale - self.cy
                 if self.targets is not None:
                     u_ref, target_ok = self.targets.inputs(Zr[:, :self.n_tip], est.d, est.z, u_prev)
-                    info['target_reachable'] = target_ok
+                    info.target_reachable = target_ok
                     Zr[:, :self.n_tip] -= est.tip_offset
             else:
                 past = self._norm_u(buf.inputs_before(delay, self.input_history + 1))
@@ -420,24 +419,23 @@ class KoopmanMPC:
                 Zr = np.asarray(self.model.encode(Xr), dtype=float)
             z0, d = est.z0, est.d_latent
             res = self.solver.solve(z0, Zr, u_prev, d, warm if cfg.warm_start else None, u_ref)
-            info['iterations'] = res.iterations
-            info['solve_time_s'] = res.solve_time_s
+            info.iterations, info.solve_time_s = res.iterations, res.solve_time_s
             if res.ok:
                 plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')
-                info['cost'] = self.condensed.cost(plan, z0, Zr, u_prev, d, u_ref)
+                info.cost = self.condensed.cost(plan, z0, Zr, u_prev, d, u_ref)
             else:
                 plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
         if status.word == 'fallback':
-            info['fallback'] = True
+            info.fallback = True
             s.fallbacks += 1
-        if info.get('target_reachable') is False:
+        if info.target_reachable is False:
             status = status.with_note('target unreachable: the nearest steady state in the input bounds')
         s.plan = plan
         u_kpa = self._to_kpa(plan[0])
         buf.push_input(u_kpa)
         s.steps += 1
-        info['status'] = status
-        info['step_time_s'] = time.perf_counter() - t0
+        info.status = status
+        info.step_time_s = time.perf_counter() - t0
         return u_kpa, info
 
     def initial_command_kpa(self):

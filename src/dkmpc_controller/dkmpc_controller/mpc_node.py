@@ -30,7 +30,7 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from std_msgs.msg import String
 
-from .control_loop import ControlLoop
+from .control_loop import ControlLoop, pressure_max_age_for
 from .mpc import KoopmanMPC
 from .reference_track import ReferenceTrack
 from .settings import MpcNodeSettings
@@ -40,11 +40,10 @@ def controller_status(t_ns, controller, report):
     """A ControlLoop report -> ControllerStatus (NaN where a field does not apply)."""
     return ControllerStatus(
         header=cv.header(t_ns), controller=controller,
-        solve_time_s=float(report.get('solve_time_s', 0.0)), step_time_s=float(report.get('step_time_s', 0.0)),
-        qp_iterations=int(report.get('iterations', 0)), qp_status=report['status'].text(),
-        tracking_error_m=float(report.get('tracking_error_m', float('nan'))),
-        cost=float(report.get('cost', float('nan'))), pose_fresh=bool(report.get('pose_fresh', False)),
-        reference_fresh=bool(report.get('reference_fresh', False)))
+        solve_time_s=float(report.solve_time_s), step_time_s=float(report.step_time_s),
+        qp_iterations=int(report.iterations), qp_status=report.status.text(),
+        tracking_error_m=float(report.tracking_error_m), cost=float(report.cost),
+        pose_fresh=bool(report.pose_fresh), reference_fresh=bool(report.reference_fresh))
 
 
 class MPCNode(Node):
@@ -58,7 +57,7 @@ class MPCNode(Node):
             self.get_logger().warn(text)
         dt = 1.0 / s.control_rate_hz
         self.loop = ControlLoop(self.mpc, dt, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s,
-                                s.hold_timeout_s)
+                                s.hold_timeout_s, s.delay_source, s.delay_steps, pressure_max_age_for(self.model, dt))
         self.name_text = f"{'dkmpc' if self.model.kind == 'deep' else 'kmpc'} {self.model.model_id}"
         self.cmd_pub = self.create_publisher(PressureCommand, s.command_topic, qos.STREAM_OUT)
         self.status_pub = self.create_publisher(ControllerStatus, s.status_topic, qos.STATUS)
@@ -131,7 +130,7 @@ class MPCNode(Node):
         if u is not None:
             self.cmd_pub.publish(cv.pressure_command(u, t_ns))
         self.status_pub.publish(controller_status(t_ns, self.name_text, rep))
-        status = rep['status']
+        status = rep.status
         if status.word != self._last_word:
             if status.word == 'solved':      # two call sites: rclpy fixes a site's severity
                 self.get_logger().info(f'status: {status}')

@@ -14,7 +14,7 @@ sample's stamp, averaged over the run.  The simulator is used as it is (no tunin
 import numpy as np
 
 from .closed_loop_result import ClosedLoopResult
-from .control_loop import ControlLoop
+from .control_loop import ControlLoop, pressure_max_age_for
 from .mpc import KoopmanMPC, MPCConfig
 from .reference_track import ReferenceTrack
 
@@ -27,8 +27,11 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     t_path, xyz = trajectory
     sim = Simulator(sim_config, seed=seed)
     dt = sim.tracker_period
-    mpc = KoopmanMPC(model, config or MPCConfig())
-    loop = ControlLoop(mpc, dt, pose_timeout_s=pose_timeout_s, reference_lead_s=reference_lead_s)
+    cfg = config or MPCConfig()
+    mpc = KoopmanMPC(model, cfg)
+    loop = ControlLoop(mpc, dt, pose_timeout_s=pose_timeout_s, reference_lead_s=reference_lead_s,
+                       delay_source=cfg.delay_source, delay_steps=cfg.delay_steps,
+                       pressure_max_age_s=pressure_max_age_for(model, dt))
     track = ReferenceTrack(np.asarray(t_path, float) + settle_s, xyz)
     loop.on_reference(track)
     t_end = track.end + tail_s
@@ -40,11 +43,11 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
         now = sim.t
         loop.on_pressure(now, sim.pressures_kpa(), now)     # the sim's pressure state, once per period
         u, rep = loop.tick(now)
-        statuses[rep['status'].word] = statuses.get(rep['status'].word, 0) + 1
-        if 'step_time_s' in rep:
-            steps.append(rep['step_time_s'])
-            solves.append(rep['solve_time_s'])
-            iters.append(rep['iterations'])
+        statuses[rep.status.word] = statuses.get(rep.status.word, 0) + 1
+        if rep.status.planning:          # the MPC stepped (not hold, vent or refused)
+            steps.append(rep.step_time_s)
+            solves.append(rep.solve_time_s)
+            iters.append(rep.iterations)
         sim.command(u)
         us.append(np.asarray(u, float))
         tus.append(now)

@@ -10,6 +10,7 @@ is what ControllerStatus.qp_status carries (refused: nothing is sent at all, e.g
 valves report another channel count than the model's); ``Status.parse`` reads it back for tools that only
 have the message.
 """
+import math
 from dataclasses import dataclass, replace
 
 WORDS = ('solved', 'fallback', 'hold', 'vent', 'refused')
@@ -44,3 +45,20 @@ class Status:
         head, *notes = text.split('; ')
         word, _, detail = head.partition(': ')
         return cls(word, detail, tuple(notes))
+
+
+@dataclass
+class StepReport:
+    """What one control step did: KoopmanMPC.step fills the plan's part, ControlLoop the freshness; the
+    mpc node maps it to ControllerStatus field by field."""
+    status: Status
+    tracking_error_m: float = math.nan    # |tip - reference at the pose's stamp|
+    reference_reachable: bool = True      # every reference of the horizon inside the training range
+    target_reachable: bool = None         # kalman: the steady-state target holds the last reference (None: no target)
+    iterations: int = 0                   # QP iterations
+    solve_time_s: float = 0.0             # the QP alone
+    step_time_s: float = 0.0              # the whole step: state, estimate, target, QP, clip
+    cost: float = math.nan                # the plan's cost (condense.py)
+    fallback: bool = False                # the shifted previous plan was sent
+    pose_fresh: bool = False              # ControlLoop: a usable pose within pose_timeout_s
+    reference_fresh: bool = False         # ControlLoop: a reference to follow

@@ -17,7 +17,7 @@ def test_no_pose_yet_holds_the_initial_command():
     loop, _ = make_loop()
     u, rep = loop.tick(0.0)
     np.testing.assert_allclose(u, 3.0)
-    assert rep['status'].text() == 'hold: no pose yet' and not rep['pose_fresh']
+    assert rep.status.text() == 'hold: no pose yet' and not rep.pose_fresh
 
 
 def test_no_reference_holds_then_plans():
@@ -25,10 +25,10 @@ def test_no_reference_holds_then_plans():
     x = m.denormalize_x(np.zeros(3))
     loop.on_pose(0.0, x, 0.0)
     u, rep = loop.tick(0.01)
-    assert rep['status'].text() == 'hold: no reference' and rep['pose_fresh'] and not rep['reference_fresh']
+    assert rep.status.text() == 'hold: no reference' and rep.pose_fresh and not rep.reference_fresh
     loop.on_reference(ReferenceTrack([0.0, 10.0], [x, x + [0.02, 0, 0]]))
     u, rep = loop.tick(0.02)
-    assert rep['status'].text() == 'solved' and rep['reference_fresh']
+    assert rep.status.text() == 'solved' and rep.reference_fresh
     assert np.all((u >= 0) & (u <= 40))
 
 
@@ -39,13 +39,13 @@ def test_pose_timeout_holds_or_vents_and_resumes(mode):
     loop.on_reference(ReferenceTrack([0.0], [x + [0.01, 0, 0]]))
     loop.on_pose(0.0, x, 0.0)
     u_plan, rep = loop.tick(0.1)
-    assert rep['status'].text() == 'solved'
+    assert rep.status.text() == 'solved'
     u, rep = loop.tick(0.5)
-    assert rep['status'].text().startswith(f'{mode}: no pose for 0.50 s') and not rep['pose_fresh']
+    assert rep.status.text().startswith(f'{mode}: no pose for 0.50 s') and not rep.pose_fresh
     np.testing.assert_allclose(u, np.zeros(9) if mode == 'vent' else u_plan)
     loop.on_pose(0.55, x, 0.55)
     _, rep = loop.tick(0.6)
-    assert rep['status'].text() == 'solved'
+    assert rep.status.text() == 'solved'
 
 
 def test_nan_poses_are_ignored_and_counted():
@@ -57,7 +57,7 @@ def test_nan_poses_are_ignored_and_counted():
     assert not loop.on_pose(float('nan'), x, 0.06)
     assert loop.pose[0] == 0.0 and loop.nan_poses == 2
     _, rep = loop.tick(0.07)
-    assert rep['status'].text() == 'solved; nan_poses=2'
+    assert rep.status.text() == 'solved; nan_poses=2'
 
 
 def test_horizon_references_are_sampled_by_time_with_lead():
@@ -82,7 +82,7 @@ def test_unreachable_reference_is_reported():
     loop.on_pose(0.0, m.denormalize_x(np.zeros(3)), 0.0)
     loop.on_reference(ReferenceTrack([0.0], [[3.0, 3.0, 3.0]]))
     u, rep = loop.tick(0.01)
-    assert 'reference unreachable' in rep['status'].text()
+    assert 'reference unreachable' in rep.status.text()
     assert np.all((u >= 0) & (u <= 40))
     with pytest.raises(ValueError, match='on_pose_timeout'):
         make_loop(on_pose_timeout='explode')
@@ -100,12 +100,12 @@ def test_a_pose_in_millimetres_is_implausible_holds_then_vents():
     loop.on_reference(ReferenceTrack([0.0], [m.denormalize_x(np.zeros(3))]))
     assert not loop.on_pose(0.0, [0.0, 0.0, 450.0], 0.0)         # 't 0 0 450': mm read as m
     u, rep = loop.tick(0.05)
-    assert rep['status'].word == 'hold' and not rep['pose_fresh']
-    assert rep['status'].detail.startswith('pose implausible: [0, 0, 450] m is more than pose_limit_m = 2 m')
-    assert 'implausible_poses=1' in rep['status'].notes
+    assert rep.status.word == 'hold' and not rep.pose_fresh
+    assert rep.status.detail.startswith('pose implausible: [0, 0, 450] m is more than pose_limit_m = 2 m')
+    assert 'implausible_poses=1' in rep.status.notes
     np.testing.assert_allclose(u, 3.0)                             # the initial command, not 40 kPa
     u, rep = loop.tick(1.1)
-    assert rep['status'].word == 'vent' and 'hold_timeout_s' in rep['status'].detail
+    assert rep.status.word == 'vent' and 'hold_timeout_s' in rep.status.detail
     np.testing.assert_allclose(u, 0.0)
 
 
@@ -124,21 +124,21 @@ def test_a_lost_pose_holds_at_most_hold_timeout_then_vents_and_resumes():
     loop.on_pose(0.0, x, 0.0)
     u_plan, _ = loop.tick(0.05)
     u, rep = loop.tick(2.4)                                        # lost 1.9 s ago: hold
-    assert rep['status'].text() == 'hold: no pose for 2.40 s'
+    assert rep.status.text() == 'hold: no pose for 2.40 s'
     np.testing.assert_allclose(u, u_plan)
     u, rep = loop.tick(2.6)                                        # lost 2.1 s ago: vent
-    assert rep['status'].text() == 'vent: no pose for 2.60 s (held 2 s, hold_timeout_s)'
+    assert rep.status.text() == 'vent: no pose for 2.60 s (held 2 s, hold_timeout_s)'
     np.testing.assert_allclose(u, 0.0)
     loop.on_pose(2.65, x, 2.65)
     _, rep = loop.tick(2.7)
-    assert rep['status'].text() == 'solved'
+    assert rep.status.text() == 'solved'
 
 
 def test_no_pose_ever_vents_after_hold_timeout():
     loop, _ = make_loop(hold_timeout_s=2.0)
-    assert loop.tick(10.0)[1]['status'].text() == 'hold: no pose yet'
+    assert loop.tick(10.0)[1].status.text() == 'hold: no pose yet'
     u, rep = loop.tick(12.1)
-    assert rep['status'].word == 'vent'
+    assert rep.status.word == 'vent'
     np.testing.assert_allclose(u, 0.0)
 
 
@@ -149,8 +149,8 @@ def test_a_channel_count_mismatch_sends_nothing():
     loop.on_pose(0.0, x, 0.0)
     loop.on_channels(18, '/chordata/pressure_state')
     u, rep = loop.tick(0.05)
-    assert u is None and rep['status'].word == 'refused'
-    assert rep['status'].detail == ('the model has 9 inputs but /chordata/pressure_state report 18 channels: '
+    assert u is None and rep.status.word == 'refused'
+    assert rep.status.detail == ('the model has 9 inputs but /chordata/pressure_state report 18 channels: '
                                     'wrong model or command topic at training?')
     loop.on_channels(9)
-    assert loop.tick(0.1)[1]['status'].text() == 'solved'
+    assert loop.tick(0.1)[1].status.text() == 'solved'

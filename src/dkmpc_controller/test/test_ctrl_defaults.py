@@ -59,7 +59,7 @@ def control_loop(model_path, s):
     from dkmpc_model.artifact import load_model
     mpc = KoopmanMPC(load_model(str(model_path)), s.mpc_config())
     return ControlLoop(mpc, 1.0 / s.control_rate_hz, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s,
-                       s.hold_timeout_s)
+                       s.hold_timeout_s, s.delay_source, s.delay_steps)
 
 
 # --- the node on sim time -------------------------------------------------------------------------
@@ -242,7 +242,7 @@ def test_poses_further_than_the_documented_margin_outside_the_training_range_are
             assert not loop.on_pose(0.0, x, 0.0), x
     assert 'more than 0.1 m outside the training range' in loop.last_implausible
     _, rep = loop.tick(0.01)
-    assert rep['status'].text().endswith(f'implausible_poses={2 * 3}')
+    assert rep.status.text().endswith(f'implausible_poses={2 * 3}')
 
 
 def test_poses_further_than_the_documented_distance_from_the_base_are_no_pose(tmp_path):

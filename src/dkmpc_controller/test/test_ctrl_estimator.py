@@ -37,7 +37,7 @@ def test_kalman_removes_the_offset_that_the_plain_controller_keeps(case):
     e_kal = np.linalg.norm(kal[-20:].mean(axis=0) - target)
     assert e_plain > 1e-3, e_plain
     assert e_kal < 1e-4, (e_plain, e_kal)
-    assert info['target_reachable'] and info['status'].word == 'solved'
+    assert info.target_reachable and info.status.word == 'solved'
 
 
 def test_the_filter_smooths_the_trackers_noise():
@@ -96,7 +96,7 @@ def test_targets_reach_a_reachable_tip_and_say_when_one_is_not():
     assert not ok and np.all(U >= lo - 1e-9) and np.all(U <= hi + 1e-9)
     mpc = KoopmanMPC(m, MPCConfig(**TIP, offset_free='kalman', observer_disturbance='output'))
     _, info = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.full(3, 40.0)))
-    assert info['target_reachable'] is False and 'target unreachable' in info['status'].text()
+    assert info.target_reachable is False and 'target unreachable' in info.status.text()
 
 
 @pytest.mark.parametrize('backend', BACKENDS)

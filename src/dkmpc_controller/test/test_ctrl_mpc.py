@@ -25,9 +25,9 @@ def test_step_returns_bounded_kpa_and_status(backend):
     u, info = mpc.step(m.denormalize_x(np.zeros(3)), ref_line(m, 10))
     assert u.shape == (9,)
     assert np.all(u >= 0.0) and np.all(u <= 40.0)
-    assert info['status'].text() == 'solved' and not info['fallback']
-    assert info['iterations'] > 0 and info['step_time_s'] >= info['solve_time_s'] > 0
-    assert np.isfinite(info['cost'])
+    assert info.status.text() == 'solved' and not info.fallback
+    assert info.iterations > 0 and info.step_time_s >= info.solve_time_s > 0
+    assert np.isfinite(info.cost)
     assert mpc.plan_kpa().shape == (10, 9)
 
 
@@ -61,9 +61,9 @@ def test_bounds_are_never_violated(seed, scale, backend):
     tol = 1e-6 if backend == 'daqp' else 5e-3          # normalised units; OSQP's eps 1e-4
     for _ in range(3):
         u, info = mpc.step(x, m.denormalize_x(scale * rng.standard_normal((5, 3))))
-        assert info['status'].word == 'solved', info['status']
+        assert info.status.word == 'solved', info.status
         assert np.all(raw.plans[-1] >= mpc.lo - tol) and np.all(raw.plans[-1] <= mpc.hi + tol)
-        assert np.all(u >= 2.0) and np.all(u <= 35.0), (u, info['status'])
+        assert np.all(u >= 2.0) and np.all(u <= 35.0), (u, info.status)
         assert np.all(mpc.plan_kpa() >= 2.0) and np.all(mpc.plan_kpa() <= 35.0)
         np.testing.assert_allclose(mpc.buffer.inputs[-1], u, atol=1e-9)
 
@@ -103,7 +103,7 @@ def receding(mpc, m, steps=25, seed=0):
     path = m.denormalize_x(np.stack([0.8 * np.cos(0.15 * t), 0.8 * np.sin(0.15 * t), 0 * t], 1))
     for k in range(steps):
         u, info = mpc.step(x, path[k + 1:k + 1 + mpc.horizon])
-        iters.append(info['iterations'])
+        iters.append(info.iterations)
         z = m.A @ m.encode(x) + m.B @ m.normalize_u(u)
         x = m.decode(z) + 1e-4 * rng.standard_normal(3)
     return np.array(iters)
@@ -126,7 +126,7 @@ def test_a_late_solve_falls_back_to_the_shifted_plan():
     plan = mpc.plan_kpa()
     mpc.solver.settings.time_limit_s = 1e-9       # every solve is now late
     u, info = mpc.step(x, refs)
-    assert info['fallback'] and info['status'].text().startswith('fallback:')
+    assert info.fallback and info.status.text().startswith('fallback:')
     np.testing.assert_allclose(u, plan[1])
     np.testing.assert_allclose(mpc.plan_kpa(), np.vstack([plan[1:], plan[-1:]]))
     assert mpc.state.fallbacks == 1
@@ -136,7 +136,7 @@ def test_non_finite_tip_falls_back_and_first_step_holds_the_initial_input():
     m = FakeKoopmanModel(seed=4)
     mpc = KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=12.0))
     u, info = mpc.step(np.array([np.nan, 0, 0.4]), ref_line(m, 5))
-    assert info['status'].text() == 'fallback: non-finite tip'
+    assert info.status.text() == 'fallback: non-finite tip'
     np.testing.assert_allclose(u, 12.0)
 
 
@@ -145,11 +145,11 @@ def test_unreachable_reference_is_reported_and_commands_stay_bounded():
     mpc = KoopmanMPC(m, MPCConfig(horizon=5, offset_free='integral'))
     far = np.array([5.0, 5.0, 5.0])
     u, info = mpc.step(m.denormalize_x(np.zeros(3)), far)
-    assert info['reference_reachable'] is False
+    assert info.reference_reachable is False
     assert np.all((u >= 0) & (u <= 40))
     assert np.all(mpc.estimator.integral == 0)        # no wind-up towards it
     _, info = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.zeros(3)))
-    assert info['reference_reachable'] is True
+    assert info.reference_reachable is True
 
 
 def set_point_run(mpc, m, gain_error=0.6, steps=150):
@@ -247,11 +247,11 @@ def test_daqp_failures_say_what_they_mean():
     x = m.denormalize_x(np.zeros(3))
     mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, time_limit_s=1e-9))
     u, info = mpc.step(x, ref_line(m, 6))
-    assert info['status'].text() == 'fallback: daqp exitflag -7 (time limit)'      # DAQP's own limit
+    assert info.status.text() == 'fallback: daqp exitflag -7 (time limit)'      # DAQP's own limit
     np.testing.assert_allclose(u, 0.0)               # no plan yet: the input assumed applied (u_init_kpa)
     mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1, time_limit_s=0.0))
     _, info = mpc.step(x, ref_line(m, 6))
-    assert info['status'].text() == 'fallback: daqp exitflag -4 (iteration limit)', info['status']
+    assert info.status.text() == 'fallback: daqp exitflag -4 (iteration limit)', info.status
 
 
 def test_a_daqp_failure_after_a_solved_step_sends_the_shifted_plan():
@@ -263,7 +263,7 @@ def test_a_daqp_failure_after_a_solved_step_sends_the_shifted_plan():
     failing = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1))
     failing.state = ok.state                          # the same controller state, a solver that fails
     u, info = failing.step(x, refs)
-    assert info['fallback'] and info['status'].text() == 'fallback: daqp exitflag -4 (iteration limit)'
+    assert info.fallback and info.status.text() == 'fallback: daqp exitflag -4 (iteration limit)'
     np.testing.assert_allclose(u, plan[1])
     np.testing.assert_allclose(failing.plan_kpa(), np.vstack([plan[1:], plan[-1:]]))
 
@@ -280,9 +280,9 @@ def test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback(monkey
     clock = [iter(np.arange(0.0, 100.0, 0.019))]      # each solve "takes" 19 ms: in time
     monkeypatch.setattr(solvers, 'time', types.SimpleNamespace(perf_counter=lambda: next(clock[0])))
     _, info = mpc.step(x, refs)
-    assert info['status'].text() == 'solved'
+    assert info.status.text() == 'solved'
     plan = mpc.plan_kpa()
     clock[0] = iter(np.arange(0.0, 100.0, 0.021))     # 21 ms: late
     u, info = mpc.step(x, refs)
-    assert info['status'].text() == 'fallback: timeout 21.00 ms'
+    assert info.status.text() == 'fallback: timeout 21.00 ms'
     np.testing.assert_allclose(u, plan[1])

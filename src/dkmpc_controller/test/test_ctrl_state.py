@@ -13,7 +13,7 @@ TIP = np.array([0.0, 0.0, 0.445])
 
 def loop_for(model, **kw):
     mpc = KoopmanMPC(model, MPCConfig(horizon=5, delay_source='stamps', q_scaling='none'))
-    loop = ControlLoop(mpc, 0.05, pose_timeout_s=0.5, hold_timeout_s=1.0, **kw)
+    loop = ControlLoop(mpc, 0.05, pose_timeout_s=0.5, hold_timeout_s=1.0, delay_source='stamps', **kw)
     loop.on_reference(ReferenceTrack(np.array([0.0, 100.0]), np.vstack([TIP, TIP])))
     return mpc, loop
 
@@ -27,22 +27,22 @@ def test_no_pressure_state_holds_then_vents_and_a_fresh_one_resumes():
     for k in range(40):                          # poses, never a pressure state
         loop.on_pose(t - 0.05, TIP, t)
         u, rep = loop.tick(t)
-        words.append(rep['status'].word)
+        words.append(rep.status.word)
         t += 0.05
-    assert words[0] == 'hold' and 'no pressure state yet' in str(loop.tick(t)[1]['status'])
+    assert words[0] == 'hold' and 'no pressure state yet' in str(loop.tick(t)[1].status)
     assert words[-1] == 'vent'
     for k in range(5):                           # pressure states arrive: planning resumes
         loop.on_pressure(t - 0.05, np.full(9, 5.0), t)
         loop.on_pose(t - 0.05, TIP, t)
         u, rep = loop.tick(t)
         t += 0.05
-    assert rep['status'].word == 'solved', rep['status']
+    assert rep.status.word == 'solved', rep.status
     assert np.all((u >= 0) & (u <= 40))
     for k in range(12):                          # pressures stop, poses go on: stale after 0.5 s
         loop.on_pose(t - 0.05, TIP, t)
         u, rep = loop.tick(t)
         t += 0.05
-    assert rep['status'].word == 'hold' and 'no pressure state for' in str(rep['status'])
+    assert rep.status.word == 'hold' and 'no pressure state for' in str(rep.status)
 
 
 def test_latency_counted_from_stamps_and_inputs_before_the_measurement():

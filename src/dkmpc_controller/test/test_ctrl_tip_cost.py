@@ -50,13 +50,13 @@ def test_the_qp_cost_is_the_tip_cost_computed_from_the_models_rollout():
     x = m.denormalize_x(np.array([0.1, -0.2, 0.3]))
     R = m.denormalize_x(np.random.default_rng(0).uniform(-0.5, 0.5, (6, 3)))
     _, info = mpc.step(x, R)
-    assert info['status'].word == 'solved'
-    assert info['cost'] == pytest.approx(tip_cost_by_hand(m, mpc, x, R, mpc.state.plan), rel=1e-9)
+    assert info.status.word == 'solved'
+    assert info.cost == pytest.approx(tip_cost_by_hand(m, mpc, x, R, mpc.state.plan), rel=1e-9)
     # and the plan is the optimum: a nudge in any direction within the bounds costs more
     rng = np.random.default_rng(1)
     for _ in range(5):
         U = np.clip(mpc.state.plan + 0.02 * rng.standard_normal(mpc.state.plan.shape), mpc.lo, mpc.hi)
-        assert tip_cost_by_hand(m, mpc, x, R, U) > info['cost'] - 1e-12
+        assert tip_cost_by_hand(m, mpc, x, R, U) > info.cost - 1e-12
 
 
 def test_the_plan_does_not_depend_on_the_latent_basis_with_cost_tip_and_does_with_latent():
@@ -81,7 +81,7 @@ def test_cost_tip_tracks_a_set_point_with_a_state_of_pressures_and_inputs():
         x = m.decode(z)
         u_new, info = mpc.step(x[:3], target, pressure=x[3:12])
         z = m.A @ z + m.B @ m.normalize_u(u_new)
-    assert info['status'].word == 'solved'
+    assert info.status.word == 'solved'
     assert np.linalg.norm(m.decode(z)[:3] - target) < 1e-3
 
 
