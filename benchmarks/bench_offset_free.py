@@ -1,7 +1,7 @@
 """Issue 21's goals for controller variants on the default models, at simulator seeds 0 and 1.
 
     ./dkmpc bench offset_free [--variant NAME=[KEY=VALUE[,KEY=VALUE...]]]... [--model M]... [--seeds 0,1]
-                              [--config FILE] [--quick] [--out DIR]
+                              [--config FILE] [--setpoint X,Y,Z] [--hold-s 10] [--quick] [--out DIR]
 
     ./dkmpc bench offset_free --variant base= --variant kf=offset_free=kalman
 
@@ -19,13 +19,17 @@ one result), for each variant, model and seed:
   - circle and figure-8 (+-35 mm) at 0.1 m/s: mean error, goal <= 1.5 mm each;
   - O, T, H, U at the default speed: the average of the four mean errors, goal <= 0.8 mm;
   - every plant change of `evaluate --plant-changes` on "O": goal <= 1.5 mm and <= 1.5x the nominal O;
-  - the 3 mm tip offset (tracker.bias_m [0.003, 0, 0]) on a held set-point: the arm starts at rest
-    and holds SETPOINT_M (14 mm from the axis, in the letters' plane: well inside the workspace and
-    the training range, not on its rim; the true tip then has to sit at (7, 10) mm) for HOLD_S s;
-    over the last WINDOW_S s the steady-state error is |mean(measured tip) - reference|, goal
-    <= 0.3 mm.  Both points are statically reachable (Simulator.static_tip, 0-40 kPa): at that x, y
-    the reachable z spans about 446.7-449.7 mm, so 448.5 mm lies in the middle of the bowl's shell.
-    The offset is lateral (x) because the shell is thin: a z offset could ask for a true tip off it.
+  - the 3 mm tip offset (tracker.bias_m [0.003, 0, 0]) on held set-points: the arm starts at rest
+    and holds a set-point for HOLD_S s; over the last WINDOW_S s the steady-state error is
+    |mean(measured tip) - reference|, goal <= 0.3 mm.  Two set-points (SETPOINTS), both well inside
+    the workspace and the training range, away from its lateral rim: 'mid' (10, 10, 448.5) mm, in the
+    letters' plane and in the middle of the shell (the tip reaches z 446.7-449.7 mm there; the bowl
+    z_mid(r) = 450 - r^2/600 mm, on which the circle, figure-8 and steps lie, is near the shell's
+    upper edge close to the axis), and 'bowl' (30, 25, 447.46) mm, on the bowl 39 mm from the axis
+    (z 445.0-448.0 mm reachable there).  Each, and each less the bias (where the true tip has to
+    sit), is statically reachable (Simulator.static_tip at 0-40 kPa; test/test_bench_offset_free.py).
+    The offset is lateral (x) because the shell is thin: an offset along z could ask for a true tip
+    off it.
 
 What the goal figure measures, with a calibration bias: the controller sees only the measured
 (biased) tip, so what it can remove is the offset between the measured tip and the reference; an
@@ -43,7 +47,7 @@ under OUT/<variant>/seed<S>/<experiment>/.  A failed experiment is printed and i
 FAIL; the others go on.  The bench prints figures; it asserts nothing about them.
 
 --quick: seed 0 only, the steps, the circle at 0.1 m/s, "O" alone for the letters, the plant changes
-payload and tip_offset, and the held set-point: for checking that the bench works (about a minute).
+payload and tip_offset, and the held set-points: for checking that the bench works (about a minute).
 """
 import os
 
@@ -78,15 +82,17 @@ QUICK_EXPERIMENTS = {
     'letters': ['--trajectory', 'O'],
     'plants': ['--plant-changes', 'payload,tip_offset', '--trajectory', 'O'],
 }
-SETPOINT_M = (0.010, 0.010, 0.4485)    # r = 14 mm, the letters' plane (src/dkmpc_controller/README "Workspace")
+SETPOINTS = {'mid': (0.010, 0.010, 0.4485),      # r = 14 mm, the letters' plane, mid-shell
+             'bowl': (0.030, 0.025, 0.44746)}    # r = 39 mm on the bowl z_mid(r)
 HOLD_S, WINDOW_S = 10.0, 2.0
 NEVER = 'never'
 
 
 # ---- the figures and their goals ------------------------------------------------------------
-def goals_for(plant_rows=()):
+def goals_for(plant_rows=(), setpoints=SETPOINTS):
     """[(key, label, limit or None)] in the table's order; limit None: reported, no goal.  The plant
-    changes come from the rows of evaluate --plant-changes ((name, label) pairs, nominal first)."""
+    changes come from the rows of evaluate --plant-changes ((name, label) pairs, nominal first);
+    setpoints: {name: (x, y, z) m} held."""
     g = [('steps_overshoot_mm', '60 mm steps: overshoot, mean over the steps (mm)', 3.0),
          ('steps_settle_max_s', '60 mm steps: worst settle into 1 mm (s)', 1.0),
          ('circle_0.1_mm', 'circle at 0.1 m/s (mm)', 1.5),
@@ -98,10 +104,13 @@ def goals_for(plant_rows=()):
             continue
         g += [(f'plant_{name}_O_mm', f'plant {label}: O (mm)', 1.5),
               (f'plant_{name}_ratio', f'plant {label}: O / nominal O', 1.5)]
-    g += [('hold_offset_measured_mm', 'tip offset 3 mm, held set-point: measured offset (mm)', 0.3),
-          ('hold_offset_true_mm', 'tip offset 3 mm, held set-point: true-tip offset (mm)', None),
-          ('hold_distance_measured_mm', 'tip offset 3 mm, held set-point: mean distance measured-ref (mm)', None),
-          ('hold_nominal_offset_mm', 'nominal plant, held set-point: measured offset (mm)', None)]
+    for name, p in setpoints.items():
+        where = f'held {name} ({", ".join(f"{v * 1e3:g}" for v in p)}) mm'
+        g += [(f'hold_{name}_offset_measured_mm', f'tip offset 3 mm, {where}: measured offset (mm)', 0.3),
+              (f'hold_{name}_offset_true_mm', f'tip offset 3 mm, {where}: true-tip offset (mm)', None),
+              (f'hold_{name}_distance_measured_mm', f'tip offset 3 mm, {where}: mean distance measured-ref (mm)',
+               None),
+              (f'hold_{name}_nominal_offset_mm', f'nominal plant, {where}: measured offset (mm)', None)]
     return g
 
 
@@ -226,18 +235,18 @@ def run_evaluate(argv, log):
     return json.loads((out / 'results.json').read_text())
 
 
-def hold_figures(model, model_path, sets, config, seed, sim_overrides):
+def hold_figures(model, model_path, sets, config, seed, sim_overrides, setpoint, hold_s=HOLD_S):
     """The held set-point on a plant with sim_overrides: {measured offset, true-tip offset, mean
-    measured distance} in mm over the last WINDOW_S s (module docstring)."""
+    measured distance} in mm over the last WINDOW_S s of hold_s (module docstring)."""
     import numpy as np
     from chordata_sim.config import SimConfig
     from dkmpc_controller import evaluate_cli
     from dkmpc_controller.sim_closed_loop import run_closed_loop
     cfg, lead, _, _ = evaluate_cli.controller_config(config, evaluate_cli.parse_sets(sets), model_path)
-    p = np.array(SETPOINT_M)
-    res = run_closed_loop(model, (np.array([0.0, HOLD_S]), np.stack([p, p])), cfg, seed=seed, settle_s=0.0,
+    p = np.array(setpoint, dtype=float)
+    res = run_closed_loop(model, (np.array([0.0, hold_s]), np.stack([p, p])), cfg, seed=seed, settle_s=0.0,
                           reference_lead_s=lead, sim_config=SimConfig().with_overrides(sim_overrides))
-    w = res.t >= HOLD_S - WINDOW_S
+    w = res.t >= hold_s - WINDOW_S
     return {'offset_measured_mm': float(np.linalg.norm(res.tip[w].mean(axis=0) - p) * 1e3),
             'offset_true_mm': float(np.linalg.norm(res.true_tip[w].mean(axis=0) - p) * 1e3),
             'distance_measured_mm': float(np.mean(np.linalg.norm(res.tip[w] - p, axis=1)) * 1e3),
@@ -246,7 +255,8 @@ def hold_figures(model, model_path, sets, config, seed, sim_overrides):
 
 
 def measure(variant, sets, models, seed, ctx):
-    """{'results': {experiment: rows}, 'hold': {label: figures}, 'failed': {what: error}} for one seed."""
+    """{'results': {experiment: rows}, 'hold': {label: {set-point: {'tip_offset', 'nominal'}}},
+    'failed': {what: error}} for one seed."""
     from dkmpc_controller.plant_changes import TIP_OFFSET_M
     from dkmpc_model.artifact import load_model
     d = ctx['out'] / variant / f'seed{seed}'
@@ -267,12 +277,15 @@ def measure(variant, sets, models, seed, ctx):
         t0 = time.monotonic()
         try:
             m = load_model(str(path))
-            biased = hold_figures(m, path, sets, ctx['config'], seed, {'tracker.bias_m': list(TIP_OFFSET_M)})
-            nominal = hold_figures(m, path, sets, ctx['config'], seed, {})
-            got['hold'][label] = {'tip_offset': biased, 'nominal': nominal}
-            print(f'    {variant} seed {seed} hold {label}: measured offset {biased["offset_measured_mm"]:.2f} mm, '
-                  f'true tip {biased["offset_true_mm"]:.2f} mm, nominal {nominal["offset_measured_mm"]:.2f} mm '
-                  f'({time.monotonic() - t0:.0f} s)', flush=True)
+            for name, p in ctx['setpoints'].items():
+                args = (m, path, sets, ctx['config'], seed)
+                biased = hold_figures(*args, {'tracker.bias_m': list(TIP_OFFSET_M)}, p, ctx['hold_s'])
+                nominal = hold_figures(*args, {}, p, ctx['hold_s'])
+                got['hold'].setdefault(label, {})[name] = {'setpoint_m': list(p), 'tip_offset': biased,
+                                                           'nominal': nominal}
+                print(f'    {variant} seed {seed} hold {name} {label}: measured offset {biased["offset_measured_mm"]:.2f}'
+                      f' mm, true tip {biased["offset_true_mm"]:.2f} mm, nominal {nominal["offset_measured_mm"]:.2f} mm '
+                      f'({time.monotonic() - t0:.0f} s)', flush=True)
         except Exception as e:   # noqa: BLE001
             got['failed'][f'hold {label}'] = str(e)
             print(f'!!! {variant} seed {seed} hold {label}: {e}', flush=True)
@@ -280,12 +293,14 @@ def measure(variant, sets, models, seed, ctx):
 
 
 def hold_cells(h):
-    if not h:
-        return {}
-    return {'hold_offset_measured_mm': h['tip_offset']['offset_measured_mm'],
-            'hold_offset_true_mm': h['tip_offset']['offset_true_mm'],
-            'hold_distance_measured_mm': h['tip_offset']['distance_measured_mm'],
-            'hold_nominal_offset_mm': h['nominal']['offset_measured_mm']}
+    """The held set-points' figures ({name: {'tip_offset', 'nominal'}}) as table cells."""
+    c = {}
+    for name, f in (h or {}).items():
+        c.update({f'hold_{name}_offset_measured_mm': f['tip_offset']['offset_measured_mm'],
+                  f'hold_{name}_offset_true_mm': f['tip_offset']['offset_true_mm'],
+                  f'hold_{name}_distance_measured_mm': f['tip_offset']['distance_measured_mm'],
+                  f'hold_{name}_nominal_offset_mm': f['nominal']['offset_measured_mm']})
+    return c
 
 
 def model_labels(paths):
@@ -311,6 +326,11 @@ def main(argv=None):
                     'repository root)')
     ap.add_argument('--seeds', default=None, help='simulator seeds, comma list (default 0,1; --quick 0)')
     ap.add_argument('--config', default=None, help="an mpc parameter file for every variant (evaluate's --config)")
+    ap.add_argument('--setpoint', action='append', default=[], metavar='X,Y,Z',
+                    help='hold this set-point (m) instead of the built-in ones (repeat for several; default '
+                    + ' and '.join(','.join(f'{v:g}' for v in p) for p in SETPOINTS.values()) + ')')
+    ap.add_argument('--hold-s', type=float, default=HOLD_S, help=f's the set-point is held (default {HOLD_S:g}; '
+                    f'the figures are over the last {WINDOW_S:g} s)')
     ap.add_argument('--quick', action='store_true', help='one seed, fewer trajectories: checks the bench works')
     ap.add_argument('--out', type=Path, default=None,
                     help='default runs/bench_offset_free (--quick: runs/bench_offset_free/quick)')
@@ -329,25 +349,37 @@ def main(argv=None):
               ('; the default models are made by `./dkmpc demo` (its steps 1-2: the dataset, then '
                'training both into runs/cache/seed0-n45607/)' if not args.model else ''), file=sys.stderr)
         return 2
+    setpoints = dict(SETPOINTS) if not args.setpoint else {}
+    for k, text in enumerate(args.setpoint, 1):
+        try:
+            p = tuple(float(v) for v in text.split(','))
+        except ValueError:
+            p = ()
+        if len(p) != 3:
+            ap.error(f'--setpoint {text!r}: expected X,Y,Z in m')
+        setpoints[f'sp{k}'] = p
+    if args.hold_s <= WINDOW_S:
+        ap.error(f'--hold-s must exceed the {WINDOW_S:g} s window')
     seeds = [int(s) for s in (args.seeds or ('0' if args.quick else ','.join(map(str, SEEDS)))).split(',') if s.strip()]
     out = args.out or ROOT / 'runs' / 'bench_offset_free' / ('quick' if args.quick else '')
-    ctx = dict(out=out, config=args.config, experiments=QUICK_EXPERIMENTS if args.quick else EXPERIMENTS)
+    ctx = dict(out=out, config=args.config, experiments=QUICK_EXPERIMENTS if args.quick else EXPERIMENTS,
+               setpoints=setpoints, hold_s=args.hold_s)
     models = model_labels(paths)
     report = {'title': "Issue 21's goals" + (' (--quick: fewer trajectories, one seed; not figures to quote)'
                                              if args.quick else ''),
               'models': {label: str(p) for p, label in models}, 'seeds': seeds, 'quick': args.quick,
               'config': args.config, 'experiments': ctx['experiments'],
-              'setpoint_m': list(SETPOINT_M), 'hold_s': HOLD_S, 'window_s': WINDOW_S, 'variants': []}
+              'setpoints_m': {k: list(p) for k, p in setpoints.items()}, 'hold_s': args.hold_s, 'window_s': WINDOW_S, 'variants': []}
     text, md = [], [f'# {report["title"]}', '',
                     'Models: ' + ', '.join(f'{label} `{p}`' for p, label in models) + f'; simulator seeds {seeds}. '
-                    "'met': every seed meets the goal. Held set-point: module docstring of "
+                    "'met': every seed meets the goal. Held set-points: module docstring of "
                     'benchmarks/bench_offset_free.py.', '']
     for name, sets in variants:
         print(f'=== variant {name}: ' + (' '.join(f'--set {s}' for s in sets) or 'the shipped config'), flush=True)
         runs = {s: measure(name, sets, models, s, ctx) for s in seeds}
         entry = {'name': name, 'sets': sets, 'controllers': {},
                  'failed': {s: r['failed'] for s, r in runs.items() if r['failed']}}
-        goals = goals_for(plant_changes_of([r['results'] for r in runs.values()]))
+        goals = goals_for(plant_changes_of([r['results'] for r in runs.values()]), setpoints)
         for _, label in models:
             per_seed = {s: cells_of(r['results'], label, hold_cells(r['hold'].get(label))) for s, r in runs.items()}
             rows = table_rows(per_seed, seeds, goals)

@@ -43,15 +43,15 @@ def test_cells_goals_and_verdicts(bo):
                    row('DK-MPC', 'O', 1.6, plant_change='payload', plant_label='payload 0.2 kg',
                        ratio_mean_error=1.6)],
     }
-    hold = {'tip_offset': {'offset_measured_mm': 0.2, 'offset_true_mm': 2.9, 'distance_measured_mm': 0.45},
-            'nominal': {'offset_measured_mm': 0.1}}
+    hold = {'mid': {'tip_offset': {'offset_measured_mm': 0.2, 'offset_true_mm': 2.9, 'distance_measured_mm': 0.45},
+                    'nominal': {'offset_measured_mm': 0.1}}}
     c = bo.cells_of(results, 'DK-MPC', bo.hold_cells(hold))
     assert c['steps_overshoot_mm'] == 2.5 and c['steps_settle_max_s'] == bo.NEVER
     assert c['circle_0.1_mm'] == 1.2 and c['figure8_0.1_mm'] == 1.7
     assert c['letters_avg_mm'] == pytest.approx(0.85)
     assert c['plant_payload_O_mm'] == 1.6 and c['plant_payload_ratio'] == 1.6 and 'plant_nominal_ratio' not in c
-    assert c['hold_offset_measured_mm'] == 0.2 and c['hold_offset_true_mm'] == 2.9
-    goals = bo.goals_for(bo.plant_changes_of([results]))
+    assert c['hold_mid_offset_measured_mm'] == 0.2 and c['hold_mid_offset_true_mm'] == 2.9
+    goals = bo.goals_for(bo.plant_changes_of([results]), {'mid': (0.01, 0.01, 0.4485)})
     keys = [k for k, _, _ in goals]
     assert set(c) <= set(keys) and 'plant_payload_ratio' in keys
     c2 = dict(c, steps_overshoot_mm=3.5, steps_settle_max_s=0.9)
@@ -62,8 +62,8 @@ def test_cells_goals_and_verdicts(bo):
     assert by['O/T/H/U average (mm)'][-1] == 'not met'
     assert by['circle at 0.1 m/s (mm)'][-1] == 'met'
     assert by['plant payload 0.2 kg: O / nominal O'][-1] == 'not met'
-    assert by['tip offset 3 mm, held set-point: measured offset (mm)'][-1] == 'met'
-    assert by['tip offset 3 mm, held set-point: true-tip offset (mm)'][-2:] == ['', '']
+    assert by['tip offset 3 mm, held mid (10, 10, 448.5) mm: measured offset (mm)'][-1] == 'met'
+    assert by['tip offset 3 mm, held mid (10, 10, 448.5) mm: true-tip offset (mm)'][-2:] == ['', '']
     lines = bo.lines_of(rows, [0, 1])
     assert lines[0].split()[:4] == ['figure', 'seed', '0', 'seed']
     md = bo.lines_of(rows, [0, 1], markdown=True)
@@ -72,9 +72,26 @@ def test_cells_goals_and_verdicts(bo):
     assert bo.verdict([0.1, None], 1.0) == 'FAIL' and bo.mean_of([0.1, None]) is None
 
 
-def test_the_held_set_point_and_the_biased_one_are_inside_the_workspace(bo):
+# Pressures (kPa) whose steady state is each held set-point, and the point the true tip must reach under
+# the 3 mm bias (found once by least squares on Simulator.static_tip, from random starts).
+REACHED_BY = {
+    'mid': ([22.373, 7.858, 9.724, 0.746, 29.466, 38.621, 19.178, 27.011, 25.302],
+            [24.744, 31.885, 16.876, 21.822, 0.999, 39.704, 3.925, 31.724, 30.726]),
+    'bowl': ([9.225, 10.776, 19.817, 6.644, 21.822, 28.276, 25.746, 17.986, 36.403],
+             [14.078, 30.282, 30.546, 13.64, 7.613, 33.356, 40.0, 12.537, 19.694]),
+}
+
+
+@pytest.mark.parametrize('name', sorted(REACHED_BY))
+def test_the_held_set_points_are_reachable_with_and_without_the_bias(bo, name):
+    """Each held set-point, and that point less the bias, is a steady state of the simulator for
+    pressures within 0-40 kPa, well inside the lateral reach (not on the workspace's rim)."""
     from chordata_sim import workspace
+    from chordata_sim.simulator import Simulator
     from dkmpc_controller.plant_changes import TIP_OFFSET_M
-    p = np.array(bo.SETPOINT_M)
-    assert workspace.inside_static(p, tol=0.0) and workspace.inside_static(p - np.array(TIP_OFFSET_M), tol=0.0)
-    assert 0.01 < np.hypot(*p[:2]) < 0.5 * workspace.STATIC_LATERAL_INSCRIBED_M     # not on the rim
+    sim = Simulator()
+    p = np.array(bo.SETPOINTS[name])
+    assert 0.01 < np.hypot(*p[:2]) < 0.5 * workspace.STATIC_LATERAL_INSCRIBED_M
+    for target, u in zip((p, p - np.array(TIP_OFFSET_M)), REACHED_BY[name]):
+        assert np.all((np.array(u) >= 0.0) & (np.array(u) <= 40.0))
+        np.testing.assert_allclose(sim.static_tip(np.array(u)), target, rtol=0, atol=1e-5)
