@@ -294,21 +294,12 @@ class KoopmanModel:
         return self.n_pressure > 0
 
     def state_of(self, recent, pressure=None, inputs=None):
-        """The model state from its parts (history.py): recent tips (history+1, n_tip) newest
-        first, the measured pressures (n_pressure,) kPa, the previous inputs (input_history, n_u)
-        kPa newest first (u_{k-1} first). Each part must have its size; a missing one is refused."""
-        parts = [self.stack_history(recent)]
-        for name, val, shape in (('pressure', pressure, (self.n_pressure,)),
-                                 ('inputs', inputs, (self.input_history, self.n_u))):
-            if np.prod(shape) == 0:
-                continue
-            if val is None:
-                raise ValueError(f'model {self.model_id} needs {name} of shape {shape} in its state')
-            v = np.asarray(val, dtype=np.float64)
-            if v.shape != shape:
-                raise ValueError(f'{name} must be {shape} for model {self.model_id}, got {v.shape}')
-            parts.append(v.reshape(-1))
-        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+        """The model state from its parts (history.StateSpec.assemble, the one assembly that training's
+        stack_state and the controller's StateBuffer match): recent tips (history+1, n_tip) newest
+        first, the measured pressures (n_pressure,) kPa, the previous inputs (input_history, n_u) kPa
+        newest first (u_{k-1} first). Each part must have its size; a missing one is refused."""
+        from .history import StateSpec
+        return StateSpec.of(self).assemble(recent, pressure, inputs, f'model {self.model_id}')
 
     def tip_readout(self):
         """(W (n_tip, n_z), b (n_tip,)) with tip_n ~= W z + b (normalised tip), or None (readout.py)."""

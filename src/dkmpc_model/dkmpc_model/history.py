@@ -55,6 +55,24 @@ class StateSpec:
         return cls(int(getattr(model, 'n_tip', model.n_x)), int(getattr(model, 'history', 0) or 0),
                    int(getattr(model, 'n_pressure', 0) or 0), int(getattr(model, 'input_history', 0) or 0), n_u)
 
+    def assemble(self, tips, pressure=None, inputs=None, who='the model'):
+        """The state (n_x,) from its parts: tips (history + 1, n_tip) m newest first, the pressures
+        (n_pressure,) kPa, the previous inputs (input_history, n_u) kPa newest first (u_{k-1} first).
+        Each part must have its size; a missing one is refused (ValueError naming `who`)."""
+        parts = []
+        for name, val, shape in (('tips', tips, (self.history + 1, self.n_tip)),
+                                 ('pressure', pressure, (self.n_pressure,)),
+                                 ('inputs', inputs, (self.input_history, self.n_u))):
+            if shape[0] * shape[-1] == 0:
+                continue
+            if val is None:
+                raise ValueError(f'{who} needs {name} of shape {shape} in its state')
+            v = np.asarray(val, dtype=np.float64)
+            if v.shape != shape:
+                raise ValueError(f'{name} must be {shape} for {who}, got {v.shape}')
+            parts.append(v.reshape(-1))
+        return np.concatenate(parts) if len(parts) > 1 else parts[0].copy()
+
     def describe(self):
         parts = [f'tip{" + " + str(self.history) + " past tips" if self.history else ""}']
         if self.n_pressure:
@@ -119,12 +137,9 @@ class StateBuffer:
         """The model state (n_x,) of the newest tip sample: [tips newest first, pressures, u_{k-1}..u_{k-K}]."""
         spec = self.spec
         tips = list(self.tips)
-        parts = tips + [tips[-1]] * (spec.history + 1 - len(tips))
-        if spec.n_pressure:
-            parts.append(np.asarray(pressure, dtype=float).reshape(spec.n_pressure))
-        if spec.input_history:
-            parts += self.inputs_before(delay, spec.input_history)
-        return np.concatenate(parts) if len(parts) > 1 else parts[0].copy()
+        tips += [tips[-1]] * (spec.history + 1 - len(tips))
+        inputs = self.inputs_before(delay, spec.input_history) if spec.input_history else None
+        return spec.assemble(tips, pressure, inputs, 'the controller')
 
 
 def stack_segment(seg, history):
