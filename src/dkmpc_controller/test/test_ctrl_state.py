@@ -92,3 +92,69 @@ def test_a_dropped_frame_is_not_a_new_history_sample_and_is_predicted_over():
     np.testing.assert_allclose(seen[2], np.r_[b, a])          # not [b, b]
     np.testing.assert_allclose(seen[3], np.r_[a, b])
     assert [(c['delay'], c['fresh']) for c in calls] == [(0, True), (0, True), (1, False), (0, True)]
+
+
+def _closed_loop_record(delay_source, seconds=12.0, seed=4):
+    """The in-process closed loop (sim_closed_loop's order of events) with a model of the default state
+    (tip + 2 earlier tips + 2 previous inputs): every state the MPC encoded for a fresh pose, with the
+    pose's stamp; every tip sample and every command sent, with their stamps, as a recorder has them."""
+    from chordata_sim.simulator import Simulator
+    from dkmpc_controller.fake_model import FakeKoopmanModel
+    lo = [-0.1, -0.1, 0.3] * 3 + [0.0] * 18
+    hi = [0.1, 0.1, 0.48] * 3 + [40.0] * 18
+    m = FakeKoopmanModel(n_x=27, n_z=30, x_lo=lo, x_hi=hi, seed=2, rho=0.5)
+    m.history, m.input_history, m.n_tip = 2, 2, 3
+    encoded = []
+    enc = m.encode
+    m.encode = lambda X: (encoded.append(np.array(X)), enc(X))[1]
+    mpc = KoopmanMPC(m, MPCConfig(horizon=4, offset_free='none', delay_source=delay_source, r=[1.0]))
+    sim = Simulator(seed=seed)
+    dt = sim.tracker_period
+    loop = ControlLoop(mpc, dt, delay_source=delay_source)
+    loop.on_reference(ReferenceTrack(np.array([0.0, 100.0]), np.vstack([[0.01, 0.0, 0.445]] * 2)))
+    states, samples, commands = {}, [], []
+    for _ in range(int(seconds / dt)):
+        now = sim.t
+        n_before = len(encoded)
+        u, rep = loop.tick(now)
+        if rep.status.planning and loop._stale == 0 and len(encoded) > n_before:
+            states[loop.pose[0]] = encoded[n_before]
+        sim.command(u)
+        commands.append((now, np.asarray(u, float)))
+        for s in sim.advance(dt):
+            loop.on_pose(s.stamp, s.position, s.available)
+            samples.append((s.stamp, np.asarray(s.position, float)))
+    return mpc.spec, states, samples, commands
+
+
+def _trained_states(spec, samples, commands):
+    """What training builds from the same recording: the alignment rule, then stack_state."""
+    from dkmpc_model.dataset import align_samples
+    from dkmpc_model.history import stack_state
+    ns = lambda t: np.array([int(round(v * 1e9)) for v in t], dtype=np.int64)
+    segs, _ = align_samples(ns([s[0] for s in samples]), np.array([s[1] for s in samples]),
+                            ns([c[0] for c in commands]), np.array([c[1] for c in commands]))
+    rows = {}
+    for seg in segs:
+        st = stack_state(seg, spec)
+        if st is not None:
+            rows.update({round(t, 9): x for t, x in zip(st.t, st.x)})
+    return rows
+
+
+def test_the_controller_feeds_the_model_the_state_training_built_to_the_bit():
+    """Train/serve parity through the online path: the closed loop on the simulator (ControlLoop's
+    latency counting from stamps, the tracker's dropouts and latency), recorded as a bag would record
+    it; every state the MPC encoded for a fresh pose equals the row training builds for that sample
+    from the recording (align_samples + stack_state), bit for bit.  With delay_source fixed (0) the
+    inputs in the state are one command too new: the skew this test exists to catch."""
+    spec, states, samples, commands = _closed_loop_record('stamps')
+    rows = _trained_states(spec, samples, commands)
+    common = [t for t in states if round(t, 9) in rows]
+    assert len(common) > 150, (len(states), len(rows))
+    for t in common:
+        np.testing.assert_array_equal(states[t], rows[round(t, 9)], err_msg=f'sample at {t:.3f} s')
+    spec, states, samples, commands = _closed_loop_record('fixed')
+    rows = _trained_states(spec, samples, commands)
+    common = [t for t in states if round(t, 9) in rows]
+    assert sum(not np.array_equal(states[t], rows[round(t, 9)]) for t in common) > 0.9 * len(common)
