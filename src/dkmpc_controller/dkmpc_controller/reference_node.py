@@ -33,17 +33,35 @@ class ReferenceNode(Node):
         check_plausible(self.xyz, s.plausible_min_m, s.plausible_max_m, f'trajectory {s.trajectory!r}')
         self.pub = self.create_publisher(Path, s.topic, qos.LATCHED)
         self.create_subscription(String, s.model_info_topic, self.on_model_info, qos.LATCHED)
-        self.lap = 0
-        self.t0 = self.now() + s.start_delay_s
+        self.lap, self.t0, self.timer = 0, None, None
+        # with use_sim_time the clock reads 0 until the first /clock: the laps are stamped from the first
+        # time the clock runs (stamped from 0 they lay decades in the past, and every tick then published
+        # another lap to catch up: a flood of 500-pose paths that starved the mpc's timer)
+        self._wait = None
+        if not self.start():
+            self._wait = self.create_timer(0.05, self.start)
+
+    def start(self):
+        now = self.now()
+        if now <= 0.0:
+            return False
+        if self._wait is not None:
+            self.destroy_timer(self._wait)
+            self._wait = None
+        self.t0 = now + self.s.start_delay_s
         self.publish_lap()
-        if s.repeat and float(self.t[-1] - self.t[0]) > 0:
+        if self.s.repeat and float(self.t[-1] - self.t[0]) > 0:
             self.timer = self.create_timer(0.1, self.maybe_next_lap)
+        return True
 
     def now(self):
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def lap_length(self):
+        return float(self.t[-1]) + self.s.dt
+
     def lap_start(self):
-        return self.t0 + self.lap * (float(self.t[-1]) + self.s.dt)
+        return self.t0 + self.lap * self.lap_length()
 
     def publish_lap(self):
         t_abs = self.lap_start() + self.t
@@ -68,8 +86,14 @@ class ReferenceNode(Node):
                 'the controller cannot be trusted there')
 
     def maybe_next_lap(self):
-        if self.now() >= self.lap_start() + float(self.t[-1]):
-            self.lap += 1
+        now = self.now()
+        if now >= self.lap_start() + float(self.t[-1]):
+            # the next lap, or (the clock jumped ahead, or the node was starved) the one under way now:
+            # one path per lap, never a burst of laps already past
+            due = int((now - self.t0) // self.lap_length())
+            if due > self.lap + 1:
+                self.get_logger().warn(f'the clock jumped {due - self.lap - 1} laps ahead: skipping to lap {due}')
+            self.lap = max(self.lap + 1, due)
             self.publish_lap()
 
 

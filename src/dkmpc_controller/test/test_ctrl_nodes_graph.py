@@ -226,3 +226,32 @@ def test_mpc_with_sim_time_waits_for_the_clock(ros_node, launch, tmp_path):
         dkmpc_testing.spin_for(ros_node, 0.05)
     assert dkmpc_testing.spin_until(ros_node, lambda: rec.status, 10), proc.output()
     assert all(s.qp_status.startswith('hold: no pose yet') for s in rec.status), [s.qp_status for s in rec.status]
+
+
+@pytest.mark.graph
+def test_reference_node_on_sim_time_stamps_its_laps_from_the_first_clock(ros_node, launch):
+    """use_sim_time with repeat: nothing before the first /clock, then lap 0 stamped from that time and one
+    path per lap as the clock runs (stamped from time 0, every tick published another lap of the past:
+    hundreds a second, which starved the mpc node's timer at real-time factor 10)."""
+    from nav_msgs.msg import Path
+    from rosgraph_msgs.msg import Clock
+
+    from dkmpc_ros import conversions as cv
+    from dkmpc_ros.conversions import path_to_arrays
+    got = []
+    ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
+    clock_pub = ros_node.create_publisher(Clock, '/clock', 10)
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration:=1.0',
+                  '-p', 'start_delay_s:=0.5', '-p', 'repeat:=true', '-p', 'use_sim_time:=true')
+    assert dkmpc_testing.wait_for_subscribers(ros_node, clock_pub, timeout=30), proc.output()
+    dkmpc_testing.spin_for(ros_node, 1.0)
+    assert got == [], 'a path before the clock runs'
+    t0 = 1_797_292_997_000_000_000
+    for k in range(100):                                  # 5 s of sim time (laps of 1.05 s)
+        clock_pub.publish(cv.clock(t0 + k * 50_000_000))
+        dkmpc_testing.spin_for(ros_node, 0.02)
+    dkmpc_testing.spin_for(ros_node, 0.5)
+    assert 3 <= len(got) <= 6, (len(got), proc.output())
+    starts = [path_to_arrays(m)[0][0] for m in got]
+    assert starts[0] >= t0 / 1e9 and starts[0] == pytest.approx(t0 / 1e9 + 0.5, abs=0.2)
+    np.testing.assert_allclose(np.diff(starts), 1.05, atol=1e-6)      # back to back, one per lap
