@@ -74,6 +74,9 @@ class ClosedLoopResult:
             'step_p50_us': float(np.percentile(us, 50)) if us.size else float('nan'),
             'step_p99_us': float(np.percentile(us, 99)) if us.size else float('nan'),
             'samples': int(e.size),
+            # commands per second of the path's (simulated) time: the control rate the arm got
+            'commands_per_s': float(np.sum((self.t_u >= self.t[0]) & (self.t_u < self.t[-1])) / (self.t[-1] - self.t[0]))
+            if len(self.t) > 1 and self.t[-1] > self.t[0] else float('nan'),
             'fallbacks': int(self.statuses.get('fallback', 0)),
             **self.step_metrics(),
         }

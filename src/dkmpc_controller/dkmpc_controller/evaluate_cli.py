@@ -100,13 +100,16 @@ def print_tables(rows, trajs, out=None):
         vals = [by[(m, t)]['mean_error_mm'] for t in trajs if (m, t) in by]
         print(m.ljust(w) + ''.join(f'{by[(m, t)]["mean_error_mm"]:>10.2f}' if (m, t) in by else f'{"-":>10}'
                                    for t in trajs) + f'{np.mean(vals):>10.2f}', file=out)
-    print('\nDetail (mm; step = encode + QP + clip, us)', file=out)
+    print('\nDetail (mm; step = state, estimate, target, QP, clip, us; cmd/s: commands per second of the '
+          "path's time)", file=out)
     print('Controller'.ljust(w) + f'{"traj":>10}{"mean":>8}{"rmse":>8}{"p95":>8}{"max":>8}'
-          f'{"step p50":>10}{"step p99":>10}{"fallbk":>8}', file=out)
+          f'{"step p50":>10}{"step p99":>10}{"fallbk":>8}{"cmd/s":>7}', file=out)
     for r in rows:
+        rate = r.get('commands_per_s')
         print(r['label'].ljust(w) + f'{r["trajectory"]:>10}{r["mean_error_mm"]:>8.2f}{r["rmse_mm"]:>8.2f}'
               f'{r["p95_error_mm"]:>8.2f}{r["max_error_mm"]:>8.2f}{r["step_p50_us"]:>10.0f}'
-              f'{r["step_p99_us"]:>10.0f}{r.get("fallbacks", 0):>8d}', file=out)
+              f'{r["step_p99_us"]:>10.0f}{r.get("fallbacks", 0):>8d}'
+              + (f'{rate:>7.1f}' if rate is not None else f'{"-":>7}'), file=out)
     stepped = [r for r in rows if r.get('steps')]
     if stepped:
         print('\nSteps (overshoot past each new set-point along the step, mm; rise to 90 %, settle into 1 mm, s)',
@@ -209,11 +212,17 @@ def main(argv=None):
                     help='override one controller setting, e.g. --set horizon=30 --set offset_free=none')
     ap.add_argument('--settle', type=float, default=3.0, help='s holding the first point before the path')
     ap.add_argument('--graph', action='store_true', help='run through the real nodes over DDS instead')
+    ap.add_argument('--real-time-factor', type=float, default=1.0, metavar='N',
+                    help='--graph: the simulator runs N times faster than real time and publishes /clock; the '
+                    'mpc and the reference run on it (use_sim_time); the run costs 1/N of the time')
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)
 
     from dkmpc_model.artifact import ArtifactError, load_model
 
+    if args.real_time_factor != 1.0 and (not args.graph or not 1.0 <= args.real_time_factor <= 100.0):
+        print('evaluate: --real-time-factor N needs --graph and 1 <= N <= 100', file=sys.stderr)
+        return 2
     sets = parse_sets(args.set)
     cfg, lead, _, param_files = controller_config(args.config, sets, args.model[0], args.graph)
     sim_sets = parse_sets(args.sim_set)
@@ -254,7 +263,8 @@ def main(argv=None):
         labels[path] = base if sum(CONTROLLER.get(x.kind) == base for _, x in models) == 1 else \
             f'{base} {m.model_id}'
     ctx = dict(models=models, labels=labels, cfg=cfg, lead=lead, seed=args.seed, settle=args.settle,
-               graph=args.graph, param_files=param_files, sets=sets, sim_sets=sim_sets)
+               graph=args.graph, param_files=param_files, sets=sets, sim_sets=sim_sets,
+               real_time_factor=args.real_time_factor)
     if args.plant_changes is not None:
         return plant_changes.run(changes, plan, sim_config, ctx, args.out, args.no_plots)
     try:
@@ -288,7 +298,8 @@ def run_plan(plan, sim_config, ctx, **extra):
             if ctx['graph']:
                 from .graph_run import run_graph
                 res = run_graph(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
-                                reference_params=shape, sim_params=ctx['sim_sets'])
+                                reference_params=shape, sim_params=ctx['sim_sets'],
+                                real_time_factor=ctx.get('real_time_factor', 1.0))
             else:
                 res = run_closed_loop(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
                                       reference_lead_s=ctx['lead'], sim_config=sim_config)

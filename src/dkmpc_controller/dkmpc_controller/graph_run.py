@@ -2,8 +2,11 @@
 
 Starts `chordata_sim sim`, `dkmpc_controller mpc` (given the same parameter files and --set values
 as the in-process run loads) and `dkmpc_controller reference`, records /chordata/tip,
-/dkmpc/reference and /dkmpc/status in this process, and scores the run as the in-process runner
-does.  Children get DDS on loopback and the caller's ROS_DOMAIN_ID (or one chosen here).
+/dkmpc/reference, /dkmpc/status and the commands in this process, and scores the run as the in-process
+runner does.  Children get DDS on loopback and the caller's ROS_DOMAIN_ID (or one chosen here).
+real_time_factor N > 1: the simulator publishes /clock N times faster than real time, and the mpc, the
+reference and the recorder run on it (use_sim_time); the result's t_u (the commands' stamps) shows
+whether the mpc kept its rate in simulated time.
 """
 import os
 import tempfile
@@ -32,19 +35,25 @@ def mpc_args(model_path, param_files, sets):
 
 
 def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, log_dir=None, timeout_s=600,
-              reference_params=None, sim_params=None):
+              reference_params=None, sim_params=None, real_time_factor=1.0):
     env = loopback_env()
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
     import rclpy
 
-    from dkmpc_msgs.msg import ControllerStatus
+    from dkmpc_msgs.msg import ControllerStatus, PressureCommand
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Path as PathMsg
+    from rclpy.parameter import Parameter
     log_dir = log_dir or tempfile.mkdtemp(prefix='dkmpc-eval-graph-')
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    node = rclpy.create_node('evaluate_recorder', context=ctx)
-    tips, status, paths = [], [], []
+    rtf = float(real_time_factor)
+    sim_time = ['-p', 'use_sim_time:=true'] if rtf > 1.0 else []
+    node = rclpy.create_node('evaluate_recorder', context=ctx, parameter_overrides=[
+        Parameter('use_sim_time', Parameter.Type.BOOL, rtf > 1.0)])
+    tips, status, paths, cmds = [], [], [], []
+    node.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+                             lambda m: cmds.append((cv.stamp_s(m), cv.command_to_array(m))), qos.STREAM_IN)
     node.create_subscription(PointStamped, '/chordata/tip',
                              lambda m: tips.append((cv.stamp_s(m), cv.point_to_array(m.point))), qos.STREAM_IN)
     node.create_subscription(ControllerStatus, '/dkmpc/status', status.append, qos.STATUS)
@@ -63,15 +72,15 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
 
     procs = []
     try:
-        start('chordata_sim', 'sim', '--ros-args', '-p', f'seed:={int(seed)}',
+        start('chordata_sim', 'sim', '--ros-args', '-p', f'seed:={int(seed)}', '-p', f'real_time_factor:={rtf!r}',
               *[a for k, v in (sim_params or {}).items() for a in ('-p', f'{k}:={v}')])
-        start('dkmpc_controller', 'mpc', *mpc_args(model_path, param_files, sets))
+        start('dkmpc_controller', 'mpc', *mpc_args(model_path, param_files, sets), *sim_time)
         if not spin_until(lambda: len(tips) > 5 and len(status) > 5, 60):
             raise SystemExit(f'evaluate --graph: sim or mpc did not come up (logs in {log_dir})')
         # the path starts settle_s after the mpc node has it: + STARTUP_S for the reference node's
         # start and discovery (measured: up to ~2 s on a busy 2-core host)
-        start('dkmpc_controller', 'reference', '--ros-args', '-p', f'trajectory:={traj_name}',
-              '-p', f'start_delay_s:={float(settle_s) + STARTUP_S!r}',
+        start('dkmpc_controller', 'reference', '--ros-args', '-p', f'trajectory:={traj_name}', *sim_time,
+              '-p', f'start_delay_s:={float(settle_s) + STARTUP_S * max(rtf, 1.0)!r}',
               *[a for k, v in (reference_params or {}).items() for a in ('-p', f'{k}:={float(v)!r}')])
         if not spin_until(lambda: paths, 60):
             raise SystemExit(f'evaluate --graph: no reference path (logs in {log_dir})')
@@ -93,6 +102,9 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
     words = {}
     for _, st in in_run:
         words[st.word] = words.get(st.word, 0) + 1
+    t_u = np.array([s for s, _ in cmds])
+    in_cmd = (t_u >= track.start) & (t_u <= track.end)
+    u = np.array([c for _, c in cmds]).reshape(-1, model.n_u)
     return ClosedLoopResult(t=stamps[keep] - track.start, tip=xyz[keep], ref=track.sample(stamps[keep]),
-                            true_tip=np.full((int(keep.sum()), 3), np.nan), u=np.zeros((0, model.n_u)),
-                            t_u=np.zeros(0), step_s=steps, statuses=words)
+                            true_tip=np.full((int(keep.sum()), 3), np.nan), u=u[in_cmd],
+                            t_u=t_u[in_cmd] - track.start, step_s=steps, statuses=words)

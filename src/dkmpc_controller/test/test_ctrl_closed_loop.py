@@ -62,3 +62,18 @@ def test_step_metrics_of_a_known_response():
     assert m['steps'] == 1 and m['settled_steps'] == 1 and m['overshoot_max_mm'] == pytest.approx(st['overshoot_mm'])
     res.tip[-1] += [0.01, 0.0, 0.0]                                            # out of the band at the end
     assert np.isnan(res.steps()[0]['settle_s']) and np.isnan(res.metrics()['settle_s'])
+
+
+@pytest.mark.graph
+def test_the_graph_faster_than_real_time_keeps_the_control_rate(small_models, tmp_path):
+    """evaluate --graph --real-time-factor 4: the sim publishes /clock 4x faster than real time, the mpc and
+    the reference run on it; the arm still gets 20 commands per simulated second (a count, not a wall-clock
+    figure: the mpc's timer once fired at 1/4-1/8 of its rate here), and "O" is tracked."""
+    import json
+
+    from dkmpc_controller import evaluate_cli
+    assert evaluate_cli.main(['--model', str(small_models['deep']), '--trajectory', 'O', '--graph',
+                              '--real-time-factor', '4', '--no-plots', '--out', str(tmp_path)]) == 0
+    (row,) = json.loads((tmp_path / 'results.json').read_text())
+    assert 17.0 <= row['commands_per_s'] <= 21.0, row
+    assert row['mean_error_mm'] < 3.5, row

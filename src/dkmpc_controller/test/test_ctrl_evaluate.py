@@ -169,4 +169,5 @@ def test_plant_changes_run_each_changed_plant_and_compare_to_nominal(tmp_path, c
     assert evaluate_cli.main(['--model', a, '--plant-changes', 'nope']) == 2
     assert 'unknown plant change' in capsys.readouterr().err
     assert evaluate_cli.main(['--model', a, '--plant-changes', '--graph']) == 2
+    assert evaluate_cli.main(['--model', a, '--real-time-factor', '4']) == 2          # in-process has no clock
     assert evaluate_cli.main(['--model', a, '--plant-changes', '--speed', '0.1']) == 2
