@@ -53,7 +53,7 @@ def main(argv=None):
     print(f'control step = encode + QP + clip (KoopmanMPC.step), closed loop on "{args.trajectory}", '
           f'seed {args.seed}; other settings: {default_config_path()}')
     print(f'{"model":<24}{"H":>4}{"solver":>16}{"step p50":>10}{"step p99":>10}{"QP p50":>9}{"QP p99":>9}'
-          f'{"iters":>7}{"fallbk":>7}{"err mm":>8}')
+          f'{"iters":>7}{"fallbk":>7}{"err mm":>8}   p50 of the stages (us): encode estimate target qp')
     for path in paths:
         m = load_model(path)
         for H in (int(h) for h in args.horizons.split(',')):
@@ -64,7 +64,9 @@ def main(argv=None):
                 q = np.percentile(r.solve_s * 1e6, [50, 99])
                 print(f'{m.kind + " " + m.model_id:<24}{H:>4}{solver:>16}{mt["step_p50_us"]:>10.0f}'
                       f'{mt["step_p99_us"]:>10.0f}{q[0]:>9.0f}{q[1]:>9.0f}{np.mean(r.iterations):>7.1f}'
-                      f'{mt["fallbacks"]:>7d}{mt["mean_error_mm"]:>8.2f}', flush=True)
+                      f'{mt["fallbacks"]:>7d}{mt["mean_error_mm"]:>8.2f}   '
+                      + ' '.join(f'{np.percentile(r.stages[k], 50) * 1e6:.0f}' for k in ('encode', 'estimate',
+                                                                                        'target', 'qp')), flush=True)
     return 0
 
 

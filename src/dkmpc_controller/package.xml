@@ -11,6 +11,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>dkmpc_msgs</exec_depend>
   <exec_depend>dkmpc_ros</exec_depend>
   <exec_depend>dkmpc_model</exec_depend>

@@ -36,3 +36,4 @@ mpc:
     pose_timeout_s: 0.5
     on_pose_timeout: hold
     hold_timeout_s: 2.0
+    diagnostics_period_s: 1.0

@@ -16,6 +16,7 @@ class ClosedLoopResult:
     statuses: dict = field(default_factory=dict)   # status word -> count
     solve_s: np.ndarray = field(default_factory=lambda: np.zeros(0))   # QP solve wall time per MPC step, s
     iterations: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    stages: dict = field(default_factory=dict)    # stage (timing.STAGES) -> wall time per MPC step, s
 
     @property
     def error(self):

@@ -395,6 +395,7 @@ class KoopmanMPC:
             z_m = np.asarray(self.model.encode(xs), dtype=float)
             if self.T is not None:
                 z_m = self.T @ z_m
+            t1 = time.perf_counter()
             y_m = (x - self.tip_mid) / self.tip_scale - self.cy if self.tip_cost else None
             n_new = self._stale + 1       # samples since the previous fresh one (dropped frames between)
             self._stale = 0 if fresh else self._stale + 1
@@ -402,6 +403,7 @@ class KoopmanMPC:
             after = self._norm_u(buf.inputs_after(delay))
             est = self.estimator.update(z_m, y_m, before, after, fresh, reach, r_now - x)
             s.estimate = est
+            t2 = time.perf_counter()
             if est.ref_shift_m is not None:
                 R = R + est.ref_shift_m
             u_ref = None
@@ -418,6 +420,7 @@ class KoopmanMPC:
                                       warm, past, pressure)
                 Zr = np.asarray(self.model.encode(Xr), dtype=float)
             z0, d = est.z0, est.d_latent
+            t3 = time.perf_counter()
             res = self.solver.solve(z0, Zr, u_prev, d, warm if cfg.warm_start else None, u_ref)
             info.iterations, info.solve_time_s = res.iterations, res.solve_time_s
             if res.ok:
@@ -425,6 +428,8 @@ class KoopmanMPC:
                 info.cost = self.condensed.cost(plan, z0, Zr, u_prev, d, u_ref)
             else:
                 plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
+            info.encode_time_s, info.estimate_time_s, info.target_time_s = t1 - t0, t2 - t1, t3 - t2
+            info.qp_time_s = time.perf_counter() - t3
         if status.word == 'fallback':
             info.fallback = True
             s.fallbacks += 1

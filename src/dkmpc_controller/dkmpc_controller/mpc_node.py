@@ -18,9 +18,11 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')
 
 import json
 import sys
+import time
 
 from rclpy.node import Node
 
+from diagnostic_msgs.msg import DiagnosticArray
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
@@ -34,6 +36,7 @@ from .control_loop import ControlLoop, pressure_max_age_for
 from .mpc import KoopmanMPC
 from .reference_track import ReferenceTrack
 from .settings import MpcNodeSettings
+from .timing import StepTiming
 
 
 def controller_status(t_ns, controller, report):
@@ -61,6 +64,9 @@ class MPCNode(Node):
         self.name_text = f"{'dkmpc' if self.model.kind == 'deep' else 'kmpc'} {self.model.model_id}"
         self.cmd_pub = self.create_publisher(PressureCommand, s.command_topic, qos.STREAM_OUT)
         self.status_pub = self.create_publisher(ControllerStatus, s.status_topic, qos.STATUS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
+        self.timing = StepTiming(dt)
+        self.create_timer(s.diagnostics_period_s, self.publish_diagnostics)
         self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.STREAM_IN)
         self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED)
         self.create_subscription(PressureState, s.pressure_state_topic, self.on_pressure_state, qos.STREAM_IN)
@@ -126,10 +132,13 @@ class MPCNode(Node):
         t_ns = self.now_ns()
         if t_ns == 0:         # use_sim_time before the first /clock
             return
+        self.timing.tick(t_ns * 1e-9)
         u, rep = self.loop.tick(t_ns * 1e-9)
+        t0 = time.perf_counter()
         if u is not None:
             self.cmd_pub.publish(cv.pressure_command(u, t_ns))
         self.status_pub.publish(controller_status(t_ns, self.name_text, rep))
+        self.timing.record(rep, time.perf_counter() - t0)
         status = rep.status
         if status.word != self._last_word:
             if status.word == 'solved':      # two call sites: rclpy fixes a site's severity
@@ -137,6 +146,15 @@ class MPCNode(Node):
             else:
                 self.get_logger().warn(f'status: {status}')
             self._last_word = status.word
+
+
+    def publish_diagnostics(self):
+        t_ns = self.now_ns()
+        if t_ns == 0:
+            return
+        level, message, values = self.timing.summary()
+        self.diag_pub.publish(cv.diagnostic_array(f'{self.get_name()}: step timing', self.name_text, level, message,
+                                                  values, t_ns))
 
 
 def main(args=None):

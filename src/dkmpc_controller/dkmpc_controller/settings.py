@@ -34,6 +34,9 @@ class MpcNodeSettings(MPCConfig):
                                       'sim: its channel count must equal the model\'s inputs')
     status_topic: str = param('/dkmpc/status', 'dkmpc_msgs/ControllerStatus output')
     model_info_topic: str = param('/dkmpc/model_info', "the encoder's latched model identity (std_msgs/String JSON)")
+    diagnostics_period_s: float = param(1.0, 'seconds between /diagnostics messages: the step time per stage, '
+                                        'the tick jitter and the missed deadlines over the last 400 ticks '
+                                        '(timing.py)', lo=0.05, hi=60.0, unit='s')
     encoder_check_timeout_s: float = param(3.0, 'how long to wait for the encoder model identity at start',
                                            lo=0.0, hi=60.0, unit='s')
 

@@ -38,6 +38,7 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     n_ticks = int(np.ceil(t_end / dt)) + 1
     stamps, tips, trues, us, tus, steps, solves, iters = [], [], [], [], [], [], [], []
     statuses = {}
+    stages = {k: [] for k in ('encode', 'estimate', 'target', 'qp')}
     true_at = {}
     for k in range(n_ticks):
         now = sim.t
@@ -48,6 +49,8 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
             steps.append(rep.step_time_s)
             solves.append(rep.solve_time_s)
             iters.append(rep.iterations)
+            for k, v in stages.items():
+                v.append(getattr(rep, f'{k}_time_s'))
         sim.command(u)
         us.append(np.asarray(u, float))
         tus.append(now)
@@ -63,4 +66,5 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     true_tip = np.array([true_at.get(int(round(s / dt)), np.full(3, np.nan)) for s in stamps[keep]])
     return ClosedLoopResult(t=stamps[keep] - track.start, tip=tips[keep], ref=ref, true_tip=true_tip,
                             u=np.array(us), t_u=np.array(tus) - track.start, step_s=np.array(steps),
-                            statuses=statuses, solve_s=np.array(solves), iterations=np.array(iters))
+                            statuses=statuses, solve_s=np.array(solves), iterations=np.array(iters),
+                            stages={k: np.array(v) for k, v in stages.items()})

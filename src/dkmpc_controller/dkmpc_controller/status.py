@@ -56,7 +56,11 @@ class StepReport:
     reference_reachable: bool = True      # every reference of the horizon inside the training range
     target_reachable: bool = None         # kalman: the steady-state target holds the last reference (None: no target)
     iterations: int = 0                   # QP iterations
-    solve_time_s: float = 0.0             # the QP alone
+    encode_time_s: float = 0.0            # the stages of the step (timing.py): the state and the encoder,
+    estimate_time_s: float = 0.0          # the observer and the latency roll-out,
+    target_time_s: float = 0.0            # the references and the steady-state target,
+    qp_time_s: float = 0.0                # the QP's update, solve and cost,
+    solve_time_s: float = 0.0             # the solver alone (inside qp)
     step_time_s: float = 0.0              # the whole step: state, estimate, target, QP, clip
     cost: float = math.nan                # the plan's cost (condense.py)
     fallback: bool = False                # the shifted previous plan was sent

@@ -48,6 +48,9 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     info_pub = ros_node.create_publisher(String, '/dkmpc/model_info', LATCHED)
     info_pub.publish(String(data='{"model_id": "deep-000000000000", "loaded": true}'))
     rec = Recorder(ros_node)
+    from diagnostic_msgs.msg import DiagnosticArray
+    diags = []
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, RELIABLE)
     path_pub = ros_node.create_publisher(Path, '/dkmpc/reference', LATCHED)
     tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
     now = lambda: ros_node.get_clock().now().nanoseconds * 1e-9
@@ -57,7 +60,8 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     path_pub.publish(cv.path(t, xyz, cv.to_ns(now()), 'chordata_base'))
     proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
                   '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8',
-                  '-p', 'hold_timeout_s:=600.0')           # 'no pose yet' holds however slow the start
+                  '-p', 'hold_timeout_s:=600.0',           # 'no pose yet' holds however slow the start
+                  '-p', 'diagnostics_period_s:=0.2')
 
     def send(p):
         msg = PointStamped()
@@ -82,6 +86,13 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     assert all(s.pose_fresh and s.reference_fresh for s in solved)
     assert all(s.controller.endswith(model.model_id) for s in solved)
     assert all(np.all((c >= 0) & (c <= 40)) and c.shape == (9,) for c in rec.cmds)
+    # the step's timing on /diagnostics: each stage over the window, the ticks and the missed deadlines
+    timing = [cv.diagnostic_status(d, 'mpc: step timing') for d in diags]
+    timing = [t for t in timing if t is not None and any(kv.key == 'step_us' for kv in t.values)]
+    assert timing, [st.name for d in diags for st in d.status]
+    keys = {kv.key for kv in timing[-1].values}
+    assert {'encode_us', 'estimate_us', 'target_us', 'qp_us', 'solve_us', 'step_us', 'publish_us',
+            'period_jitter_us', 'ticks', 'missed_deadlines'} <= keys, keys
 
     for _ in range(3):                                   # NaN poses: ignored and counted
         send((math.nan, 0.0, 0.42))
