@@ -33,9 +33,9 @@ class TargetCalculator:
         Bd = np.zeros((n_z, 0)) if Bd is None else Bd
         Cd = np.zeros((n_tip, 0)) if Cd is None else Cd
         self.n_d = Bd.shape[1]
-        # the u part of w = (I - K^+ K) w_nom + K^+ rhs, rhs = [Bd d; y - Cd d]: u = Nu w_nom + Md d + My y
+        # the u part of w = (I - K^+ K) w_nom + K^+ rhs, rhs = [Bd d; y - Cd d]: u = Nz z + Nuu u_nom + Md d + My y
         N = np.eye(n_z + n_u) - Kp @ self.K
-        self.Nu = np.ascontiguousarray(N[n_z:])
+        self.Nz, self.Nuu = np.ascontiguousarray(N[n_z:, :n_z]), np.ascontiguousarray(N[n_z:, n_z:])
         self.MyT = np.ascontiguousarray(Kp[n_z:, n_z:].T)               # (n_tip, n_u)
         self.Md = np.ascontiguousarray(Kp[n_z:, :n_z] @ Bd - Kp[n_z:, n_z:] @ Cd)
         self.lo, self.hi, self.tol = lo, hi, float(tol)
@@ -43,7 +43,7 @@ class TargetCalculator:
     def inputs(self, Y, d, z, u_nom):
         """Targets u_s (H, n_u) for reference tips Y (H, n_tip), the disturbance d, the current latent z
         and input u_nom, clipped to the bounds; and whether the last one was inside them."""
-        c = self.Nu[:, :self.n_z] @ z + self.Nu[:, self.n_z:] @ u_nom
+        c = self.Nz @ z + self.Nuu @ u_nom
         if self.n_d and d is not None:
             c = c + self.Md @ d
         U = c + np.asarray(Y, dtype=float) @ self.MyT
