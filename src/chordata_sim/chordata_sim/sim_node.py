@@ -25,13 +25,16 @@ from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
 
 from .config import SimConfig
-from .simulator import Simulator
+from .simulator import PLANTS, Simulator
 
 NAME = 'chordata_sim: simulator'
 
 
 @dataclass
 class SimNodeSettings:
+    plant: str = param('pcc', 'the mechanics: pcc (piecewise constant curvature, chordata_sim\'s own model) or '
+                       'rod (a Cosserat rod in PyElastica; the same pneumatics and tracker, the rod.* '
+                       'parameters; its first start compiles for 30-90 s)', choices=PLANTS)
     seed: int = param(0, 'seeds every noise source (tracker noise, dropouts, pressure sensors)', lo=0, hi=2**31 - 1)
     config_file: str = param('', 'optional SimConfig YAML whose values replace the built-in defaults; the '
                              'section.name parameters still override it')
@@ -57,7 +60,7 @@ class SimNode(Node):
         p = self.p = declare_settings(self, SimNodeSettings, last=False)
         base = SimConfig.from_yaml(p.config_file) if p.config_file else SimConfig()
         self.cfg = declare_settings(self, SimConfig, defaults=base).validate('chordata_sim')
-        self.sim = Simulator(self.cfg, seed=p.seed)
+        self.sim = Simulator(self.cfg, seed=p.seed, plant=p.plant)
         self.rtf = p.real_time_factor
         self.frame = p.frame_id
         self.epoch_ns = time.time_ns()           # ROS time of sim.t = 0
@@ -77,10 +80,11 @@ class SimNode(Node):
         self.create_timer(max(min(0.01, self.sim.tracker_period / self.rtf), 0.0005), self.tick)
         self.diag_last = (time.monotonic(), 0.0)
         self.create_timer(p.diagnostics_period_s, self.publish_diagnostics)
+        modes = '' if p.plant == 'rod' else \
+            f'; modes {", ".join(f"{f:.1f}" for f in self.sim.plant.mode_freqs_hz[::2])} Hz'
         self.get_logger().info(
-            f'simulating Chordata (seed {p.seed}, tracker {self.cfg.tracker.rate_hz:g} Hz, '
-            f'real-time factor {self.rtf:g}, payload {self.cfg.arm.payload_kg:g} kg); modes '
-            f'{", ".join(f"{f:.1f}" for f in self.sim.plant.mode_freqs_hz[::2])} Hz')
+            f'simulating Chordata, plant {p.plant} (seed {p.seed}, tracker {self.cfg.tracker.rate_hz:g} Hz, '
+            f'real-time factor {self.rtf:g}, payload {self.cfg.arm.payload_kg:g} kg){modes}')
 
     def ros_ns(self, sim_t):
         """ROS time (ns) of simulated time sim_t (s)."""
@@ -147,7 +151,7 @@ class SimNode(Node):
                       commands=st['commands'], rejected=st['rejected'], clamped=st['clamped'],
                       clamped_channels=st['clamped_channels'], sim_time_s=f'{self.sim.t:.3f}',
                       real_time_factor=f'{achieved:.3f}', real_time_factor_target=self.rtf,
-                      seed=self.p.seed, last_rejected=self.last_reject)
+                      seed=self.p.seed, plant=self.p.plant, last_rejected=self.last_reject)
         self.pub_diag.publish(cv.diagnostic_array(NAME, 'chordata_sim', level, message, values,
                                                   self.ros_ns(self.sim.t)))
 

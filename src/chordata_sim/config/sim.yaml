@@ -3,6 +3,7 @@
 # this file too; its values are the defaults of SimConfig().  Units and meanings: README.md.
 /**:
   ros__parameters:
+    plant: pcc                   # pcc (chordata_sim's PCC model) or rod (a Cosserat rod, PyElastica)
     seed: 0                      # seeds every noise source (tracker noise, dropouts, pressure sensors)
     real_time_factor: 1.0        # > 1: run faster than real time and publish /clock
     publish_markers: false       # visualization_msgs/MarkerArray of the backbone

@@ -5,14 +5,11 @@ import os
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_directory
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 import dkmpc_testing
-from dkmpc_msgs.msg import PressureCommand, PressureState
+from sim_probe import Probe
 
 from dkmpc_ros import conversions as cv
 from chordata_sim.config import SimConfig
@@ -20,32 +17,6 @@ from chordata_sim.simulator import Simulator
 
 pytestmark = pytest.mark.graph
 PARAMS = os.path.join(get_package_share_directory('chordata_sim'), 'config', 'sim.yaml')
-NAME = 'chordata_sim: simulator'
-
-
-class Probe:
-    def __init__(self, node):
-        self.node = node
-        self.tips, self.states, self.diags = [], [], []
-        node.create_subscription(PointStamped, '/chordata/tip', self.tips.append, qos_profile_sensor_data)
-        node.create_subscription(PressureState, '/chordata/pressure_state', self.states.append,
-                                 qos_profile_sensor_data)
-        node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
-        self.cmd = node.create_publisher(PressureCommand, '/chordata/pressure_cmd',
-                                         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-
-    def spin_until(self, pred, timeout):
-        return dkmpc_testing.spin_until(self.node, pred, timeout)
-
-    def send(self, values):
-        self.cmd.publish(cv.pressure_command(values, 0))
-
-    def diag(self):
-        return cv.diagnostic_values(self.diags[-1], NAME) if self.diags else {}
-
-    def wait_ready(self, proc):
-        assert self.spin_until(lambda: len(self.tips) >= 5 and self.cmd.get_subscription_count() > 0, 30.0), \
-            f'no tip from the sim node:\n{proc.output()}'
 
 
 def test_tip_moves_as_the_core_predicts(launch, ros_node):

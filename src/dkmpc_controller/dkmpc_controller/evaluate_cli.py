@@ -178,6 +178,8 @@ def main(argv=None):
     ap.add_argument('--sim-set', action='append', default=[], metavar='SECTION.NAME=VALUE',
                     help='evaluate on a changed plant without retraining, e.g. --sim-set arm.payload_kg=0.2 '
                     '(any simulator parameter)')
+    ap.add_argument('--plant', default='pcc', choices=('pcc', 'rod'), help='the simulator\'s mechanics: pcc '
+                    '(default) or rod (a Cosserat rod in PyElastica: the same pneumatics and tracker)')
     ap.add_argument('--out', default=None, metavar='DIR', help='write results.json, plots and each run\'s time '
                     'series (series/<controller>_<trajectory>.csv: t,x,y,z,x_ref,y_ref,z_ref in s and m) here')
     ap.add_argument('--seed', type=int, default=0, help='simulator seed (default 0)')
@@ -231,13 +233,13 @@ def main(argv=None):
             if args.graph:
                 from .graph_run import run_graph
                 res = run_graph(path, m, traj_name, param_files, sets, args.seed, args.settle,
-                                reference_params=shape, sim_params=sim_sets)
+                                reference_params=shape, sim_params=dict(sim_sets, plant=args.plant))
             else:
                 res = run_closed_loop(m, traj, cfg, seed=args.seed, settle_s=args.settle, reference_lead_s=lead,
-                                      sim_config=sim_config)
+                                      sim_config=sim_config, plant=args.plant)
             rows.append(row_for(m, path, labels[path], traj_name, res, cfg, lead, args.seed,
                                 'graph' if args.graph else 'in-process', speed_mps=args.speed,
-                                sim_set=sim_sets or None))
+                                sim_set=sim_sets or None, plant=args.plant))
             runs[traj_name].append((labels[path], res))
             print(f'{labels[path]} on {traj_name}: mean {rows[-1]["mean_error_mm"]:.2f} mm '
                   f'({time.perf_counter() - t0:.1f} s)', file=sys.stderr)

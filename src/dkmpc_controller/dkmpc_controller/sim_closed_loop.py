@@ -20,12 +20,12 @@ from .reference_track import ReferenceTrack
 
 
 def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_config=None,
-                    settle_s=3.0, reference_lead_s=0.0, tail_s=0.0, pose_timeout_s=0.5):
-    """Track (t, xyz) with KoopmanMPC(model, config) on a fresh Simulator(sim_config, seed)."""
+                    settle_s=3.0, reference_lead_s=0.0, tail_s=0.0, pose_timeout_s=0.5, plant='pcc'):
+    """Track (t, xyz) with KoopmanMPC(model, config) on a fresh Simulator(sim_config, seed, plant)."""
     from chordata_sim.simulator import Simulator
 
     t_path, xyz = trajectory
-    sim = Simulator(sim_config, seed=seed)
+    sim = Simulator(sim_config, seed=seed, plant=plant)
     dt = sim.tracker_period
     mpc = KoopmanMPC(model, config or MPCConfig())
     loop = ControlLoop(mpc, dt, pose_timeout_s=pose_timeout_s, reference_lead_s=reference_lead_s)

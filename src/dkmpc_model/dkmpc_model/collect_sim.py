@@ -85,7 +85,7 @@ def _phase(want_ns, period_ns, substep_ns):
 
 def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | None = None,
             sim_config=None, state_rate_hz=None, start_ns=None, progress=True,
-            topics=(TIP, CMD, STATE)):
+            topics=(TIP, CMD, STATE), plant='pcc'):
     """Write the bag; returns a dict of counts (tuples, messages, sim seconds, wall seconds)."""
     from chordata_sim.simulator import Simulator
 
@@ -96,7 +96,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
     if state_rate_hz is not None and not state_rate_hz > 0:
         raise ValueError(f'--state-rate-hz must be > 0, got {state_rate_hz}')
     exc_cfg = ExcitationConfig.from_dict({**(excitation or ExcitationConfig()).to_dict(), 'seed': int(seed)})
-    sim = Simulator(sim_config, seed=int(seed))
+    sim = Simulator(sim_config, seed=int(seed), plant=plant)
     if exc_cfg.n_channels != sim.n_channels:
         raise ExcitationError(f'the excitation drives {exc_cfg.n_channels} channels, the simulator has '
                               f'{sim.n_channels}')
@@ -121,7 +121,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
     with bag_io.BagWriter(out, storage, ts=ts, qos=qos) as w:
         w.set_custom_data('dkmpc.collect_sim', json.dumps(
             {'tuples': int(tuples), 'seed': int(seed), 'state_period_s': state_dt / NS,
-             'excitation': exc_cfg.to_dict()}, sort_keys=True))
+             'excitation': exc_cfg.to_dict(), 'plant': plant}, sort_keys=True))
         for topic, typ in ((tip_topic, mf.TIP_TYPE), (cmd_topic, mf.COMMAND_TYPE), (state_topic, mf.STATE_TYPE)):
             w.connection(topic, typ)
         bar = progress_bar(int(tuples), 'collect_sim', unit='tuple', enabled=progress, mininterval=0.5)
@@ -182,6 +182,8 @@ def main(argv=None):
     ap.add_argument('--excite-config', default=None, help='excite parameter file (default: the installed '
                     'config/excite.yaml); duration_s and count are ignored: the run stops at --tuples')
     ap.add_argument('--sim-config', default=None, help='chordata_sim parameter file (default: its defaults)')
+    ap.add_argument('--plant', default='pcc', choices=('pcc', 'rod'), help='the simulator\'s mechanics: pcc '
+                    '(its PCC model, default) or rod (a Cosserat rod in PyElastica, same pneumatics and tracker)')
     ap.add_argument('--state-rate-hz', type=float, default=None,
                     help='pressure state rate (default: the tracker rate, as the sim node)')
     ap.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -196,7 +198,7 @@ def main(argv=None):
         if Path(args.out).exists():
             raise ValueError(f'{args.out} exists already: choose a new output folder')
         res = collect(args.out, args.tuples, args.seed, args.storage, excitation, sim_config,
-                      args.state_rate_hz, progress=not args.no_progress)
+                      args.state_rate_hz, progress=not args.no_progress, plant=args.plant)
     except (ValueError, ExcitationError, bag_io.BagIOError) as err:
         print(f'collect_sim: {err}', file=sys.stderr)
         return 2
