@@ -23,7 +23,7 @@ CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve
          'chordata_driver.serial_protocol', 'chordata_driver.tracker_core', 'chordata_driver.settings',
          'chordata_driver.arm_protocol', 'chordata_driver.calibration', 'chordata_driver.bringup_check',
          'dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.scaling', 'dkmpc_model.excitation',
-         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_model.readout', 'dkmpc_controller.mpc', 'dkmpc_controller.control_loop',
+         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_model.readout', 'dkmpc_model.residuals', 'dkmpc_model.history', 'dkmpc_controller.mpc', 'dkmpc_controller.estimator', 'dkmpc_controller.targets', 'dkmpc_controller.control_loop',
          'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.params_files', 'dkmpc_ros.settings_help', 'dkmpc_ros.conversions',
          'dkmpc_ros.processes']
 LAYERS = {
@@ -31,7 +31,7 @@ LAYERS = {
     'model and controller without the simulator': (
         ['chordata_sim'], ['dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.train_cli',
                            'dkmpc_model.encoder_node', 'dkmpc_model.collect_sim', 'dkmpc_controller.mpc',
-                           'dkmpc_controller.evaluate_cli', 'dkmpc_controller.mpc_node',
+                           'dkmpc_controller.evaluate_cli', 'dkmpc_controller.plant_changes', 'dkmpc_controller.mpc_node',
                            'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop']),
     'driver without the simulator or the model': (
         ['chordata_sim', 'dkmpc_model', 'dkmpc_controller'],
