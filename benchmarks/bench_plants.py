@@ -74,14 +74,14 @@ def ensure_bag(bag, plant, tuples, seed):
 
 
 def ensure_model(cache, bag, kind, seed, epochs, fresh, tag='h2i2'):
-    """The demo's model file in the cache, or trained now with the demo's command."""
+    """The demo's model file in the cache, or trained now with the demo's command (--quick: 2 epochs)."""
     model = cache / f'{KINDS[kind]}-{tag}.npz'
     if model.exists() and not fresh:
         return model, None
     print(f'=== training {model}', flush=True)
     t0 = time.monotonic()
     cmd = [bd.exe('dkmpc_model', 'train'), str(bag), '--kind', kind, '--out', str(model), '--seed', str(seed),
-           '--no-progress'] + (['--epochs', str(epochs)] if epochs else [])
+           '--no-progress'] + (['--epochs', str(epochs)] if epochs and kind == 'deep' else [])
     bd.run_logged(cmd, cache / f'train-{KINDS[kind]}.log')
     secs = time.monotonic() - t0
     print(f'    {secs:.0f} s', flush=True)
