@@ -27,7 +27,11 @@ def make_plant(plant, config, seed):
     if plant == 'pcc':
         return ChordataPlant(config, seed)
     if plant == 'rod':
-        from .rod_plant import RodPlant
+        try:
+            from .rod_plant import RodPlant
+        except ImportError as e:
+            raise RuntimeError(f"plant 'rod' needs pyelastica and numba (requirements.txt; ./dkmpc setup "
+                               f"installs them): {e}") from None
         return RodPlant(config, seed)
     raise ValueError(f'unknown plant {plant!r}; known: {", ".join(PLANTS)}')
 
