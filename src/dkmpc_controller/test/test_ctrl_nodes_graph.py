@@ -48,6 +48,9 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     info_pub = ros_node.create_publisher(String, '/dkmpc/model_info', LATCHED)
     info_pub.publish(String(data='{"model_id": "deep-000000000000", "loaded": true}'))
     rec = Recorder(ros_node)
+    from diagnostic_msgs.msg import DiagnosticArray
+    diags = []
+    ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, RELIABLE)
     path_pub = ros_node.create_publisher(Path, '/dkmpc/reference', LATCHED)
     tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
     now = lambda: ros_node.get_clock().now().nanoseconds * 1e-9
@@ -57,7 +60,8 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     path_pub.publish(cv.path(t, xyz, cv.to_ns(now()), 'chordata_base'))
     proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
                   '-p', 'pose_timeout_s:=0.5', '-p', 'on_pose_timeout:=vent', '-p', 'horizon:=8',
-                  '-p', 'hold_timeout_s:=600.0')           # 'no pose yet' holds however slow the start
+                  '-p', 'hold_timeout_s:=600.0',           # 'no pose yet' holds however slow the start
+                  '-p', 'diagnostics_period_s:=0.2')
 
     def send(p):
         msg = PointStamped()
@@ -82,6 +86,13 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     assert all(s.pose_fresh and s.reference_fresh for s in solved)
     assert all(s.controller.endswith(model.model_id) for s in solved)
     assert all(np.all((c >= 0) & (c <= 40)) and c.shape == (9,) for c in rec.cmds)
+    # the step's timing on /diagnostics: each stage over the window, the ticks and the missed deadlines
+    timing = [cv.diagnostic_status(d, 'mpc: step timing') for d in diags]
+    timing = [t for t in timing if t is not None and any(kv.key == 'step_us' for kv in t.values)]
+    assert timing, [st.name for d in diags for st in d.status]
+    keys = {kv.key for kv in timing[-1].values}
+    assert {'encode_us', 'estimate_us', 'target_us', 'qp_us', 'solve_us', 'step_us', 'publish_us',
+            'period_jitter_us', 'ticks', 'missed_deadlines'} <= keys, keys
 
     for _ in range(3):                                   # NaN poses: ignored and counted
         send((math.nan, 0.0, 0.42))
@@ -226,3 +237,32 @@ def test_mpc_with_sim_time_waits_for_the_clock(ros_node, launch, tmp_path):
         dkmpc_testing.spin_for(ros_node, 0.05)
     assert dkmpc_testing.spin_until(ros_node, lambda: rec.status, 10), proc.output()
     assert all(s.qp_status.startswith('hold: no pose yet') for s in rec.status), [s.qp_status for s in rec.status]
+
+
+@pytest.mark.graph
+def test_reference_node_on_sim_time_stamps_its_laps_from_the_first_clock(ros_node, launch):
+    """use_sim_time with repeat: nothing before the first /clock, then lap 0 stamped from that time and one
+    path per lap as the clock runs (stamped from time 0, every tick published another lap of the past:
+    hundreds a second, which starved the mpc node's timer at real-time factor 10)."""
+    from nav_msgs.msg import Path
+    from rosgraph_msgs.msg import Clock
+
+    from dkmpc_ros import conversions as cv
+    from dkmpc_ros.conversions import path_to_arrays
+    got = []
+    ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
+    clock_pub = ros_node.create_publisher(Clock, '/clock', 10)
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration:=1.0',
+                  '-p', 'start_delay_s:=0.5', '-p', 'repeat:=true', '-p', 'use_sim_time:=true')
+    assert dkmpc_testing.wait_for_subscribers(ros_node, clock_pub, timeout=30), proc.output()
+    dkmpc_testing.spin_for(ros_node, 1.0)
+    assert got == [], 'a path before the clock runs'
+    t0 = 1_797_292_997_000_000_000
+    for k in range(100):                                  # 5 s of sim time (laps of 1.05 s)
+        clock_pub.publish(cv.clock(t0 + k * 50_000_000))
+        dkmpc_testing.spin_for(ros_node, 0.02)
+    dkmpc_testing.spin_for(ros_node, 0.5)
+    assert 3 <= len(got) <= 6, (len(got), proc.output())
+    starts = [path_to_arrays(m)[0][0] for m in got]
+    assert starts[0] >= t0 / 1e9 and starts[0] == pytest.approx(t0 / 1e9 + 0.5, abs=0.2)
+    np.testing.assert_allclose(np.diff(starts), 1.05, atol=1e-6)      # back to back, one per lap
