@@ -199,6 +199,8 @@ def main(argv=None):
     ap.add_argument('--sim-set', action='append', default=[], metavar='SECTION.NAME=VALUE',
                     help='evaluate on a changed plant without retraining, e.g. --sim-set arm.payload_kg=0.2 '
                     '(any simulator parameter)')
+    ap.add_argument('--plant', default='pcc', choices=('pcc', 'rod'), help='the simulator\'s mechanics: pcc '
+                    '(default) or rod (a Cosserat rod in PyElastica: the same pneumatics and tracker)')
     ap.add_argument('--plant-changes', nargs='?', const='all', default=None, metavar='NAMES',
                     help='run the built-in plant changes without retraining (all, or a comma list of '
                     + ', '.join(c.name for c in plant_changes.PLANT_CHANGES) + '; the nominal plant always) '
@@ -264,7 +266,7 @@ def main(argv=None):
             f'{base} {m.model_id}'
     ctx = dict(models=models, labels=labels, cfg=cfg, lead=lead, seed=args.seed, settle=args.settle,
                graph=args.graph, param_files=param_files, sets=sets, sim_sets=sim_sets,
-               real_time_factor=args.real_time_factor)
+               real_time_factor=args.real_time_factor, plant=args.plant)
     if args.plant_changes is not None:
         return plant_changes.run(changes, plan, sim_config, ctx, args.out, args.no_plots)
     try:
@@ -287,6 +289,7 @@ def run_plan(plan, sim_config, ctx, **extra):
     from .references import make_trajectory
     from .sim_closed_loop import run_closed_loop
     rows, runs = [], {}
+    plant = ctx.get('plant', 'pcc')
     for traj_name, shape in plan:
         try:
             traj = make_trajectory(traj_name, **shape)
@@ -298,15 +301,15 @@ def run_plan(plan, sim_config, ctx, **extra):
             if ctx['graph']:
                 from .graph_run import run_graph
                 res = run_graph(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
-                                reference_params=shape, sim_params=ctx['sim_sets'],
+                                reference_params=shape, sim_params=dict(ctx['sim_sets'], plant=plant),
                                 real_time_factor=ctx.get('real_time_factor', 1.0))
             else:
                 res = run_closed_loop(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
-                                      reference_lead_s=ctx['lead'], sim_config=sim_config)
+                                      reference_lead_s=ctx['lead'], sim_config=sim_config, plant=plant)
             fields = extra if 'speed_mps' in extra else dict(extra, speed_mps=shape.get('speed'),
                                                               step_size_m=shape.get('size'))
             rows.append(row_for(m, path, label, traj_name, res, ctx['cfg'], ctx['lead'], ctx['seed'],
-                                'graph' if ctx['graph'] else 'in-process', **fields))
+                                'graph' if ctx['graph'] else 'in-process', plant=plant, **fields))
             runs.setdefault(traj_name, []).append((label, res))
             print(f'{label} on {traj_name}: mean {rows[-1]["mean_error_mm"]:.2f} mm '
                   f'({time.perf_counter() - t0:.1f} s)', file=sys.stderr)
