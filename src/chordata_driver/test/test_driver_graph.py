@@ -119,11 +119,15 @@ def test_valves_lifecycle_through_its_services(ros_node, launch):
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetState
 
-    def call(client, request):
+    def call(client, request, tries=1):
+        # a service can be discovered before its response writer has matched this client's reader: the
+        # first answer may be lost (seen twice in full-suite runs), so an idempotent request is sent again
         assert client.wait_for_service(timeout_sec=30), client.srv_name
-        future = client.call_async(request)
-        assert dkmpc_testing.spin_until(ros_node, future.done, 30)
-        return future.result()
+        for k in range(tries):
+            future = client.call_async(request)
+            if dkmpc_testing.spin_until(ros_node, future.done, 30 if k == tries - 1 else 5):
+                return future.result()
+        raise AssertionError(f'no answer from {client.srv_name}')
 
     def change(transition_id):
         return call(change_client, ChangeState.Request(transition=Transition(id=transition_id))).success
@@ -133,7 +137,7 @@ def test_valves_lifecycle_through_its_services(ros_node, launch):
                         '-p', 'backend:=serial', '-p', f'serial.port:={dev.port}', '-p', 'serial.ack_timeout_s:=0.1')
         change_client = ros_node.create_client(ChangeState, '/valves/change_state')
         state_client = ros_node.create_client(GetState, '/valves/get_state')
-        assert call(state_client, GetState.Request()).current_state.label == 'unconfigured', valves.output()
+        assert call(state_client, GetState.Request(), tries=3).current_state.label == 'unconfigured', valves.output()
         assert dev.snapshot()[0] == []                                # nothing opened before configure
         assert change(Transition.TRANSITION_CONFIGURE)
         assert [r.type for r in dev.snapshot()[0]] == [sp.VENT]
