@@ -42,11 +42,18 @@ def launch(tmp_path):
     """Start installed executables (as `ros2 run` would) or scripts; all are stopped at teardown.
 
     launch('chordata_sim', 'sim', '--ros-args', '-p', 'seed:=1') -> dkmpc_testing.Process
+
+    DKMPC_TEST_PLANT=rod (environment) starts every sim launched here with -p plant:=rod, unless
+    the test names a plant itself: the graph tests judged on the Cosserat-rod plant.
     """
     procs = []
+    plant = os.environ.get('DKMPC_TEST_PLANT')   # e.g. rod: every graph test's sim on that plant
 
     def start(pkg, exe, *args, **kw):
-        p = dkmpc_testing.Process.start_executable(pkg, exe, list(args), log_dir=tmp_path, **kw)
+        args = list(args)
+        if plant and (pkg, exe) == ('chordata_sim', 'sim') and not any(a.startswith('plant:=') for a in args):
+            args += ['-p', f'plant:={plant}'] if '--ros-args' in args else ['--ros-args', '-p', f'plant:={plant}']
+        p = dkmpc_testing.Process.start_executable(pkg, exe, args, log_dir=tmp_path, **kw)
         procs.append(p)
         return p
 
