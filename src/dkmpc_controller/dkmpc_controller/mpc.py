@@ -434,7 +434,7 @@ class KoopmanMPC:
             info.fallback = True
             s.fallbacks += 1
         if info.target_reachable is False:
-            status = status.with_note('target unreachable: the nearest steady state in the input bounds')
+            status = status.with_note('target unreachable: its steady-state inputs are clipped to the bounds')
         s.plan = plan
         u_kpa = self._to_kpa(plan[0])
         buf.push_input(u_kpa)
