@@ -26,12 +26,12 @@ import scipy.linalg
 
 from .config import N_CHANNELS, SimConfig
 from .model import ArmModel
-from .pneumatics import NS, Pneumatics, check_pressures, to_ns
+from .pneumatics import NS, PneumaticPlant, Pneumatics, check_pressures, to_ns
 
 __all__ = ['ChordataPlant', 'NS', 'check_pressures', 'to_ns']
 
 
-class ChordataPlant:
+class ChordataPlant(PneumaticPlant):
     """The arm without the tracker.  ``step(pressures_kpa, dt)`` is the low-level entry point."""
 
     def __init__(self, config: SimConfig | None = None, seed: int | None = 0):
@@ -72,10 +72,6 @@ class ChordataPlant:
         self.n_steps = 0
 
     @property
-    def t(self):
-        return self.t_ns / NS
-
-    @property
     def q(self):
         return self._x[:6] + self.q_rest
 
@@ -87,39 +83,11 @@ class ChordataPlant:
         """(3,) m, the true tip position."""
         return self.model.tip(self.q)
 
-    def true_pressures_kpa(self):
-        return self.pn.p.copy()
-
-    def effective_pressures_kpa(self):
-        """The pressures after the hysteresis (what bends the arm)."""
-        return self.pn.peff.copy()
-
-    def pressures_kpa(self):
-        """(9,) measured pressures: the lagged pressure plus sensor noise."""
-        return self.pn.measured()
-
-    def setpoints_kpa(self):
-        return self.pn.setpoint.copy()
-
     def backbone(self, n_per_segment=8):
         """(3 n + 1, 3) m: points along the backbone now, base first."""
         return self.model.backbone(self.q, n_per_segment)
 
     # -- commands and stepping ----------------------------------------------------------------
-    def clamp(self, pressures_kpa, where='pressures_kpa'):
-        """(clamped array, number of clamped channels); ValueError on bad input."""
-        return self.pn.clamp(pressures_kpa, where)
-
-    def command(self, pressures_kpa):
-        """Set the setpoints from now on (they reach the valves after the dead time)."""
-        return self.pn.command(pressures_kpa, self.t_ns)
-
-    def step(self, pressures_kpa, dt):
-        """Command ``pressures_kpa`` and advance ``dt`` seconds; returns the tip (3,)."""
-        self.command(pressures_kpa)
-        self.advance_to(self.t_ns + to_ns(dt))
-        return self.tip()
-
     def advance_to(self, t_end_ns):
         """Integrate up to t_end_ns (integer ns), on the global step grid."""
         t_end_ns = int(t_end_ns)

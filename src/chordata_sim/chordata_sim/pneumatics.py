@@ -136,3 +136,41 @@ class Pneumatics:
         if self.sensor_noise > 0:
             return self.p + self.sensor_noise * self._rng.standard_normal(N_CHANNELS)
         return self.p.copy()
+
+
+class PneumaticPlant:
+    """What every plant's mechanics share (ChordataPlant, RodPlant): the pneumatics ``self.pn``, the time
+    ``self.t_ns``, commands and the measured pressures.  A plant adds ``tip()``, ``backbone()``,
+    ``reset()`` and ``advance_to(t_end_ns)``."""
+
+    @property
+    def t(self):
+        return self.t_ns / NS
+
+    def true_pressures_kpa(self):
+        return self.pn.p.copy()
+
+    def effective_pressures_kpa(self):
+        """The pressures after the hysteresis (what bends the arm)."""
+        return self.pn.peff.copy()
+
+    def pressures_kpa(self):
+        """(9,) measured pressures: the lagged pressure plus sensor noise."""
+        return self.pn.measured()
+
+    def setpoints_kpa(self):
+        return self.pn.setpoint.copy()
+
+    def clamp(self, pressures_kpa, where='pressures_kpa'):
+        """(clamped array, number of clamped channels); ValueError on bad input."""
+        return self.pn.clamp(pressures_kpa, where)
+
+    def command(self, pressures_kpa):
+        """Set the setpoints from now on (they reach the valves after the dead time)."""
+        return self.pn.command(pressures_kpa, self.t_ns)
+
+    def step(self, pressures_kpa, dt):
+        """Command ``pressures_kpa`` and advance ``dt`` seconds; returns the tip (3,)."""
+        self.command(pressures_kpa)
+        self.advance_to(self.t_ns + to_ns(dt))
+        return self.tip()

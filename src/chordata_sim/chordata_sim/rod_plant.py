@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import N_CHANNELS, SimConfig
-from .pneumatics import NS, Pneumatics, check_pressures, to_ns  # noqa: F401 (re-exported)
+from .pneumatics import NS, PneumaticPlant, Pneumatics, check_pressures, to_ns  # noqa: F401 (re-exported)
 from .rod_model import RodArm
 
 CHUNK_S = 0.005        # s: the most rod time between two evaluations of the pneumatics
@@ -24,7 +24,7 @@ STATIC_WINDOW_S = 0.1
 STATIC_MAX_S = 20.0
 
 
-class RodPlant:
+class RodPlant(PneumaticPlant):
     """The rod arm without the tracker: the methods of ChordataPlant that Simulator uses."""
 
     kind = 'rod'
@@ -57,41 +57,12 @@ class RodPlant:
         self.grid_ns = 0       # the rod's (and the pneumatics') time, on the step grid
         self.n_steps = 0
 
-    @property
-    def t(self):
-        return self.t_ns / NS
-
     def tip(self):
         """(3,) m, the true tip position."""
         return self.arm.tip().copy()
 
     def backbone(self, n_per_segment=8):
         return self.arm.backbone(n_per_segment)
-
-    def true_pressures_kpa(self):
-        return self.pn.p.copy()
-
-    def effective_pressures_kpa(self):
-        return self.pn.peff.copy()
-
-    def pressures_kpa(self):
-        return self.pn.measured()
-
-    def setpoints_kpa(self):
-        return self.pn.setpoint.copy()
-
-    # -- commands and stepping ----------------------------------------------------------------
-    def clamp(self, pressures_kpa, where='pressures_kpa'):
-        return self.pn.clamp(pressures_kpa, where)
-
-    def command(self, pressures_kpa):
-        """Set the setpoints from now on (they reach the valves after the dead time)."""
-        return self.pn.command(pressures_kpa, self.t_ns)
-
-    def step(self, pressures_kpa, dt):
-        self.command(pressures_kpa)
-        self.advance_to(self.t_ns + to_ns(dt))
-        return self.tip()
 
     def advance_to(self, t_end_ns):
         t_end_ns = int(t_end_ns)
