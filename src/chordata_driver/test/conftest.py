@@ -33,6 +33,21 @@ def libmtc(tmp_path_factory):
     return str(out)
 
 
+@pytest.fixture
+def mtc_camera(tmp_path):
+    """make(rows, markers=('tip',)) -> (calibration dir, marker dir) as test/fake_libmtc.c reads them:
+    rows (t, x_mm, y_mm, z_mm, qx, qy, qz, qw, seen) are the frames it replays."""
+    def make(rows, markers=('tip',)):
+        calib, mk = tmp_path / 'calib', tmp_path / 'markers'
+        calib.mkdir(), mk.mkdir()
+        (calib / 'HXC_23901514.calib').write_text('calibration')
+        (calib / 'fake_path.txt').write_text('\n'.join(' '.join(map(str, r)) for r in rows) + '\n')
+        for m in markers:
+            (mk / m).write_text('template')
+        return str(calib), str(mk)
+    return make
+
+
 class _Device:
     """A started device (and the fault wire in front of it); `port` is where the driver connects."""
 

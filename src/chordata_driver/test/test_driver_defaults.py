@@ -274,15 +274,10 @@ def rotate(q, v):
     return v + 2 * w * np.cross(u, v) + 2 * np.cross(u, np.cross(u, v))
 
 
-def fake_camera(tmp_path, rows, markers=('tip',)):
-    """Folders for test/fake_libmtc.c: rows (t, x_mm, y_mm, z_mm, qx, qy, qz, qw, seen)."""
-    calib, mk = tmp_path / 'calib', tmp_path / 'markers'
-    calib.mkdir(), mk.mkdir()
-    (calib / 'HXC_23901514.calib').write_text('calibration')
-    (calib / 'fake_path.txt').write_text('\n'.join(' '.join(map(str, r)) for r in rows) + '\n')
-    for m in markers:
-        (mk / m).write_text('template')
-    return dict(mtc__calibration_dir=str(calib), mtc__marker_dir=str(mk), mtc__marker_name='tip')
+def fake_camera(mtc_camera, rows, markers=('tip',)):
+    """The tracker's parameters for test/fake_libmtc.c replaying rows (conftest.mtc_camera)."""
+    calib, mk = mtc_camera(rows, markers)
+    return dict(mtc__calibration_dir=calib, mtc__marker_dir=mk, mtc__marker_name='tip')
 
 
 def collect_tips(ros_node, node, n, timeout=10.0):
@@ -292,7 +287,7 @@ def collect_tips(ros_node, node, n, timeout=10.0):
     return tips
 
 
-def test_a_marker_turning_about_the_tip_gives_the_true_tip(ros_node, tracker, libmtc, tmp_path):
+def test_a_marker_turning_about_the_tip_gives_the_true_tip(ros_node, tracker, libmtc, mtc_camera):
     """mtc.rotation conjugate: the marker turns up to 55 deg about a fixed tip, with a tip offset; the
     published tip (metres, chordata_base) stays on the true tip.  The SDK reports millimetres."""
     offset_mm, pivot_mm = np.array([20.0, -10.0, 35.0]), np.array([15.0, -30.0, 420.0])
@@ -300,7 +295,7 @@ def test_a_marker_turning_about_the_tip_gives_the_true_tip(ros_node, tracker, li
     for i in range(12):
         q = axis_angle_quat([1.0, 0.5, 0.2], 5.0 * i)           # marker -> camera, the true orientation
         rows.append((0.01 * i, *(pivot_mm - rotate(q, offset_mm)), *q, 1))
-    node = tracker(backend='mtc', mtc__library=libmtc, tip_offset_m=offset_mm / 1000.0, **fake_camera(tmp_path, rows),
+    node = tracker(backend='mtc', mtc__library=libmtc, tip_offset_m=offset_mm / 1000.0, **fake_camera(mtc_camera, rows),
                    **BELOW)
     tips = collect_tips(ros_node, node, 2 * len(rows))
     assert len(tips) >= 2 * len(rows), f'{len(tips)} tips published'
@@ -312,14 +307,14 @@ def test_a_marker_turning_about_the_tip_gives_the_true_tip(ros_node, tracker, li
 
 @pytest.mark.parametrize('sdk_base', ['1', '0'])
 def test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from(ros_node, tracker, libmtc,
-                                                                                tmp_path, monkeypatch, sdk_base):
+                                                                                mtc_camera, monkeypatch, sdk_base):
     """mtc.template_index_base auto: the marker named `tip`, the first of three templates, is found on
     an SDK that counts from 1 (IGSTK: index 0 refused) and on one that counts from 0 (the last index
     refused), so neither end may be skipped blindly.  The fake reports template k 100 k mm further
     along x: the tip's position shows the right one was taken."""
     monkeypatch.setenv('FAKE_MTC_TEMPLATE_BASE', sdk_base)
     rows = [(0.02 * i, 0.0, 0.0, 400.0, 0, 0, 0, 1, 1) for i in range(10)]
-    node = tracker(backend='mtc', mtc__library=libmtc, **fake_camera(tmp_path, rows, markers=('tip', 'tool', 'wand')),
+    node = tracker(backend='mtc', mtc__library=libmtc, **fake_camera(mtc_camera, rows, markers=('tip', 'tool', 'wand')),
                    **BELOW)
     tips = collect_tips(ros_node, node, 3)
     assert len(tips) >= 3
@@ -383,12 +378,12 @@ def test_only_loopback_senders_are_heard(ros_node, tracker):
 
 
 @pytest.mark.parametrize('backend, stamp', [('udp', 5.0), ('mtc', 1000.0)])
-def test_frames_are_stamped_by_the_documented_clock(tracker, libmtc, tmp_path, backend, stamp):
+def test_frames_are_stamped_by_the_documented_clock(tracker, libmtc, mtc_camera, backend, stamp):
     """clock.mode auto: a UDP frame's t is Unix time (device), a MicronTracker frame is stamped on
     arrival (its clock drifts), minus clock.latency_s 0.  The node's core, stepped with a frame of
     device time 5 s arriving at host time 1000 s (autostart off: no reader thread)."""
     if backend == 'mtc':
-        extra = dict(mtc__library=libmtc, **fake_camera(tmp_path, [(0.0, 0.0, 0.0, 400.0, 0, 0, 0, 1, 1)]))
+        extra = dict(mtc__library=libmtc, **fake_camera(mtc_camera, [(0.0, 0.0, 0.0, 400.0, 0, 0, 0, 1, 1)]))
     else:
         extra = dict(udp__port=0)
     node = tracker(backend=backend, autostart=False, **IDENTITY, **extra)

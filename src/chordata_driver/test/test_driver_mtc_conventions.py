@@ -40,16 +40,6 @@ def pivot_path():
     return rows
 
 
-def make_dirs(tmp_path, rows, markers=('tip',)):
-    calib, mk = tmp_path / 'calib', tmp_path / 'markers'
-    calib.mkdir(), mk.mkdir()
-    (calib / 'HXC_23901514.calib').write_text('calibration')
-    (calib / 'fake_path.txt').write_text('\n'.join(' '.join(map(str, r)) for r in rows) + '\n')
-    for m in markers:
-        (mk / m).write_text('template')
-    return str(calib), str(mk)
-
-
 def read(be, n):
     be.open()
     try:
@@ -61,12 +51,12 @@ def read(be, n):
 # --- templates and names -------------------------------------------------------------------------
 
 @pytest.mark.parametrize('sdk_base', ['1', '0'])
-def test_template_lookup_finds_the_marker_whichever_base_the_sdk_counts_from(libmtc, tmp_path, monkeypatch,
+def test_template_lookup_finds_the_marker_whichever_base_the_sdk_counts_from(libmtc, mtc_camera, tmp_path, monkeypatch,
                                                                               sdk_base):
     """The fake counts templates from 1 (IGSTK's fix); 'auto' also copes with a 0-based SDK. A loop
     from 0 that checks every call (the old _find_marker) fails on the 1-based SDK at index 0."""
     monkeypatch.setenv('FAKE_MTC_TEMPLATE_BASE', sdk_base)
-    dirs = make_dirs(tmp_path, pivot_path(), markers=('base', 'probe', 'tip'))
+    dirs = mtc_camera(pivot_path(), markers=('base', 'probe', 'tip'))
     be = MtcTrackerBackend(libmtc, *dirs, 'tip')
     f = read(be, 1)[0]
     assert f.position_mm[0] == pytest.approx(pivot_path()[0][1] + 200.0)     # the third template
@@ -77,10 +67,10 @@ def test_template_lookup_finds_the_marker_whichever_base_the_sdk_counts_from(lib
         read(MtcTrackerBackend(libmtc, *dirs, 'base', template_index_base=wrong), 1)
 
 
-def test_marker_names_are_the_returned_count_of_characters(libmtc, tmp_path):
+def test_marker_names_are_the_returned_count_of_characters(libmtc, mtc_camera, tmp_path):
     """Marker_NameGet promises the characters and their count, no NUL: reading the buffer up to a
     NUL gives 'tip????'."""
-    dirs = make_dirs(tmp_path, pivot_path(), markers=('a_long_marker_name', 'tip'))
+    dirs = mtc_camera(pivot_path(), markers=('a_long_marker_name', 'tip'))
     be = MtcTrackerBackend(libmtc, *dirs, 'tip')
     assert read(be, 1)[0].seen
     with pytest.raises(MTCError, match=r"marker 'tap' is not among the templates .*\['a_long_marker_name', 'tip'\]"):
@@ -89,11 +79,11 @@ def test_marker_names_are_the_returned_count_of_characters(libmtc, tmp_path):
 
 # --- orientation -----------------------------------------------------------------------------------
 
-def test_a_turning_marker_with_a_tip_offset_keeps_the_tip_still(libmtc, tmp_path):
+def test_a_turning_marker_with_a_tip_offset_keeps_the_tip_still(libmtc, mtc_camera, tmp_path):
     """The marker turns up to 55 deg about the tip: with the SDK's conjugate quaternion turned the
     right way round the published tip does not move; read as it comes it wanders by centimetres."""
     rows = pivot_path()
-    dirs = make_dirs(tmp_path, rows)
+    dirs = mtc_camera(rows)
     cal = RigidTransform([0.0, 0.0, 0.8], [1.0, 0.0, 0.0, 0.0])               # camera below the arm
     pivot_base = cal.apply(PIVOT_MM / 1000.0)
     tips = {}
@@ -111,8 +101,8 @@ def test_a_turning_marker_with_a_tip_offset_keeps_the_tip_still(libmtc, tmp_path
 
 # --- streaming mode ------------------------------------------------------------------------------
 
-def test_streaming_mode_is_read_back_and_reported(libmtc, tmp_path, monkeypatch):
-    dirs = make_dirs(tmp_path, pivot_path())
+def test_streaming_mode_is_read_back_and_reported(libmtc, mtc_camera, tmp_path, monkeypatch):
+    dirs = mtc_camera(pivot_path())
     monkeypatch.setenv('FAKE_MTC_MODE', '2,3,1')                              # the camera's own mode
     be = MtcTrackerBackend(libmtc, *dirs, 'tip')                              # default: nothing set
     read(be, 1)
@@ -128,12 +118,12 @@ def test_streaming_mode_is_read_back_and_reported(libmtc, tmp_path, monkeypatch)
 
 # --- device clock --------------------------------------------------------------------------------
 
-def test_device_clock_drift_is_reported_and_warned_in_device_mode(libmtc, tmp_path, monkeypatch):
+def test_device_clock_drift_is_reported_and_warned_in_device_mode(libmtc, mtc_camera, tmp_path, monkeypatch):
     """A device clock 5 % fast: clock_drift_ppm shows it; in mode device the stamps drift and
     /diagnostics warns; the default mode for mtc is arrival (host time)."""
     monkeypatch.setenv('FAKE_MTC_DRIFT_PPM', '50000')
     rows = [(0.05 * i, 0.0, 0.0, 400.0, 0, 0, 0, 1, 1) for i in range(10)]
-    dirs = make_dirs(tmp_path, rows)
+    dirs = mtc_camera(rows)
     be = MtcTrackerBackend(libmtc, *dirs, 'tip')
     be.open()
     try:
