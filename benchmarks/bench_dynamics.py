@@ -268,6 +268,28 @@ def controller_args(settings):
     return args + (['--config', config] if config else [])
 
 
+def run_experiments(name, model, experiments, extra_args, seed, out, row):
+    """Each experiment (name -> evaluate options) with the real `evaluate` on model (extra_args after the
+    options: controller settings, a plant), written to out/<experiment>/ -> {experiment: results rows};
+    a failed one goes into row['failed'] and the others go on; row['outputs'] gets each results.json."""
+    results = {}
+    for exp, opts in experiments.items():
+        d = out / exp
+        t0 = time.monotonic()
+        try:
+            shutil.rmtree(d, ignore_errors=True)
+            run_logged([exe('dkmpc_controller', 'evaluate'), '--model', str(model), *opts, *extra_args,
+                        '--seed', str(seed), '--no-plots', '--out', str(d)], d.parent / f'{exp}.log')
+            results[exp] = json.loads((d / 'results.json').read_text())
+            row.setdefault('outputs', {})[exp] = str(d / 'results.json')
+            print(f'    {name} {exp}: ' + ', '.join(f'{r["trajectory"]} {r["mean_error_mm"]:.2f} mm'
+                                                  for r in results[exp]) + f' ({time.monotonic() - t0:.0f} s)',
+                  flush=True)
+        except Exception as e:   # noqa: BLE001
+            row['failed'][exp] = str(e)
+            print(f'!!! {name} {exp}: {e}', flush=True)
+    return results
+
 def run_row(variant, kind, ctx):
     """One (variant, kind) row: train (or the cache), score, the experiments.  Failures are recorded
     in row['failed'] (a failed training ends the row), never raised."""
@@ -297,23 +319,7 @@ def run_row(variant, kind, ctx):
     except Exception as e:       # noqa: BLE001
         row['failed']['score'] = str(e)
         print(f'!!! {name}: score failed: {e}', flush=True)
-    results = {}
-    ctrl = controller_args(settings)
-    for exp, opts in ctx['experiments'].items():
-        d = out / exp
-        t0 = time.monotonic()
-        try:
-            shutil.rmtree(d, ignore_errors=True)
-            run_logged([exe('dkmpc_controller', 'evaluate'), '--model', str(model), *opts, *ctrl,
-                        '--seed', str(ctx['seed']), '--no-plots', '--out', str(d)], d.parent / f'{exp}.log')
-            results[exp] = json.loads((d / 'results.json').read_text())
-            row['outputs'][exp] = str(d / 'results.json')
-            print(f'    {name} {exp}: ' + ', '.join(f'{r["trajectory"]} {r["mean_error_mm"]:.2f} mm'
-                                                  for r in results[exp]) + f' ({time.monotonic() - t0:.0f} s)',
-                  flush=True)
-        except Exception as e:   # noqa: BLE001
-            row['failed'][exp] = str(e)
-            print(f'!!! {name} {exp}: {e}', flush=True)
+    results = run_experiments(name, model, ctx['experiments'], controller_args(settings), ctx['seed'], out, row)
     row['cells'] = cells_of(report, score, results)
     return row
 

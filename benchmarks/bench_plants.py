@@ -103,21 +103,7 @@ def judge(model, train_plant, kind, plant, ctx):
     except Exception as e:       # noqa: BLE001 - a failed step is reported, the bench goes on
         row['failed']['score'] = str(e)
         print(f'!!! {name}: score failed: {e}', flush=True)
-    results = {}
-    for exp, opts in ctx['experiments'].items():
-        d = out / exp
-        t0 = time.monotonic()
-        try:
-            shutil.rmtree(d, ignore_errors=True)
-            bd.run_logged([bd.exe('dkmpc_controller', 'evaluate'), '--model', str(model), *opts, '--plant', plant,
-                           '--seed', str(ctx['seed']), '--no-plots', '--out', str(d)], d.parent / f'{exp}.log')
-            results[exp] = json.loads((d / 'results.json').read_text())
-            print(f'    {name} {exp}: ' + ', '.join(f'{r["trajectory"]} {r["mean_error_mm"]:.2f} mm'
-                                                  for r in results[exp]) + f' ({time.monotonic() - t0:.0f} s)',
-                  flush=True)
-        except Exception as e:   # noqa: BLE001
-            row['failed'][exp] = str(e)
-            print(f'!!! {name} {exp}: {e}', flush=True)
+    results = bd.run_experiments(name, model, ctx['experiments'], ['--plant', plant], ctx['seed'], out, row)
     row['cells'] = bd.cells_of(None, score, results)
     return row
 
