@@ -119,7 +119,6 @@ def latent_variance(model, n=512, seed=0):
 @dataclass
 class _State:
     plan: np.ndarray = None            # (H, n_u) last plan, normalised, clipped
-    estimate: object = None            # the estimator's last Estimate
     steps: int = 0
     fallbacks: int = 0
 
@@ -402,7 +401,6 @@ class KoopmanMPC:
             before = self._norm_u(buf.inputs_before(delay, n_new)[::-1])
             after = self._norm_u(buf.inputs_after(delay))
             est = self.estimator.update(z_m, y_m, before, after, fresh, reach, r_now - x)
-            s.estimate = est
             t2 = time.perf_counter()
             if est.ref_shift_m is not None:
                 R = R + est.ref_shift_m

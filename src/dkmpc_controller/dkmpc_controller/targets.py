@@ -22,7 +22,7 @@ import numpy as np
 
 
 class TargetCalculator:
-    def __init__(self, A, B, n_tip, lo, hi, Bd=None, Cd=None, tol=1e-3):
+    def __init__(self, A, B, n_tip, lo, hi, Bd=None, Cd=None):
         n_z, n_u = B.shape
         self.n_z, self.n_u, self.n_tip = n_z, n_u, n_tip
         E = np.eye(n_tip, n_z)
@@ -38,7 +38,7 @@ class TargetCalculator:
         self.Nz, self.Nuu = np.ascontiguousarray(N[n_z:, :n_z]), np.ascontiguousarray(N[n_z:, n_z:])
         self.MyT = np.ascontiguousarray(Kp[n_z:, n_z:].T)               # (n_tip, n_u)
         self.Md = np.ascontiguousarray(Kp[n_z:, :n_z] @ Bd - Kp[n_z:, n_z:] @ Cd)
-        self.lo, self.hi, self.tol = lo, hi, float(tol)
+        self.lo, self.hi = lo, hi
 
     def inputs(self, Y, d, z, u_nom):
         """Targets u_s (H, n_u) for reference tips Y (H, n_tip), the disturbance d, the current latent z
