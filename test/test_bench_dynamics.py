@@ -2,20 +2,14 @@
 
 No training, no evaluate: the bench itself is checked with `./dkmpc bench dynamics --quick`.
 """
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+import dkmpc_testing
 
 
 @pytest.fixture(scope='module')
 def bd():
-    spec = importlib.util.spec_from_file_location('bench_dynamics', ROOT / 'benchmarks' / 'bench_dynamics.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return dkmpc_testing.load_benchmark('dynamics')
 
 
 def ev(traj, mean, **kw):

@@ -2,21 +2,15 @@
 
 No evaluate runs here: the bench itself is checked with `./dkmpc bench offset_free --quick`.
 """
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+import dkmpc_testing
 
 
 @pytest.fixture(scope='module')
 def bo():
-    spec = importlib.util.spec_from_file_location('bench_offset_free', ROOT / 'benchmarks' / 'bench_offset_free.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return dkmpc_testing.load_benchmark('offset_free')
 
 
 def test_variants_parse(bo):

@@ -2,25 +2,14 @@
 
 No training, no evaluate: the bench itself is checked with `./dkmpc bench plants --quick`.
 """
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+import dkmpc_testing
 
 
 @pytest.fixture(scope='module')
 def bp():
-    sys.path.insert(0, str(ROOT / 'benchmarks'))
-    try:
-        spec = importlib.util.spec_from_file_location('bench_plants', ROOT / 'benchmarks' / 'bench_plants.py')
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    finally:
-        sys.path.remove(str(ROOT / 'benchmarks'))
-    return mod
+    return dkmpc_testing.load_benchmark('plants')
 
 
 def row(trained, plant, kind, avg, circ):

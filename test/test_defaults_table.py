@@ -5,7 +5,6 @@ the yaml has the parameter); the QoS rows are the profiles of dkmpc_ros/qos.py; 
 the tracker's code does with a frame.  Each row names tests that exist, and `./dkmpc bench mutants`
 has a default mutant for it whose tests are among them; every default mutant has a row.
 """
-import importlib.util
 import re
 from pathlib import Path
 
@@ -17,6 +16,8 @@ from chordata_driver.settings import TrackerSettings, ValveSettings
 from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
 from dkmpc_ros.params_files import read_params_file
 from dkmpc_ros.settings import check_value, leaves
+
+import dkmpc_testing
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = '| default | value | unit | protects | pinned by |'
@@ -109,10 +110,7 @@ def test_the_pinning_tests_exist(row):
 
 
 def default_mutants():
-    spec = importlib.util.spec_from_file_location('bench_mutants', ROOT / 'benchmarks' / 'bench_mutants.py')
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.DEFAULT_MUTANTS
+    return dkmpc_testing.load_benchmark('mutants').DEFAULT_MUTANTS
 
 
 def covers(mutant, row):

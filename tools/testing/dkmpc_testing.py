@@ -10,6 +10,22 @@ from dataclasses import dataclass
 from pathlib import Path
 
 LOCK_DIR = Path(os.environ.get('DKMPC_LOCK_DIR', '/tmp/dkmpc-domain-locks'))
+BENCHMARKS = Path(__file__).resolve().parents[2] / 'benchmarks'
+
+
+def load_benchmark(name):
+    """benchmarks/bench_<name>.py as a module (benchmarks/ importable while it loads: a bench may import
+    another), for tests of a bench's pure logic."""
+    import importlib.util
+    import sys
+    sys.path.insert(0, str(BENCHMARKS))
+    try:
+        spec = importlib.util.spec_from_file_location(f'bench_{name}', BENCHMARKS / f'bench_{name}.py')
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    finally:
+        sys.path.remove(str(BENCHMARKS))
+    return mod
 
 
 @dataclass
