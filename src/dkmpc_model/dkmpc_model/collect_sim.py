@@ -26,7 +26,7 @@ import numpy as np
 from dkmpc_model import bag_io
 from dkmpc_model import message_fields as mf
 from dkmpc_ros import conversions as rc
-from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError, ExciteSettings
+from dkmpc_model.excitation import SIGNALS, Excitation, ExcitationConfig, ExcitationError, ExciteSettings
 
 TIP, CMD, STATE = '/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'
 NS = 1_000_000_000
@@ -181,6 +181,10 @@ def main(argv=None):
     ap.add_argument('--storage', '-s', default='mcap', choices=bag_io.STORAGES, help='default mcap')
     ap.add_argument('--excite-config', default=None, help='excite parameter file (default: the installed '
                     'config/excite.yaml); duration_s and count are ignored: the run stops at --tuples')
+    ap.add_argument('--signal', choices=SIGNALS, default=None,
+                    help='kind of excitation, over the file\'s `signal`: random (the paper\'s: levels held 0.3-2 s), '
+                    'multiscale (levels held 0.1-5 s, log-uniform), multisine, mix (multiscale and multisine '
+                    'alternating every 20 s); see the dkmpc_model README')
     ap.add_argument('--sim-config', default=None, help='chordata_sim parameter file (default: its defaults)')
     ap.add_argument('--plant', default='pcc', choices=('pcc', 'rod'), help='the simulator\'s mechanics: pcc '
                     '(its PCC model, default) or rod (a Cosserat rod in PyElastica, same pneumatics and tracker)')
@@ -191,6 +195,8 @@ def main(argv=None):
     try:
         exc_path = args.excite_config if args.excite_config is not None else default_excite_yaml()
         excitation = load_excite_config(exc_path)
+        if args.signal:
+            excitation = ExcitationConfig.from_dict({**excitation.to_dict(), 'signal': args.signal})
         sim_config = None
         if args.sim_config:
             from chordata_sim.config import SimConfig

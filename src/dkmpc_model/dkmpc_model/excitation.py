@@ -1,11 +1,20 @@
 """Randomised pressure excitation for data collection (pure: no rclpy).
 
-Every channel holds a random level (uniform within its bounds) for a random duration (uniform
-in [hold_min_s, hold_max_s]), then moves to the next level: at once ('step'), linearly over
-``transition_s`` ('ramp'), or along a half cosine over ``transition_s`` ('smooth').  Channels
-switch independently (``independent``) or all together.  The schedule is a pure function of
-the seed and time: ``value(t)`` gives the same pressures wherever and however often it is
-asked, which is what lets the live node and the in-process simulator collector agree.
+The ``signal`` picks the kind:
+
+- ``random`` (the paper's): every channel holds a random level (uniform within its bounds) for
+  a random duration (uniform in [hold_min_s, hold_max_s]), then moves to the next level: at once
+  ('step'), linearly over ``transition_s`` ('ramp'), or along a half cosine ('smooth');
+- ``multiscale``: the same levels, held for log-uniform times in [multiscale_min_s,
+  multiscale_max_s], so fast changes (the lag and ringing) and long holds (the static gain) both
+  come often;
+- ``multisine``: per channel a sum of ``multisine_tones`` sines, log-spaced in [multisine_f_min_hz,
+  multisine_f_max_hz], with random phases, scaled to the bounds (clipped at them);
+- ``mix``: ``multiscale`` and ``multisine`` alternating every ``mix_period_s``.
+
+Channels switch independently (``independent``) or all together.  The schedule is a pure
+function of the seed and time: ``value(t)`` gives the same pressures wherever and however often
+it is asked, which is what lets the live node and the in-process simulator collector agree.
 """
 from __future__ import annotations
 
@@ -18,6 +27,9 @@ import numpy as np
 from dkmpc_ros.settings import SettingsError, from_flat, param
 
 MODES = ('step', 'ramp', 'smooth')
+SIGNALS = ('random', 'multiscale', 'multisine', 'mix')
+# The multisine's sum has a standard deviation of this fraction of the half-range: clipped rarely.
+MULTISINE_STD = 0.5
 
 
 class ExcitationError(SettingsError):
@@ -26,6 +38,9 @@ class ExcitationError(SettingsError):
 
 @dataclass
 class ExcitationConfig:
+    signal: str = param('random', 'kind of excitation: random (levels held a uniform time: the paper) | '
+                        'multiscale (levels held a log-uniform time) | multisine | mix (multiscale and '
+                        'multisine alternating)', choices=SIGNALS)
     n_channels: int = param(9, 'number of pressure channels', lo=1, hi=64)
     lower_kpa: list = param([0.0], 'lowest level per channel (one value: all channels)', lo=0.0, hi=1000.0,
                             unit='kPa')
@@ -37,6 +52,13 @@ class ExcitationConfig:
     hold_max_s: float = param(2.0, 'longest time a level is held', lo=0.001, hi=3600.0, unit='s')
     mode: str = param('step', 'how levels change: step | ramp | smooth (half cosine)', choices=MODES)
     transition_s: float = param(0.3, 'ramp / smooth transition time (<= hold_min_s)', lo=0.0, hi=3600.0, unit='s')
+    multiscale_min_s: float = param(0.1, 'multiscale: shortest hold', lo=0.001, hi=3600.0, unit='s')
+    multiscale_max_s: float = param(5.0, 'multiscale: longest hold', lo=0.001, hi=3600.0, unit='s')
+    multisine_f_min_hz: float = param(0.05, 'multisine: lowest tone', lo=1e-4, hi=100.0, unit='Hz')
+    multisine_f_max_hz: float = param(2.0, 'multisine: highest tone (below half of rate_hz)', lo=1e-4, hi=100.0,
+                                      unit='Hz')
+    multisine_tones: int = param(8, 'multisine: tones per channel, log-spaced', lo=1, hi=256)
+    mix_period_s: float = param(20.0, 'mix: time spent in each kind before switching', lo=0.1, hi=3600.0, unit='s')
     independent: bool = param(True, 'channels switch at their own random times (false: all together)')
     rate_hz: float = param(20.0, 'command publish rate', lo=0.1, hi=1000.0, unit='Hz')
     duration_s: float = param(60.0, 'stop after this long (0: no limit)', lo=0.0, hi=1e7, unit='s')
@@ -95,6 +117,16 @@ class ExcitationConfig:
             bad(f'transition_s must be in [0, hold_min_s={self.hold_min_s}], got {self.transition_s}')
         if not self.rate_hz > 0:
             bad(f'rate_hz must be > 0, got {self.rate_hz}')
+        if self.signal not in SIGNALS:
+            bad(f"signal must be one of {', '.join(SIGNALS)}, got {self.signal!r}")
+        if not 0 < self.multiscale_min_s <= self.multiscale_max_s:
+            bad(f'need 0 < multiscale_min_s <= multiscale_max_s, got {self.multiscale_min_s}, '
+                f'{self.multiscale_max_s}')
+        if self.signal in ('multiscale', 'mix') and self.mode != 'step' and self.transition_s > self.multiscale_min_s:
+            bad(f'transition_s must be <= multiscale_min_s={self.multiscale_min_s}, got {self.transition_s}')
+        if not 0 < self.multisine_f_min_hz <= self.multisine_f_max_hz < self.rate_hz / 2:
+            bad(f'need 0 < multisine_f_min_hz <= multisine_f_max_hz < rate_hz / 2 = {self.rate_hz / 2:g} Hz, got '
+                f'{self.multisine_f_min_hz}, {self.multisine_f_max_hz}')
         if self.duration_s < 0 or self.count < 0:
             bad(f'duration_s and count must be >= 0 (0: no limit), got {self.duration_s}, {self.count}')
 
@@ -127,6 +159,14 @@ class Excitation:
         # per stream: switch times (start of each hold) and the level vectors held
         self._times = [[0.0] for _ in range(streams)]
         self._levels = [[self._draw(i)] for i in range(streams)]
+        # multisine: tones (Hz) and per channel phases from their own stream (the levels' draws
+        # stay those of the same seed); with `independent` false all channels share the phases.
+        tones = int(cfg.multisine_tones)
+        self._freqs = np.geomspace(cfg.multisine_f_min_hz, cfg.multisine_f_max_hz, tones)
+        phase_rng = np.random.default_rng([int(cfg.seed), 1 << 20])
+        phases = phase_rng.uniform(0.0, 2 * math.pi, size=(self.n if cfg.independent else 1, tones))
+        self._phases = np.broadcast_to(phases, (self.n, tones))
+        self._tone_amp = MULTISINE_STD / math.sqrt(tones / 2)    # sum of `tones` unit sines: std sqrt(tones / 2)
 
     # -- schedule ---------------------------------------------------------------------------
     def _draw(self, i):
@@ -135,10 +175,16 @@ class Excitation:
             return self.lo[i] + u[0] * (self.hi[i] - self.lo[i])
         return self.lo + u * (self.hi - self.lo)
 
+    def _hold(self, rng):
+        c = self.config
+        if c.signal == 'random':
+            return rng.uniform(c.hold_min_s, c.hold_max_s)
+        return math.exp(rng.uniform(math.log(c.multiscale_min_s), math.log(c.multiscale_max_s)))
+
     def _extend(self, i, t):
         times, levels, rng = self._times[i], self._levels[i], self._rngs[i]
         while times[-1] <= t:
-            times.append(times[-1] + rng.uniform(self.config.hold_min_s, self.config.hold_max_s))
+            times.append(times[-1] + self._hold(rng))
             levels.append(self._draw(i))
 
     def _stream_value(self, i, t):
@@ -154,9 +200,19 @@ class Excitation:
             s = 0.5 - 0.5 * math.cos(math.pi * s)
         return levels[j - 1] + s * (level - levels[j - 1])
 
+    def _multisine(self, t):
+        mid, half = 0.5 * (self.hi + self.lo), 0.5 * (self.hi - self.lo)
+        s = np.sin(2 * math.pi * self._freqs * t + self._phases).sum(axis=1) * self._tone_amp
+        return mid + half * s
+
     def value(self, t: float) -> np.ndarray:
         """Pressures (kPa) of the schedule at time t (s since the start; t < 0 gives the first level)."""
         t = max(float(t), 0.0)
+        signal = self.config.signal
+        if signal == 'mix':
+            signal = 'multisine' if int(t // self.config.mix_period_s) % 2 else 'multiscale'
+        if signal == 'multisine':
+            return np.clip(self._multisine(t), self.lo, self.hi)
         if self.config.independent:
             out = np.array([self._stream_value(i, t) for i in range(self.n)], dtype=np.float64)
         else:

@@ -105,3 +105,14 @@ def test_command_line(tmp_path, capsys):
     assert '--tuples must be >= 1' in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(['--help'])
+
+
+def test_signal_option_picks_the_kind_of_excitation(tmp_path):
+    jumps = {}
+    for signal in ('random', 'multisine'):
+        assert main(['--tuples', '300', '--out', str(tmp_path / signal), '--no-progress', '--signal', signal]) == 0
+        U = load_bags(tmp_path / signal).tuples()[1]
+        jumps[signal] = np.abs(np.diff(U, axis=0)).max()
+    # the random levels jump by up to the range; the multisine moves at most 146 kPa/s, 7.3 kPa per
+    # 50 ms command (twice that across a dropped tracker frame, where consecutive tuples are 100 ms apart)
+    assert jumps['random'] > 20.0 and jumps['multisine'] < 15.0

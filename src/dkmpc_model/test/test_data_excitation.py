@@ -84,6 +84,11 @@ def test_run_length_and_final_pressure():
     (dict(mode='ramp', transition_s=1.0, hold_min_s=0.5), 'transition_s must be in'),
     (dict(rate_hz=0.0), 'rate_hz must be > 0'),
     (dict(upper_kpa=[float('nan')]), 'must be finite'),
+    (dict(signal='chirp'), 'signal must be one of'),
+    (dict(multiscale_min_s=3.0, multiscale_max_s=1.0), 'multiscale_min_s <= multiscale_max_s'),
+    (dict(signal='mix', mode='ramp', transition_s=0.2, hold_min_s=0.3, multiscale_min_s=0.1),
+     'transition_s must be <= multiscale_min_s'),
+    (dict(multisine_f_max_hz=10.0, rate_hz=20.0), 'multisine_f_max_hz < rate_hz / 2'),
 ])
 def test_bad_settings_are_named(bad, match):
     with pytest.raises(ExcitationError, match=match):
@@ -93,3 +98,44 @@ def test_bad_settings_are_named(bad, match):
 def test_unknown_setting_is_named():
     with pytest.raises(ExcitationError, match=r"unknown parameter 'holdmax' \(did you mean hold_max_s\?\)"):
         ExcitationConfig.from_dict({'holdmax': 3})
+
+
+def test_multiscale_holds_spread_over_time_scales_within_limits():
+    exc = Excitation(ExcitationConfig(signal='multiscale', multiscale_min_s=0.1, multiscale_max_s=5.0, seed=4))
+    holds = np.diff(exc.switch_times(0, until=3000.0))
+    assert holds.min() >= 0.1 and holds.max() <= 5.0
+    # log-uniform: each decade of [0.1, 5] s gets its share of the holds (uniform would give
+    # [0.1, 0.5] s only 8 % of them)
+    short, long = (holds < 0.5).mean(), (holds > 1.0).mean()
+    assert 0.35 < short < 0.47 and 0.35 < long < 0.47
+    random = np.diff(Excitation(ExcitationConfig(seed=4)).switch_times(0, until=3000.0))
+    assert random.min() >= 0.3 and random.max() <= 2.0
+
+
+def test_multisine_is_smooth_within_bounds_and_carries_its_tones():
+    lo, hi = [0.0, 10.0], [40.0, 20.0]
+    exc = Excitation(ExcitationConfig(signal='multisine', n_channels=2, lower_kpa=lo, upper_kpa=hi,
+                                      multisine_f_min_hz=0.1, multisine_f_max_hz=1.0, multisine_tones=4, seed=1))
+    ts, v = sample(exc, 200.0, 0.05)
+    assert (v >= np.array(lo)).all() and (v <= np.array(hi)).all()
+    assert np.allclose(v.mean(axis=0), [20.0, 15.0], atol=1.0)      # centred in each channel's range
+    assert (v.std(axis=0) > 0.35 * 0.5 * (np.array(hi) - np.array(lo))).all()
+    # no steps: the largest change in 50 ms is bounded by the tones' slopes
+    assert np.abs(np.diff(v[:, 0])).max() < 20.0 * 2 * np.pi * 1.0 * 0.05
+    spectrum = np.abs(np.fft.rfft(v[:, 0] - v[:, 0].mean()))
+    freqs = np.fft.rfftfreq(len(ts), 0.05)
+    peaks = sorted(freqs[np.argsort(spectrum)[-4:]])
+    np.testing.assert_allclose(peaks, np.geomspace(0.1, 1.0, 4), atol=0.01)
+    other = Excitation(ExcitationConfig(signal='multisine', n_channels=2, lower_kpa=lo, upper_kpa=hi, seed=2))
+    assert not np.allclose(other.value(3.0), exc.value(3.0))          # the phases follow the seed
+
+
+def test_mix_alternates_multiscale_levels_and_multisine():
+    kw = dict(n_channels=3, mix_period_s=10.0, seed=7)
+    mix = Excitation(ExcitationConfig(signal='mix', **kw))
+    levels = Excitation(ExcitationConfig(signal='multiscale', **kw))
+    sine = Excitation(ExcitationConfig(signal='multisine', **kw))
+    for t in (0.0, 4.2, 9.9, 20.5, 43.3):
+        np.testing.assert_array_equal(mix.value(t), levels.value(t))
+    for t in (10.0, 15.5, 33.3, 39.9):
+        np.testing.assert_array_equal(mix.value(t), sine.value(t))
