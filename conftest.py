@@ -84,10 +84,10 @@ def small_bag(tmp_path_factory):
 def small_models(tmp_path_factory, small_bag):
     """The small simulator dataset (`small_bag`) and a deep (DK-MPC) model trained on it.
 
-    The deep model trains for 20 epochs (about 25 s on one core).  Shared by every test that needs
+    The deep model trains for 20 epochs of the default schedule (about 25 s on one core).  Shared by every test that needs
     real models; built once per test session.  Returns a dict of paths: bag, deep.
     """
     d = tmp_path_factory.mktemp('small_models')
     _run_model_tool(d, 'train', small_bag, '--kind', 'deep', '--out', d / 'deep.npz', '--no-progress',
-                    '--epochs', 20, '--time-limit', 120, '--threads', 1)
+                    '--epochs', 20, '--threads', 1)
     return {'bag': small_bag, 'deep': d / 'deep.npz'}

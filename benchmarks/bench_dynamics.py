@@ -1,6 +1,6 @@
 """State variants of the model on the same data and seeds: one table (issue 11, item 5).
 
-    ./dkmpc bench dynamics [--variants paper,h2,h2i2,h2i2p] [--time-limit 270] [--fresh] [--quick]
+    ./dkmpc bench dynamics [--variants paper,h2,h2i2,h2i2p] [--time-limit S] [--fresh] [--quick]
 
 Training data: the demo's dataset (runs/cache/seed0-n45607/sim_dataset, collected with
 `collect_sim --tuples 45607 --seed 0` if missing, as bench_table1 does); test data: a second bag
@@ -210,18 +210,19 @@ def run_logged(cmd, log):
         raise StepFailed(f'{Path(cmd[0]).name} exit {r.returncode}: ' + ' | '.join(tail) + f' (log {log})')
 
 
-def ensure_bag(bag, tuples, seed):
-    """The collect_sim bag at bag (collected if missing; into a .partial folder, then renamed)."""
+def ensure_bag(bag, tuples, seed, options=(), what=''):
+    """The collect_sim bag at bag (collected if missing, with `options` such as --plant or --signal;
+    into a .partial folder, then renamed, so an interrupted collection is never taken for a bag)."""
     if (bag / 'metadata.yaml').exists():
         return bag
     part = bag.with_name(bag.name + '.partial')
     shutil.rmtree(part, ignore_errors=True)
     shutil.rmtree(bag, ignore_errors=True)
     part.parent.mkdir(parents=True, exist_ok=True)
-    print(f'=== collecting {tuples} tuples (seed {seed}) -> {bag}', flush=True)
+    print(f'=== collecting {tuples} tuples{what} (seed {seed}) -> {bag}', flush=True)
     t0 = time.monotonic()
-    subprocess.run([exe('dkmpc_model', 'collect_sim'), '--tuples', str(tuples), '--out', str(part),
-                    '--seed', str(seed), '--no-progress'], check=True, stdout=subprocess.DEVNULL)
+    run_logged([exe('dkmpc_model', 'collect_sim'), '--tuples', str(tuples), '--out', str(part),
+                '--seed', str(seed), '--no-progress', *options], bag.parent / f'{bag.name}.collect.log')
     part.rename(bag)
     print(f'    {time.monotonic() - t0:.0f} s', flush=True)
     return bag
@@ -231,7 +232,8 @@ def train_command(bag, variant, kind, out, report, seed, time_limit, epochs):
     cmd = [exe('dkmpc_model', 'train'), str(bag), '--kind', kind, '--out', str(out), '--seed', str(seed),
            '--json', str(report), '--no-progress', *VARIANTS[variant]['train']]
     if kind == 'deep':
-        cmd += ['--threads', '1', '--time-limit', f'{time_limit:g}'] + (['--epochs', str(epochs)] if epochs else [])
+        cmd += (['--threads', '1'] + (['--time-limit', f'{time_limit:g}'] if time_limit else [])
+                + (['--epochs', str(epochs)] if epochs else []))
     return cmd
 
 
@@ -341,7 +343,8 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument('--variants', default=None, help=f'comma list of {",".join(VARIANTS)} (default all; '
                     f'--quick: {",".join(QUICK_VARIANTS)})')
-    ap.add_argument('--time-limit', type=float, default=270.0, help="deep training time limit, s (default 270, train's own)")
+    ap.add_argument('--time-limit', type=float, default=0.0,
+                    help="deep training's time-limit guard, s (default 0: none, train's own)")
     ap.add_argument('--fresh', action='store_true', help='train the models again (the seeded datasets are kept)')
     ap.add_argument('--quick', action='store_true', help='a tiny run that checks the bench works (minutes)')
     ap.add_argument('--seed', type=int, default=0, help='training data, training and simulator seed (default 0)')
@@ -377,7 +380,7 @@ def main(argv=None):
     notes = ['Errors in mm (mean tip-reference distance; prediction: RMSE on the test bag), times in s, '
              'step p50/p99 in us (from the O run).  ovs: steps overshoot mean/max; settle: mean settle time '
              '(never: not every step settled into 1 mm); rise: to 90 %.  FAIL: that step failed; -: not run.',
-             f'Deep: train defaults, --threads 1 --time-limit {args.time_limit:g}'
+             'Deep: train defaults, --threads 1' + (f' --time-limit {args.time_limit:g}' if args.time_limit else '')
              + (' --epochs 2' if args.quick else '') + '; controller settings per row in results.json '
              '(controller_settings).']
     expected = expected_cells(ctx['experiments'])

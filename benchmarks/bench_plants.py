@@ -25,8 +25,6 @@ os.environ.setdefault('OMP_NUM_THREADS', '1')
 
 import argparse
 import json
-import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -59,18 +57,7 @@ def cache_dir(plant, seed, tuples):
 
 
 def ensure_bag(bag, plant, tuples, seed):
-    if (bag / 'metadata.yaml').exists():
-        return bag
-    part = bag.with_name(bag.name + '.partial')
-    shutil.rmtree(part, ignore_errors=True)
-    part.parent.mkdir(parents=True, exist_ok=True)
-    print(f'=== collecting {tuples} tuples on {plant} (seed {seed}) -> {bag}', flush=True)
-    t0 = time.monotonic()
-    bd.run_logged([bd.exe('dkmpc_model', 'collect_sim'), '--tuples', str(tuples), '--out', str(part),
-                   '--seed', str(seed), '--plant', plant, '--no-progress'], bag.parent / f'{bag.name}.collect.log')
-    part.rename(bag)
-    print(f'    {time.monotonic() - t0:.0f} s', flush=True)
-    return bag
+    return bd.ensure_bag(bag, tuples, seed, ['--plant', plant], f' on {plant}')
 
 
 def ensure_model(cache, bag, kind, seed, epochs, fresh, tag='h2i2'):

@@ -103,10 +103,12 @@ def deep_config(args):
                              else DEFAULT_LATENT)
     net = NetConfig(n_z=latent, encoder_widths=tuple(args.widths),
                     decoder_widths=tuple(args.decoder_widths or args.widths))
-    return TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, m=args.m,
-                       patience=args.patience, seed=args.seed, threads=args.threads,
-                       time_limit_s=args.time_limit, decoded_metric=args.decoded_metric,
-                       weights=weights, net=net)
+    chosen = dict(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, schedule=args.schedule,
+                  updates=args.updates, patience=args.patience)
+    base = TrainConfig.paper() if args.paper_hyperparameters else TrainConfig()
+    chosen = {k: (getattr(base, k) if v is None else v) for k, v in chosen.items()}
+    return TrainConfig(**chosen, m=args.m, seed=args.seed, threads=args.threads, time_limit_s=args.time_limit,
+                       decoded_metric=args.decoded_metric, weights=weights, net=net)
 
 
 def rbf_config(args):
@@ -208,10 +210,21 @@ def build_parser():
                    help='the paper\'s state, the tip alone (--history 0 --input-history 0 --pressure-topic none)')
     p.add_argument('--json', metavar='OUT', help='also write the training report as JSON')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
-    d = p.add_argument_group('deep model (defaults: the paper, Table II, plus measured choices)')
-    d.add_argument('--epochs', type=int, default=60, help='epoch limit (default 60; early stopping ends sooner)')
-    d.add_argument('--batch-size', type=int, default=64)
-    d.add_argument('--lr', type=float, default=1e-3)
+    d = p.add_argument_group('deep model (defaults: the paper\'s network and loss, Table II, with a measured '
+                             'schedule; README "Training")')
+    d.add_argument('--schedule', choices=('cosine', 'plateau'), default=None,
+                   help='cosine: --updates batch updates, the rate annealed to 1 %% (default); plateau: the rate '
+                   'halved after 3 epochs without progress, early stop after --patience (the paper\'s rule)')
+    d.add_argument('--updates', type=int, default=None,
+                   help='cosine: batch updates in all, whatever the data size (default 9000: 20 epochs of the '
+                   'paper-size data)')
+    d.add_argument('--epochs', type=int, default=None,
+                   help='cosine: the budget in epochs instead of --updates; plateau: the epoch limit (default 60)')
+    d.add_argument('--batch-size', type=int, default=None, help='default 64 (Table II)')
+    d.add_argument('--lr', type=float, default=None, help='the first learning rate (default 5e-3; 1e-3 with '
+                   '--paper-hyperparameters)')
+    d.add_argument('--paper-hyperparameters', action='store_true',
+                   help='the paper\'s Table II: lr 1e-3, batch 64, with the plateau schedule (up to 60 epochs)')
     d.add_argument('--m', type=int, default=10, help='prediction steps of the m-step losses (default 10)')
     d.add_argument('--latent', type=int, default=None,
                    help=f'latent size n_z (default {DEFAULT_LATENT}; {PAPER_LATENT}, the paper\'s, with the paper\'s state)')
@@ -227,13 +240,14 @@ def build_parser():
                    help='units of the decoded term: normalised (per-axis min-max) or physical '
                    '(weighted by the squared axis ranges: the Euclidean tip error)')
     d.add_argument('--paper-loss', action='store_true', help='the paper\'s loss only (lambda-decoded 0)')
-    d.add_argument('--patience', type=int, default=6, help='early-stopping patience, epochs (default 6)')
+    d.add_argument('--patience', type=int, default=None, help='plateau: early-stopping patience, epochs (default 6)')
     d.add_argument('--device', choices=device.CHOICES, default='auto',
                    help='where to train: auto (CUDA when torch sees a GPU, else CPU; default), cpu, or cuda '
                    '(an error without a GPU); the model file is the same kind either way')
     d.add_argument('--threads', type=int, default=1, help='torch CPU threads (default 1: on a shared 2-core machine more threads ran up to 17x slower)')
-    d.add_argument('--time-limit', type=float, default=270.0,
-                   help='stop before an epoch that would end past this many seconds (default 270)')
+    d.add_argument('--time-limit', type=float, default=0.0, metavar='S',
+                   help='a guard: stop before an epoch that would end past S seconds; the model then depends on '
+                   'the machine\'s speed (default 0: none; no clock decides the default model)')
     r = p.add_argument_group('rbf model (K-MPC baseline)')
     r.add_argument('--centers', type=int, default=100, help='RBF centres (default 100)')
     r.add_argument('--width', type=float, default=0.5, help='Gaussian sigma, normalised units (default 0.5)')
@@ -304,7 +318,8 @@ def run(args, log=print):
     report = {'model': str(out), 'model_id': model.model_id, 'kind': model.kind,
               'train_seconds': info['seconds'], 'curve': str(curve) if curve else None,
               'split': model.metadata['split'], 'metrics': metrics,
-              'spectral_radius': info['spectral_radius']}
+              'spectral_radius': info['spectral_radius'],
+              **({k: info[k] for k in ('epochs_run', 'best_epoch', 'stopped')} if args.kind == 'deep' else {})}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
     return report

@@ -3,10 +3,21 @@
 ``train_deep(train, val, scalers, config)`` takes Trajectories (dkmpc_model.dataset) or any
 objects with ``windows(m)``, normalises with the (x, u) scalers it is given (fitted on the
 training split: ``train.fit_scalers()``; the model file keeps them),
-trains seeded with Adam (Table II: lr 1e-3, batch 64), evaluates the validation loss after
-every epoch, stops after ``patience`` epochs without improvement (or at ``epochs``, or before
-an epoch that would end past ``time_limit_s``, judged by the last epoch's duration), and
-returns the network with the best validation weights.
+trains seeded with Adam, evaluates the validation loss after every epoch and returns the network
+with the best validation weights.  Two schedules:
+
+- ``cosine`` (the default): a fixed budget of ``updates`` batch updates (as many epochs as that
+  takes; or ``epochs`` epochs where given), the learning rate annealed along a half cosine from ``lr`` to ``lr * lr_final``.
+  Measured on the demo's data (dkmpc_model README, "The deep model"): batch 64 at lr 5e-3 annealed over 9000
+  updates reaches a lower validation loss in 20 epochs than the paper's constant 1e-3 in 60, and
+  the same budget in updates fits every size of data set: a small one runs more epochs;
+- ``plateau`` (``--paper-hyperparameters``, with the paper's Table II: lr 1e-3, batch 64): the
+  rate halves after ``lr_decay_patience`` epochs without progress, and training stops after
+  ``patience`` epochs without improvement or at ``epochs``.
+
+No wall clock decides the model: ``time_limit_s`` (0: none, the default) is a guard a user asks
+for, and the report then says that the model depends on the machine's speed; past
+``warn_after_s`` the log says so once and training goes on.
 """
 import copy
 import math
@@ -22,18 +33,26 @@ from .losses import LossWeights, koopman_losses
 TERMS = ('total', 'recon', 'linear', 'pred', 'decoded', 'l2')
 
 
+SCHEDULES = ('cosine', 'plateau')
+
+
 @dataclass
 class TrainConfig:
-    epochs: int = 60
+    schedule: str = 'cosine'
+    updates: int = 9000             # cosine: batch updates in all (20 epochs of the paper-size data)
+    lr_final: float = 0.01          # cosine: the last rate, a fraction of lr
+    epochs: int | None = None       # cosine: the budget in epochs instead of `updates`; plateau: the
+                                    # epoch limit (None: 60)
     batch_size: int = 64
-    lr: float = 1e-3
+    lr: float = 5e-3
     m: int = 10
-    patience: int = 6
+    patience: int = 6               # plateau: stop after this many epochs without improvement
     min_rel_improvement: float = 1e-3
-    lr_decay_patience: int = 3      # halve the learning rate after this many epochs without progress
+    lr_decay_patience: int = 3      # plateau: halve the rate after this many epochs without progress
     seed: int = 0
     threads: int = 1
-    time_limit_s: float = 270.0
+    time_limit_s: float = 0.0       # 0: none; else stop before an epoch that would end past it
+    warn_after_s: float = 300.0     # say once that training runs past the 5-minute budget
     decoded_metric: str = 'normalised'   # 'normalised' | 'physical' (weights by squared ranges)
     weights: LossWeights = field(default_factory=LossWeights)
     net: NetConfig = field(default_factory=NetConfig)
@@ -42,6 +61,11 @@ class TrainConfig:
         d = asdict(self)
         d['net'] = self.net.to_dict()
         return d
+
+    @classmethod
+    def paper(cls, **kw):
+        """The paper's Table II (Adam, lr 1e-3, batch 64) with the plateau rule."""
+        return cls(**{'schedule': 'plateau', 'lr': 1e-3, 'batch_size': 64, **kw})
 
 
 @dataclass
@@ -120,22 +144,36 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print, devic
         net = net.to(device)
         Xtr, Utr, Xva, Uva = (t.to(device) for t in (Xtr, Utr, Xva, Uva))
         fw = fw.to(device) if fw is not None else None
+    if cfg.schedule not in SCHEDULES:
+        raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {cfg.schedule!r}")
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     gen = torch.Generator().manual_seed(cfg.seed)
     n = len(Xtr)
     n_batches = math.ceil(n / cfg.batch_size)
+    cosine = cfg.schedule == 'cosine'
+    epochs = cfg.epochs or (math.ceil(cfg.updates / n_batches) if cosine else 60)
+    total = epochs * n_batches if cosine else None
+
+    def cosine_lr(update):          # the rate of update number `update` (0-based) of `total`
+        return cfg.lr * (cfg.lr_final + (1.0 - cfg.lr_final) * 0.5 * (1.0 + math.cos(math.pi * update / total)))
     history, best, best_state, best_epoch = [], math.inf, None, 0
-    since_best, since_progress = 0, 0
+    since_best, since_progress, warned = 0, 0, False
     t0 = time.monotonic()
-    stopped = f'reached {cfg.epochs} epochs'
+    stopped = (f'schedule complete: {total} updates, the rate annealed from {cfg.lr:g} to {cfg.lr * cfg.lr_final:g}'
+               if cosine else f'reached {epochs} epochs')
     log(f'training the deep Koopman model on {device}: {n} training windows, {len(Xva)} validation windows '
-        f'of m = {cfg.m} steps, batch {cfg.batch_size}, {n_batches} batches per epoch')
-    for epoch in range(1, cfg.epochs + 1):
+        f'of m = {cfg.m} steps, batch {cfg.batch_size}, {n_batches} batches per epoch, '
+        + (f'{epochs} epochs ({total} updates, cosine from lr {cfg.lr:g})' if cosine else
+           f'lr {cfg.lr:g} halved on plateaus, up to {epochs} epochs'))
+    for epoch in range(1, epochs + 1):
         net.train()
         perm = torch.randperm(n, generator=gen).to(device)     # drawn on the CPU: same batches anywhere
         running = dict.fromkeys(TERMS, 0.0)
         bar = _progress(range(n_batches), progress, desc=f'epoch {epoch:3d}', leave=False, mininterval=0.5, unit='batch')
         for i in bar:
+            if cosine:
+                for g in opt.param_groups:
+                    g['lr'] = cosine_lr((epoch - 1) * n_batches + i)
             idx = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
             out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights, fw)
             opt.zero_grad(set_to_none=True)
@@ -165,16 +203,21 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print, devic
             f'val {score:.3e} (recon {val_terms["recon"]:.2e}, linear {val_terms["linear"]:.2e}, '
             f'pred {val_terms["pred"]:.2e}, decoded {val_terms["decoded"]:.2e})'
             f'{"  *" if best_epoch == epoch else ""}')
-        if since_best >= cfg.patience:
+        if not cosine and since_best >= cfg.patience:
             stopped = f'early stop: no validation improvement for {cfg.patience} epochs'
             break
-        if cfg.lr_decay_patience and since_progress >= cfg.lr_decay_patience:
+        if not cosine and cfg.lr_decay_patience and since_progress >= cfg.lr_decay_patience:
             for g in opt.param_groups:
                 g['lr'] *= 0.5
             since_progress = 0
+        if cfg.warn_after_s and elapsed > cfg.warn_after_s and not warned:
+            warned = True
+            log(f'train: note: {elapsed:.0f} s, past the {cfg.warn_after_s:.0f} s budget; training goes on '
+                '(the stopping rule does not depend on time)')
         epoch_s = elapsed - (history[-2]['time_s'] if len(history) > 1 else 0.0)
-        if elapsed + epoch_s > cfg.time_limit_s:       # the next epoch would end past the limit
-            stopped = f'time limit {cfg.time_limit_s:.0f} s: the next epoch would pass it'
+        if cfg.time_limit_s and epoch < epochs and elapsed + epoch_s > cfg.time_limit_s:
+            stopped = (f'time limit {cfg.time_limit_s:g} s: the next epoch would pass it (this model '
+                       'depends on the machine\'s speed)')
             break
     net.load_state_dict(best_state)
     net = net.cpu()

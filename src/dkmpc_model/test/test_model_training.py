@@ -185,13 +185,43 @@ def test_time_limit_and_early_stopping_end_training(sim_splits):
     scalers = train.fit_scalers()
     small = NetConfig(encoder_widths=(16,), decoder_widths=(16,))
     res = train_deep(train, val, scalers,
-                     TrainConfig(epochs=5, m=3, time_limit_s=0.0, threads=1, net=small),
+                     TrainConfig(epochs=5, m=3, time_limit_s=1e-9, threads=1, net=small),
                      progress=False, log=lambda s: None)
-    assert len(res.history) == 1 and 'time limit' in res.stopped
+    assert len(res.history) == 1 and 'time limit' in res.stopped and "machine's speed" in res.stopped
     res = train_deep(train, val, scalers,
-                     TrainConfig(epochs=50, m=3, patience=1, min_rel_improvement=0.5, threads=1,
-                                 net=small), progress=False, log=lambda s: None)
+                     TrainConfig.paper(epochs=50, m=3, patience=1, min_rel_improvement=0.5, threads=1,
+                                       net=small), progress=False, log=lambda s: None)
     assert len(res.history) == 2 and 'early stop' in res.stopped and res.best_epoch <= 2
+
+
+def test_the_default_schedule_anneals_over_its_updates_and_no_clock_stops_it(sim_splits, monkeypatch):
+    """cosine: as many epochs as the update budget takes, the rate from lr down to lr * lr_final along
+    a half cosine, every update; validation never stops it early; past warn_after_s the log says so
+    once and training goes on; time_limit_s 0 is no limit."""
+    import math
+
+    import torch
+    train, val, _ = sim_splits
+    small = NetConfig(encoder_widths=(8,), decoder_widths=(8,))
+    rates = []
+    step = torch.optim.Adam.step
+
+    def spy(self, *a, **kw):
+        rates.append(self.param_groups[0]['lr'])
+        return step(self, *a, **kw)
+    monkeypatch.setattr(torch.optim.Adam, 'step', spy)
+    logs = []
+    cfg = TrainConfig(updates=25, batch_size=256, m=2, threads=1, net=small, patience=1, warn_after_s=1e-9)
+    res = train_deep(train, val, train.fit_scalers(), cfg, progress=False, log=logs.append)
+    n_batches = math.ceil(len(train.windows(2)[0]) / 256)
+    epochs = math.ceil(25 / n_batches)
+    assert len(res.history) == epochs > 1 and len(rates) == epochs * n_batches
+    T = len(rates)
+    assert rates == pytest.approx([5e-3 * (0.01 + 0.99 * 0.5 * (1 + math.cos(math.pi * k / T))) for k in range(T)])
+    assert rates[0] == 5e-3 and rates[-1] < 5e-3 * 0.02                    # down to about lr * lr_final
+    assert 'schedule complete' in res.stopped
+    assert sum('past the' in line for line in logs) == 1
+    assert TrainConfig().time_limit_s == 0 and TrainConfig().schedule == 'cosine'
 
 
 def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim_splits, monkeypatch):
@@ -210,7 +240,7 @@ def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim
     train, val, _ = sim_splits
     small = NetConfig(encoder_widths=(8,), decoder_widths=(8,))
     res = train_deep(train, val, train.fit_scalers(),
-                     TrainConfig(epochs=50, m=2, threads=1, net=small), progress=False, log=lambda s: None)
+                     TrainConfig.paper(epochs=50, m=2, threads=1, net=small), progress=False, log=lambda s: None)
     assert [h['lr'] for h in res.history] == [1e-3] * 5 + [5e-4] * 3
     assert res.best_epoch == 3 and 'early stop' in res.stopped and len(res.history) == 8
     final = res.net.state_dict()
@@ -292,3 +322,17 @@ def test_an_option_of_the_other_kind_is_refused_not_ignored(collected_bag, tmp_p
     assert train_cli.main([str(collected_bag), '--out', str(out), '--kind', 'rbf', '--centers', '20',
                            '--seed', '3', '--no-progress']) == 0 and out.exists()
     assert 'default 60' in train_cli.build_parser().format_help()        # --help keeps the defaults
+
+
+def test_train_options_choose_the_schedule_and_the_papers_hyperparameters_are_one_flag_away():
+    from dkmpc_model.train_cli import build_parser, deep_config
+
+    def cfg(*opts):
+        return deep_config(build_parser().parse_args(['bag', '--out', 'm.npz', *opts]))
+    default = cfg()
+    assert (default.schedule, default.lr, default.batch_size, default.updates, default.epochs) == ('cosine', 5e-3, 64, 9000, None)
+    assert default.time_limit_s == 0
+    paper = cfg('--paper-hyperparameters')
+    assert (paper.schedule, paper.lr, paper.batch_size, paper.patience) == ('plateau', 1e-3, 64, 6)
+    assert cfg('--paper-hyperparameters', '--lr', '2e-3').lr == 2e-3          # a given option still wins
+    assert cfg('--epochs', '5').epochs == 5 and cfg('--updates', '100').updates == 100
