@@ -45,6 +45,19 @@ def run(title, cmd, log=None):
     return dt
 
 
+def training_recipe(kind, seed):
+    """What decides a cached model besides the bag: train's defaults for the kind (a changed default,
+    such as the deep schedule, trains the demo's models again) and the seed."""
+    from dkmpc_model.train_cli import DEFAULT_STATE
+    if kind == 'deep':
+        from dkmpc_model.train_deep import TrainConfig
+        defaults = TrainConfig().to_dict()
+    else:
+        from dkmpc_model.rbf import RBFConfig
+        defaults = RBFConfig().to_dict()
+    return json.loads(json.dumps({'kind': kind, 'seed': seed, 'state': DEFAULT_STATE, 'defaults': defaults}))
+
+
 def main():
     ap = argparse.ArgumentParser(prog='./dkmpc demo', description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -79,12 +92,17 @@ def main():
                                    [exe('dkmpc_model', 'collect_sim'), '--tuples', str(args.tuples),
                                     '--out', str(bag), '--seed', str(args.seed)])
     for name, kind in (('dkmpc', 'deep'), ('kmpc', 'rbf')):
-        if models[name].exists():
+        recipe = training_recipe(kind, args.seed)
+        side = models[name].with_suffix('.recipe.json')
+        if models[name].exists() and side.exists() and json.loads(side.read_text()) == recipe:
             print(f'=== model {name}: cached {models[name]}')
             continue
+        if models[name].exists():
+            print(f'=== model {name}: the cached {models[name].name} was trained with another recipe: training again')
         timings[f'train_{name}_s'] = run(f'train {name} ({kind})',
                                          [exe('dkmpc_model', 'train'), str(bag), '--kind', kind,
                                           '--out', str(models[name]), '--seed', str(args.seed)])
+        side.write_text(json.dumps(recipe, indent=1, sort_keys=True) + '\n')
 
     model_args = [a for name in ('dkmpc', 'kmpc') for a in ('--model', str(models[name]))]
     timings['evaluate_s'] = run('trajectory experiments (Table I)',
