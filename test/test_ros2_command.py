@@ -59,12 +59,20 @@ def test_pkg_executables(fake_prefix):
     assert 'fakepkg echo_args' in r.stdout.splitlines()
 
 
-@pytest.mark.parametrize('verb', [['topic', 'pub'], ['bag', 'record'], ['launch', 'x', 'y'], ['pkg', 'list'],
-                                  ['node', 'info', '/x']])
+@pytest.mark.parametrize('verb', [['bag', 'record'], ['pkg', 'list'], ['doctor'], ['action', 'list']])
 def test_other_verbs_say_they_need_full_ros(verb):
     r = ros2(*verb)
     assert r.returncode != 0
     assert 'needs a full ROS 2 Jazzy install' in r.stderr
+
+
+def test_help_lists_every_verb_it_has():
+    r = ros2('--help')
+    assert r.returncode == 0
+    for verb in ('run', 'pkg executables', 'launch', 'topic list|echo|hz|info|pub', 'node list|info',
+                 'param list|get|set|dump', 'service list|type|call', 'interface show', 'lifecycle nodes|get|set',
+                 'bag info'):
+        assert f'ros2 {verb}' in r.stdout, verb
 
 
 def test_dkmpc_env_sets_up_a_shell():

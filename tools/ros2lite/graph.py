@@ -5,7 +5,9 @@ import os
 import sys
 import time
 
-DEFAULT_SPIN_TIME = 2.0      # ros2cli waits 0.5 s without its daemon; a busy 2-core machine needs more
+DEFAULT_SPIN_TIME = 0.5      # at least this long, as ros2cli without its daemon
+SETTLE_S = 0.25              # ... and until the graph has not changed for this long
+MAX_EXTRA_S = 2.5            # ... but at most this much longer (an empty graph answers after 3 s)
 
 
 def fail(msg, code=1):
@@ -15,9 +17,13 @@ def fail(msg, code=1):
 
 @contextlib.contextmanager
 def graph_node():
-    """A hidden node ('_' name: ros2 node list leaves it out, as ros2cli's own) in a fresh context."""
+    """A hidden node ('_' name: ros2 node list leaves it out, as ros2cli's own) in a fresh context.
+
+    rclpy's own SIGINT handler is off: Ctrl-C is a KeyboardInterrupt, which tools/bin/ros2 turns into
+    a quiet exit 0 (with the handler on, a wait ended in "RCLError: context is invalid")."""
     import rclpy
-    rclpy.init(args=[])
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f'_ros2cli_lite_{os.getpid()}', start_parameter_services=False)
     try:
         yield node
@@ -26,19 +32,101 @@ def graph_node():
         rclpy.try_shutdown()
 
 
-def wait_discovery(node, spin_time, query):
-    """query() after at least spin_time s, and until its answer stopped changing for 0.5 s (at most
-    spin_time + 3 s): discovery runs in the background (no spinning needed), a participant at a time."""
+def other_nodes(node):
+    own = node.get_fully_qualified_name()
+    return sorted(n for n in ((ns.rstrip('/') + '/' + name) for name, ns in node.get_node_names_and_namespaces())
+                  if n != own)
+
+
+def local_participants():
+    """How many DDS participants of this ROS_DOMAIN_ID run on this computer: each binds its own unicast
+    discovery port (RTPS: 7400 + 250 * domain + 10 + 2 * participant id) for as long as it lives."""
+    import socket
+    domain = int(os.environ.get('ROS_DOMAIN_ID') or 0)
+    count = 0
+    for pid in range(120):
+        port = 7400 + 250 * domain + 10 + 2 * pid
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(('0.0.0.0', port))
+            except OSError:
+                count += 1
+    return count
+
+
+def graph_complete(node, expected):
+    """Every local participant seen, and every node of theirs: each node has one /rosout publisher, the
+    first 12 bytes of an endpoint's gid are its participant's, and a node's name arrives a moment after
+    its endpoints (ros_discovery_info): the graph is whole when the names caught up with the publishers."""
+    own = bytes(node.get_publishers_info_by_topic('/rosout')[0].endpoint_gid[:12]) \
+        if node.get_publishers_info_by_topic('/rosout') else None
+    rosout = [p for p in node.get_publishers_info_by_topic('/rosout') if bytes(p.endpoint_gid[:12]) != own]
+    participants = {bytes(p.endpoint_gid[:12]) for p in rosout}
+    return len(participants) >= expected - 1 and len(other_nodes(node)) >= len(rosout)
+
+
+def wait_discovery(node, spin_time, query, ready=None):
+    """query()'s answer once discovery has settled: after at least spin_time s, when neither the answer
+    nor the set of nodes changed for SETTLE_S, and ready(answer) holds (default: graph_complete, every
+    participant of this computer and each of their nodes seen); at most spin_time + MAX_EXTRA_S.
+    Discovery runs in the middleware's threads (no spinning needed); participants answer a new one over
+    0.3-1.5 s on a loaded machine, with gaps of a second between them, so a fixed spin or a quiet time
+    alone answered half a graph."""
+    if ready is None:
+        expected = local_participants()
+        ready = lambda _answer: graph_complete(node, expected)      # noqa: E731
     start = time.monotonic()
-    last, last_change = query(), start
+    last = (other_nodes(node), query())
+    last_change = start
     while True:
         now = time.monotonic()
-        if now - start >= spin_time and (now - last_change >= 0.5 or now - start >= spin_time + 3.0):
-            return last
-        time.sleep(0.05)
-        cur = query()
+        if now - start >= spin_time + MAX_EXTRA_S:
+            return last[1]
+        if now - start >= spin_time and now - last_change >= SETTLE_S and ready(last[1]):
+            return last[1]
+        time.sleep(0.02)
+        cur = (other_nodes(node), query())
         if cur != last:
             last, last_change = cur, time.monotonic()
+
+
+def absolute(name):
+    return name if name.startswith('/') else '/' + name
+
+
+def split_node_name(fqn):
+    """'/ns/name' -> ('name', '/ns'); 'name' -> ('name', '/')."""
+    fqn = absolute(fqn)
+    ns, _, name = fqn.rpartition('/')
+    return name, ns or '/'
+
+
+def find_node(node, name, spin_time):
+    """The node's fully qualified name once discovery sees it, or exit 1 with ros2cli's 'Node not found'."""
+    fqn = absolute(name)
+    found = wait_discovery(node, spin_time, lambda: fqn in other_nodes(node), ready=lambda seen: seen)
+    if not found:
+        fail('Node not found')
+    return fqn
+
+
+def call_service(node, srv_type, name, request, timeout=5.0, wait=5.0, retries=0):
+    """request on service `name`; the response, or None when the service is not there or does not answer.
+    retries > 0 only for queries (list, get, describe): sending a query twice is harmless."""
+    import rclpy
+    client = node.create_client(srv_type, name)
+    try:
+        if not client.wait_for_service(timeout_sec=wait):
+            return None
+        for _ in range(retries + 1):
+            future = client.call_async(request)
+            rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
+            if future.done():
+                return future.result()
+            client.remove_pending_request(future)
+        return None
+    finally:
+        node.destroy_client(client)
 
 
 def hidden(name):
@@ -58,22 +146,20 @@ def message_class(type_name):
 
 
 def topic_type(node, topic, spin_time, wait=True):
-    """The topic's type once a publisher or subscriber shows it; waits (saying so) as ros2 topic echo does."""
+    """The topic's types once discovery settled with its publishers seen.  A topic nobody publishes
+    (after discovery settled) gets ros2cli's warning, once, and the wait goes on (Ctrl-C ends it); its
+    types from a subscriber are returned when wait is False."""
     def query():
-        return dict(node.get_topic_names_and_types()).get(topic)
-    deadline = time.monotonic() + spin_time
-    types = query()
-    while not types and time.monotonic() < deadline:       # discovery still going on: no warning yet
+        return tuple(sorted(p.topic_type for p in node.get_publishers_info_by_topic(topic)))
+    pubs = wait_discovery(node, spin_time, query, ready=lambda types: bool(types))
+    if pubs or not wait:
+        return list(dict.fromkeys(pubs)) or dict(node.get_topic_names_and_types()).get(topic)
+    print(f'WARNING: topic [{topic}] does not appear to be published yet', file=sys.stderr, flush=True)
+    while not pubs:
         time.sleep(0.05)
-        types = query()
-    warned = False
-    while not types and wait:
-        if not warned:
-            print(f'WARNING: topic [{topic}] does not appear to be published yet', file=sys.stderr, flush=True)
-            warned = True
-        time.sleep(0.1)
-        types = query()
-    return types
+        pubs = query()
+    time.sleep(SETTLE_S)                # the other publishers of a graph that just started
+    return list(dict.fromkeys(query()))
 
 
 def adapted_qos(node, topic, reliability=None, durability=None, depth=10):
@@ -93,13 +179,13 @@ def adapted_qos(node, topic, reliability=None, durability=None, depth=10):
 
 
 def spin_until_interrupted(node, done=lambda: False):
-    """Spin until done() or Ctrl-C (which ends the command with exit 0, quietly, as ros2cli)."""
-    import rclpy
+    """Spin until done() (checked after every callback) or Ctrl-C (KeyboardInterrupt: tools/bin/ros2
+    ends the command with exit 0, quietly, as ros2cli)."""
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
     try:
-        while rclpy.ok() and not done():
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except KeyboardInterrupt:
-        pass
-    except Exception as err:  # noqa: BLE001 - rclpy raises its own when the context ends on Ctrl-C
-        if type(err).__name__ != 'ExternalShutdownException':
-            raise
+        while not done():
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        executor.remove_node(node)

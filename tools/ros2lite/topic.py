@@ -5,7 +5,7 @@ import sys
 import time
 
 from . import graph
-from .msg_yaml import message_to_yaml
+from .msg_yaml import FieldError, message_to_yaml, set_message_fields
 
 
 def _spin_time(ap):
@@ -53,7 +53,9 @@ def cmd_echo(argv):
     topic = _topic(args.topic_name)
     limit = 1 if args.once else args.times
     with graph.graph_node() as node:
-        type_name = args.message_type or graph.topic_type(node, topic, args.spin_time)[0]
+        # the publishers first, then the QoS from them (a latched topic read volatile printed nothing)
+        types = graph.topic_type(node, topic, args.spin_time)
+        type_name = args.message_type or types[0]
         cls = graph.message_class(type_name)
         count = [0]
 
@@ -146,11 +148,99 @@ def cmd_info(argv):
                 print(info, end=end)
 
 
-VERBS = {'list': cmd_list, 'echo': cmd_echo, 'hz': cmd_hz, 'info': cmd_info}
+def parse_values(text, what='message'):
+    """The YAML text of a message or request ('{data: 1}', 'x: 1.0'), as a dict; exit 2 when it is not."""
+    import yaml
+    try:
+        values = yaml.safe_load(text) if text.strip() else {}
+    except yaml.YAMLError as e:
+        graph.fail(f'The passed value needs to be a dictionary in YAML format ({str(e).splitlines()[0]})', 2)
+    if values is None:
+        values = {}
+    if not isinstance(values, dict):
+        graph.fail(f'The passed value needs to be a dictionary in YAML format, not {text!r} ({what})', 2)
+    return values
+
+
+def pub_qos(node, topic, args):
+    """The subscribers' needs unless given: transient local if any subscriber asks for it (a latched
+    reader does not match a volatile writer), reliable unless --qos-reliability best_effort."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    subs = node.get_subscriptions_info_by_topic(topic)
+    dur = DurabilityPolicy.TRANSIENT_LOCAL if any(
+        s.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for s in subs) else DurabilityPolicy.VOLATILE
+    rel = ReliabilityPolicy.RELIABLE
+    if args.qos_reliability:
+        rel = ReliabilityPolicy[args.qos_reliability.upper()]
+    if args.qos_durability:
+        dur = DurabilityPolicy[args.qos_durability.upper()]
+    return QoSProfile(depth=args.qos_depth, reliability=rel, durability=dur)
+
+
+def cmd_pub(argv):
+    ap = argparse.ArgumentParser(prog='ros2 topic pub', description='Publish a message to a topic')
+    ap.add_argument('topic_name', help="Name of the ROS topic to publish to (e.g. '/chatter')")
+    ap.add_argument('message_type', help="Type of the ROS message (e.g. 'std_msgs/msg/String')")
+    ap.add_argument('values', nargs='?', default='{}', help='Values to fill the message with in YAML format '
+                    "(e.g. 'data: Hello World'); 'now' for a Time field and 'auto' for a Header stamp them")
+    ap.add_argument('-r', '--rate', type=float, default=1.0, help='Publishing rate in Hz (default: 1)')
+    ap.add_argument('-p', '--print', type=int, default=1, help='Only print every N-th published message (0: none)')
+    ap.add_argument('-1', '--once', action='store_true', help='Publish one message and exit')
+    ap.add_argument('-t', '--times', type=int, default=0, help='Publish this number of times and then exit')
+    ap.add_argument('-w', '--wait-matching-subscriptions', type=int, default=None,
+                    help='Wait until this many matching subscriptions (default: 1 with --once/--times, else 0)')
+    ap.add_argument('--keep-alive', type=float, default=0.1,
+                    help='Keep publishing node alive for N seconds after the last msg (default: 0.1)')
+    ap.add_argument('--qos-depth', type=int, default=1, help='Queue size setting')
+    ap.add_argument('--qos-reliability', choices=('reliable', 'best_effort'), help='Quality of service reliability')
+    ap.add_argument('--qos-durability', choices=('volatile', 'transient_local'),
+                    help='Quality of service durability (default: transient_local if a subscriber asks for it)')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    if args.rate <= 0:
+        graph.fail(f'ros2 topic pub: -r/--rate must be > 0, not {args.rate}', 2)
+    times = 1 if args.once else args.times
+    wait_subs = args.wait_matching_subscriptions
+    if wait_subs is None:
+        wait_subs = 1 if times else 0
+    topic = _topic(args.topic_name)
+    cls = graph.message_class(args.message_type)
+    values = parse_values(args.values)
+    with graph.graph_node() as node:
+        try:
+            set_message_fields(cls(), values, node.get_clock().now().nanoseconds)     # bad fields: before waiting
+        except FieldError as e:
+            graph.fail(f'Failed to populate field: {e}', 2)
+        graph.wait_discovery(node, args.spin_time, lambda: len(node.get_subscriptions_info_by_topic(topic)),
+                             ready=lambda n: n >= wait_subs)
+        pub = node.create_publisher(cls, topic, pub_qos(node, topic, args))
+        if wait_subs:
+            print('Waiting for at least ' + str(wait_subs) + ' matching subscription(s)...', flush=True)
+            while pub.get_subscription_count() < wait_subs:
+                time.sleep(0.02)
+        print('publisher: beginning loop', flush=True)
+        count = 0
+        next_t = time.monotonic()
+        while not times or count < times:
+            msg = set_message_fields(cls(), values, node.get_clock().now().nanoseconds)
+            pub.publish(msg)
+            count += 1
+            if args.print and count % args.print == 0:
+                print(f'publishing #{count}: {msg!r}\n', flush=True)
+            if times and count >= times:
+                break
+            next_t += 1.0 / args.rate
+            time.sleep(max(0.0, next_t - time.monotonic()))
+        time.sleep(args.keep_alive)          # the last message's delivery (a reliable writer's repair)
+        if pub.qos_profile.reliability.name == 'RELIABLE':
+            pub.wait_for_all_acked(timeout=__import__('rclpy').duration.Duration(seconds=2.0))
+
+
+VERBS = {'list': cmd_list, 'echo': cmd_echo, 'hz': cmd_hz, 'info': cmd_info, 'pub': cmd_pub}
 
 
 def main(argv):
     if not argv or argv[0] not in VERBS:
         print(f'usage: ros2 topic {{{",".join(VERBS)}}} ...', file=sys.stderr)
         sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
-    VERBS[argv[0]](argv[1:])
+    return VERBS[argv[0]](argv[1:])

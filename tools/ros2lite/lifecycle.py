@@ -1,0 +1,92 @@
+"""ros2 lifecycle nodes | get | set, with ros2cli's output, through the lifecycle services of a node."""
+import argparse
+import sys
+
+from . import graph
+
+
+def _spin_time(ap):
+    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
+                    help=f'seconds to wait for discovery at least (default {graph.DEFAULT_SPIN_TIME})')
+
+
+def lifecycle_nodes(node, spin_time):
+    def query():
+        return sorted(n.rsplit('/', 1)[0] for n, t in node.get_service_names_and_types()
+                      if n.endswith('/get_state') and 'lifecycle_msgs/srv/GetState' in t)
+    return graph.wait_discovery(node, spin_time, query)
+
+
+def cmd_nodes(argv):
+    ap = argparse.ArgumentParser(prog='ros2 lifecycle nodes', description='Output a list of nodes with lifecycle')
+    ap.add_argument('-a', '--all', action='store_true', help='Display all nodes even hidden ones')
+    ap.add_argument('-c', '--count-nodes', action='store_true', help='Only display the number of nodes discovered')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    with graph.graph_node() as node:
+        names = [n for n in lifecycle_nodes(node, args.spin_time) if args.all or not graph.hidden(n)]
+    if args.count_nodes:
+        print(len(names))
+        return
+    for n in names:
+        print(n)
+
+
+def _lifecycle_node(node, name, spin_time):
+    fqn = graph.find_node(node, name, spin_time)
+    if fqn not in lifecycle_nodes(node, 0.0):
+        graph.fail(f'Node not found (no lifecycle node {fqn}: ros2 lifecycle nodes lists them)')
+    return fqn
+
+
+def cmd_get(argv):
+    ap = argparse.ArgumentParser(prog='ros2 lifecycle get', description='Get lifecycle state for one or more nodes')
+    ap.add_argument('node_name', help='Name of the ROS node')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    from lifecycle_msgs.srv import GetState
+    with graph.graph_node() as node:
+        fqn = _lifecycle_node(node, args.node_name, args.spin_time)
+        r = graph.call_service(node, GetState, f'{fqn}/get_state', GetState.Request(), retries=1)
+    if r is None:
+        graph.fail(f'{fqn}/get_state does not answer')
+    print(f'{r.current_state.label} [{r.current_state.id}]')
+
+
+def cmd_set(argv):
+    ap = argparse.ArgumentParser(prog='ros2 lifecycle set', description='Trigger lifecycle state transition')
+    ap.add_argument('node_name', help='Name of the ROS node')
+    ap.add_argument('transition', help='The lifecycle transition (configure, activate, deactivate, cleanup, '
+                    'shutdown; or its id)')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions
+    with graph.graph_node() as node:
+        fqn = _lifecycle_node(node, args.node_name, args.spin_time)
+        r = graph.call_service(node, GetAvailableTransitions, f'{fqn}/get_available_transitions',
+                               GetAvailableTransitions.Request(), retries=1)
+        if r is None:
+            graph.fail(f'{fqn}/get_available_transitions does not answer')
+        available = [t.transition for t in r.available_transitions]
+        match = [t for t in available if args.transition in (t.label, str(t.id))]
+        if not match:
+            lines = '\n'.join(f'- {t.label} [{t.id}]' for t in available)
+            graph.fail(f'Unknown transition requested, available ones are:\n{lines}', 2)
+        req = ChangeState.Request(transition=Transition(id=match[0].id, label=match[0].label))
+        res = graph.call_service(node, ChangeState, f'{fqn}/change_state', req, timeout=15.0)
+    if res is None:
+        graph.fail(f'{fqn}/change_state does not answer')
+    if not res.success:
+        graph.fail('Transitioning failed')
+    print('Transitioning successful')
+
+
+VERBS = {'nodes': cmd_nodes, 'get': cmd_get, 'set': cmd_set}
+
+
+def main(argv):
+    if not argv or argv[0] not in VERBS:
+        print(f'usage: ros2 lifecycle {{{",".join(VERBS)}}} ...', file=sys.stderr)
+        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
+    return VERBS[argv[0]](argv[1:])

@@ -1,0 +1,123 @@
+"""ros2 service list | type | call, with ros2cli's options and output."""
+import argparse
+import importlib
+import sys
+import time
+
+from . import graph
+from .msg_yaml import FieldError, set_message_fields
+from .topic import parse_values
+
+
+def _spin_time(ap):
+    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
+                    help=f'seconds to wait for discovery at least (default {graph.DEFAULT_SPIN_TIME})')
+
+
+def service_class(type_name):
+    """'pkg/srv/Name' (or 'pkg/Name') -> the rclpy service class; exit 2 when it is not installed."""
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'srv', parts[1]]
+    try:
+        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
+    except (ImportError, AttributeError, IndexError, ValueError):
+        graph.fail(f"The passed service type '{type_name}' is invalid (not installed, or the workspace is "
+                   'not sourced: eval "$(./dkmpc env)")', 2)
+
+
+def services(node, spin_time):
+    own = node.get_fully_qualified_name() + '/'
+    return [(n, t) for n, t in graph.wait_discovery(node, spin_time, lambda: sorted(node.get_service_names_and_types()))
+            if not n.startswith(own)]
+
+
+def cmd_list(argv):
+    ap = argparse.ArgumentParser(prog='ros2 service list', description='Output a list of available services')
+    ap.add_argument('-t', '--show-types', action='store_true', help='Additionally show the service type')
+    ap.add_argument('-c', '--count-services', action='store_true', help='Only display the number of services discovered')
+    ap.add_argument('--include-hidden-services', action='store_true', help='Consider hidden services as well')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    with graph.graph_node() as node:
+        found = [(n, t) for n, t in services(node, args.spin_time)
+                 if args.include_hidden_services or not graph.hidden(n)]
+    if args.count_services:
+        print(len(found))
+        return
+    for name, types in found:
+        print(f'{name} [{", ".join(types)}]' if args.show_types else name)
+
+
+def cmd_type(argv):
+    ap = argparse.ArgumentParser(prog='ros2 service type', description='Output a service\'s type')
+    ap.add_argument('service_name', help="Name of the ROS service to get type (e.g. '/add_two_ints')")
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    name = graph.absolute(args.service_name)
+    with graph.graph_node() as node:
+        types = graph.wait_discovery(node, args.spin_time,
+                                     lambda: dict(node.get_service_names_and_types()).get(name),
+                                     ready=lambda t: bool(t))
+    if not types:
+        graph.fail(f"Unknown service '{name}'")
+    for t in types:
+        print(t)
+
+
+def cmd_call(argv):
+    ap = argparse.ArgumentParser(prog='ros2 service call', description='Call a service')
+    ap.add_argument('service_name', help="Name of the ROS service to call to (e.g. '/add_two_ints')")
+    ap.add_argument('service_type', nargs='?', help="Type of the ROS service (e.g. 'std_srvs/srv/Empty'; "
+                    'default: the type the graph shows)')
+    ap.add_argument('values', nargs='?', default='{}', help="Values to fill the service request with in YAML "
+                    "format (e.g. '{a: 1, b: 2}')")
+    ap.add_argument('-r', '--rate', type=float, help='Repeat the call at a specific rate in Hz')
+    ap.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for the response (default 10)')
+    _spin_time(ap)
+    args = ap.parse_args(argv)
+    name = graph.absolute(args.service_name)
+    if args.service_type and '/' not in args.service_type and args.values == '{}':
+        args.values, args.service_type = args.service_type, None          # call NAME 'YAML'
+    values = parse_values(args.values, 'request')
+    import rclpy
+    with graph.graph_node() as node:
+        type_name = args.service_type
+        if type_name is None:
+            types = graph.wait_discovery(node, args.spin_time,
+                                         lambda: dict(node.get_service_names_and_types()).get(name),
+                                         ready=lambda t: bool(t))
+            if not types:
+                graph.fail(f"Unknown service '{name}' (give its type to wait for it)")
+            type_name = types[0]
+        cls = service_class(type_name)
+        try:
+            request = set_message_fields(cls.Request(), values, node.get_clock().now().nanoseconds)
+        except FieldError as e:
+            graph.fail(f'Failed to populate field: {e}', 2)
+        client = node.create_client(cls, name)
+        if not client.wait_for_service(timeout_sec=1.0):
+            print('waiting for service to become available...', flush=True)
+            while not client.wait_for_service(timeout_sec=1.0):
+                pass
+        while True:
+            print(f'requester: making request: {request!r}\n', flush=True)
+            future = client.call_async(request)
+            rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
+            if not future.done():
+                graph.fail(f'no response from {name} within {args.timeout} s')
+            print('response:')
+            print(f'{future.result()!r}\n', flush=True)
+            if not args.rate:
+                return
+            time.sleep(1.0 / args.rate)
+
+
+VERBS = {'list': cmd_list, 'type': cmd_type, 'call': cmd_call}
+
+
+def main(argv):
+    if not argv or argv[0] not in VERBS:
+        print(f'usage: ros2 service {{{",".join(VERBS)}}} ...', file=sys.stderr)
+        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
+    return VERBS[argv[0]](argv[1:])
