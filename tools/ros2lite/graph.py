@@ -7,7 +7,7 @@ import time
 
 DEFAULT_SPIN_TIME = 0.5      # at least this long, as ros2cli without its daemon
 SETTLE_S = 0.25              # ... and until the graph has not changed for this long
-MAX_EXTRA_S = 2.5            # ... but at most this much longer (an empty graph answers after 3 s)
+MAX_EXTRA_S = 5.5            # ... but at most this much longer: a loaded 2-core machine took 3 s to see 4 nodes
 
 
 def fail(msg, code=1):

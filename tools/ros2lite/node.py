@@ -41,8 +41,10 @@ def cmd_info(argv):
                     node.get_publisher_names_and_types_by_node(name, ns),
                     node.get_service_names_and_types_by_node(name, ns),
                     node.get_client_names_and_types_by_node(name, ns))
-        # the node is seen: its endpoints follow within a moment; wait until they stop changing
-        subs, pubs, servers, clients = graph.wait_discovery(node, 0.0, query, ready=lambda q: any(q))
+        # the node is seen; its endpoints come in batches after it: wait for its /rosout writer and its
+        # services (every rclpy and rclcpp node has some) and until they stop changing
+        subs, pubs, servers, clients = graph.wait_discovery(
+            node, 0.0, query, ready=lambda q: any(t == '/rosout' for t, _ in q[1]) and bool(q[2]))
     keep = (lambda n: True) if args.include_hidden else (lambda n: not graph.hidden(n))
 
     def section(title, items, actions=False):
