@@ -1,5 +1,9 @@
-"""Each verb of the workspace's ros2 against one live graph, DKMPC_VERB_REPEATS (20) times in a row: the
-right answer every time.  The time of each call is printed (-s); the goal is 3 s each on this machine."""
+"""Each verb of the workspace's ros2 against one live graph, many times in a row: the right answer every time.
+
+The verbs of the issue's goal (node list, topic list, topic echo --once latched and streaming, param get,
+service call) run DKMPC_VERB_REPEATS (20) times each; every other verb DKMPC_VERB_REPEATS_OTHER (5) times,
+which keeps the test near 8 minutes on a 2-core machine (20 of each took 17).  The time of each call is
+printed (-s); the goal is 3 s each on this machine."""
 import json
 import os
 import statistics
@@ -17,6 +21,7 @@ pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 ROS2 = ROOT / 'tools' / 'bin' / 'ros2'
 REPEATS = int(os.environ.get('DKMPC_VERB_REPEATS', '20'))
+OTHER = int(os.environ.get('DKMPC_VERB_REPEATS_OTHER', '5'))
 TIMES = {}
 
 
@@ -49,11 +54,11 @@ def graph(tmp_path_factory, small_models):
                                                            'max': round(max(v), 2)} for k, v in TIMES.items()}))
 
 
-def every_time(name, check, *args):
-    for i in range(REPEATS):
+def every_time(name, check, *args, repeats=OTHER):
+    for i in range(repeats):
         r, dt = ros2(*args)
         TIMES.setdefault(name, []).append(dt)
-        assert check(r), f'{name}: try {i + 1} of {REPEATS} (rc {r.returncode}, {dt:.2f} s):\n{r.stdout}\n{r.stderr}'
+        assert check(r), f'{name}: try {i + 1} of {repeats} (rc {r.returncode}, {dt:.2f} s):\n{r.stdout}\n{r.stderr}'
 
 
 def ok(r, *texts):
@@ -61,26 +66,28 @@ def ok(r, *texts):
 
 
 def test_node_list(graph):
-    every_time('node list', lambda r: ok(r) and set(graph['nodes']) <= set(r.stdout.split()), 'node', 'list')
+    every_time('node list', lambda r: ok(r) and set(graph['nodes']) <= set(r.stdout.split()), 'node', 'list',
+               repeats=REPEATS)
 
 
 def test_topic_list(graph):
     want = {'/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state', '/dkmpc/reference',
             '/dkmpc/status', '/dkmpc/model_info', '/diagnostics'}
-    every_time('topic list', lambda r: ok(r) and want <= set(r.stdout.split()), 'topic', 'list')
+    every_time('topic list', lambda r: ok(r) and want <= set(r.stdout.split()), 'topic', 'list', repeats=REPEATS)
 
 
 def test_topic_echo_once_latched(graph):
     def check(r):
         return ok(r) and 'WARNING' not in r.stderr and \
             yaml.safe_load(r.stdout.split('---')[0])['header']['frame_id'] == 'chordata_base'
-    every_time('topic echo --once (latched)', check, 'topic', 'echo', '/dkmpc/reference', '--once', '--no-arr')
+    every_time('topic echo --once (latched)', check, 'topic', 'echo', '/dkmpc/reference', '--once', '--no-arr',
+               repeats=REPEATS)
 
 
 def test_topic_echo_once_streaming(graph):
     def check(r):
         return ok(r) and 'WARNING' not in r.stderr and 0.3 < yaml.safe_load(r.stdout.split('---')[0])['point']['z'] < 0.5
-    every_time('topic echo --once (20 Hz)', check, 'topic', 'echo', '/chordata/tip', '--once')
+    every_time('topic echo --once (20 Hz)', check, 'topic', 'echo', '/chordata/tip', '--once', repeats=REPEATS)
 
 
 def test_topic_info(graph):
@@ -92,7 +99,7 @@ def test_topic_pub_once(graph, ros_node):
     from std_msgs.msg import String
     got = []
     ros_node.create_subscription(String, '/verbs/pub', lambda m: got.append(m.data), 10)
-    for i in range(REPEATS):
+    for i in range(OTHER):
         t0 = time.monotonic()
         p = subprocess.Popen([sys.executable, str(ROS2), 'topic', 'pub', '--once', '/verbs/pub', 'std_msgs/msg/String',
                               f'{{data: "hello {i}"}}'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -106,7 +113,7 @@ def test_topic_pub_once(graph, ros_node):
 def test_param_list_get_dump(graph):
     every_time('param list', lambda r: ok(r) and '  trajectory' in r.stdout.splitlines(), 'param', 'list', '/reference')
     every_time('param get', lambda r: ok(r) and r.stdout.strip() == 'String value is: O',
-               'param', 'get', '/reference', 'trajectory')
+               'param', 'get', '/reference', 'trajectory', repeats=REPEATS)
     every_time('param dump', lambda r: ok(r) and yaml.safe_load(r.stdout)['/reference']['ros__parameters']
                ['trajectory'] == 'O', 'param', 'dump', '/reference')
 
@@ -114,7 +121,7 @@ def test_param_list_get_dump(graph):
 def test_param_set_succeeds_on_a_writable_parameter_and_refuses_a_read_only_one(graph, ros_node):
     ros_node.declare_parameter('gain', 1.0)                 # writable: this test's node, spun while ros2 runs
     fqn = ros_node.get_fully_qualified_name()
-    for i in range(REPEATS):
+    for i in range(OTHER):
         t0 = time.monotonic()
         p = subprocess.Popen([sys.executable, str(ROS2), 'param', 'set', fqn, 'gain', str(2.0 + i)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -137,7 +144,7 @@ def test_service_list_type_call(graph):
     state = [0.0, 0.0, 0.449] * 3 + [0.0] * 18                             # the small model's 27-value state
     every_time('service call', lambda r: ok(r, 'requester: making request: dkmpc_msgs.srv.Encode_Request(',
                                             'response:\ndkmpc_msgs.srv.Encode_Response(success=True'),
-               'service', 'call', '/dkmpc/encode', 'dkmpc_msgs/srv/Encode', f'{{states: {state}}}')
+               'service', 'call', '/dkmpc/encode', 'dkmpc_msgs/srv/Encode', f'{{states: {state}}}', repeats=REPEATS)
 
 
 def test_node_info(graph):
@@ -156,7 +163,7 @@ def test_lifecycle_nodes_get_set(graph):
     every_time('lifecycle nodes', lambda r: ok(r) and '/valves' in r.stdout.split(), 'lifecycle', 'nodes')
     r, _ = ros2('lifecycle', 'get', '/valves')
     assert r.stdout.strip() == 'unconfigured [1]', r.stdout + r.stderr
-    for i in range(REPEATS):
+    for i in range(OTHER):
         transition, state = ('configure', 'inactive [2]') if i % 2 == 0 else ('cleanup', 'unconfigured [1]')
         r, dt = ros2('lifecycle', 'set', '/valves', transition)
         TIMES.setdefault('lifecycle set', []).append(dt)
