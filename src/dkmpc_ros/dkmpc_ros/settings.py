@@ -17,7 +17,10 @@ Field metadata (all optional but desc): unit; lo, hi (every number, also each nu
 choices; length (a list of exactly that many values); type (only for a field without a default:
 'string', 'double', 'integer', 'bool', 'double_array', 'integer_array', 'string_array');
 required (True, or the values of the field named required_by for which a missing value is an
-error); read_only (default True: the value is read at start; False: changeable at run time).
+error); read_only (default True: the value is read at start; False: changeable at run time, validated
+the same way); fixed (why a read-only field cannot change while the node runs: the refusal says it).
+A settings class may map old parameter names to new ones (``RENAMED = {'duration': 'duration_s'}``):
+an old name is refused naming the new one.
 Other keys (e.g. estimate) are kept for the owner.  A node declares its ROS parameters from these
 (dkmpc_ros.params), ROS parameter files are read and layered onto them (params_files.py),
 config/*.yaml files are checked against them in the tests, and ``--help``
@@ -38,11 +41,11 @@ class SettingsError(ValueError):
 
 
 def param(default, desc, *, lo=None, hi=None, unit='', choices=None, length=None, type=None,
-          required=None, required_by='backend', read_only=True, **extra):
+          required=None, required_by='backend', read_only=True, fixed=None, **extra):
     """A dataclass field with its documentation (see the module docstring)."""
     meta = dict(desc=desc, lo=lo, hi=hi, unit=unit, choices=tuple(choices) if choices else None,
                 length=length, type=type or kind_of(default), required=required,
-                required_by=required_by, read_only=read_only, **extra)
+                required_by=required_by, read_only=read_only, fixed=fixed, **extra)
     if meta['type'] is None:
         raise TypeError(f'param({default!r}, {desc!r}): a field without a default needs type=')
     if isinstance(default, list):
@@ -113,6 +116,24 @@ def leaves(cls, prefix='', path=()):
     return out
 
 
+def fixed_reason(leaf):
+    """Why a read-only parameter cannot change while its node runs (its ``fixed``, or by its kind)."""
+    if leaf.meta.get('fixed'):
+        return leaf.meta['fixed']
+    if leaf.name == 'topic' or leaf.name.endswith('_topic'):
+        return 'publishers and subscriptions are made at start (restart the node, or remap the topic)'
+    return f'it is read once at start (restart the node with -p {leaf.name}:=VALUE)'
+
+
+def renamed(cls):
+    """{old name: new name} of a settings class (its RENAMED), sections' included with their prefix."""
+    out = dict(getattr(cls, 'RENAMED', {}))
+    for f in dataclasses.fields(cls):
+        if f.metadata.get('section'):
+            out.update({f'{f.name}.{k}': f'{f.name}.{v}' for k, v in renamed(f.default_factory).items()})
+    return out
+
+
 def names(cls):
     return [leaf.name for leaf in leaves(cls)]
 
@@ -123,8 +144,10 @@ def closest(name, known):
     return f' (did you mean {match[0]}?)' if match else ''
 
 
-def unknown_error(unknown, known, where, what='parameter'):
-    parts = [f'{n!r}{closest(n, known)}' for n in sorted(unknown)]
+def unknown_error(unknown, known, where, what='parameter', renames=None):
+    renames = renames or {}
+    parts = [f'{n!r} (renamed: it is {renames[n]} now)' if n in renames else f'{n!r}{closest(n, known)}'
+             for n in sorted(unknown)]
     return SettingsError(f'{where}: unknown {what}{"s" if len(parts) > 1 else ""} {", ".join(parts)}')
 
 
@@ -225,7 +248,7 @@ def from_flat(cls, values, where='settings', base=None):
     by_name = {leaf.name: leaf for leaf in leaves(cls)}
     unknown = set(values) - set(by_name)
     if unknown:
-        raise unknown_error(unknown, by_name, where)
+        raise unknown_error(unknown, by_name, where, renames=renamed(cls))
     for name, value in values.items():
         by_name[name].set(obj, value)
     return validate(obj, where)

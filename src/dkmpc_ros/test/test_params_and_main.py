@@ -18,7 +18,8 @@ class Inner:
 
 @dataclass
 class Demo:
-    horizon: int = param(10, 'steps', lo=1, hi=200)
+    RENAMED = {'steps': 'horizon'}
+    horizon: int = param(10, 'steps', lo=1, hi=200, fixed='the QP has this many steps')
     rate_hz: float = param(50.0, 'rate', lo=1.0, hi=1000.0)
     limits: list = param([40.0], 'per channel', lo=0.0, hi=40.0)
     gain: float = param(0.1, 'changeable', lo=0.0, hi=1.0, read_only=False)
@@ -62,10 +63,44 @@ def test_run_time_changes_are_validated_and_read_only_ones_refused(ctx):
     node, _ = make(ctx, inner__port='x')
     assert node.set_parameters([Parameter('gain', value=0.5)])[0].successful
     bad = node.set_parameters([Parameter('gain', value=5.0)])[0]
-    assert not bad.successful and 'gain' in bad.reason
-    assert not node.set_parameters([Parameter('horizon', value=3)])[0].successful     # read-only
+    # the start's words, not rclpy's "Parameter gain out of range Min: ..."
+    assert not bad.successful and bad.reason == 'demo: gain = 5.0 is outside [0.0, 1.0]'
+    ro = node.set_parameters([Parameter('horizon', value=3)])[0]
+    assert not ro.successful and ro.reason == 'demo: horizon cannot change while the node runs: the QP has this many steps'
+    ro = node.set_parameters_atomically([Parameter('rate_hz', value=20.0)])
+    assert not ro.successful and ro.reason == ('demo: rate_hz cannot change while the node runs: it is read once at '
+                                               'start (restart the node with -p rate_hz:=VALUE)')
     assert node.get_parameter('horizon').value == 10 and node.get_parameter('gain').value == 0.5
     node.destroy_node()
+
+
+def test_on_change_gets_the_new_settings_and_may_refuse(ctx):
+    seen = []
+
+    def on_change(new, names):
+        if new.gain == 0.25:
+            raise ValueError('gain 0.25 does not build')
+        seen.append((new.gain, new.horizon, names))
+
+    node = Node('demo', context=ctx, parameter_overrides=[Parameter('inner.port', value='x')])
+    declare_settings(node, Demo, on_change=on_change)
+    assert node.set_parameters([Parameter('gain', value=0.5)])[0].successful
+    bad = node.set_parameters([Parameter('gain', value=0.25)])[0]
+    assert not bad.successful and bad.reason == 'demo: gain 0.25 does not build'
+    assert node.get_parameter('gain').value == 0.5 and seen == [(0.5, 10, ['gain'])]
+    node.destroy_node()
+
+
+def test_a_range_error_at_start_is_in_the_settings_words(ctx):
+    with pytest.raises(SettingsError, match=r'^demo: rate_hz = 5000.0 is outside \[1.0, 1000.0\]$'):
+        make(ctx, rate_hz=5000.0, inner__port='x')
+    with pytest.raises(SettingsError, match=r'^demo: horizon = 500 is outside \[1, 200\]$'):
+        make(ctx, horizon=500, inner__port='x')
+
+
+def test_an_old_name_is_refused_naming_the_new_one(ctx):
+    with pytest.raises(SettingsError, match=r"^demo: unknown parameter 'steps' \(renamed: it is horizon now\)$"):
+        make(ctx, steps=20, inner__port='x')
 
 
 def test_help_exits_0_before_rclpy_starts(capsys):
