@@ -208,13 +208,13 @@ DEFAULT_MUTANTS = [
             CTL_CFG + 'mpc.yaml', ('u_max_kpa: 40.0', 'u_max_kpa: 30.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
     default('mpc: u_min_kpa 0 -> 5 kPa', MPC, ('u_min_kpa: float = param(0.0,', 'u_min_kpa: float = param(5.0,'),
             CTL_CFG + 'mpc.yaml', ('u_min_kpa: 0.0', 'u_min_kpa: 5.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
-    default('reference: plausible_max_m z 0.8 -> 1.0 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
+    default('reference: plausible.max_m z 0.8 -> 1.0 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
             ('PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)', 'PLAUSIBLE_MAX_M = (0.6, 0.6, 1.0)'),
-            CTL_CFG + 'reference.yaml', ('plausible_max_m: [0.6, 0.6, 0.8]', 'plausible_max_m: [0.6, 0.6, 1.0]'),
+            CTL_CFG + 'reference.yaml', ('max_m: [0.6, 0.6, 0.8]', 'max_m: [0.6, 0.6, 1.0]'),
             [CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']),
-    default('reference: plausible_min_m z -0.3 -> -0.5 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
+    default('reference: plausible.min_m z -0.3 -> -0.5 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
             ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.5)'),
-            CTL_CFG + 'reference.yaml', ('plausible_min_m: [-0.6, -0.6, -0.3]', 'plausible_min_m: [-0.6, -0.6, -0.5]'),
+            CTL_CFG + 'reference.yaml', ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.6, -0.6, -0.5]'),
             [CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']),
 ]
 MUTANTS += DEFAULT_MUTANTS

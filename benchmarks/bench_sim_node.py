@@ -11,6 +11,7 @@ import time
 import rclpy
 from rosgraph_msgs.msg import Clock
 
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 from dkmpc_ros.processes import Process
 
@@ -23,7 +24,7 @@ def main():
     rclpy.init()
     node = rclpy.create_node('bench_sim_node')
     clocks = []
-    node.create_subscription(Clock, '/clock', lambda m: clocks.append((time.monotonic(), cv.time_to_ns(m.clock))), 10)
+    node.create_subscription(Clock, topics.CLOCK, lambda m: clocks.append((time.monotonic(), cv.time_to_ns(m.clock))), 10)
     with tempfile.TemporaryDirectory() as d:
         proc = Process.start_executable('chordata_sim', 'sim', ['--ros-args', '-p', f'real_time_factor:={args.factor}'],
                                         log_dir=d)

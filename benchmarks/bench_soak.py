@@ -21,10 +21,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+from dkmpc_ros import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tools' / 'testing'))
-TOPICS = ('/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state', '/dkmpc/status')
+TOPICS = (topics.TIP, topics.PRESSURE_CMD, topics.PRESSURE_STATE, topics.STATUS)
 TRACKER_PERIOD_S = 0.05
 
 
@@ -154,11 +155,11 @@ def main(argv=None):
 
 def analyse(bag, wall, args, mem0, mem1, alive):
     from dkmpc_controller.status import Status
-    tips = sorted({h.stamp_ns for h in bag.get('/chordata/tip', [])})
+    tips = sorted({h.stamp_ns for h in bag.get(topics.resolved(topics.TIP), [])})
     t = np.array(tips, dtype=np.int64)
     gaps = np.diff(t) * 1e-9
     lost_tips = int(np.sum(np.round(gaps / TRACKER_PERIOD_S) - 1)) if len(gaps) else 0
-    status = bag.get('/dkmpc/status', [])
+    status = bag.get(topics.resolved(topics.STATUS), [])
     st_t = np.array([h.stamp_ns for h in status]) * 1e-9
     words = {}
     for h in status:
@@ -173,9 +174,9 @@ def analyse(bag, wall, args, mem0, mem1, alive):
         sel = planning & (st_t >= lo) & (st_t < lo + 600.0)
         if sel.any():
             windows.append(round(float(np.percentile(steps_ms[sel], 99)), 2))
-    cmds = bag.get('/chordata/pressure_cmd', [])
+    cmds = bag.get(topics.resolved(topics.PRESSURE_CMD), [])
     cmd_wall = (cmds[-1].log_ns - cmds[0].log_ns) * 1e-9 if len(cmds) > 1 else 0.0
-    states = bag.get('/chordata/pressure_state', [])
+    states = bag.get(topics.resolved(topics.PRESSURE_STATE), [])
     return {
         'sim_time_s': round(sim_span, 1), 'wall_s': round(wall, 1),
         'real_time_factor_held': round(sim_span / wall, 2) if wall else None, 'target_rtf': args.rtf,

@@ -63,7 +63,7 @@ class Run:
         assert ready, logs
         self.t_ready = time.time_ns()
         control.start('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p',
-                      f'duration:={DURATION_S}', '-p', f'start_delay_s:={START_DELAY_S}')
+                      f'duration_s:={DURATION_S}', '-p', f'start_delay_s:={START_DELAY_S}')
         t_path = time.monotonic() + START_DELAY_S
         self.t_cut = self.t_restore = None
         if cut:

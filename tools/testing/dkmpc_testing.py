@@ -28,6 +28,24 @@ def load_benchmark(name):
     return mod
 
 
+def write_rbf_artifact(path, n_c=5, seed=0):
+    """A small random (stable) RBF Koopman model file over the simulator's tip box, saved at ``path``:
+    a real artifact for graph tests of the mpc that do not need it to track well (seconds, no training)."""
+    import numpy as np
+    from dkmpc_model.artifact import KoopmanModel
+    rng = np.random.default_rng(seed)
+    nz = 3 + n_c
+    A = rng.standard_normal((nz, nz))
+    A = 0.9 * A / max(abs(np.linalg.eigvals(A)))
+    B = 0.2 * rng.standard_normal((nz, 9))
+    C = np.hstack([np.eye(3), np.zeros((3, n_c))])
+    m = KoopmanModel.rbf(rng.uniform(-1, 1, (n_c, 3)), 0.5, A, B, C,
+                         (np.array([-0.05, -0.05, 0.38]), np.array([0.05, 0.05, 0.45])),
+                         (np.zeros(9), np.full(9, 40.0)))
+    m.save(str(path))
+    return m
+
+
 @dataclass
 class DomainClaim:
     domain_id: int

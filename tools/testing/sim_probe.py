@@ -5,6 +5,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
 from dkmpc_msgs.msg import PressureCommand, PressureState
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 
 NAME = 'chordata_sim: simulator'
@@ -14,11 +15,11 @@ class Probe:
     def __init__(self, node):
         self.node = node
         self.tips, self.states, self.diags = [], [], []
-        node.create_subscription(PointStamped, '/chordata/tip', self.tips.append, qos_profile_sensor_data)
-        node.create_subscription(PressureState, '/chordata/pressure_state', self.states.append,
+        node.create_subscription(PointStamped, topics.TIP, self.tips.append, qos_profile_sensor_data)
+        node.create_subscription(PressureState, topics.PRESSURE_STATE, self.states.append,
                                  qos_profile_sensor_data)
-        node.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 10)
-        self.cmd = node.create_publisher(PressureCommand, '/chordata/pressure_cmd',
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self.diags.append, 10)
+        self.cmd = node.create_publisher(PressureCommand, topics.PRESSURE_CMD,
                                          QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
 
     def spin_until(self, pred, timeout):

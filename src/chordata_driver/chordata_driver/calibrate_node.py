@@ -20,6 +20,7 @@ from chordata_driver import calibration as cal
 from chordata_driver.arm_protocol import HARD_MAX_KPA, run_plan
 from chordata_driver.ros_arm import RosArm, read_bag
 from chordata_driver.settings import ArmToolSettings
+from dkmpc_ros import topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
@@ -39,7 +40,7 @@ class CalibrateSettings(ArmToolSettings):
                              hi=10.0, unit='s')
     arm_length_m: float = param(0.45, 'rest tip distance from the base origin along the axis (with the marker)',
                                 lo=0.05, hi=3.0, unit='m')
-    tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in camera_frame_id)')
+    tip_topic: str = param(topics.TIP, 'tip input (PointStamped in camera_frame_id)')
     camera_frame_id: str = param('camera', 'frame the tips must be in (the tracker run with frame_id:=camera)')
     node_name: str = param('tracker', 'node name in the written params file')
 

@@ -18,6 +18,7 @@ from chordata_driver import bringup_check as bc
 from chordata_driver.arm_protocol import run_plan
 from chordata_driver.ros_arm import RosArm
 from chordata_driver.settings import ArmToolSettings
+from dkmpc_ros import topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
@@ -35,7 +36,7 @@ class CheckSettings(ArmToolSettings):
     min_move_mm: float = param(1.0, 'a channel that moves the tip less than this is dead', lo=0.1, hi=50.0, unit='mm')
     direction_tol_deg: float = param(30.0, 'largest accepted direction error', lo=1.0, hi=60.0, unit='deg')
     slow_after_s: float = param(0.5, 'a delay over this is flagged slow', lo=0.01, hi=5.0, unit='s')
-    tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in frame_id)')
+    tip_topic: str = param(topics.TIP, 'tip input (PointStamped in frame_id)')
     frame_id: str = param('chordata_base', 'frame the tips must be in (a calibrated tracker)')
     report: str = param('', 'also write the report to this file')
 

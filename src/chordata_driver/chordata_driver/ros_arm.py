@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from chordata_driver.arm_protocol import Recording
+from dkmpc_ros import topics
 
 
 class RosArm:
@@ -79,7 +80,7 @@ class RosArm:
             pass
 
 
-def read_bag(path, tip_topic='/chordata/tip', command_topic='/chordata/pressure_cmd', frame_id=None):
+def read_bag(path, tip_topic=topics.resolved(topics.TIP), command_topic=topics.resolved(topics.PRESSURE_CMD), frame_id=None):
     """A recording from a rosbag2 bag (the message definitions are those stored in it): commands by
     their header stamps, tips by theirs; tips in another frame than frame_id (if given) skipped."""
     from rosbags.highlevel import AnyReader

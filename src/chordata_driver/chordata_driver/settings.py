@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dkmpc_ros import topics
 from dkmpc_ros.settings import param, section
 
 from chordata_driver.rigid_transform import RigidTransform
@@ -28,7 +29,7 @@ class ArmToolSettings:
     bellows_phase_deg: list = param([0.0, 0.0, 0.0], 'angle of bellows 0 of each segment about the base z', length=3,
                                     unit='deg')
     n_channels: int = param(9, 'channels of the valve driver', lo=1, hi=32)
-    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand output')
+    command_topic: str = param(topics.PRESSURE_CMD, 'PressureCommand output')
     wait_s: float = param(20.0, 'wait this long for the valves node and the first tips', lo=0.5, hi=600.0, unit='s')
 
 
@@ -54,9 +55,11 @@ class TrackerClock:
 class Plausible:
     # The 450 mm arm hangs from the origin along +z; its bellows lengthen it and it can bend up
     # sideways: a tip outside this box is a unit or calibration mistake, never the arm.
+    # changeable while the tracker runs (ros2 param set /tracker plausible.max_m ...): the next frame is judged by it
     min_m: list = param([-0.6, -0.6, -0.3], 'lowest plausible tip in chordata_base [x, y, z]; a tip outside '
-                        'min_m..max_m is not published (diagnostics warn)', length=3, unit='m')
-    max_m: list = param([0.6, 0.6, 0.8], 'highest plausible tip in chordata_base [x, y, z]', length=3, unit='m')
+                        'min_m..max_m is not published (diagnostics warn)', length=3, unit='m', read_only=False)
+    max_m: list = param([0.6, 0.6, 0.8], 'highest plausible tip in chordata_base [x, y, z]', length=3, unit='m',
+                        read_only=False)
 
 
 @dataclass
@@ -89,8 +92,8 @@ class TrackerSettings:
     backend: str = param(None, 'tracker device: mtc (MicronTracker, libMTC.so) | udp (frames over UDP)',
                          type='string', choices=CAMERAS, required=True)
     autostart: bool = param(True, 'configure and activate at start (false: wait for the lifecycle services)')
-    tip_topic: str = param('/chordata/tip', 'PointStamped output, metres in frame_id')
-    pose_topic: str = param('/chordata/tip_pose', 'PoseStamped output (when publish_pose)')
+    tip_topic: str = param(topics.TIP, 'PointStamped output, metres in frame_id')
+    pose_topic: str = param(topics.TIP_POSE, 'PoseStamped output (when publish_pose)')
     publish_pose: bool = param(False, 'also publish the marker pose as PoseStamped')
     frame_id: str = param('chordata_base', 'frame of the published tip')
     calibration: Calibration = section(Calibration)
@@ -155,8 +158,8 @@ class ValveSettings:
                                  hi=10.0, unit='s')
     rate_hz: float = param(50.0, 'rate at which setpoints are written to the device', lo=1.0, hi=1000.0, unit='Hz')
     write_on_command: bool = param(True, 'also write at once when a valid command arrives (lower latency)')
-    command_topic: str = param('/chordata/pressure_cmd', 'PressureCommand input')
-    state_topic: str = param('/chordata/pressure_state', 'PressureState output')
+    command_topic: str = param(topics.PRESSURE_CMD, 'PressureCommand input')
+    state_topic: str = param(topics.PRESSURE_STATE, 'PressureState output')
     diagnostics_period_s: float = param(1.0, 'period of /diagnostics', lo=0.05, hi=60.0, unit='s')
     reconnect_interval_s: float = param(0.5, 'while the device is gone (unplugged, server down): try to reopen '
                                         'it this often; vented meanwhile', lo=0.01, hi=60.0, unit='s')

@@ -20,6 +20,8 @@ from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import TransitionCallbackReturn
 
 from chordata_driver.settings import TrackerSettings, build_tracker
+from chordata_driver.tracker_core import PlausibleVolume
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
@@ -31,11 +33,11 @@ DIAG_NAME = 'chordata_driver: tracker'
 class TrackerNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__('tracker', **kwargs)
-        self.s = s = declare_settings(self, TrackerSettings)
+        self.s = s = declare_settings(self, TrackerSettings, on_change=self.on_change)
         self.backend, self.core = build_tracker(s)          # ValueError names what is wrong (at start)
         self.tip_pub = self.create_publisher(PointStamped, s.tip_topic, qos.STREAM_OUT)
         self.pose_pub = self.create_publisher(PoseStamped, s.pose_topic, qos.STREAM_OUT) if s.publish_pose else None
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = None
@@ -51,6 +53,15 @@ class TrackerNode(LifecycleNode):
                 self.on_exit()
                 raise RuntimeError(f'configure failed: {self.configure_error}')
             self.trigger_activate()
+
+    def on_change(self, new, names):
+        """plausible.min_m / max_m changed: the box is built here (ValueError: refused, the old one stays)
+        and swapped in with one assignment, which the reader thread sees at its next frame."""
+        box = PlausibleVolume(new.plausible.min_m, new.plausible.max_m, 'plausible')
+        self.s = new
+        if self.core is not None:
+            self.core.plausible = box
+        self.get_logger().info(f'plausible volume now {box.describe()}')
 
     def now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9

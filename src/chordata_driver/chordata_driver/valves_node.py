@@ -14,6 +14,7 @@ from rclpy.lifecycle import TransitionCallbackReturn
 
 from chordata_driver.settings import ValveSettings, build_valves, valve_limits
 from dkmpc_msgs.msg import PressureCommand, PressureState
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
@@ -30,7 +31,7 @@ class ValvesNode(LifecycleNode):
         self.driver = None
         self.configure_error = ''
         self._handles = []
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.create_timer(self.s.diagnostics_period_s, self.publish_diagnostics)
 
     def now_s(self):

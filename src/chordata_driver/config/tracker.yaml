@@ -12,8 +12,8 @@ tracker:
     # calibration.rotation_xyzw: [x, y, z, w]   (required: camera orientation in chordata_base)
     #   (ros2 run chordata_driver calibrate writes both into a params file)
     autostart: true                 # configure + activate at start; false: lifecycle services
-    tip_topic: /chordata/tip
-    pose_topic: /chordata/tip_pose
+    tip_topic: chordata/tip
+    pose_topic: chordata/tip_pose
     publish_pose: false
     frame_id: chordata_base
     tip_offset_m: [0.0, 0.0, 0.0]

@@ -15,8 +15,8 @@ valves:
     max_step_dt_s: 0.1
     rate_hz: 50.0
     write_on_command: true
-    command_topic: /chordata/pressure_cmd
-    state_topic: /chordata/pressure_state
+    command_topic: chordata/pressure_cmd
+    state_topic: chordata/pressure_state
     diagnostics_period_s: 1.0
     reconnect_interval_s: 0.5 # a vanished device (unplugged, server down) is reopened this often
     serial:

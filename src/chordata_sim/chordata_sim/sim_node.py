@@ -18,6 +18,7 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from dkmpc_msgs.msg import PressureCommand, PressureState
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
@@ -42,10 +43,10 @@ class SimNodeSettings:
                                     '(run the other nodes with use_sim_time:=true)', lo=0.05, hi=200.0)
     publish_markers: bool = param(False, 'publish a visualization_msgs/MarkerArray of the backbone')
     frame_id: str = param('chordata_base', 'frame of the tip and the markers')
-    tip_topic: str = param('/chordata/tip', 'geometry_msgs/PointStamped out (sensor QoS)')
-    command_topic: str = param('/chordata/pressure_cmd', 'dkmpc_msgs/PressureCommand in (command QoS)')
-    state_topic: str = param('/chordata/pressure_state', 'dkmpc_msgs/PressureState out, one per tracker period')
-    marker_topic: str = param('/chordata/backbone', 'visualization_msgs/MarkerArray out')
+    tip_topic: str = param(topics.TIP, 'geometry_msgs/PointStamped out (sensor QoS)')
+    command_topic: str = param(topics.PRESSURE_CMD, 'dkmpc_msgs/PressureCommand in (command QoS)')
+    state_topic: str = param(topics.PRESSURE_STATE, 'dkmpc_msgs/PressureState out, one per tracker period')
+    marker_topic: str = param(topics.BACKBONE, 'visualization_msgs/MarkerArray out')
     diagnostics_period_s: float = param(1.0, 'wall seconds between /diagnostics messages', lo=0.05, hi=60.0,
                                         unit='s')
 
@@ -72,8 +73,8 @@ class SimNode(Node):
         self.status = 'vented: no command yet'
         self.pub_tip = self.create_publisher(PointStamped, p.tip_topic, qos.STREAM_OUT)
         self.pub_state = self.create_publisher(PressureState, p.state_topic, qos.STREAM_OUT)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
-        self.pub_clock = self.create_publisher(Clock, '/clock', 10) if self.rtf > 1.0 else None
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) if self.rtf > 1.0 else None
         self.pub_markers = self.create_publisher(MarkerArray, p.marker_topic, 1) if p.publish_markers else None
         self.create_subscription(PressureCommand, p.command_topic, self.on_command, qos.STREAM_IN)
         # tick often enough that a sample goes out within ~10 ms of its delivery time

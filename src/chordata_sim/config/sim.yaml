@@ -8,10 +8,10 @@
     real_time_factor: 1.0        # > 1: run faster than real time and publish /clock
     publish_markers: false       # visualization_msgs/MarkerArray of the backbone
     frame_id: chordata_base
-    tip_topic: /chordata/tip
-    command_topic: /chordata/pressure_cmd
-    state_topic: /chordata/pressure_state
-    marker_topic: /chordata/backbone
+    tip_topic: chordata/tip
+    command_topic: chordata/pressure_cmd
+    state_topic: chordata/pressure_state
+    marker_topic: chordata/backbone
     diagnostics_period_s: 1.0
     arm:
       segment_lengths_m: [0.16, 0.15, 0.14]   # m

@@ -6,14 +6,15 @@ reference:
     size: 0.0            # 0: 0.04 m for letters, 0.08 m for targets
     centre: [0.0]        # [0.0]: 0,0,0.4485 m for letters, 0,0,0.4446 m for targets
     plane: xy
-    duration: 25.0
+    duration_s: 25.0
     speed: 0.0
     dwell: 8.0
     dt: 0.05
     start_delay_s: 2.0
     repeat: false
     frame_id: chordata_base
-    topic: /dkmpc/reference
-    plausible_min_m: [-0.6, -0.6, -0.3]
-    plausible_max_m: [0.6, 0.6, 0.8]
-    model_info_topic: /dkmpc/model_info
+    topic: dkmpc/reference
+    plausible:
+      min_m: [-0.6, -0.6, -0.3]
+      max_m: [0.6, 0.6, 0.8]
+    model_info_topic: dkmpc/model_info

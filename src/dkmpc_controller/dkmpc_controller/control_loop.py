@@ -4,6 +4,7 @@
     loop.on_pose(stamp_s, xyz, now_s)         # NaN and implausible poses are counted and ignored
     loop.on_reference(track)                   # a ReferenceTrack (absolute times) or None
     loop.on_channels(n)                        # the channel count the valves report
+    loop.stage(mpc.retune(cfg), reference_lead_s=0.1, names=['q'])   # a run-time change, for the next tick
     u_kpa, report = loop.tick(now_s)           # the command (None: send nothing) and a StepReport
 
 Rules:
@@ -20,11 +21,15 @@ Rules:
 - Latency: every command sent is remembered with its time; with delay_source 'stamps' the MPC
   predicts the measured state over the commands sent at or after the pose's stamp (the tracker's
   latency, measured each step); 'fixed': over delay_steps of them.
+- A run-time change (stage) is put in use at the start of the next tick, never inside one: what it
+  needs was built before (KoopmanMPC.retune), the swap only assigns; that tick's status notes
+  'retuned: NAMES'.
 - A model whose state has measured pressures (loop.on_pressure): the pose is paired with the last
   pressure state stamped at or before it, at most pressure_max_age_s older (the training rule).  No
   pressure state yet, none for longer than pose_timeout_s, or none that pairs with the pose: as no
   pose (hold, then vent).
 """
+import threading
 from collections import deque
 from dataclasses import replace
 
@@ -72,6 +77,34 @@ class ControlLoop:
         self.pressures = deque(maxlen=64)   # (stamp_s, pressures_kpa, received_s), oldest first
         self.pressure_max_age_s = (pressure_max_age_for(None, self.dt) if pressure_max_age_s is None
                                    else float(pressure_max_age_s))
+        self._pending = None           # (tuning, reference_lead_s, names) staged for the next tick
+        self._pending_lock = threading.Lock()    # stage() may run on another thread than tick()
+        self._retuned = None           # the names swapped in at the start of this tick
+
+    def stage(self, tuning=None, reference_lead_s=None, names=()):
+        """A run-time change for the next tick: ``tuning`` (KoopmanMPC.retune; None: the MPC as it is),
+        ``reference_lead_s`` (None: as it is); names: what changed (the status notes them).  A second
+        change staged before that tick adds to the first."""
+        with self._pending_lock:
+            if self._pending is not None:
+                t0, lead0, names0 = self._pending
+                tuning = tuning if tuning is not None else t0
+                reference_lead_s = reference_lead_s if reference_lead_s is not None else lead0
+                names = list(names0) + [n for n in names if n not in names0]
+            self._pending = (tuning, reference_lead_s, list(names))
+
+    def _swap_pending(self):
+        with self._pending_lock:
+            pending, self._pending = self._pending, None
+        self._retuned = None
+        if pending is None:
+            return
+        tuning, lead, names = pending
+        if tuning is not None:
+            self.mpc.swap(tuning)
+        if lead is not None:
+            self.reference_lead_s = float(lead)
+        self._retuned = names
 
     @property
     def needs_pressure(self):
@@ -128,6 +161,8 @@ class ControlLoop:
                              reference_fresh=ref_fresh)
 
     def _with_counts(self, report):
+        if self._retuned:
+            report.status = report.status.with_note('retuned: ' + ', '.join(self._retuned))
         for name, n in (('nan_poses', self.nan_poses), ('implausible_poses', self.implausible_poses)):
             if n:
                 report.status = report.status.with_note(f'{name}={n}')
@@ -154,6 +189,7 @@ class ControlLoop:
             self.sent.append(float(now_s))
 
     def tick(self, now_s):
+        self._swap_pending()           # at the tick boundary: the whole tick runs on one tuning
         if self.first_tick_s is None:
             self.first_tick_s = float(now_s)
         ref_fresh = self.track is not None

@@ -65,6 +65,10 @@ class PlainEstimator:
     def reset(self):
         pass
 
+    def take_state(self, old):
+        """Carry the running estimate of ``old`` (the same kind, other gains) over: a retune between two
+        steps (KoopmanMPC.swap) goes on from it instead of starting again."""
+
     def update(self, z_m, y_m, before, after, fresh, reach=True, tip_err_m=None):
         """z_m, y_m: this step's measurement; before: the inputs of the samples since the previous
         fresh measurement (oldest first); after: the inputs sent after the measurement (oldest
@@ -82,6 +86,9 @@ class IntegralEstimator(PlainEstimator):
 
     def reset(self):
         self.integral = np.zeros(self.n_tip)
+
+    def take_state(self, old):
+        self.integral = np.clip(old.integral, -self.limit_m, self.limit_m)   # within the new bound
 
     def update(self, z_m, y_m, before, after, fresh, reach=True, tip_err_m=None):
         e = np.asarray(tip_err_m, dtype=float)
@@ -106,6 +113,9 @@ class LatentFilterEstimator(PlainEstimator):
 
     def reset(self):
         self.d, self.z_prev = np.zeros(self.A.shape[0]), None
+
+    def take_state(self, old):
+        self.d, self.z_prev = old.d.copy(), old.z_prev
 
     def update(self, z_m, y_m, before, after, fresh, reach=True, tip_err_m=None):
         if self.z_prev is not None and before:
@@ -177,6 +187,9 @@ class KalmanEstimator:
 
     def reset(self):
         self.x = None
+
+    def take_state(self, old):
+        self.x = None if old.x is None else old.x.copy()     # same disturbance model: same size
 
     def update(self, z_m, y_m, before, after, fresh, reach=True, tip_err_m=None):
         n_z = self.n_z

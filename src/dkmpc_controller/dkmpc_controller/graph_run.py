@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.processes import ExecutableNotFound, Process, loopback_env
@@ -52,12 +53,12 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
     node = rclpy.create_node('evaluate_recorder', context=ctx, parameter_overrides=[
         Parameter('use_sim_time', Parameter.Type.BOOL, rtf > 1.0)])
     tips, status, paths, cmds = [], [], [], []
-    node.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+    node.create_subscription(PressureCommand, topics.PRESSURE_CMD,
                              lambda m: cmds.append((cv.stamp_s(m), cv.command_to_array(m))), qos.STREAM_IN)
-    node.create_subscription(PointStamped, '/chordata/tip',
+    node.create_subscription(PointStamped, topics.TIP,
                              lambda m: tips.append((cv.stamp_s(m), cv.point_to_array(m.point))), qos.STREAM_IN)
-    node.create_subscription(ControllerStatus, '/dkmpc/status', status.append, qos.STATUS)
-    node.create_subscription(PathMsg, '/dkmpc/reference', paths.append, qos.LATCHED)
+    node.create_subscription(ControllerStatus, topics.STATUS, status.append, qos.STATUS)
+    node.create_subscription(PathMsg, topics.REFERENCE, paths.append, qos.LATCHED)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
 

@@ -14,7 +14,7 @@ Works with any object exposing the artifact API (kind, model_id, n_x, n_u, n_z, 
 encode, normalize_u, denormalize_u, normalize_x).
 """
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 
 from dkmpc_ros.settings import from_flat, param
@@ -32,31 +32,39 @@ OFFSET_FREE = ('none', 'integral', 'latent', 'kalman')
 COSTS = ('latent', 'tip')
 DELAY_SOURCES = ('stamps', 'fixed')
 MAX_DELAY = 20        # inputs kept for the latency prediction beyond the state's own
+# why the limits that protect the arm stay read-only while it runs (the refusal of a change says it)
+PRESSURE_BOUND = 'a pressure bound protects the arm: change it with a restart, deliberately'
+POSE_LIMIT = 'a plausibility limit of the pose protects the arm: change it with a restart, deliberately'
 
 
 @dataclass
 class MPCConfig:
     """The controller's settings; the mpc node declares them as its parameters (same names)."""
-    horizon: int = param(10, 'MPC horizon H', lo=1, hi=200, unit='steps')
+    horizon: int = param(10, 'MPC horizon H', lo=1, hi=200, unit='steps', fixed="the QP's size is fixed at start")
     cost: str = param('tip', "what the tracking cost weighs: latent (the paper: z_k - phi(x_ref,k)) | tip "
                       "(the tip through the model's linear readout, in units of the training box's largest "
-                      'half-width: for states that hold more than the tip)', choices=COSTS)
+                      'half-width: for states that hold more than the tip)', choices=COSTS,
+                      fixed="it chooses the QP's coordinates, fixed at start")
     q: list = param([100.0], 'tracking weight Q: one value, or n_z values (cost latent) / n_tip values (cost tip)',
-                    lo=0.0)
+                    lo=0.0, read_only=False)
     q_scaling: str = param('latent', "latent: Q divided by the latent's mean variance over the training "
                            'box (so q means the same for every model) | none (cost tip: always none)',
-                           choices=('latent', 'none'))
-    r: list = param([0.01], 'input weight R (normalised units): one value or n_u values', lo=0.0)
-    r_rate: list = param([10.0], 'input-rate weight S on u_k - u_(k-1): one value or n_u values', lo=0.0)
-    terminal_weight: float = param(1.0, 'Q_H = terminal_weight * Q', lo=0.0, hi=1e6)
-    solver: str = param('daqp', 'QP backend', choices=BACKENDS)
+                           choices=('latent', 'none'), fixed="it scales the QP's coordinates, fixed at start")
+    r: list = param([0.01], 'input weight R (normalised units): one value or n_u values', lo=0.0, read_only=False)
+    r_rate: list = param([10.0], 'input-rate weight S on u_k - u_(k-1): one value or n_u values', lo=0.0,
+                         read_only=False)
+    terminal_weight: float = param(1.0, 'Q_H = terminal_weight * Q', lo=0.0, hi=1e6, read_only=False)
+    solver: str = param('daqp', 'QP backend', choices=BACKENDS, fixed='the solver is made at start')
     eps_abs: float = param(1e-4, 'OSQP absolute tolerance', lo=1e-10, hi=1.0)
     eps_rel: float = param(1e-4, 'OSQP relative tolerance', lo=1e-10, hi=1.0)
     max_iter: int = param(4000, 'solver iteration limit', lo=1, hi=1_000_000)
     time_limit_s: float = param(0.0, 'a solve longer than this falls back to the shifted plan (0: none)',
-                                lo=0.0, hi=10.0, unit='s')
-    u_min_kpa: float = param(0.0, 'lower pressure bound', lo=0.0, hi=1000.0, unit='kPa')
-    u_max_kpa: float = param(40.0, 'upper pressure bound', lo=0.0, hi=1000.0, unit='kPa')
+                                lo=0.0, hi=10.0, unit='s',
+                                fixed='the deadline of a solve keeps the commands on time: change it with a restart')
+    u_min_kpa: float = param(0.0, 'lower pressure bound', lo=0.0, hi=1000.0, unit='kPa',
+                             fixed=PRESSURE_BOUND)
+    u_max_kpa: float = param(40.0, 'upper pressure bound', lo=0.0, hi=1000.0, unit='kPa',
+                             fixed=PRESSURE_BOUND)
     u_init_kpa: float = param(0.0, 'the input assumed applied before the first step', lo=0.0, hi=1000.0,
                               unit='kPa')
     warm_start: bool = param(True, 'warm-start the solver with the shifted previous plan')
@@ -68,33 +76,38 @@ class MPCConfig:
     offset_free: str = param('integral', 'none | integral (reference shift by a bounded integral of the tip '
                              'error) | latent (a filtered one-step latent residual) | kalman (a Kalman filter on '
                              'the model augmented with a disturbance, and a steady-state target; estimator.py)',
-                             choices=OFFSET_FREE)
+                             choices=OFFSET_FREE, fixed="it chooses the estimator's structure, made at start")
     observer_disturbance: str = param('latent', 'kalman: the disturbance estimated: output (a tip offset) | input '
                                       '(an input offset) | both | latent (every latent coordinate and the tip)',
-                                      choices=DISTURBANCES)
+                                      choices=DISTURBANCES,
+                                      fixed="it chooses the observer's structure (its size), made at start")
     observer_tip_noise_m: float = param(2.5e-4, "kalman: the tracker's noise per axis (the measurement noise)",
-                                        lo=1e-6, hi=0.1, unit='m')
+                                        lo=1e-6, hi=0.1, unit='m', read_only=False)
     observer_output_rate_m: float = param(1e-4, 'kalman: how fast the tip offset may drift (its random walk per '
-                                          'step)', lo=0.0, hi=0.1, unit='m')
+                                          'step)', lo=0.0, hi=0.1, unit='m', read_only=False)
     observer_input_rate_kpa: float = param(0.2, 'kalman: how fast the input offset may drift (its random walk '
-                                           'per step)', lo=0.0, hi=100.0, unit='kPa')
+                                           'per step)', lo=0.0, hi=100.0, unit='kPa', read_only=False)
     observer_encoder_noise_scale: float = param(1.0, "kalman: the encoded state's measurement noise, times the "
                                                 "tracker's noise through the encoder (large: the latent follows "
-                                                'the model, corrected by the tip)', lo=1e-3, hi=1e9)
+                                                'the model, corrected by the tip)', lo=1e-3, hi=1e9, read_only=False)
     observer_latent_ratio: float = param(0.3, "kalman, latent: the latent disturbance's random walk as a "
-                                         "fraction of the model's one-step residual covariance", lo=0.0, hi=100.0)
-    integral_gain: float = param(0.03, 'integral mode: gain per step', lo=0.0, hi=1.0)
+                                         "fraction of the model's one-step residual covariance", lo=0.0, hi=100.0,
+                                         read_only=False)
+    integral_gain: float = param(0.03, 'integral mode: gain per step', lo=0.0, hi=1.0, read_only=False)
     integral_limit_m: float = param(0.02, 'integral mode: bound of the reference shift per axis', lo=0.0,
-                                    hi=1.0, unit='m')
+                                    hi=1.0, unit='m', read_only=False)
     integral_window_m: float = param(0.005, 'integral mode: the error integrated is clipped to this norm '
-                                     '(anti-windup in transients; 0: no clip)', lo=0.0, hi=1.0, unit='m')
-    disturbance_gain: float = param(0.2, 'latent mode: first-order filter gain', lo=0.0, hi=1.0)
+                                     '(anti-windup in transients; 0: no clip)', lo=0.0, hi=1.0, unit='m',
+                                     read_only=False)
+    disturbance_gain: float = param(0.2, 'latent mode: first-order filter gain', lo=0.0, hi=1.0, read_only=False)
     reach_margin: float = param(0.05, 'a reference further than 1 + margin outside the training range '
                                 '(normalised) counts as unreachable', lo=0.0, hi=10.0)
     pose_margin_m: float = param(0.1, 'a pose further than this outside the training range of the tip (on '
-                                 'any axis) is implausible: treated as no pose', lo=0.0, hi=10.0, unit='m')
+                                 'any axis) is implausible: treated as no pose', lo=0.0, hi=10.0, unit='m',
+                                 fixed=POSE_LIMIT)
     pose_limit_m: float = param(2.0, 'a pose further than this from the base is implausible whatever the '
-                                'model (millimetres read as metres)', lo=0.01, hi=100.0, unit='m')
+                                'model (millimetres read as metres)', lo=0.01, hi=100.0, unit='m',
+                                fixed=POSE_LIMIT)
 
     @classmethod
     def from_dict(cls, d, where='MPCConfig'):
@@ -114,6 +127,25 @@ def latent_variance(model, n=512, seed=0):
         raise ValueError(f'model {model.model_id}: the latent does not vary over the training box; '
                          "use q_scaling='none'")
     return v
+
+
+# What a run-time change may touch (the fields the node declares writable) and, of those, what the
+# estimator is built from; every other field fixes the QP's size, the bounds or the model's use.
+LIVE = tuple(f.name for f in fields(MPCConfig) if not f.metadata.get('read_only', True))
+LIVE_FIXED = tuple(f.name for f in fields(MPCConfig) if f.name not in LIVE)
+ESTIMATOR_FIELDS = tuple(n for n in LIVE if n.startswith(('integral_', 'observer_', 'disturbance_')))
+
+
+@dataclass
+class Tuning:
+    """What a run-time change builds (KoopmanMPC.retune) and a step boundary swaps in (swap)."""
+    cfg: MPCConfig
+    problem: MPCProblem
+    condensed: Condensed
+    solver: object
+    estimator: object = None       # None: the running estimator is kept
+    targets: object = None
+    warnings: list = field(default_factory=list)
 
 
 @dataclass
@@ -168,29 +200,67 @@ class KoopmanMPC:
                                  'and its default weight such a model rang unstable on the simulator; use '
                                  'config/paper_state.yaml (cost: latent)')
         if self.tip_cost:
-            A, B, q = self._tip_coordinates(model, A, B)
+            A, B = self._tip_coordinates(model, A, B)
             self.latent_scale = 1.0
         else:
             self.T = None
-            q = as_diag(cfg.q, self.n_z, 'q')
             self.latent_scale = latent_variance(model) if cfg.q_scaling == 'latent' else 1.0
-        self.problem = MPCProblem(A, B, q / self.latent_scale, as_diag(cfg.r, self.n_u, 'r'),
-                                  as_diag(cfg.r_rate, self.n_u, 'r_rate'), cfg.horizon,
-                                  self.lo, self.hi, cfg.terminal_weight)
-        self.condensed = Condensed(self.problem)
-        self.solver = make_solver(cfg.solver, self.problem,
-                                  SolverSettings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
-                                                 max_iter=cfg.max_iter, time_limit_s=cfg.time_limit_s),
-                                  self.condensed)
+        self._A, self._B = A, B             # in the QP's coordinates; the model's, so never retuned
         self.u_init_n = np.clip(np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_init_kpa)), float),
                                 self.lo, self.hi)
         self.spec = StateSpec(self.n_tip, self.history, self.n_pressure, self.input_history, self.n_u)
-        self.estimator, self.targets = self._estimator(model, cfg)
+        t = self._build(cfg, None)
+        self.warnings += t.warnings
+        self.problem, self.condensed, self.solver = t.problem, t.condensed, t.solver
+        self.estimator, self.targets = t.estimator, t.targets
         self.reset()
 
-    def _estimator(self, model, cfg):
+    def _build(self, cfg, old):
+        """The QP (problem, condensed matrices, solver) and the estimator of ``cfg``: a Tuning.
+
+        ``old``: the config in use; its estimator is kept (with its state) where cfg changes no
+        estimator field (None: build one)."""
+        warnings = []
+        if self.tip_cost:
+            q = np.zeros(self.n_z)
+            q[:self.n_tip] = as_diag(cfg.q, self.n_tip, 'q (cost tip: one value or n_tip values)')
+        else:
+            q = as_diag(cfg.q, self.n_z, 'q')
+        problem = MPCProblem(self._A, self._B, q / self.latent_scale, as_diag(cfg.r, self.n_u, 'r'),
+                             as_diag(cfg.r_rate, self.n_u, 'r_rate'), cfg.horizon, self.lo, self.hi,
+                             cfg.terminal_weight)
+        condensed = Condensed(problem)
+        solver = make_solver(cfg.solver, problem, SolverSettings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
+                                                                  max_iter=cfg.max_iter, time_limit_s=cfg.time_limit_s),
+                             condensed)
+        if old is not None and all(getattr(cfg, f) == getattr(old, f) for f in ESTIMATOR_FIELDS):
+            estimator, targets = None, None          # unchanged: the swap keeps the running one
+        else:
+            estimator, targets = self._estimator(self.model, cfg, problem, warnings)
+        return Tuning(cfg, problem, condensed, solver, estimator, targets, warnings)
+
+    def retune(self, cfg):
+        """A Tuning for the config ``cfg`` (an MPCConfig differing from the running one only in fields
+        that may change at run time: the weights, the estimator gains), built now: the heavy part of a
+        change, off the control step.  ``swap`` puts it in use.  ValueError: a field that may not
+        change, or a value that does not build (a weight of the wrong length)."""
+        fixed = [f for f in LIVE_FIXED if getattr(cfg, f) != getattr(self.cfg, f)]
+        if fixed:
+            raise ValueError(f'{", ".join(fixed)} cannot change while the controller runs')
+        return self._build(cfg, self.cfg)
+
+    def swap(self, tuning):
+        """Put a Tuning in use (between two steps): a few references assigned, nothing computed.  The
+        plan (the next warm start), the state buffer and the estimator's state carry over."""
+        if tuning.estimator is not None:
+            tuning.estimator.take_state(self.estimator)
+            self.estimator, self.targets = tuning.estimator, tuning.targets
+        self.problem, self.condensed, self.solver = tuning.problem, tuning.condensed, tuning.solver
+        self.cfg = tuning.cfg
+
+    def _estimator(self, model, cfg, problem, warnings):
         """The estimator of offset_free and, for kalman, its target calculation (estimator.py, targets.py)."""
-        A, B = self.problem.A, self.problem.B
+        A, B = problem.A, problem.B
         if cfg.offset_free == 'none':
             return PlainEstimator(A, B), None
         if cfg.offset_free == 'integral':
@@ -204,7 +274,7 @@ class KoopmanMPC:
         W = model.residual_cov() if hasattr(model, 'residual_cov') else None
         Vz = encoder_noise_cov(model, self.T, cfg.observer_tip_noise_m)
         if W is None:
-            self.warnings.append(f'model {model.model_id} has no residual_cov (trained before it was stored): '
+            warnings.append(f'model {model.model_id} has no residual_cov (trained before it was stored): '
                                  "the observer takes the encoder's noise as the model's process noise; retrain it")
             W = Vz
         else:
@@ -218,7 +288,7 @@ class KoopmanMPC:
         return est, TargetCalculator(A, B, self.n_tip, self.lo, self.hi, est.Bd, est.Cd)
 
     def _tip_coordinates(self, model, A, B):
-        """cost tip: the latent in coordinates whose first n_tip are the tip readout, (A', B', q).
+        """cost tip: the latent in coordinates whose first n_tip are the tip readout, (A', B').
 
         With y = Cy z + cy the tip in units of the box's largest half-width s (y = (tip - mid) / s)
         and T = [Cy; N] (N an orthonormal basis of the rest), z' = T z has y - cy as its first n_tip
@@ -239,9 +309,7 @@ class KoopmanMPC:
             raise ValueError(f'model {model.model_id}: its tip readout has rank below {self.n_tip}; '
                              'use cost: latent')
         self.T, Ti = T, np.linalg.inv(T)
-        q = np.zeros(self.n_z)
-        q[:self.n_tip] = as_diag(self.cfg.q, self.n_tip, 'q (cost tip: one value or n_tip values)')
-        return T @ A @ Ti, T @ B, q
+        return T @ A @ Ti, T @ B
 
     def _check_input_range(self, model, cfg):
         """Bounds outside what the model was trained on are refused: it knows nothing of the arm there."""

@@ -5,7 +5,9 @@ channel count is checked against the model's; for a model whose state has measur
 are paired with each pose, and a missing or stale pressure state holds, then vents, as a missing
 pose does), runs ControlLoop at the control rate (hold, then
 vent, without a usable pose), publishes the pressure command and a ControllerStatus per tick.  Parameters:
-MpcNodeSettings (settings.py; config/mpc.yaml holds the defaults).  The model artifact is loaded
+MpcNodeSettings (settings.py; config/mpc.yaml holds the defaults); the weights, the estimator
+gains and reference_lead_s may change while it runs (ros2 param set /mpc q "[300.0]"), in use
+from the next tick.  The model artifact is loaded
 locally; the encoder's latched model identity (/dkmpc/model_info), if an encoder runs, is compared
 with it and a mismatch is warned about.
 """
@@ -24,6 +26,7 @@ from rclpy.node import Node
 
 from diagnostic_msgs.msg import DiagnosticArray
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
@@ -52,7 +55,7 @@ def controller_status(t_ns, controller, report):
 class MPCNode(Node):
     def __init__(self):
         super().__init__('mpc')
-        s = self.s = declare_settings(self, MpcNodeSettings)
+        s = self.s = declare_settings(self, MpcNodeSettings, on_change=self.on_change)
         from dkmpc_model.artifact import load_model
         self.model = load_model(s.model)
         self.mpc = KoopmanMPC(self.model, s.mpc_config())
@@ -64,7 +67,7 @@ class MPCNode(Node):
         self.name_text = f"{'dkmpc' if self.model.kind == 'deep' else 'kmpc'} {self.model.model_id}"
         self.cmd_pub = self.create_publisher(PressureCommand, s.command_topic, qos.STREAM_OUT)
         self.status_pub = self.create_publisher(ControllerStatus, s.status_topic, qos.STATUS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.timing = StepTiming(dt)
         self.create_timer(s.diagnostics_period_s, self.publish_diagnostics)
         self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.STREAM_IN)
@@ -77,6 +80,17 @@ class MPCNode(Node):
         self._last_word = None
         self.get_logger().info(f'{self.name_text}: H={s.horizon}, solver {s.solver}, '
                                f'{s.control_rate_hz:g} Hz, offset_free={s.offset_free}')
+
+    def on_change(self, new, names):
+        """A run-time change (ros2 param set): the QP and the estimator are built here, in the parameter
+        callback; the control loop swaps them in at its next tick.  A ValueError refuses the change."""
+        t0 = time.perf_counter()
+        # built from every change so far (a second change before the next tick includes the first)
+        tuning = self.mpc.retune(new.mpc_config()) if set(names) - {'reference_lead_s'} else None
+        self.loop.stage(tuning, new.reference_lead_s, names)
+        self.s = new
+        self.get_logger().info(f'retuned {", ".join(f"{n}={getattr(new, n)}" for n in names)} (built in '
+                               f'{(time.perf_counter() - t0) * 1e3:.1f} ms; in use from the next tick)')
 
     def now_ns(self):
         return self.get_clock().now().nanoseconds

@@ -26,11 +26,8 @@ from .settings import ReferenceSettings
 class ReferenceNode(Node):
     def __init__(self):
         super().__init__('reference')
-        s = self.s = declare_settings(self, ReferenceSettings)
-        self.t, self.xyz = make_trajectory(s.trajectory, size=s.size or None,
-                                           centre=s.centre if len(s.centre) == 3 else None, plane=s.plane,
-                                           duration=s.duration, speed=s.speed or None, dwell=s.dwell, dt=s.dt)
-        check_plausible(self.xyz, s.plausible_min_m, s.plausible_max_m, f'trajectory {s.trajectory!r}')
+        s = self.s = declare_settings(self, ReferenceSettings, on_change=self.on_change)
+        self.t, self.xyz = self.path_of(s)
         self.pub = self.create_publisher(Path, s.topic, qos.LATCHED)
         self.create_subscription(String, s.model_info_topic, self.on_model_info, qos.LATCHED)
         self.lap, self.t0, self.timer = 0, None, None
@@ -41,6 +38,33 @@ class ReferenceNode(Node):
         if not self.start():
             self._wait = self.create_timer(0.05, self.start)
 
+    @staticmethod
+    def path_of(s):
+        """(t, xyz) of the settings' trajectory; ValueError for one that cannot be made or leaves the box."""
+        t, xyz = make_trajectory(s.trajectory, size=s.size or None, centre=s.centre if len(s.centre) == 3 else None,
+                                 plane=s.plane, duration=s.duration_s, speed=s.speed or None, dwell=s.dwell, dt=s.dt)
+        check_plausible(xyz, s.plausible.min_m, s.plausible.max_m, f'trajectory {s.trajectory!r}')
+        return t, xyz
+
+    def on_change(self, new, names):
+        """A trajectory setting changed (ros2 param set): the new path from now + start_delay_s, lap 0.  A
+        path that cannot be made or leaves the box is refused (ValueError) and the running one stays."""
+        t, xyz = self.path_of(new)
+        self.s, self.t, self.xyz = new, t, xyz
+        self.get_logger().info(f'changed {", ".join(f"{n}={getattr(new, n)}" for n in names)}: a new path')
+        if self.t0 is None:          # not started yet (use_sim_time, no /clock): start() publishes it
+            return
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+            self.timer = None
+        self.lap, self.t0 = 0, self.now() + new.start_delay_s
+        self.publish_lap()
+        self._repeat()
+
+    def _repeat(self):
+        if self.s.repeat and float(self.t[-1] - self.t[0]) > 0:
+            self.timer = self.create_timer(0.1, self.maybe_next_lap)
+
     def start(self):
         now = self.now()
         if now <= 0.0:
@@ -50,8 +74,7 @@ class ReferenceNode(Node):
             self._wait = None
         self.t0 = now + self.s.start_delay_s
         self.publish_lap()
-        if self.s.repeat and float(self.t[-1] - self.t[0]) > 0:
-            self.timer = self.create_timer(0.1, self.maybe_next_lap)
+        self._repeat()
         return True
 
     def now(self):

@@ -219,7 +219,7 @@ def check_plausible(xyz, lo=PLAUSIBLE_MIN_M, hi=PLAUSIBLE_MAX_M, name='path'):
         hint = ' (millimetres read as metres?)' if np.max(np.abs(p)) > 10 * np.max(np.abs(hi)) else ''
         raise ValueError(f'{name}: point {bad[0]} at [{", ".join(f"{v:.4g}" for v in p)}] m is outside the plausible '
                          f'volume [{", ".join(f"{v:g}" for v in lo)}]..[{", ".join(f"{v:g}" for v in hi)}] m{hint}; '
-                         f'{bad.size} of {len(xyz)} points are')
+                         f'{bad.size} of {len(xyz)} points are outside it')
 
 
 def excursion(xyz, lo, hi):

@@ -9,6 +9,7 @@ controller status (the qp_status word, solve and step times).
 import json
 
 import foxglove.layouts as fl
+from dkmpc_ros import topics
 
 CHANNELS = 9      # Chordata's; more channels show in the raw message panels
 PALETTE = ['#1f77b4', '#ff7f0e', '#2ca02c', '#d62728', '#9467bd', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22']
@@ -29,8 +30,8 @@ def pressure_plot(state_topic, command_topic):
                                              x_axis_val='timestamp'))
 
 
-def layout(command_topic='/chordata/pressure_cmd', state_topic='/chordata/pressure_state',
-           status_topic='/dkmpc/status'):
+def layout(command_topic=topics.resolved(topics.PRESSURE_CMD), state_topic=topics.resolved(topics.PRESSURE_STATE),
+           status_topic=topics.resolved(topics.STATUS)):
     scene = fl.ThreeDeePanel(title='Chordata', config=fl.ThreeDeeConfig(
         follow_tf='world',
         topics={t: fl.BaseRendererSceneUpdateTopicSettings(visible=True)

@@ -52,9 +52,11 @@ class VizNode(Node):
         self.ch_backbone = SceneUpdateChannel('/viz/backbone')
         self.ch_tf = FrameTransformChannel('/viz/tf')
         self.ch_tracking = json_channel('/viz/tracking', 'tracking')
-        self.ch_cmd = json_channel(s.command_topic, 'pressure_cmd')
-        self.ch_state = json_channel(s.pressure_state_topic, 'pressure_state')
-        self.ch_status = json_channel(s.status_topic, 'status')
+        # the Foxglove channels carry the ROS topics' resolved names (the layout plots /chordata/...)
+        name = lambda t: self.resolve_topic_name(t)
+        self.ch_cmd = json_channel(name(s.command_topic), 'pressure_cmd')
+        self.ch_state = json_channel(name(s.pressure_state_topic), 'pressure_state')
+        self.ch_status = json_channel(name(s.status_topic), 'status')
         self.trail = deque(maxlen=max(s.trail_length, 1))
         self.frame = s.frame_id
         self.path = None                          # (times s, xyz m) of the newest reference

@@ -275,7 +275,7 @@ def test_commands_stay_within_the_documented_pressure_bounds(tmp_path):
                                         ((0.0, 0.0, 0.81), False), ((0.0, 0.0, -0.31), False),
                                         ((0.61, 0.0, 0.4), False), ((0.0, -0.61, 0.4), False)])
 def test_the_reference_node_refuses_a_path_outside_the_documented_box(tmp_path, corner, ok):
-    """plausible_min_m / plausible_max_m (-0.6, -0.6, -0.3) .. (0.6, 0.6, 0.8) m: a CSV path that
+    """plausible.min_m / plausible.max_m (-0.6, -0.6, -0.3) .. (0.6, 0.6, 0.8) m: a CSV path that
     reaches 1 cm outside the box stops the node at start; 1 cm inside it runs."""
     import rclpy
     from dkmpc_controller.reference_node import ReferenceNode

@@ -12,19 +12,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def write_rbf_artifact(path, n_c=5, seed=0):
-    from dkmpc_model.artifact import KoopmanModel
-    rng = np.random.default_rng(seed)
-    nz = 3 + n_c
-    A = rng.standard_normal((nz, nz))
-    A = 0.9 * A / max(abs(np.linalg.eigvals(A)))
-    B = 0.2 * rng.standard_normal((nz, 9))
-    C = np.hstack([np.eye(3), np.zeros((3, n_c))])
-    m = KoopmanModel.rbf(rng.uniform(-1, 1, (n_c, 3)), 0.5, A, B, C,
-                         (np.array([-0.05, -0.05, 0.38]), np.array([0.05, 0.05, 0.45])),
-                         (np.zeros(9), np.full(9, 40.0)))
-    m.save(str(path))
-    return m
+write_rbf_artifact = dkmpc_testing.write_rbf_artifact
 
 
 class Recorder:
@@ -125,7 +113,7 @@ def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
     path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     t_start = ros_node.get_clock().now().nanoseconds * 1e-9
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=T',
-                  '-p', 'duration:=10.0', '-p', 'start_delay_s:=3.0', '-p', 'size:=0.03')
+                  '-p', 'duration_s:=10.0', '-p', 'start_delay_s:=3.0', '-p', 'size:=0.03')
     got = []
     # subscribe late: transient-local must still deliver the path
     assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_publishers('/dkmpc/reference') > 0, 60), \
@@ -150,7 +138,7 @@ def test_reference_node_repeats_laps_back_to_back(ros_node, launch):
     path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     got = []
     ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
-    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration:=1.0',
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration_s:=1.0',
                   '-p', 'start_delay_s:=0.5', '-p', 'repeat:=true')
     assert dkmpc_testing.spin_until(ros_node, lambda: len(got) >= 3, 60), proc.output()
     a, b = path_to_track(got[0]), path_to_track(got[1])
@@ -252,7 +240,7 @@ def test_reference_node_on_sim_time_stamps_its_laps_from_the_first_clock(ros_nod
     got = []
     ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
     clock_pub = ros_node.create_publisher(Clock, '/clock', 10)
-    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration:=1.0',
+    proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration_s:=1.0',
                   '-p', 'start_delay_s:=0.5', '-p', 'repeat:=true', '-p', 'use_sim_time:=true')
     assert dkmpc_testing.wait_for_subscribers(ros_node, clock_pub, timeout=30), proc.output()
     dkmpc_testing.spin_for(ros_node, 1.0)

@@ -99,9 +99,9 @@ def test_a_path_in_millimetres_is_refused_with_a_hint():
     check_plausible([[0.0, 0.0, 0.4485], [0.02, 0.0, 0.449]])
     with pytest.raises(ValueError, match=r"^line.csv: point 1 at \[20, 0, 449\] m is outside the plausible volume "
                                          r"\[-0.6, -0.6, -0.3\]..\[0.6, 0.6, 0.8\] m \(millimetres read as metres\?\); "
-                                         r"1 of 2 points are$"):
+                                         r"1 of 2 points are outside it$"):
         check_plausible([[0.0, 0.0, 0.4485], [20.0, 0.0, 449.0]], name='line.csv')
-    with pytest.raises(ValueError, match=r'at \[0, 0, 0.9\] m is outside the plausible volume .* m; 1 of 1'):
+    with pytest.raises(ValueError, match=r'at \[0, 0, 0.9\] m is outside the plausible volume .* m; 1 of 1 points are outside it$'):
         check_plausible([[0.0, 0.0, 0.9]])
 
 

@@ -2,7 +2,7 @@
 # The model path has no default: it is required, given on the command line.
 /**:
   ros__parameters:
-    encode_service: /dkmpc/encode     # dkmpc_msgs/srv/Encode
-    decode_service: /dkmpc/decode     # dkmpc_msgs/srv/Decode
-    info_topic: /dkmpc/model_info     # std_msgs/String JSON, transient-local
+    encode_service: dkmpc/encode     # dkmpc_msgs/srv/Encode
+    decode_service: dkmpc/decode     # dkmpc_msgs/srv/Decode
+    info_topic: dkmpc/model_info     # std_msgs/String JSON, transient-local
     max_batch: 100000                 # largest batch per request

@@ -2,7 +2,7 @@
 # ros2 run dkmpc_model excite --ros-args --params-file install/dkmpc_model/share/dkmpc_model/config/excite.yaml
 excite:
   ros__parameters:
-    command_topic: /chordata/pressure_cmd
+    command_topic: chordata/pressure_cmd
     seed: 0                  # seed of the random schedule
     signal: random           # random (the paper's) | multiscale | multisine | mix (README: "Excitation")
     n_channels: 9            # Chordata: 3 segments x 3 bellows

@@ -25,10 +25,12 @@ import numpy as np
 
 from dkmpc_model import bag_io
 from dkmpc_model import message_fields as mf
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as rc
 from dkmpc_model.excitation import SIGNALS, Excitation, ExcitationConfig, ExcitationError, ExciteSettings
 
-TIP, CMD, STATE = '/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'
+# the names a live recording in the root namespace gives them
+TIP, CMD, STATE = (topics.resolved(t) for t in (topics.TIP, topics.PRESSURE_CMD, topics.PRESSURE_STATE))
 NS = 1_000_000_000
 
 

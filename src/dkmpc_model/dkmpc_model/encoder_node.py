@@ -27,6 +27,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 
 from dkmpc_msgs.srv import Decode, Encode
+from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
@@ -42,9 +43,9 @@ class EncoderSettings:
     model: str = param(None, 'model file (.npz) written by `train` (-p model:=PATH); setting it at run time '
                        'loads the new file (refused, keeping the old model, if it fails to load)', type='string',
                        required=True, read_only=False)
-    encode_service: str = param('/dkmpc/encode', 'name of the Encode service')
-    decode_service: str = param('/dkmpc/decode', 'name of the Decode service')
-    info_topic: str = param('/dkmpc/model_info', 'latched std_msgs/String JSON with the model id and dims')
+    encode_service: str = param(topics.ENCODE, 'name of the Encode service')
+    decode_service: str = param(topics.DECODE, 'name of the Decode service')
+    info_topic: str = param(topics.MODEL_INFO, 'latched std_msgs/String JSON with the model id and dims')
     max_batch: int = param(100000, 'largest batch (points or latent rows) served per request', lo=1,
                            hi=10_000_000, read_only=False)
 

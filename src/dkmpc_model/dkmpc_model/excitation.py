@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
+from dkmpc_ros import topics
 from dkmpc_ros.settings import SettingsError, from_flat, param
 
 MODES = ('step', 'ramp', 'smooth')
@@ -134,7 +135,7 @@ class ExcitationConfig:
 @dataclass
 class ExciteSettings(ExcitationConfig):
     """The excite node's parameters: the schedule's settings plus the node's own."""
-    command_topic: str = param('/chordata/pressure_cmd', 'topic the PressureCommands go to')
+    command_topic: str = param(topics.PRESSURE_CMD, 'topic the PressureCommands go to')
     final_repeats: int = param(5, 'times the final command is sent (at rate_hz)', lo=1, hi=1000)
     wait_for_subscriber_s: float = param(10.0, 'wait up to this long for a subscriber before starting '
                                          '(0: start at once)', lo=0.0, hi=3600.0, unit='s')

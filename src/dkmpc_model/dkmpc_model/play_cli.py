@@ -13,6 +13,7 @@ import sys
 import time
 
 from dkmpc_model import playback
+from dkmpc_ros import topics
 
 CLOCK_HZ = 40.0     # ros2 bag play's default --clock rate
 
@@ -69,7 +70,7 @@ def play(node, reader, chosen, classes, timeline, args, stop):
     clock_pub, clock_period = None, None
     if args.clock:
         from rosgraph_msgs.msg import Clock
-        clock_pub, clock_period = node.create_publisher(Clock, '/clock', 10), 1.0 / args.clock
+        clock_pub, clock_period = node.create_publisher(Clock, topics.CLOCK, 10), 1.0 / args.clock
     deadline = time.monotonic() + max(args.delay, 0.0)
     while not stop and time.monotonic() < deadline:
         time.sleep(0.01)

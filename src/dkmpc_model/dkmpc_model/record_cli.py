@@ -20,8 +20,9 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from dkmpc_model import bag_io
+from dkmpc_ros import topics
 
-DEFAULT_TOPICS = ('/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state')
+DEFAULT_TOPICS = (topics.TIP, topics.PRESSURE_CMD, topics.PRESSURE_STATE)
 
 
 def parse_args(argv):
@@ -39,7 +40,6 @@ def parse_args(argv):
         ap.error('give topics or --all, not both')
     if not args.all and not args.topics:
         args.topics = list(DEFAULT_TOPICS)
-    args.topics = [t if t.startswith('/') else '/' + t for t in args.topics]
     if args.output is None:
         args.output = datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
     return args
@@ -152,6 +152,8 @@ def main(argv=None):
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: stop.append(signum))
     node = rclpy.create_node('dkmpc_record')
+    # relative names resolve in the recorder's namespace (-r __ns:=/arm2 records /arm2/chordata/tip)
+    args.topics = [node.resolve_topic_name(t) for t in args.topics]
     recorder = None
     try:
         try:

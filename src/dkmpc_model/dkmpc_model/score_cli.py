@@ -12,6 +12,7 @@ from pathlib import Path
 from .artifact import ArtifactError, load_model
 from .dataset import add_topic_options
 from .scoring import ScoringError, format_table, score
+from dkmpc_ros import topics
 
 
 def build_parser():
@@ -35,7 +36,7 @@ def main(argv=None):
     try:
         model = load_model(args.model)
         if model.n_pressure and not args.pressure_topic:
-            args.pressure_topic = model.metadata.get('pressure_topic') or '/chordata/pressure_state'
+            args.pressure_topic = model.metadata.get('pressure_topic') or topics.resolved(topics.PRESSURE_STATE)
         elif not model.n_pressure:
             args.pressure_topic = None
         trajs = load_from_args(args)
