@@ -22,9 +22,9 @@ from __future__ import annotations
 from collections import OrderedDict
 
 import numpy as np
-import scipy.linalg
 
 from .config import N_CHANNELS, SimConfig
+from .linalg import expm, generalized_eigh
 from .model import ArmModel
 from .pneumatics import NS, PneumaticPlant, Pneumatics, check_pressures, to_ns
 
@@ -46,7 +46,7 @@ class ChordataPlant(PneumaticPlant):
         self.M = self.model.mass_matrix(self.q_rest)
         K0 = self.model.stiffness(self.q_rest, np.zeros(N_CHANNELS))
         self.K0 = 0.5 * (K0 + K0.T)
-        w2, V = scipy.linalg.eigh(self.K0, self.M)          # V^T M V = I
+        w2, V = generalized_eigh(self.K0, self.M)          # V^T M V = I
         if np.any(w2 <= 0):
             raise ValueError('the rest pose is not stable (check stiffness, masses, mount tilt)')
         self.mode_freqs_hz = np.sqrt(w2) / (2 * np.pi)
@@ -114,7 +114,7 @@ class ChordataPlant(PneumaticPlant):
             big[:n, n:n + 6] = self._B * h
             big[n:n + 6, n + 6:n + 12] = np.eye(6)
             big[n + 6:n + 12, n + 12:] = np.eye(6)
-            F = scipy.linalg.expm(big)
+            F = expm(big)
             # forcing u(s) = c0 + c1 (s/h) + c2 (s/h)^2 over the step:
             # x+ = Phi x + G0 c0 + G1 c1 + G2 c2, as one (12, 30) matrix
             G = np.hstack([F[:n, :n], F[:n, n:n + 6], F[:n, n + 6:n + 12], 2.0 * F[:n, n + 12:]])
