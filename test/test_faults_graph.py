@@ -152,7 +152,7 @@ def test_tracker_dies_the_controller_holds_then_vents_and_the_valves_follow(ros_
 def test_controller_killed_valves_vent_then_restarted_controller_resumes(ros_node, launch, small_models):
     w = Watch(ros_node)
     launch('chordata_sim', 'sim')
-    start_valves(launch)
+    valves = start_valves(launch)
     mpc = start_controller(launch, small_models['deep'])
     publish_setpoint_path(ros_node, (-0.015, 0.01, 0.4485))
     assert w.spin_until(lambda: sum(m.qp_status.startswith('solved') for _, m in w.status) > 10, 90), mpc.output()
@@ -166,6 +166,10 @@ def test_controller_killed_valves_vent_then_restarted_controller_resumes(ros_nod
     t_vented = next(t for t, m in w.valve_state if t > t_last_cmd and m.vented)
     assert 'watchdog' in w.valve_state[-1][1].status
     assert all(v == 0.0 for v in w.valve_state[-1][1].setpoints_kpa)
+    # and the valves' console says so, a WARN line (not only /diagnostics)
+    assert dkmpc_testing.spin_until(ros_node, lambda: 'vented: watchdog: no valid command for' in valves.output(), 5)
+    line = next(ln for ln in valves.output().splitlines() if 'vented: watchdog' in ln)
+    assert line.startswith('[WARN]') and 'watchdog_timeout_s 0.25 s' in line, line
 
     t_restart = time.monotonic()
     start_controller(launch, small_models['deep'])

@@ -34,6 +34,8 @@ def test_help_lists_every_parameter_and_exits_0(launch, pkg, exe):
     assert proc.wait(timeout=30) == 0, proc.output()
     out = proc.output()
     assert out.startswith(f'usage: ros2 run {pkg} {exe}'), out
+    # written for users: no developer notes (issue 27 saw "ROS glue ...", "MpcNodeSettings (settings.py)")
+    assert not any(w in out for w in ('ROS glue', 'glue only', 'settings.py', 'Settings (')), out[:600]
     for cls in NODES[(pkg, exe)]:
         for name in names(cls):
             assert f'\n  {name} (' in out, (name, out)
@@ -57,6 +59,13 @@ def test_excite_help_sends_nothing(ros_node, launch):
                                                            'limits.max_kpa?)'),
     ('chordata_driver', 'valves', 'watchdog_timeout:=0.1', "'watchdog_timeout' (did you mean watchdog_timeout_s?)"),
     ('dkmpc_model', 'excite', 'duration:=20', "unknown parameter 'duration' (did you mean duration_s?)"),
+    # the names that differed between nodes (issue 27): the old one is refused naming the new
+    ('dkmpc_controller', 'reference', 'duration:=20', "unknown parameter 'duration' (renamed: it is duration_s now)"),
+    ('dkmpc_controller', 'reference', 'plausible_min_m:=[0.0,0.0,0.0]',
+     "unknown parameter 'plausible_min_m' (renamed: it is plausible.min_m now)"),
+    # a range error in the settings' words, not rclpy's "Parameter horizon out of range. Min: 1, ..."
+    ('dkmpc_controller', 'mpc', 'horizon:=500', 'mpc: horizon = 500 is outside [1, 200] steps'),
+    ('dkmpc_controller', 'reference', 'size:=5.0', 'reference: size = 5.0 is outside [0.0, 1.0] m'),
     ('chordata_sim', 'sim', 'arm.payload:=0.1', "unknown parameter 'arm.payload' (did you mean arm.payload_kg?)"),
     ('dkmpc_controller', 'reference', 'trajectry:=T', "(did you mean trajectory?)"),
     ('dkmpc_controller', 'viz', 'prt:=9000', "unknown parameter 'prt' (did you mean port?)"),
@@ -72,6 +81,21 @@ def test_a_mistyped_parameter_is_one_line_and_exit_2(launch, pkg, exe, arg, word
     out = proc.output()
     assert words in out and 'Traceback' not in out, out
     assert len([line for line in out.splitlines() if line.strip()]) == 1, out
+
+
+@pytest.mark.parametrize('pkg, exe', [('dkmpc_controller', 'reference'), ('chordata_driver', 'valves')])
+def test_a_params_file_that_is_not_there_is_one_line_and_exit_2(launch, pkg, exe):
+    out = one_line_exit_2(launch(pkg, exe, '--ros-args', '--params-file', '/no/such/file.yaml'))
+    assert out.strip() == f'{exe}: parameter file /no/such/file.yaml not found', out
+
+
+def test_reference_help_lists_every_trajectory(launch):
+    proc = launch('dkmpc_controller', 'reference', '--help')
+    assert proc.wait(timeout=30) == 0
+    line = next(ln for ln in proc.output().splitlines() if ln.strip().startswith('trajectory ('))
+    from dkmpc_controller.references import NAMES
+    for name in NAMES:
+        assert f' {name} ' in line.replace(',', ' ').replace('|', ' ').replace('(', ' '), (name, line)
 
 
 def one_line_exit_2(proc):

@@ -86,8 +86,18 @@ class CalibrateNode(Node):
             self.arm.vent_at_exit()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """Calibrates the camera against the arm's base: with the valves active and the tracker publishing
+in the camera frame (identity calibration, -p frame_id:=camera), it records the arm at rest and a
+few bounded single-channel moves, estimates the base frame, and writes a parameter file for the
+tracker (calibration.translation_m, calibration.rotation_xyzw) to -p output:=FILE.yaml.  Or it
+reads the same moves from a bag (-p bag:=PATH; nothing is commanded).  It always vents at the
+end, on Ctrl-C and on errors; exit code 1 when the estimate fails (the reason is printed).
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run chordata_driver calibrate', CalibrateNode, [CalibrateSettings], __doc__, args)
+    return run_node('ros2 run chordata_driver calibrate', CalibrateNode, [CalibrateSettings], HELP, args)
 
 
 if __name__ == '__main__':

@@ -69,8 +69,17 @@ class CheckNode(Node):
         self.arm.vent_at_exit()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The bring-up check of the real arm: with the valves active and the tracker publishing calibrated
+tips, it pulses each channel in turn (bounded) and reports per channel whether the tip moved, how
+far, which way and how late, and flags dead channels, swapped tubes, wrong directions, weak and slow
+channels.  It always vents at the end, on Ctrl-C and on errors; exit code 1 when a channel is
+flagged.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run chordata_driver check', CheckNode, [CheckSettings], __doc__, args)
+    return run_node('ros2 run chordata_driver check', CheckNode, [CheckSettings], HELP, args)
 
 
 if __name__ == '__main__':

@@ -175,8 +175,18 @@ class TrackerNode(LifecycleNode):
         self._release()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The tip tracker of the real arm: frames from the MicronTracker (backend mtc, its SDK's libMTC.so)
+or from another program over UDP (backend udp), turned into the tip in chordata_base and published
+on chordata/tip (metres).  A tip outside plausible.min_m..plausible.max_m (a unit or calibration
+mistake) is not published and /diagnostics warn; the box may change while it runs (ros2 param set
+/tracker plausible.max_m ...).  Hardware values and the calibration have no defaults; start from
+config/tracker.yaml and the output of calibrate.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run chordata_driver tracker', TrackerNode, [TrackerSettings], __doc__, args)
+    return run_node('ros2 run chordata_driver tracker', TrackerNode, [TrackerSettings], HELP, args)
 
 
 if __name__ == '__main__':

@@ -111,7 +111,12 @@ class ValvesNode(LifecycleNode):
             self.on_tick()
 
     def on_tick(self):
-        self.publish_state(self.driver.tick(self.now_s()))
+        trips = self.driver.core.counters['watchdog_trips']
+        state = self.driver.tick(self.now_s())
+        if self.driver.core.counters['watchdog_trips'] > trips:    # on the console, not only in /diagnostics
+            self.get_logger().warn(f'{state.status} (watchdog_timeout_s {self.s.watchdog_timeout_s:g} s): '
+                                   'every channel at 0 kPa until a new valid command')
+        self.publish_state(state)
 
     def publish_state(self, s):
         if self._handles:
@@ -143,8 +148,19 @@ def make_node():
     return node
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The valve driver of the real arm: it writes the pressure commands it receives on
+chordata/pressure_cmd to the valve controller (backend serial, modbus, or null for a dry run) and
+publishes the measured pressures on chordata/pressure_state.  It starts vented; each channel is
+clamped to limits.min_kpa..limits.max_kpa and ramps at max_rate_kpa_s; every channel vents when no
+valid command came for watchdog_timeout_s (a WARN line says so).  A lifecycle node: without
+-p autostart:=true it waits to be configured and activated.  Hardware values (serial.port, ...)
+have no defaults; start from config/valves.yaml.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run chordata_driver valves', make_node, [ValveSettings], __doc__, args)
+    return run_node('ros2 run chordata_driver valves', make_node, [ValveSettings], HELP, args)
 
 
 if __name__ == '__main__':

@@ -157,8 +157,18 @@ class SimNode(Node):
                                                   self.ros_ns(self.sim.t)))
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The simulated Chordata arm, on the same topics as the real drivers: it takes pressure commands on
+chordata/pressure_cmd and publishes the tracked tip (chordata/tip, 20 Hz, metres), the pressure
+state and /diagnostics.  plant:=rod simulates a Cosserat rod instead of the PCC model (its first
+start compiles for 1-1.5 min).  real_time_factor > 1 runs faster than real time and publishes
+/clock: start the other nodes with -p use_sim_time:=true.  Every physical parameter is
+section.name (arm.payload_kg, tracker.dropout_rate, ...); defaults in config/sim.yaml.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run chordata_sim sim', SimNode, [SimNodeSettings, SimConfig], __doc__, args)
+    return run_node('ros2 run chordata_sim sim', SimNode, [SimNodeSettings, SimConfig], HELP, args)
 
 
 if __name__ == '__main__':

@@ -171,8 +171,19 @@ class MPCNode(Node):
                                                   values, t_ns))
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The Koopman MPC controller: it reads the tip (chordata/tip) and the reference path
+(dkmpc/reference), and publishes a pressure command (chordata/pressure_cmd) and its status
+(dkmpc/status: tracking error, cost, solve time) every 1/control_rate_hz.  Without a fresh pose it
+holds the last command for hold_timeout_s, then vents.  -p model:=FILE.npz is required (a model
+written by train).  The weights (q, r, r_rate, terminal_weight), the offset-free and observer gains
+and reference_lead_s may change while it runs, e.g. ros2 param set /mpc q "[300.0]"; they are in
+use from the next tick.  For a model of the paper's state use --params-file config/paper_state.yaml.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run dkmpc_controller mpc', MPCNode, [MpcNodeSettings], __doc__, args)
+    return run_node('ros2 run dkmpc_controller mpc', MPCNode, [MpcNodeSettings], HELP, args)
 
 
 if __name__ == '__main__':

@@ -120,8 +120,18 @@ class ReferenceNode(Node):
             self.publish_lap()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """Publishes a reference trajectory for the mpc, latched on dkmpc/reference: each pose stamped with
+the time the tip should be there.  trajectory: the letters O, T, H, U, targets (set-points on a
+square), circle, figure8, steps (set-point steps), or a CSV file with columns t,x,y,z (s, m).  A path
+outside plausible.min_m..plausible.max_m (a CSV in millimetres) is refused.  The trajectory's
+settings may change while it runs (ros2 param set /reference trajectory T): the new path starts
+start_delay_s later.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run dkmpc_controller reference', ReferenceNode, [ReferenceSettings], __doc__, args)
+    return run_node('ros2 run dkmpc_controller reference', ReferenceNode, [ReferenceSettings], HELP, args)
 
 
 if __name__ == '__main__':

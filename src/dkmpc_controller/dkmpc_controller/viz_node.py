@@ -125,8 +125,16 @@ class VizNode(Node):
         self.server.stop()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The live view: a Foxglove WebSocket server (ws://127.0.0.1:8765 by default) showing the tip with
+its trail, the reference path, the backbone, the commanded and measured pressures and the
+controller's status.  In the Foxglove app: Open connection -> Foxglove WebSocket -> the address,
+then import the layout src/dkmpc_controller/config/foxglove_layout.json.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run dkmpc_controller viz', VizNode, [VizSettings], __doc__, args)
+    return run_node('ros2 run dkmpc_controller viz', VizNode, [VizSettings], HELP, args)
 
 
 if __name__ == '__main__':

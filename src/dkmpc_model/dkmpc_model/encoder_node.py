@@ -207,8 +207,16 @@ class EncoderNode(Node):
         return response
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """Serves a trained model: dkmpc/encode (tip points -> latent states) and dkmpc/decode (latent
+states -> tip points), and publishes its identity (model id, dimensions, training range) latched
+on dkmpc/model_info, so that the mpc and the reference can check they use the same model.
+-p model:=FILE.npz is required.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run dkmpc_model encoder', EncoderNode, [EncoderSettings], __doc__, args)
+    return run_node('ros2 run dkmpc_model encoder', EncoderNode, [EncoderSettings], HELP, args)
 
 
 if __name__ == '__main__':

@@ -92,8 +92,16 @@ class ExciteNode(Node):
         self.pub.wait_for_all_acked(Duration(seconds=2.0))
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """Random excitation for recording training data: every channel holds a random pressure for a random
+time, published on chordata/pressure_cmd for duration_s (or count commands), then final_kpa.  Run
+record beside it.  It waits for a subscriber (the valves or the sim) first; Ctrl-C ends it early
+with the final pressure.  upper_kpa cannot exceed rated_max_kpa.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run dkmpc_model excite', ExciteNode, [ExciteSettings], __doc__, args,
+    return run_node('ros2 run dkmpc_model excite', ExciteNode, [ExciteSettings], HELP, args,
                     signal_handler_options=SignalHandlerOptions.NO)
 
 

@@ -6,6 +6,8 @@
 - ``-h`` / ``--help`` prints the node's description and every parameter (type, default, range,
   meaning) and exits 0 before rclpy starts: no node, no publisher, no device is touched.
 - Any other argument outside ``--ros-args`` is refused (``mpc model:=x`` forgot ``--ros-args -p``).
+- A parameter file that is not there (``--params-file FILE``) is one line naming it and exit code 2
+  (rcl would raise a parse error of the whole command line).
 - A node that cannot be built (a bad or unknown parameter, a model file that does not load, a
   device that does not open) ends with one line and exit code 2.
 - Ctrl-C, SIGTERM and external shutdown end it quietly (exit 0), also when the shutdown catches a
@@ -14,6 +16,7 @@
   ``on_exit()`` (venting, final commands, reader threads), called in that order before it is
   destroyed.
 """
+import os
 import sys
 
 from .settings import SettingsError
@@ -28,6 +31,21 @@ def help_text(prog, description, settings):
     return '\n'.join(lines)
 
 
+def missing_params_files(argv):
+    """The --params-file arguments of argv (within --ros-args) that name no readable file."""
+    missing, in_ros = [], False
+    for i, a in enumerate(argv):
+        if a == '--ros-args':
+            in_ros = True
+        elif a == '--':
+            in_ros = False
+        elif in_ros and a == '--params-file' and i + 1 < len(argv):
+            path = argv[i + 1]
+            if not (os.path.isfile(path) and os.access(path, os.R_OK)):
+                missing.append(path)
+    return missing
+
+
 def run_node(prog, factory, settings, description, args=None, signal_handler_options=None):
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -35,7 +53,15 @@ def run_node(prog, factory, settings, description, args=None, signal_handler_opt
 
     name = prog.split()[-1]
     argv = list(sys.argv if args is None else args)
-    rest = remove_ros_args(argv)[1:]
+    for path in missing_params_files(argv):
+        where = '' if os.path.isabs(path) else f' (relative to {os.getcwd()})'
+        print(f'{name}: parameter file {path} not found{where}', file=sys.stderr)
+        return 2
+    try:
+        rest = remove_ros_args(argv)[1:]
+    except Exception as e:  # noqa: BLE001 - rcl's parse error of a malformed --ros-args: one line
+        print(f'{name}: bad --ros-args: {str(e).splitlines()[0]}', file=sys.stderr)
+        return 2
     if '-h' in rest or '--help' in rest:
         print(help_text(prog, description, settings))
         return 0

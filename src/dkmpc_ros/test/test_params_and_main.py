@@ -156,3 +156,13 @@ def test_a_callback_caught_by_the_shutdown_is_a_clean_end_other_errors_are_not()
     with pytest.raises(RuntimeError, match='context is invalid'):
         run_node('ros2 run pkg demo', factory(False), [Demo], '', ['demo'])
     assert made[-1].exited and not rclpy.ok()
+
+
+def test_a_missing_params_file_is_one_line_and_exit_2(capsys, tmp_path):
+    made = []
+    argv = ['demo', '--ros-args', '--params-file', str(tmp_path / 'nope.yaml')]
+    assert run_node('ros2 run pkg demo', lambda: made.append(1), [Demo], '', argv) == 2
+    assert not made and capsys.readouterr().err == f'demo: parameter file {tmp_path / "nope.yaml"} not found\n'
+    assert run_node('ros2 run pkg demo', lambda: made.append(1), [Demo], '',
+                    ['demo', '--ros-args', '--params-file', 'config/nope.yaml']) == 2
+    assert capsys.readouterr().err.startswith('demo: parameter file config/nope.yaml not found (relative to /')
