@@ -219,3 +219,37 @@ def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path, libmtc):
         r = by_time.get(round(t % 0.5, 6)) or by_time.get(round(t % 0.5 - 0.5, 6))
         assert r is not None and r[8] == 1, t                              # never an unseen frame
         assert conv.point_to_array(m.point) == pytest.approx([r[1] / 1000, 0.0, 0.5])
+
+
+def test_the_plausible_box_changes_while_the_tracker_runs(ros_node):
+    """plausible.max_m set on a running tracker judges the next frames; a box that is no box is refused
+    and the running one stays; the calibration stays read-only, saying why."""
+    from rclpy.parameter import Parameter
+    node = TrackerNode(context=ros_node.context, parameter_overrides=params(
+        backend='udp', udp__port=0, calibration__translation_m=[0.0, 0.0, 0.0],
+        calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
+    tips = []
+    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    send = lambda z: tx.sendto(f'{time.time()} 0 0 {z}'.encode(), ('127.0.0.1', node.backend.port))
+    try:
+        assert spin_both(ros_node, node, lambda: node.tip_pub.get_subscription_count() > 0, 10.0)
+        send(0.45)
+        assert spin_both(ros_node, node, lambda: len(tips) == 1, 10.0)
+        r = node.set_parameters([Parameter('plausible.max_m', value=[0.6, 0.6, 0.4])])[0]
+        assert r.successful, r.reason
+        send(0.45)                                   # now outside: not published
+        assert spin_both(ros_node, node, lambda: node.core.counters['implausible'] == 1, 10.0)
+        bad = node.set_parameters([Parameter('plausible.max_m', value=[0.6, 0.6, -0.5])])[0]
+        assert not bad.successful and bad.reason == ('tracker: plausible.min_m [-0.6, -0.6, -0.3] must be below '
+                                                     'plausible.max_m [0.6, 0.6, -0.5] on every axis')
+        assert node.core.plausible.hi.tolist() == [0.6, 0.6, 0.4]
+        ro = node.set_parameters([Parameter('calibration.translation_m', value=[0.0, 0.0, 0.1])])[0]
+        assert not ro.successful and ro.reason.startswith('tracker: calibration.translation_m cannot change while')
+        send(0.35)
+        assert spin_both(ros_node, node, lambda: len(tips) == 2, 10.0)
+        assert tips[-1].point.z == pytest.approx(0.35)
+    finally:
+        tx.close()
+        node.on_exit()
+        node.destroy_node()

@@ -24,8 +24,8 @@ from .settings import ReferenceSettings
 
 
 class ReferenceNode(Node):
-    def __init__(self):
-        super().__init__('reference')
+    def __init__(self, **kwargs):
+        super().__init__('reference', **kwargs)
         s = self.s = declare_settings(self, ReferenceSettings, on_change=self.on_change)
         self.t, self.xyz = self.path_of(s)
         self.pub = self.create_publisher(Path, s.topic, qos.LATCHED)

@@ -87,3 +87,38 @@ def test_a_weight_set_while_running_is_in_use_at_the_next_tick_and_no_command_is
     assert dkmpc_testing.spin_until(ros_node, lambda: len(status) > n + 10, 10)
     assert not any('retuned' in m.qp_status for m in status[n:])
     assert 'retuned q=[300.0]' in mpc.output()
+
+
+
+def test_the_reference_publishes_the_new_path_when_its_trajectory_changes(ros_node):
+    """The reference node in-process, its path heard over DDS: trajectory O -> T publishes T at once;
+    a size out of range or a path outside the box is refused, and the running path stays."""
+    from nav_msgs.msg import Path
+    from rclpy.qos import DurabilityPolicy
+
+    from dkmpc_controller.reference_node import ReferenceNode
+    from dkmpc_controller.references import make_trajectory
+    from dkmpc_ros.conversions import path_to_arrays
+    paths = []
+    ros_node.create_subscription(Path, topics.REFERENCE, paths.append, QoSProfile(
+        depth=5, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    ref = ReferenceNode(context=ros_node.context)
+    try:
+        assert dkmpc_testing.spin_both(ros_node, ref, lambda: len(paths) == 1, 10.0)
+        r = ref.set_parameters([Parameter('trajectory', value='T'), Parameter('duration_s', value=10.0)])
+        assert all(x.successful for x in r), [x.reason for x in r]
+        assert dkmpc_testing.spin_both(ros_node, ref, lambda: len(paths) == 3, 10.0)   # one path per change
+        t, xyz = path_to_arrays(paths[-1])
+        t_T, xyz_T = make_trajectory('T', duration=10.0)
+        np.testing.assert_allclose(xyz, xyz_T, atol=1e-9)
+        assert t[0] > time.time() + 1.0              # start_delay_s (2 s) after the change
+        bad = ref.set_parameters([Parameter('size', value=5.0)])[0]
+        assert not bad.successful and bad.reason == 'reference: size = 5.0 is outside [0.0, 1.0] m'
+        bad = ref.set_parameters([Parameter('centre', value=[0.0, 0.0, 0.9])])[0]
+        assert not bad.successful and 'is outside the plausible volume' in bad.reason, bad.reason
+        ro = ref.set_parameters([Parameter('plausible.max_m', value=[1.0, 1.0, 1.0])])[0]
+        assert not ro.successful and 'the box guards against a path in the wrong unit' in ro.reason
+        dkmpc_testing.spin_both(ros_node, ref, lambda: False, 0.5)
+        assert len(paths) == 3 and ref.get_parameter('trajectory').value == 'T'
+    finally:
+        ref.destroy_node()
