@@ -57,7 +57,9 @@ class CalibrateNode(Node):
     def run(self):
         s, log = self.s, self.get_logger()
         if s.bag:
-            rec = read_bag(s.bag, s.tip_topic, s.command_topic, s.camera_frame_id)
+            # a bag names its topics as recorded: the node's relative names resolved in its namespace
+            rec = read_bag(s.bag, self.resolve_topic_name(s.tip_topic), self.resolve_topic_name(s.command_topic),
+                           s.camera_frame_id)
             source = s.bag
         else:
             why = self.arm.wait_ready(s.wait_s)

@@ -80,7 +80,8 @@ class RosArm:
             pass
 
 
-def read_bag(path, tip_topic=topics.resolved(topics.TIP), command_topic=topics.resolved(topics.PRESSURE_CMD), frame_id=None):
+def read_bag(path, tip_topic=topics.resolved(topics.TIP), command_topic=topics.resolved(topics.PRESSURE_CMD),
+             frame_id=None):
     """A recording from a rosbag2 bag (the message definitions are those stored in it): commands by
     their header stamps, tips by theirs; tips in another frame than frame_id (if given) skipped."""
     from rosbags.highlevel import AnyReader

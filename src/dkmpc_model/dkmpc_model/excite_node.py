@@ -93,9 +93,9 @@ class ExciteNode(Node):
 
 
 # what --help says, for users (the module docstring above is for developers)
-HELP = """Random excitation for recording training data: every channel holds a random pressure for a random
-time, published on chordata/pressure_cmd for duration_s (or count commands), then final_kpa.  Run
-record beside it.  It waits for a subscriber (the valves or the sim) first; Ctrl-C ends it early
+HELP = """Random excitation for recording training data, published on chordata/pressure_cmd for
+duration_s (or count commands), then final_kpa: signal random (every channel holds a random pressure
+for a random time, the paper's), multiscale, multisine or mix (see signal below).  Run record beside it.  It waits for a subscriber (the valves or the sim) first; Ctrl-C ends it early
 with the final pressure.  upper_kpa cannot exceed rated_max_kpa.
 """
 
