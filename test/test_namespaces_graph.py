@@ -2,7 +2,6 @@
 each graph's topics move with it, each mpc commands only its own sim, and each arm tracks "O" at the
 error one arm alone has, within the run-to-run scatter.  The controllers use the small deep model of
 the `small_models` fixture (conftest.py)."""
-import time
 
 import numpy as np
 import pytest
