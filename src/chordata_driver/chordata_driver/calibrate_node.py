@@ -20,6 +20,7 @@ from chordata_driver import calibration as cal
 from chordata_driver.arm_protocol import HARD_MAX_KPA, run_plan
 from chordata_driver.ros_arm import RosArm, read_bag
 from chordata_driver.settings import ArmToolSettings
+from dkmpc_ros import topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
@@ -39,7 +40,7 @@ class CalibrateSettings(ArmToolSettings):
                              hi=10.0, unit='s')
     arm_length_m: float = param(0.45, 'rest tip distance from the base origin along the axis (with the marker)',
                                 lo=0.05, hi=3.0, unit='m')
-    tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in camera_frame_id)')
+    tip_topic: str = param(topics.TIP, 'tip input (PointStamped in camera_frame_id)')
     camera_frame_id: str = param('camera', 'frame the tips must be in (the tracker run with frame_id:=camera)')
     node_name: str = param('tracker', 'node name in the written params file')
 
@@ -56,7 +57,9 @@ class CalibrateNode(Node):
     def run(self):
         s, log = self.s, self.get_logger()
         if s.bag:
-            rec = read_bag(s.bag, s.tip_topic, s.command_topic, s.camera_frame_id)
+            # a bag names its topics as recorded: the node's relative names resolved in its namespace
+            rec = read_bag(s.bag, self.resolve_topic_name(s.tip_topic), self.resolve_topic_name(s.command_topic),
+                           s.camera_frame_id)
             source = s.bag
         else:
             why = self.arm.wait_ready(s.wait_s)
@@ -85,8 +88,18 @@ class CalibrateNode(Node):
             self.arm.vent_at_exit()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """Calibrates the camera against the arm's base: with the valves active and the tracker publishing
+in the camera frame (identity calibration, -p frame_id:=camera), it records the arm at rest and a
+few bounded single-channel moves, estimates the base frame, and writes a parameter file for the
+tracker (calibration.translation_m, calibration.rotation_xyzw) to -p output:=FILE.yaml.  Or it
+reads the same moves from a bag (-p bag:=PATH; nothing is commanded).  It always vents at the
+end, on Ctrl-C and on errors; exit code 1 when the estimate fails (the reason is printed).
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run chordata_driver calibrate', CalibrateNode, [CalibrateSettings], __doc__, args)
+    return run_node('ros2 run chordata_driver calibrate', CalibrateNode, [CalibrateSettings], HELP, args)
 
 
 if __name__ == '__main__':

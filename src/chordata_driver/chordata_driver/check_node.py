@@ -18,6 +18,7 @@ from chordata_driver import bringup_check as bc
 from chordata_driver.arm_protocol import run_plan
 from chordata_driver.ros_arm import RosArm
 from chordata_driver.settings import ArmToolSettings
+from dkmpc_ros import topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
@@ -35,7 +36,7 @@ class CheckSettings(ArmToolSettings):
     min_move_mm: float = param(1.0, 'a channel that moves the tip less than this is dead', lo=0.1, hi=50.0, unit='mm')
     direction_tol_deg: float = param(30.0, 'largest accepted direction error', lo=1.0, hi=60.0, unit='deg')
     slow_after_s: float = param(0.5, 'a delay over this is flagged slow', lo=0.01, hi=5.0, unit='s')
-    tip_topic: str = param('/chordata/tip', 'tip input (PointStamped in frame_id)')
+    tip_topic: str = param(topics.TIP, 'tip input (PointStamped in frame_id)')
     frame_id: str = param('chordata_base', 'frame the tips must be in (a calibrated tracker)')
     report: str = param('', 'also write the report to this file')
 
@@ -68,8 +69,17 @@ class CheckNode(Node):
         self.arm.vent_at_exit()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The bring-up check of the real arm: with the valves active and the tracker publishing calibrated
+tips, it pulses each channel in turn (bounded) and reports per channel whether the tip moved, how
+far, which way and how late, and flags dead channels, swapped tubes, wrong directions, weak and slow
+channels.  It always vents at the end, on Ctrl-C and on errors; exit code 1 when a channel is
+flagged.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run chordata_driver check', CheckNode, [CheckSettings], __doc__, args)
+    return run_node('ros2 run chordata_driver check', CheckNode, [CheckSettings], HELP, args)
 
 
 if __name__ == '__main__':

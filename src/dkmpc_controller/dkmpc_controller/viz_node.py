@@ -52,9 +52,11 @@ class VizNode(Node):
         self.ch_backbone = SceneUpdateChannel('/viz/backbone')
         self.ch_tf = FrameTransformChannel('/viz/tf')
         self.ch_tracking = json_channel('/viz/tracking', 'tracking')
-        self.ch_cmd = json_channel(s.command_topic, 'pressure_cmd')
-        self.ch_state = json_channel(s.pressure_state_topic, 'pressure_state')
-        self.ch_status = json_channel(s.status_topic, 'status')
+        # the Foxglove channels carry the ROS topics' resolved names (the layout plots /chordata/...)
+        name = lambda t: self.resolve_topic_name(t)
+        self.ch_cmd = json_channel(name(s.command_topic), 'pressure_cmd')
+        self.ch_state = json_channel(name(s.pressure_state_topic), 'pressure_state')
+        self.ch_status = json_channel(name(s.status_topic), 'status')
         self.trail = deque(maxlen=max(s.trail_length, 1))
         self.frame = s.frame_id
         self.path = None                          # (times s, xyz m) of the newest reference
@@ -123,8 +125,16 @@ class VizNode(Node):
         self.server.stop()
 
 
+# what --help says, for users (the module docstring above is for developers)
+HELP = """The live view: a Foxglove WebSocket server (ws://127.0.0.1:8765 by default) showing the tip with
+its trail, the reference path, the backbone, the commanded and measured pressures and the
+controller's status.  In the Foxglove app: Open connection -> Foxglove WebSocket -> the address,
+then import the layout src/dkmpc_controller/config/foxglove_layout.json.
+"""
+
+
 def main(args=None):
-    return run_node('ros2 run dkmpc_controller viz', VizNode, [VizSettings], __doc__, args)
+    return run_node('ros2 run dkmpc_controller viz', VizNode, [VizSettings], HELP, args)
 
 
 if __name__ == '__main__':
