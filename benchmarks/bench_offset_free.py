@@ -239,6 +239,7 @@ def hold_figures(model, model_path, sets, config, seed, sim_overrides, setpoint,
     """The held set-point on a plant with sim_overrides: {measured offset, true-tip offset, mean
     measured distance} in mm over the last WINDOW_S s of hold_s (module docstring)."""
     import numpy as np
+
     from chordata_sim.config import SimConfig
     from dkmpc_controller import evaluate_cli
     from dkmpc_controller.sim_closed_loop import run_closed_loop

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import bench_dynamics as bd   # noqa: E402 - its runner helpers, cells and table
+import bench_dynamics as bd
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANTS = ('pcc', 'rod')

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from dkmpc_ros import topics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,6 +71,7 @@ def default_model():
     if found:
         return found[0]
     import subprocess
+
     from dkmpc_ros.processes import executable_path
     d = ROOT / 'runs' / 'bench-soak'
     if not (d / 'deep.npz').is_file():
@@ -94,8 +96,9 @@ def main(argv=None):
     ap.add_argument('--json', default=None, help='also write the report here')
     args = ap.parse_args(argv)
     args.model = args.model or default_model()
-    from dkmpc_ros.processes import Process, executable_path, loopback_env
     import graph_bags
+
+    from dkmpc_ros.processes import Process, executable_path, loopback_env
     out = Path(args.out or tempfile.mkdtemp(prefix='dkmpc-soak-'))
     out.mkdir(parents=True, exist_ok=True)
     env = loopback_env()

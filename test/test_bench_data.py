@@ -12,9 +12,9 @@ def bdata():
     return dkmpc_testing.load_benchmark('data')
 
 
-def point(signal, minutes, seed, O):
+def point(signal, minutes, seed, o_mm):
     return {'row': f'{signal} {minutes}', 'signal': signal, 'minutes': minutes, 'seed': seed,
-            'cells': {} if O is None else {'O': O}, 'failed': {}}
+            'cells': {} if o_mm is None else {'O': o_mm}, 'failed': {}}
 
 
 def test_lengths_and_cache_folders(bdata):

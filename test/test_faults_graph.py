@@ -28,8 +28,9 @@ class Watch:
 
     def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticArray
-        from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
         from geometry_msgs.msg import PointStamped
+
+        from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
         self.node = node
         self.cmds, self.status, self.sim_state, self.valve_state, self.tips, self.diag = [], [], [], [], [], []
         sub = node.create_subscription
@@ -71,8 +72,8 @@ def start_valves(launch):
 
 def publish_setpoint_path(node, xyz):
     """A one-pose nav_msgs/Path (a set-point), latched, as a user would publish it."""
-    from nav_msgs.msg import Path
     from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Path
     pub = node.create_publisher(Path, '/dkmpc/reference', LATCHED)
     path = Path()
     path.header.frame_id = 'chordata_base'
@@ -163,7 +164,7 @@ def test_controller_killed_valves_vent_then_restarted_controller_resumes(ros_nod
     mpc.wait(10)
     t_last_cmd = w.cmds[-1][0]
     assert w.spin_until(lambda: w.valve_state[-1][1].vented, 5)
-    t_vented = next(t for t, m in w.valve_state if t > t_last_cmd and m.vented)
+    assert any(t > t_last_cmd and m.vented for t, m in w.valve_state)
     assert 'watchdog' in w.valve_state[-1][1].status
     assert all(v == 0.0 for v in w.valve_state[-1][1].setpoints_kpa)
     # and the valves' console says so, a WARN line (not only /diagnostics)

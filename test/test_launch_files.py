@@ -130,7 +130,7 @@ def test_a_group_pushes_its_namespace_and_scopes_its_lets(tmp_path):
             - node: {pkg: p, exec: d, name: d}
         - node: {pkg: p, exec: e, name: e, param: [{name: v, value: $(var v)}]}
         """)
-    names = lambda launch: [p.node_name for p in launch.processes]   # noqa: E731
+    names = lambda launch: [p.node_name for p in launch.processes]
     assert names(load(f)) == ['/a', '/sub/b', '/abs/c', '/other/d', '/e']
     launched = load(f, namespace='arm2')
     assert names(launched) == ['/arm2/a', '/arm2/sub/b', '/abs/c', '/other/d', '/e']
@@ -239,7 +239,7 @@ def test_robot_launch_has_no_default_for_the_hardware():
 
 
 def test_ros2_launch_cli_usage_errors_exit_2():
-    run = lambda *a: subprocess.run([sys.executable, str(ROS2), 'launch', *a], capture_output=True, text=True,  # noqa: E731
+    run = lambda *a: subprocess.run([sys.executable, str(ROS2), 'launch', *a], capture_output=True, text=True,
                                     timeout=60)
     r = run('dkmpc_controller', 'nope.launch.yaml')
     assert r.returncode == 2 and "file 'nope.launch.yaml' was not found" in r.stderr and 'sim.launch.yaml' in r.stderr

@@ -2,7 +2,6 @@
 import itertools
 
 import pytest
-
 from lossy_link import Direction
 
 

@@ -8,7 +8,6 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 import dkmpc_testing
-
 from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
@@ -32,8 +31,9 @@ class Arm:
     """What the test node hears of one arm's graph: its status and its reference path."""
 
     def __init__(self, node, ns):
-        from dkmpc_msgs.msg import ControllerStatus
         from nav_msgs.msg import Path
+
+        from dkmpc_msgs.msg import ControllerStatus
         self.ns, self.status, self.paths = ns, [], []
         name = lambda t: topics.resolved(t, ns or '/')
         node.create_subscription(ControllerStatus, name(topics.STATUS), self.status.append, RELIABLE)

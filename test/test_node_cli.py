@@ -3,8 +3,6 @@ is one line naming the parameter (and the closest known name) and exit 2."""
 import pytest
 
 import dkmpc_testing
-from dkmpc_ros.settings import names
-
 from chordata_driver.calibrate_node import CalibrateSettings
 from chordata_driver.check_node import CheckSettings
 from chordata_driver.settings import TrackerSettings, ValveSettings
@@ -13,6 +11,7 @@ from chordata_sim.sim_node import SimNodeSettings
 from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings, VizSettings
 from dkmpc_model.encoder_node import EncoderSettings
 from dkmpc_model.excitation import ExciteSettings
+from dkmpc_ros.settings import names
 
 NODES = {
     ('chordata_sim', 'sim'): [SimNodeSettings, SimConfig],

@@ -109,6 +109,7 @@ def test_topic_hz_reports_the_tracker_rate(sim):
 
 def test_topic_info_counts_endpoints_and_shows_qos(sim, ros_node):
     from geometry_msgs.msg import PointStamped
+
     from dkmpc_ros import qos
     ros_node.create_subscription(PointStamped, '/chordata/tip', lambda m: None, qos.STREAM_IN)
     deadline = time.monotonic() + 30

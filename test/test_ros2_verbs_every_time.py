@@ -103,7 +103,7 @@ def test_topic_pub_once(graph, ros_node):
         t0 = time.monotonic()
         p = subprocess.Popen([sys.executable, str(ROS2), 'topic', 'pub', '--once', '/verbs/pub', 'std_msgs/msg/String',
                               f'{{data: "hello {i}"}}'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        dkmpc_testing.spin_until(ros_node, lambda: p.poll() is not None and f'hello {i}' in got, 30)
+        dkmpc_testing.spin_until(ros_node, lambda p=p, i=i: p.poll() is not None and f'hello {i}' in got, 30)
         out, err = p.communicate(timeout=10)
         TIMES.setdefault('topic pub --once', []).append(time.monotonic() - t0)
         assert p.returncode == 0 and f'hello {i}' in got, f'try {i + 1}: {out}\n{err}'
@@ -125,7 +125,7 @@ def test_param_set_succeeds_on_a_writable_parameter_and_refuses_a_read_only_one(
         t0 = time.monotonic()
         p = subprocess.Popen([sys.executable, str(ROS2), 'param', 'set', fqn, 'gain', str(2.0 + i)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        dkmpc_testing.spin_until(ros_node, lambda: p.poll() is not None, 30)
+        dkmpc_testing.spin_until(ros_node, lambda p=p: p.poll() is not None, 30)
         out, err = p.communicate(timeout=10)
         TIMES.setdefault('param set', []).append(time.monotonic() - t0)
         assert p.returncode == 0 and out.strip() == 'Set parameter successful', f'try {i + 1}: {out}{err}'

@@ -7,10 +7,9 @@ The tests skip, saying why, where namespaces cannot be made (not root).
 """
 import time
 
+import graph_bags
 import numpy as np
 import pytest
-
-import graph_bags
 import two_hosts
 
 pytestmark = pytest.mark.graph

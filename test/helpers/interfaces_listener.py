@@ -5,11 +5,11 @@ import sys
 import time
 
 import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from geometry_msgs.msg import Point
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_msgs.srv import Decode, Encode
-from geometry_msgs.msg import Point
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 TIMEOUT = 30.0

@@ -3,12 +3,12 @@ serves /dkmpc/encode and /dkmpc/decode with a fixed toy lifting z = [x, y, z, x*
 import sys
 
 import rclpy
+from geometry_msgs.msg import Point
 from rclpy.executors import ExternalShutdownException
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_msgs.srv import Decode, Encode
-from geometry_msgs.msg import Point
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 

@@ -38,7 +38,7 @@ def load_metadata(path):
                    '(no bag folder with a metadata.yaml there)')
     try:
         info = yaml.safe_load(meta.read_text())['rosbag2_bagfile_information']
-        info['topics_with_message_count'], info['duration']['nanoseconds']      # noqa: B018 - the fields used
+        info['topics_with_message_count'], info['duration']['nanoseconds']
     except Exception as err:  # noqa: BLE001 - any malformed metadata: one line
         graph.fail(f'[ERROR] [ros2bag]: {meta} is not rosbag2 metadata ({type(err).__name__}: {err})')
     return meta.parent, info

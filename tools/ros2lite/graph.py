@@ -74,7 +74,7 @@ def wait_discovery(node, spin_time, query, ready=None):
     alone answered half a graph."""
     if ready is None:
         expected = local_participants()
-        ready = lambda _answer: graph_complete(node, expected)      # noqa: E731
+        ready = lambda _answer: graph_complete(node, expected)
     start = time.monotonic()
     last = (other_nodes(node), query())
     last_change = start

@@ -347,7 +347,7 @@ def _safe_eval(expr, file):
         for node in ast.walk(tree):
             if isinstance(node, ast.Attribute) and node.attr.startswith('_'):
                 raise ValueError('private attribute')
-        return str(eval(compile(tree, '<eval>', 'eval'), {'__builtins__': {}}, dict(_EVAL_NAMES)))  # noqa: S307
+        return str(eval(compile(tree, '<eval>', 'eval'), {'__builtins__': {}}, dict(_EVAL_NAMES)))
     except Exception as e:  # noqa: BLE001 - any bad expression: one line naming it
         raise LaunchError(f"{file}: $(eval '{expr}') failed: {type(e).__name__}: {e}") from None
 

@@ -32,6 +32,7 @@ def write_rbf_artifact(path, n_c=5, seed=0):
     """A small random (stable) RBF Koopman model file over the simulator's tip box, saved at ``path``:
     a real artifact for graph tests of the mpc that do not need it to track well (seconds, no training)."""
     import numpy as np
+
     from dkmpc_model.artifact import KoopmanModel
     rng = np.random.default_rng(seed)
     nz = 3 + n_c

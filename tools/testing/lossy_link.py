@@ -102,7 +102,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog='lossy_link', description=__doc__.split('\n\n')[0])
     for side in ('a', 'b'):
         ap.add_argument(f'--ns-{side}', required=True, help=f'network namespace of side {side.upper()}')
-        ap.add_argument(f'--tap-{side}', required=True, help=f'TAP device in it (created beforehand)')
+        ap.add_argument(f'--tap-{side}', required=True, help='TAP device in it (created beforehand)')
     for d in ('ab', 'ba'):
         ap.add_argument(f'--loss-{d}', type=float, default=0.0, help=f'{d[0].upper()}->{d[1].upper()} loss, 0..1')
         ap.add_argument(f'--delay-{d}', type=float, default=0.0, help=f'{d[0].upper()}->{d[1].upper()} delay, s')

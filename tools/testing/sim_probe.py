@@ -5,8 +5,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
+from dkmpc_ros import topics
 
 NAME = 'chordata_sim: simulator'
 

@@ -26,7 +26,6 @@ from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
 
 
-
 @dataclass
 class CalibrateSettings(ArmToolSettings):
     output: str = param('tracker_calibration.yaml', 'params file to write (for the tracker, after tracker.yaml)')

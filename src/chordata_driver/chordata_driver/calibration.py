@@ -167,7 +167,7 @@ def moves_from_recording(recording, average_s=1.5, min_run_s=None):
 
 def params_yaml(res: CalibrationResult, node_name='tracker', source=''):
     """The tracker's params file with the result (load it after config/tracker.yaml)."""
-    fmt = lambda v: '[' + ', '.join(f'{x:.9g}' for x in v) + ']'    # noqa: E731
+    fmt = lambda v: '[' + ', '.join(f'{x:.9g}' for x in v) + ']'
     lines = [f'# written by ros2 run chordata_driver calibrate{(" from " + source) if source else ""}',
              '# p_base = R(rotation_xyzw) p_camera + translation_m',
              f'# rest tip in the camera frame: {fmt(res.rest_tip_camera_m)} m; base axis there: {fmt(res.axis_camera)}',

@@ -24,7 +24,6 @@ from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
 
 
-
 @dataclass
 class CheckSettings(ArmToolSettings):
     channels: list = param([0, 1, 2, 3, 4, 5, 6, 7, 8], 'channels to pulse, in this order')

@@ -20,9 +20,20 @@ import time
 import tty
 from dataclasses import dataclass
 
-from chordata_driver.fake_valve_codec import (ACK, FLAG_WATCHDOG, NAK, NAK_BAD_COUNT,  # noqa: F401
-                                              NAK_BAD_TYPE, NAK_OUT_OF_RANGE, SETPOINTS, SOF, VENT, WireCodec)
+from chordata_driver.fake_valve_codec import (  # noqa: F401
+    ACK,
+    FLAG_WATCHDOG,
+    NAK,
+    NAK_BAD_COUNT,
+    NAK_BAD_TYPE,
+    NAK_OUT_OF_RANGE,
+    SETPOINTS,
+    SOF,
+    VENT,
+    WireCodec,
+)
 from chordata_driver.wire_faults import FAULTS, FrameSplitter, damage_answer, flip_bit
+
 
 @dataclass
 class Received:

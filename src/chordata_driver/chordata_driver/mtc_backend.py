@@ -86,7 +86,7 @@ class MtcTrackerBackend(TrackerBackend):
             lib = ctypes.CDLL(self.library)
         except OSError as e:
             raise MTCError(f'mtc backend: cannot load {self.library}: {e}') from e
-        H, I, D, C = self._H, ctypes.c_int, ctypes.c_double, ctypes.c_char_p
+        H, I, D, C = self._H, ctypes.c_int, ctypes.c_double, ctypes.c_char_p   # noqa: E741 - the C types, short
         P = ctypes.POINTER
         sigs = {
             'MTLastErrorString': ([], C), 'ResetMTTime': ([], None),

@@ -9,9 +9,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dkmpc_ros import topics
-from dkmpc_ros.settings import param, section
-
 from chordata_driver.rigid_transform import RigidTransform
 from chordata_driver.tracker_clock import ClockMapper
 from chordata_driver.tracker_core import PlausibleVolume, TrackerCore
@@ -19,6 +16,8 @@ from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_modbus import ModbusTransport
 from chordata_driver.valve_transports import NullTransport, SerialTransport
+from dkmpc_ros import topics
+from dkmpc_ros.settings import param, section
 
 CAMERAS = ('mtc', 'udp')
 

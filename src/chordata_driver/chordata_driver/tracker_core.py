@@ -12,11 +12,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from chordata_driver.rigid_transform import (  # noqa: F401
+    RigidTransform,
+    fmt_vector,
+    quat_multiply,
+    quat_normalized,
+    quat_to_matrix,
+    unit_quaternion,
+)
+from chordata_driver.tracker_clock import ClockMapper
 from dkmpc_ros.conversions import ERROR, OK, WARN
-
-from chordata_driver.rigid_transform import (RigidTransform, fmt_vector, quat_multiply,  # noqa: F401
-                                             quat_normalized, quat_to_matrix, unit_quaternion)
-from chordata_driver.tracker_clock import ClockMapper  # noqa: F401 - imported from here by the settings
 
 # No tracker measures this far (MicronTracker: about 2 m); a camera point beyond it that becomes
 # plausible once divided by 1000 was sent in millimetres where metres were expected.

@@ -21,9 +21,8 @@ from rclpy.lifecycle import TransitionCallbackReturn
 
 from chordata_driver.settings import TrackerSettings, build_tracker
 from chordata_driver.tracker_core import PlausibleVolume
-from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos
+from dkmpc_ros import qos, topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 
@@ -73,7 +72,7 @@ class TrackerNode(LifecycleNode):
             if self.backend is None:                       # configured again after a cleanup
                 self.backend, self.core = build_tracker(s)
             self.backend.open()
-        except Exception as e:
+        except Exception as e:          # noqa: BLE001 - any failure of a device or its library: said, not raised
             self.configure_error = f'{type(e).__name__}: {e}'
             self.get_logger().error(f'configure failed: {self.configure_error}')
             try:
@@ -129,7 +128,7 @@ class TrackerNode(LifecycleNode):
         while not self._stop.is_set():
             try:
                 self._read_one(timeout)
-            except Exception as e:          # the device failed: report, wait, try again
+            except Exception as e:  # noqa: BLE001 - the device failed, whatever the error: report, wait, retry
                 with self._lock:
                     self.errors += 1
                     self.last_error = f'{type(e).__name__}: {e}'

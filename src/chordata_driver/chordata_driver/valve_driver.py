@@ -105,7 +105,7 @@ class ValveDriver:
         try:
             self.transport.reconnect()
             self.transport.vent()          # the first thing the device hears again: vent
-        except Exception as e:             # still gone (LinkLost, TransportError, OSError)
+        except Exception as e:  # noqa: BLE001 - still gone (LinkLost, TransportError, OSError, a driver's own)
             self.last_error = f'reconnect: {type(e).__name__}: {e}'
             return
         self.counters['reconnects'] += 1
@@ -133,7 +133,7 @@ class ValveDriver:
             except LinkLost as e:   # the device is gone: vented here, reopened now and then
                 self._link_lost(e, now)
                 sp = self.core.step(now)   # what stands now: vented
-            except Exception as e:  # the link failed: report, keep trying next tick
+            except Exception as e:  # noqa: BLE001 - the link failed, whatever the error: report, retry next tick
                 self.counters['transport_errors'] += 1
                 self.consecutive_failures += 1
                 self.last_error = f'{type(e).__name__}: {e}'
@@ -152,7 +152,7 @@ class ValveDriver:
             return                         # nothing to reach; the board's own watchdog vents it
         try:
             self.transport.vent()
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - venting must never raise: the error is counted and said
             self.counters['transport_errors'] += 1
             self.last_error = f'vent on {reason}: {type(e).__name__}: {e}'
 

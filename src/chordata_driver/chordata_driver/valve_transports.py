@@ -132,7 +132,7 @@ class SerialTransport(ValveTransport):
         if self._ser is not None:
             try:
                 self._ser.close()
-            except Exception:           # closing a port whose device is gone may fail: it is closed
+            except Exception:  # noqa: BLE001 - closing a port whose device is gone may fail: it is closed
                 pass
             self._ser = None
 

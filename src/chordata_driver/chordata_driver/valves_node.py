@@ -14,9 +14,8 @@ from rclpy.lifecycle import TransitionCallbackReturn
 
 from chordata_driver.settings import ValveSettings, build_valves, valve_limits
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos
+from dkmpc_ros import qos, topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 
@@ -50,7 +49,7 @@ class ValvesNode(LifecycleNode):
         try:
             driver = build_valves(s)
             driver.open()
-        except Exception as e:
+        except Exception as e:          # noqa: BLE001 - any failure of the device: said, the node stays up
             self.configure_error = str(e)
             self.get_logger().error(f'configure failed: {e}')
             return TransitionCallbackReturn.FAILURE

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_directory
+from geometry_msgs.msg import PointStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from chordata_driver.fake_valve_mcu import FakeValveMCU
@@ -27,7 +28,6 @@ from chordata_driver.valves_node import ValvesNode
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as cv
 from dkmpc_testing import spin_both
-from geometry_msgs.msg import PointStamped
 
 RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 BEST_EFFORT = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -125,14 +125,14 @@ def test_valves_clamp_to_the_documented_range(valves):
     d = active(node)
     period, t = 1.0 / node.s.rate_hz, 1000.0
     out = []
-    for k in range(40):                           # 0.8 s: the ramp at 200 kPa/s reaches 40 in 0.2 s
+    for _ in range(40):                           # 0.8 s: the ramp at 200 kPa/s reaches 40 in 0.2 s
         d.command([55.0] * 9, t)
         out.append(d.tick(t).setpoints_kpa)
         t += period
     assert max(s.max() for s in out) == pytest.approx(40.0) and out[-1] == pytest.approx([40.0] * 9)
     assert d.core.counters['clamped'] == 40 * 9
     assert wait_for(lambda: device_last(dev) == (40.0,) * 9), device_last(dev)
-    for k in range(40):
+    for _ in range(40):
         d.command([0.0] * 4 + [-5.0] * 5, t)
         s = d.tick(t)
         t += period
@@ -164,7 +164,7 @@ def test_valves_ramp_at_the_documented_rate_and_a_stall_does_not_jump(valves):
     assert ramp == pytest.approx([min(40.0, 200.0 * period * k) for k in range(1, 14)])
     assert ramp[9] == pytest.approx(40.0) and ramp[8] < 40.0          # 40 kPa at 0.2 s, not before
     t += 13 * period
-    for k in range(15):                             # back down to 0 kPa (ramped, not vented)
+    for _ in range(15):                             # back down to 0 kPa (ramped, not vented)
         d.command([0.0] * 9, t)
         s = d.tick(t)
         t += period
@@ -192,6 +192,7 @@ def test_valves_wait_unconfigured_without_autostart():
     drives nothing until the lifecycle services configure and activate it (make_node is the node's
     main)."""
     import rclpy
+
     from chordata_driver.valves_node import make_node
     with FakeValveMCU(watchdog_s=600.0) as dev:
         rclpy.init(args=ros_args('valves.yaml', backend='serial', serial__port=dev.port))
@@ -340,7 +341,7 @@ def send_and_collect(ros_node, node, frames, sentinel=(0.0, 0.0, 0.45)):
         for sock, xyz in frames:
             sock.sendto(format_datagram(time.time(), xyz), ('127.0.0.1', port))
         lo.sendto(format_datagram(time.time(), sentinel), ('127.0.0.1', port))
-        done = lambda: tips and cv.point_to_array(tips[-1].point) == pytest.approx(sentinel)   # noqa: E731
+        done = lambda: tips and cv.point_to_array(tips[-1].point) == pytest.approx(sentinel)
         assert spin_both(ros_node, node, done, 10.0), [cv.point_to_array(m.point) for m in tips]
     finally:
         lo.close()

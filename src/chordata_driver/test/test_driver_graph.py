@@ -15,11 +15,11 @@ from geometry_msgs.msg import PointStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
-from dkmpc_ros import conversions as conv
 from chordata_driver import serial_protocol as sp
 from chordata_driver.fake_valve_mcu import FakeValveMCU, RandomFaults
 from chordata_driver.udp_backend import format_datagram
 from dkmpc_msgs.msg import PressureCommand, PressureState
+from dkmpc_ros import conversions as conv
 
 CONFIG = os.path.join(get_package_share_directory('chordata_driver'), 'config')
 MAX_KPA, RATE, STEP_DT = 30.0, 100.0, 0.02     # STEP_DT = 1 / rate_hz: at most 2 kPa per frame

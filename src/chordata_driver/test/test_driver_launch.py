@@ -40,7 +40,7 @@ def test_robot_launch_drives_the_valves_publishes_tips_and_vents_first_on_ctrl_c
                               f'serial_port:={dev.port}', f'mtc_library:={libmtc}', f'calibration_dir:={calib_dir}',
                               f'marker_dir:={marker_dir}', 'marker_name:=tip', f'calibration:={cal}'],
                              stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        out = lambda: (tmp_path / 'launch.log').read_text()            # noqa: E731
+        out = lambda: (tmp_path / 'launch.log').read_text()
         try:
             assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=60), out()
             assert dkmpc_testing.spin_until(ros_node, lambda: len(tips) >= 10, 60), out()

@@ -11,9 +11,9 @@ from pymodbus.simulator import DataType, SimData, SimDevice
 
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
-from dkmpc_ros.conversions import ERROR, WARN
 from chordata_driver.valve_modbus import ModbusTransport
 from chordata_driver.valve_transports import TransportError
+from dkmpc_ros.conversions import ERROR, WARN
 
 DEVICE_ID = 3
 SETPOINTS_AT, MEASURED_AT = 10, 40
@@ -34,7 +34,7 @@ class ModbusServer:
         self.thread = None
 
     def start(self):
-        regs = lambda values: [SimData(0, count=100, values=values, datatype=DataType.REGISTERS)]  # noqa: E731
+        regs = lambda values: [SimData(0, count=100, values=values, datatype=DataType.REGISTERS)]
         ir = [0] * 100
         ir[MEASURED_AT:MEASURED_AT + 9] = MEASURED
         device = SimDevice(DEVICE_ID, simdata=([SimData(0, count=16, values=False, datatype=DataType.BITS)],

@@ -8,17 +8,18 @@ import time
 
 import numpy as np
 import pytest
-from rclpy.qos import qos_profile_sensor_data
-from geometry_msgs.msg import PointStamped
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from rclpy.qos import qos_profile_sensor_data
 
 from chordata_driver.mtc_backend import MTCError, MtcTrackerBackend
 from chordata_driver.settings import TrackerSettings, build_tracker
 from chordata_driver.tracker_core import WARN, ClockMapper, RigidTransform, TrackerCore, quat_to_matrix
 from chordata_driver.udp_backend import UdpTrackerBackend, format_datagram
 from dkmpc_ros import conversions as conv
-from dkmpc_testing import node_params as params, spin_both
 from dkmpc_ros.settings import from_flat
+from dkmpc_testing import node_params as params
+from dkmpc_testing import spin_both
 
 TIP_OFFSET_MM = np.array([20.0, -10.0, 35.0])          # tip in the marker frame
 PIVOT_MM = np.array([15.0, -30.0, 420.0])              # where the tip stays, camera frame

@@ -9,16 +9,17 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.qos import qos_profile_sensor_data
 
-from dkmpc_ros import conversions as conv
-from dkmpc_testing import node_params as params, spin_both
 from chordata_driver import serial_protocol as sp
 from chordata_driver.fake_valve_mcu import FakeValveMCU
 from chordata_driver.settings import ValveSettings, build_valves
-from dkmpc_ros.settings import SettingsError, from_flat, validate
 from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
 from dkmpc_msgs.msg import PressureCommand, PressureState
+from dkmpc_ros import conversions as conv
+from dkmpc_ros.settings import SettingsError, from_flat, validate
+from dkmpc_testing import node_params as params
+from dkmpc_testing import spin_both
 
 
 def test_valve_settings_name_what_is_wrong():

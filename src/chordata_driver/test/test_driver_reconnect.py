@@ -8,8 +8,8 @@ import numpy as np
 from chordata_driver import serial_protocol as sp
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
-from dkmpc_ros.conversions import ERROR, WARN
 from chordata_driver.valve_transports import SerialTransport
+from dkmpc_ros.conversions import ERROR, WARN
 
 
 def test_serial_device_unplugged_and_back(valve_device, tmp_path):

@@ -5,11 +5,10 @@ import numpy as np
 import pytest
 
 from chordata_driver import serial_protocol as sp
-from chordata_driver.fake_valve_mcu import FakeValveMCU
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
-from dkmpc_ros.conversions import ERROR, OK, WARN
 from chordata_driver.valve_transports import NullTransport, SerialTransport, TransportError
+from dkmpc_ros.conversions import ERROR, OK, WARN
 
 
 def core(**kw):

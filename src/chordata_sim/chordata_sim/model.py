@@ -276,7 +276,7 @@ class ArmModel:
         J = (self.mass_points(q + d) - self.mass_points(q - d)) / (2 * eps)   # (6 dq, 7, 3)
         M = np.einsum('k,akx,bkx->ab', self.masses, J, J)
         for s in range(N_SEGMENTS):
-            for body, inertia, frac in (('mid', self.inertia_mid[s], 0.5), ('end', self.inertia_end[s], 1.0)):
+            for _body, inertia, frac in (('mid', self.inertia_mid[s], 0.5), ('end', self.inertia_end[s], 1.0)):
                 Jw = np.zeros((2, 6))
                 for j in range(s):
                     Jw[:, 2 * j:2 * j + 2] = np.eye(2)

@@ -18,8 +18,7 @@ One loop of many steps avoids PyElastica's Python dispatch per step (about 4x fa
 """
 import numba
 import numpy as np
-from elastica.rod.cosserat_rod import (_compute_internal_forces, _compute_internal_torques,
-                                       _update_accelerations)
+from elastica.rod.cosserat_rod import _compute_internal_forces, _compute_internal_torques, _update_accelerations
 from elastica.rod.data_structures import overload_operator_kinematic_numba
 
 

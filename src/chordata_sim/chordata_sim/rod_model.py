@@ -206,7 +206,7 @@ class RodArm:
         x = self.rod.position_collection
         pts = [x[:, 0]]
         start = 0
-        for s, ne in enumerate(self.n_per_segment):
+        for ne in self.n_per_segment:
             for k in range(1, n_per_segment + 1):
                 u = start + k * ne / n_per_segment
                 i = min(int(np.floor(u)), x.shape[1] - 2)

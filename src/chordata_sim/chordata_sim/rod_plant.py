@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import N_CHANNELS, SimConfig
-from .pneumatics import NS, PneumaticPlant, Pneumatics, check_pressures, to_ns  # noqa: F401 (re-exported)
+from .pneumatics import NS, PneumaticPlant, Pneumatics, check_pressures, to_ns
 from .rod_model import RodArm
 
 CHUNK_S = 0.005        # s: the most rod time between two evaluations of the pneumatics
@@ -106,14 +106,15 @@ class RodPlant(PneumaticPlant):
     @property
     def mode_freqs_hz(self):
         """The six lowest bending modes at rest (Hz, in x/y pairs), from the linearised step map."""
-        if self._modes is None:
-            from .rod_modes import linear_modes
-            self._modes = linear_modes(RodArm(self.config))
-        f, _ = self._modes
-        return f
+        return self._linear_modes()[0]
 
     @property
     def mode_damping(self):
         """Damping ratios of those modes."""
-        self.mode_freqs_hz
-        return self._modes[1]
+        return self._linear_modes()[1]
+
+    def _linear_modes(self):
+        if self._modes is None:              # computed once, on first use (a few seconds)
+            from .rod_modes import linear_modes
+            self._modes = linear_modes(RodArm(self.config))
+        return self._modes

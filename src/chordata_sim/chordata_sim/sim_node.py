@@ -18,9 +18,8 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos
+from dkmpc_ros import qos, topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param

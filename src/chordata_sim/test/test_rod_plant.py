@@ -135,7 +135,7 @@ def test_step_response_agrees_with_pcc():
         final = sim.static_tip(one(0))[0]
         x = step_x(sim, one(0))
         res[plant] = ((x.min() - final) / final, (np.argmin(x) + 1) * 0.005, x[-1] / final)
-    (o_r, t_r, s_r), (o_p, t_p, s_p) = res['rod'], res['pcc']
+    (o_r, t_r, s_r), (o_p, t_p, _) = res['rod'], res['pcc']
     assert abs(o_r - o_p) < 0.03 and 0.28 < o_r < 0.38, res
     assert abs(t_r - t_p) < 0.1 * t_p, res
     assert abs(s_r - 1.0) < 0.01, res                     # settled after 3 s

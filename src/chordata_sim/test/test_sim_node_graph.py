@@ -6,14 +6,13 @@ import numpy as np
 import pytest
 from ament_index_python.packages import get_package_share_directory
 from rosgraph_msgs.msg import Clock
+from sim_probe import Probe
 from visualization_msgs.msg import MarkerArray
 
 import dkmpc_testing
-from sim_probe import Probe
-
-from dkmpc_ros import conversions as cv
 from chordata_sim.config import SimConfig
 from chordata_sim.simulator import Simulator
+from dkmpc_ros import conversions as cv
 
 pytestmark = pytest.mark.graph
 PARAMS = os.path.join(get_package_share_directory('chordata_sim'), 'config', 'sim.yaml')

@@ -2,13 +2,12 @@
 import numpy as np
 import pytest
 from rosgraph_msgs.msg import Clock
+from sim_probe import Probe
 from visualization_msgs.msg import MarkerArray
 
 import dkmpc_testing
-from dkmpc_ros import conversions as cv
 from chordata_sim.simulator import Simulator
-
-from sim_probe import Probe
+from dkmpc_ros import conversions as cv
 
 pytestmark = pytest.mark.graph
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
+from chordata_sim import workspace
 from chordata_sim.config import SimConfig
 from chordata_sim.simulator import Simulator
-from chordata_sim import workspace
 
 L_TOTAL = 0.45
 

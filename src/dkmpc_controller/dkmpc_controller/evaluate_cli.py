@@ -59,6 +59,7 @@ def load_settings(config, sets, model_path):
 
     Returns (MpcNodeSettings, the parameter files in order)."""
     import yaml
+
     from dkmpc_ros.params_files import from_params_files
     from dkmpc_ros.settings import SettingsError
 
@@ -69,7 +70,7 @@ def load_settings(config, sets, model_path):
         return from_params_files(MpcNodeSettings, files, 'mpc', dict(values, model=str(model_path)),
                                  where='evaluate: controller settings'), files
     except (SettingsError, yaml.YAMLError) as e:
-        raise SystemExit(str(e))
+        raise SystemExit(str(e)) from None
 
 
 def controller_config(config, sets, model_path, graph=False):
@@ -174,6 +175,7 @@ def sim_config_for(sim_sets):
     if not sim_sets:
         return None
     import yaml
+
     from chordata_sim.config import SimConfig
     return SimConfig().with_overrides({k: yaml.safe_load(v) for k, v in sim_sets.items()})
 

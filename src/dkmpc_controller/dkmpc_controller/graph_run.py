@@ -14,9 +14,8 @@ import time
 
 import numpy as np
 
-from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos
+from dkmpc_ros import qos, topics
 from dkmpc_ros.processes import ExecutableNotFound, Process, loopback_env
 
 from .closed_loop_result import ClosedLoopResult
@@ -40,11 +39,11 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
     env = loopback_env()
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
     import rclpy
-
-    from dkmpc_msgs.msg import ControllerStatus, PressureCommand
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Path as PathMsg
     from rclpy.parameter import Parameter
+
+    from dkmpc_msgs.msg import ControllerStatus, PressureCommand
     log_dir = log_dir or tempfile.mkdtemp(prefix='dkmpc-eval-graph-')
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -89,7 +88,7 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
         now = lambda: node.get_clock().now().nanoseconds * 1e-9
         spin_until(lambda: now() > track.end + 0.5, timeout_s)
     except ExecutableNotFound as e:
-        raise SystemExit(f'evaluate --graph: {e}')
+        raise SystemExit(f'evaluate --graph: {e}') from None
     finally:
         for p in reversed(procs):
             p.stop()

@@ -15,15 +15,22 @@ encode, normalize_u, denormalize_u, normalize_x).
 """
 import time
 from dataclasses import asdict, dataclass, field, fields
+
 import numpy as np
 
+from dkmpc_model.history import StateBuffer, StateSpec
 from dkmpc_ros.settings import from_flat, param
 
-from dkmpc_model.history import StateBuffer, StateSpec
-
 from .condense import Condensed, MPCProblem, as_diag
-from .estimator import (DISTURBANCES, IntegralEstimator, KalmanEstimator, LatentFilterEstimator, ObserverTuning,
-                        PlainEstimator, encoder_noise_cov)
+from .estimator import (
+    DISTURBANCES,
+    IntegralEstimator,
+    KalmanEstimator,
+    LatentFilterEstimator,
+    ObserverTuning,
+    PlainEstimator,
+    encoder_noise_cov,
+)
 from .solvers import BACKENDS, SolverSettings, make_solver
 from .status import Status, StepReport
 from .targets import TargetCalculator

@@ -22,18 +22,17 @@ import json
 import sys
 import time
 
-from rclpy.node import Node
-
 from diagnostic_msgs.msg import DiagnosticArray
-from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
-from dkmpc_ros import topics
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos
-from dkmpc_ros.node_main import run_node
-from dkmpc_ros.params import declare_settings
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
+from rclpy.node import Node
 from std_msgs.msg import String
+
+from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
+from dkmpc_ros import conversions as cv
+from dkmpc_ros import qos, topics
+from dkmpc_ros.node_main import run_node
+from dkmpc_ros.params import declare_settings
 
 from .control_loop import ControlLoop, pressure_max_age_for
 from .mpc import KoopmanMPC

@@ -143,7 +143,7 @@ def run(changes, plan, sim_config, ctx, out=None, no_plots=False):
     (evaluate_cli.main); sim_config: the base plant (None: the defaults).  Returns the exit code."""
     from chordata_sim.config import ConfigError, SimConfig
 
-    from .evaluate_cli import run_plan, write_runs   # here: evaluate_cli imports this module
+    from .evaluate_cli import run_plan, write_runs  # here: evaluate_cli imports this module
     base = sim_config or SimConfig()
     rows = []
     for change in changes:

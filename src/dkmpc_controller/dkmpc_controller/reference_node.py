@@ -10,14 +10,14 @@ import json
 import sys
 
 import numpy as np
+from nav_msgs.msg import Path
 from rclpy.node import Node
+from std_msgs.msg import String
 
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
-from nav_msgs.msg import Path
-from std_msgs.msg import String
 
 from .references import check_plausible, excursion, make_trajectory
 from .settings import ReferenceSettings

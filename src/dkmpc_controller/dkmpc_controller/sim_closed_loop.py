@@ -36,7 +36,7 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     loop.on_reference(track)
     t_end = track.end + tail_s
     n_ticks = int(np.ceil(t_end / dt)) + 1
-    stamps, tips, trues, us, tus, steps, solves, iters = [], [], [], [], [], [], [], []
+    stamps, tips, us, tus, steps, solves, iters = [], [], [], [], [], [], []
     statuses = {}
     stages = {k: [] for k in ('encode', 'estimate', 'target', 'qp')}
     true_at = {}

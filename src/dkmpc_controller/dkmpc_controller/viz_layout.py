@@ -9,6 +9,7 @@ controller status (the qp_status word, solve and step times).
 import json
 
 import foxglove.layouts as fl
+
 from dkmpc_ros import topics
 
 CHANNELS = 9      # Chordata's; more channels show in the raw message panels

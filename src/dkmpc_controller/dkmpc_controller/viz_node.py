@@ -15,17 +15,17 @@ from collections import deque
 
 import foxglove
 from foxglove.channels import FrameTransformChannel, SceneUpdateChannel
+from geometry_msgs.msg import PointStamped
+from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import Marker, MarkerArray
 
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
-from geometry_msgs.msg import PointStamped
-from nav_msgs.msg import Path
-from visualization_msgs.msg import Marker, MarkerArray
 
 from . import viz_scene as vs
 from .settings import VizSettings

@@ -8,8 +8,20 @@ units as on the topics, plus millimetres where a person reads them (the tracking
 from __future__ import annotations
 
 import numpy as np
-from foxglove.messages import (Color, FrameTransform, LinePrimitive, LinePrimitiveLineType, Point3, Pose,
-                               Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3)
+from foxglove.messages import (
+    Color,
+    FrameTransform,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    SpherePrimitive,
+    Timestamp,
+    Vector3,
+)
 
 WORLD = 'world'
 TIP_COLOUR = Color(r=1.0, g=0.3, b=0.2, a=1.0)

@@ -11,9 +11,9 @@ an unstable or badly tuned controller gives tens of mm here.
 import numpy as np
 import pytest
 
-from dkmpc_controller.sim_closed_loop import run_closed_loop
 from dkmpc_controller.mpc import MPCConfig
 from dkmpc_controller.references import make_trajectory
+from dkmpc_controller.sim_closed_loop import run_closed_loop
 
 
 @pytest.fixture(scope='module')

@@ -90,15 +90,16 @@ def sim_time_run(tmp_path_factory):
     """The mpc node from the shipped mpc.yaml on sim time: a set-point, a tip every 50 ms from 1.00 s to
     2.00 s, then silence until 5.00 s.  -> what it did: tick times, commands and status as received."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PointStamped
+    from nav_msgs.msg import Path as PathMsg
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+
     from dkmpc_controller.mpc_node import MPCNode
     from dkmpc_msgs.msg import ControllerStatus, PressureCommand
     from dkmpc_ros import conversions as cv
     from dkmpc_ros import qos
-    from geometry_msgs.msg import PointStamped
-    from nav_msgs.msg import Path as PathMsg
-    from rosgraph_msgs.msg import Clock
 
     class Watched(MPCNode):
         """The node as shipped; the test only notes when its callbacks ran (sim time, ns)."""
@@ -160,7 +161,7 @@ def sim_time_run(tmp_path_factory):
             if t <= LAST_TIP and (t - T0) % (50 * MS) == 0:
                 n, msg = node.tips, cv.point_stamped(POSE, t, 'chordata_base')
                 tip_pub.publish(msg)
-                spin(ex, lambda: node.tips > n, what=f'the tip at {t} ns', again=lambda: tip_pub.publish(msg))
+                spin(ex, lambda n=n: node.tips > n, what=f'the tip at {t} ns', again=lambda msg=msg: tip_pub.publish(msg))
             t += STEP
         spin(ex, lambda: len(cmds) >= len(node.ticks) and len(status) >= len(node.ticks),
              what=f'{len(node.ticks)} commands and status (got {len(cmds)}, {len(status)})')
@@ -278,6 +279,7 @@ def test_the_reference_node_refuses_a_path_outside_the_documented_box(tmp_path, 
     """plausible.min_m / plausible.max_m (-0.6, -0.6, -0.3) .. (0.6, 0.6, 0.8) m: a CSV path that
     reaches 1 cm outside the box stops the node at start; 1 cm inside it runs."""
     import rclpy
+
     from dkmpc_controller.reference_node import ReferenceNode
     csv = tmp_path / 'path.csv'
     csv.write_text(f't,x,y,z\n0,0.0,0.0,0.45\n5,{corner[0]},{corner[1]},{corner[2]}\n')

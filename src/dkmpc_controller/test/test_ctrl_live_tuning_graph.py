@@ -10,9 +10,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 import dkmpc_testing
-from dkmpc_testing import write_rbf_artifact
-
 from dkmpc_ros import topics
+from dkmpc_testing import write_rbf_artifact
 
 RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 DT = 0.05

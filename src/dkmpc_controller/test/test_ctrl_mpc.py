@@ -3,12 +3,12 @@ import types
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dkmpc_controller.fake_model import FakeKoopmanModel
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.solvers import BACKENDS
-
 
 LATENT = dict(cost='latent', q=[1.0], r_rate=[3.0])     # the paper's cost, as these cases were set for
 

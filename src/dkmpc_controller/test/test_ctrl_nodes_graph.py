@@ -107,9 +107,8 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
 def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
     from nav_msgs.msg import Path
 
-    from dkmpc_ros.conversions import path_to_arrays
-
     from dkmpc_controller.reference_track import ReferenceTrack
+    from dkmpc_ros.conversions import path_to_arrays
     path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     t_start = ros_node.get_clock().now().nanoseconds * 1e-9
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=T',
@@ -132,9 +131,8 @@ def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
 def test_reference_node_repeats_laps_back_to_back(ros_node, launch):
     from nav_msgs.msg import Path
 
-    from dkmpc_ros.conversions import path_to_arrays
-
     from dkmpc_controller.reference_track import ReferenceTrack
+    from dkmpc_ros.conversions import path_to_arrays
     path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     got = []
     ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)

@@ -39,9 +39,9 @@ class Watch:
     """What the test node hears: commands and status keyed by their stamps, tips, with arrival times."""
 
     def __init__(self, node):
-        from dkmpc_msgs.msg import ControllerStatus, PressureCommand
         from geometry_msgs.msg import PointStamped
 
+        from dkmpc_msgs.msg import ControllerStatus, PressureCommand
         from dkmpc_ros import conversions as cv
         self.node = node
         self.cmds, self.status, self.tips = {}, [], []   # cmds: stamp ns -> kPa; status: (t, stamp ns, msg)
@@ -145,7 +145,6 @@ def test_mpc_with_a_pressure_state_model_holds_then_vents_without_the_pressure_s
     stops mid-run it holds the last command for hold_timeout_s, then vents; it resumes when the
     state returns."""
     from dkmpc_msgs.msg import PressureState
-
     from dkmpc_ros import qos
     w = Watch(ros_node)
     relay = {'on': False, 'n': 0}

@@ -24,21 +24,21 @@ def test_no_pressure_state_holds_then_vents_and_a_fresh_one_resumes():
     mpc, loop = loop_for(m)
     t = 0.0
     words = []
-    for k in range(40):                          # poses, never a pressure state
+    for _ in range(40):                          # poses, never a pressure state
         loop.on_pose(t - 0.05, TIP, t)
         u, rep = loop.tick(t)
         words.append(rep.status.word)
         t += 0.05
     assert words[0] == 'hold' and 'no pressure state yet' in str(loop.tick(t)[1].status)
     assert words[-1] == 'vent'
-    for k in range(5):                           # pressure states arrive: planning resumes
+    for _ in range(5):                           # pressure states arrive: planning resumes
         loop.on_pressure(t - 0.05, np.full(9, 5.0), t)
         loop.on_pose(t - 0.05, TIP, t)
         u, rep = loop.tick(t)
         t += 0.05
     assert rep.status.word == 'solved', rep.status
     assert np.all((u >= 0) & (u <= 40))
-    for k in range(12):                          # pressures stop, poses go on: stale after 0.5 s
+    for _ in range(12):                          # pressures stop, poses go on: stale after 0.5 s
         loop.on_pose(t - 0.05, TIP, t)
         u, rep = loop.tick(t)
         t += 0.05
@@ -56,7 +56,7 @@ def test_latency_counted_from_stamps_and_inputs_before_the_measurement():
         return real(*a, **kw)
     mpc.step = spy
     t = 0.0
-    for k in range(6):
+    for _ in range(6):
         loop.on_pressure(t, np.full(9, 5.0), t)
         loop.on_pose(t - 0.05, TIP, t)           # one tracker period of latency
         loop.tick(t)

@@ -39,6 +39,7 @@ def test_a_slow_step_warns():
 
 def test_the_mpc_step_reports_its_stages():
     import numpy as np
+
     from dkmpc_controller.fake_model import FakeKoopmanModel
     from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
     m = FakeKoopmanModel(seed=1)

@@ -76,7 +76,7 @@ def test_cost_tip_tracks_a_set_point_with_a_state_of_pressures_and_inputs():
     m = pressure_model()
     mpc = KoopmanMPC(m, MPCConfig(**dict(TIP_COST, offset_free='integral', q=[50.0])))
     target = np.array([0.02, -0.01, 0.43])
-    z, u = m.encode(m.state_of([[0.0, 0.0, 0.445]], np.zeros(9), np.zeros((1, 9)))), np.zeros(9)
+    z = m.encode(m.state_of([[0.0, 0.0, 0.445]], np.zeros(9), np.zeros((1, 9))))
     for _ in range(80):
         x = m.decode(z)
         u_new, info = mpc.step(x[:3], target, pressure=x[3:12])
@@ -87,7 +87,7 @@ def test_cost_tip_tracks_a_set_point_with_a_state_of_pressures_and_inputs():
 
 def test_a_deep_model_without_a_readout_is_refused_by_name():
     rng = np.random.default_rng(0)
-    mlp = lambda a, b: [(rng.normal(size=(8, a)), np.zeros(8)), (rng.normal(size=(b, 8)), np.zeros(b))]  # noqa: E731
+    mlp = lambda a, b: [(rng.normal(size=(8, a)), np.zeros(8)), (rng.normal(size=(b, 8)), np.zeros(b))]
     m = KoopmanModel.deep(mlp(3, 6), mlp(6, 3), 0.9 * np.eye(6), 0.1 * rng.normal(size=(6, 9)),
                           (np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.1, 0.45])), (np.zeros(9), np.full(9, 40.0)))
     with pytest.raises(ValueError, match=f'model {m.model_id} has no tip readout.*cost: latent'):

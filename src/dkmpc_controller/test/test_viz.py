@@ -85,10 +85,9 @@ class Client(threading.Thread):
 
 @pytest.mark.graph
 def test_viz_advertises_its_channels_and_streams_while_the_sim_runs(ros_node, launch):
-    from dkmpc_msgs.msg import ControllerStatus
+    from dkmpc_msgs.msg import ControllerStatus, PressureCommand
     from dkmpc_ros import conversions as rc
     from dkmpc_ros import qos
-    from dkmpc_msgs.msg import PressureCommand
     launch('chordata_sim', 'sim', '--ros-args', '-p', 'publish_markers:=true')
     launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O')
     viz = launch('dkmpc_controller', 'viz', '--ros-args', '-p', 'port:=0')

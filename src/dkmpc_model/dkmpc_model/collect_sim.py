@@ -25,9 +25,9 @@ import numpy as np
 
 from dkmpc_model import bag_io
 from dkmpc_model import message_fields as mf
-from dkmpc_ros import topics
-from dkmpc_ros import conversions as rc
 from dkmpc_model.excitation import SIGNALS, Excitation, ExcitationConfig, ExcitationError, ExciteSettings
+from dkmpc_ros import conversions as rc
+from dkmpc_ros import topics
 
 # the names a live recording in the root namespace gives them
 TIP, CMD, STATE = (topics.resolved(t) for t in (topics.TIP, topics.PRESSURE_CMD, topics.PRESSURE_STATE))

@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from dkmpc_model import message_fields as mf
-from dkmpc_ros import conversions as rc
 from dkmpc_model.scaling import MinMaxScaler
+from dkmpc_ros import conversions as rc
 
 ALIGN_RULES = ('before_next', 'at_sample')
 # the types whose every float field is the data (tip point.x/y/z, the channels' pressures_kpa)
@@ -188,7 +188,7 @@ def _read_topics(path: Path, topics: dict, fields: dict, expect_types: dict | No
     try:
         reader = AnyReader([path], default_typestore=default_ts)
         reader.open()
-    except Exception as err:   # noqa: BLE001 - rosbags raises several unrelated types
+    except Exception as err:
         raise DatasetError(f'cannot read bag {path}: {err}') from err
     try:
         have = {c.topic: c.msgtype for c in reader.connections}
@@ -218,7 +218,7 @@ def _read_topics(path: Path, topics: dict, fields: dict, expect_types: dict | No
                     stamps.append(st)
             except DatasetError:
                 raise
-            except Exception as err:   # noqa: BLE001
+            except Exception as err:
                 raise DatasetError(f"cannot read topic '{topic}' of bag {path}: {err}") from err
             d = sum(1 if n is None else n for _, n in paths) if paths else 0
             vals = np.array(rows, dtype=np.float64).reshape(len(rows), d)

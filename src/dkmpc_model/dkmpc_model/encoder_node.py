@@ -25,15 +25,14 @@ from dataclasses import dataclass
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from std_msgs.msg import String
 
 from dkmpc_msgs.srv import Decode, Encode
-from dkmpc_ros import topics
 from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos
+from dkmpc_ros import qos, topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import SettingsError, param
-from std_msgs.msg import String
 
 from .artifact import ArtifactError, load_model
 

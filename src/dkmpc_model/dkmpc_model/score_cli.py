@@ -9,10 +9,11 @@ import json
 import sys
 from pathlib import Path
 
+from dkmpc_ros import topics
+
 from .artifact import ArtifactError, load_model
 from .dataset import add_topic_options
 from .scoring import ScoringError, format_table, score
-from dkmpc_ros import topics
 
 
 def build_parser():

@@ -18,7 +18,6 @@ from . import device
 from .dataset import add_topic_options
 from .scoring import format_table, score
 
-
 # The default state, chosen by measurement (README, "The state"); without pressures in the bags
 # the best state without them.
 DEFAULT_PRESSURE_TOPIC = '/chordata/pressure_state'

@@ -2,13 +2,13 @@
 import numpy as np
 import pytest
 import yaml
-from chordata_sim.config import SimConfig
 from rosbags.highlevel import AnyReader
 
-from dkmpc_ros import conversions as rc
+from chordata_sim.config import SimConfig
 from dkmpc_model.collect_sim import collect, load_excite_config, main
 from dkmpc_model.dataset import load_bags
 from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError
+from dkmpc_ros import conversions as rc
 
 T0 = 1_800_000_000_000_000_000
 

@@ -4,11 +4,18 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from dkmpc_model import message_fields as mf
-from dkmpc_ros import conversions as rc
 from dkmpc_model.bag_io import BagWriter, register_package, typestore
-from dkmpc_model.dataset import (STANDARD_TYPES, DatasetError, Segment, Trajectories, align_samples,
-                                 load_bags, split_blocks)
+from dkmpc_model.dataset import (
+    STANDARD_TYPES,
+    DatasetError,
+    Segment,
+    Trajectories,
+    align_samples,
+    load_bags,
+    split_blocks,
+)
 from dkmpc_model.scaling import ScalingWarning
+from dkmpc_ros import conversions as rc
 
 BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
 

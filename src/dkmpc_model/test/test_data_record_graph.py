@@ -10,8 +10,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from rosbags.highlevel import AnyReader
 
 import dkmpc_testing
-from dkmpc_ros import conversions as rc
 from dkmpc_model.excitation import Excitation, ExcitationConfig
+from dkmpc_ros import conversions as rc
 
 pytestmark = pytest.mark.graph
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -34,16 +34,18 @@ def wait_closed(proc, bag, timeout=20.0):
 
 
 def publishers(node, prefix):
-    from dkmpc_msgs.msg import PressureCommand, PressureState
     from geometry_msgs.msg import PointStamped
+
+    from dkmpc_msgs.msg import PressureCommand, PressureState
     return {f'{prefix}/tip': node.create_publisher(PointStamped, f'{prefix}/tip', qos_profile_sensor_data),
             f'{prefix}/cmd': node.create_publisher(PressureCommand, f'{prefix}/cmd', RELIABLE),
             f'{prefix}/state': node.create_publisher(PressureState, f'{prefix}/state', qos_profile_sensor_data)}
 
 
 def make_msg(topic, k, node):
-    from dkmpc_msgs.msg import PressureCommand, PressureState
     from geometry_msgs.msg import PointStamped
+
+    from dkmpc_msgs.msg import PressureCommand, PressureState
     stamp = node.get_clock().now().to_msg()
     if topic.endswith('tip'):
         m = PointStamped()
@@ -110,7 +112,9 @@ def test_sigterm_closes_the_bag_cleanly(ros_node, launch, tmp_path):
 
 def test_subscription_qos_matches_the_publishers():
     from types import SimpleNamespace as NS
+
     from rclpy.qos import DurabilityPolicy as D
+
     from dkmpc_model.record_cli import subscription_qos
     pub = lambda r, d: NS(qos_profile=NS(reliability=r, durability=d))
     rel, be = ReliabilityPolicy.RELIABLE, ReliabilityPolicy.BEST_EFFORT

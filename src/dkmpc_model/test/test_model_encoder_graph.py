@@ -44,8 +44,9 @@ def latched_info(node, topic, timeout=20.0):
 
 
 def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node):
-    from dkmpc_msgs.srv import Decode, Encode
     from geometry_msgs.msg import Point
+
+    from dkmpc_msgs.srv import Decode, Encode
     model, path = small_model(tmp_path)
     proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}', '-p', 'max_batch:=3')
     enc = ros_node.create_client(Encode, '/dkmpc/encode')
@@ -114,8 +115,9 @@ def set_model(node, path, timeout=20.0):
 
 
 def test_a_model_that_does_not_load_at_run_time_keeps_the_old_one(tmp_path, launch, ros_node):
-    from dkmpc_msgs.srv import Encode
     from geometry_msgs.msg import Point
+
+    from dkmpc_msgs.srv import Encode
     model, path = small_model(tmp_path)
     proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}',
                   '-p', 'encode_service:=/enc_test/encode', '-p', 'info_topic:=/enc_test/info')
@@ -138,8 +140,9 @@ def test_a_model_that_does_not_load_at_run_time_keeps_the_old_one(tmp_path, laun
 
 
 def test_encoder_with_a_history_model_takes_groups_of_points(tmp_path, launch, ros_node):
-    from dkmpc_msgs.srv import Decode, Encode
     from geometry_msgs.msg import Point
+
+    from dkmpc_msgs.srv import Decode, Encode
     rng = np.random.default_rng(1)
     model = KoopmanModel.rbf(rng.uniform(-1, 1, (5, 6)), 0.5, np.eye(11), np.zeros((11, 9)),
                              np.hstack([np.eye(6), np.zeros((6, 5))]),
@@ -176,8 +179,9 @@ def test_the_tip_range_of_a_planar_model_has_two_values():
 
 def test_encoder_takes_full_states_and_refuses_a_wrong_size_by_name(tmp_path, launch, ros_node):
     """A model whose state has pressures and past inputs: Encode takes flat states, Decode returns them."""
-    from dkmpc_msgs.srv import Decode, Encode
     from geometry_msgs.msg import Point
+
+    from dkmpc_msgs.srv import Decode, Encode
     rng = np.random.default_rng(8)
     n_x = 3 + 9 + 9
 

@@ -5,8 +5,7 @@ import torch
 
 from dkmpc_model.artifact import load_model
 from dkmpc_model.koopman_net import DeepKoopman, NetConfig
-from dkmpc_model.losses import (LossWeights, koopman_losses, l2_penalty, linear_loss, mean_sq_norm,
-                                pred_loss, recon_loss)
+from dkmpc_model.losses import LossWeights, koopman_losses, l2_penalty, linear_loss, mean_sq_norm, pred_loss, recon_loss
 from dkmpc_model.scaling import MinMaxScaler
 
 

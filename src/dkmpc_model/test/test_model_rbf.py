@@ -3,8 +3,7 @@ import numpy as np
 import pytest
 
 from dkmpc_model.artifact import KoopmanModel, load_model
-from dkmpc_model.rbf import (RBFConfig, RBFFitError, choose_centers, fit_edmdc, fit_rbf, lift,
-                             spectral_radius)
+from dkmpc_model.rbf import RBFConfig, RBFFitError, choose_centers, fit_edmdc, fit_rbf, lift
 from dkmpc_model.scaling import MinMaxScaler
 
 

@@ -11,7 +11,7 @@ U_RANGE = (np.zeros(9), np.full(9, 40.0))
 
 def random_deep(seed=0, n_z=12):
     rng = np.random.default_rng(seed)
-    mlp = lambda sizes: [(rng.normal(size=(o, i)) / np.sqrt(i), 0.1 * rng.normal(size=o))  # noqa: E731
+    mlp = lambda sizes: [(rng.normal(size=(o, i)) / np.sqrt(i), 0.1 * rng.normal(size=o))
                          for i, o in zip(sizes[:-1], sizes[1:])]
     return KoopmanModel.deep(mlp([3, 32, n_z]), mlp([n_z, 32, 3]), 0.9 * np.eye(n_z),
                              0.1 * rng.normal(size=(n_z, 9)), X_RANGE, U_RANGE)

@@ -1,5 +1,4 @@
 """A stable lifted model: the deep model's A is projected onto spectral radius <= 1 at training."""
-import argparse
 
 import numpy as np
 import torch

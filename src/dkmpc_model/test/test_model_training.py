@@ -109,8 +109,8 @@ def test_rbf_fit_on_simulator_data_beats_persistence(sim_splits):
 
 def write_sim_bag(path, n, seed):
     from dkmpc_model import message_fields as mf
-    from dkmpc_ros import conversions as rc
     from dkmpc_model.bag_io import BagWriter, typestore
+    from dkmpc_ros import conversions as rc
     BAG = typestore().types
     cmds, samples = sim_run(n, seed)
     with BagWriter(path, 'mcap') as w:
@@ -229,6 +229,7 @@ def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim
     epoch 3 on there is no progress: the rate halves after epoch 5 (3 epochs), training stops after
     epoch 8 (6 epochs), and the weights returned are epoch 3's, not the last."""
     import torch
+
     from dkmpc_model import train_deep as td
     scores = iter([5.0, 3.0, 2.9985] + [3.5] * 20)
     snapshots = []

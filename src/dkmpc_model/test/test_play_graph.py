@@ -9,8 +9,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
 
 import dkmpc_testing
-from dkmpc_ros import conversions as rc
 from dkmpc_model import bag_io
+from dkmpc_ros import conversions as rc
 from dkmpc_ros import qos
 
 pytestmark = pytest.mark.graph
@@ -32,6 +32,7 @@ def bag_messages(bag):
 def sim_bag(tmp_path_factory):
     """About 3 s of `record` on a running `sim`, with commands from this test (a reliable topic)."""
     import rclpy
+
     from dkmpc_msgs.msg import PressureCommand
     d = tmp_path_factory.mktemp('play')
     bag = d / 'simrun'
@@ -95,8 +96,9 @@ class Sink:
     """Raw subscriptions to the three topics with the QoS the nodes use; arrival times kept."""
 
     def __init__(self, node, topics=(TIP, CMD, STATE)):
-        from dkmpc_msgs.msg import PressureCommand, PressureState
         from geometry_msgs.msg import PointStamped
+
+        from dkmpc_msgs.msg import PressureCommand, PressureState
         types = {TIP: PointStamped, CMD: PressureCommand, STATE: PressureState}
         self.got = {t: [] for t in topics}
         self.subs = [node.create_subscription(types[t], t, self.cb(t), qos.STATUS if t == CMD else DEEP_SENSOR,

@@ -94,7 +94,7 @@ def run_node(prog, factory, settings, description, args=None, signal_handler_opt
             rc = run() if run is not None else rclpy.spin(node)
             if isinstance(rc, int):   # a tool's run() returns its exit code (check: a channel flagged)
                 return rc
-        except Exception:  # noqa: BLE001
+        except Exception:
             if node.context.ok():
                 raise
             # SIGTERM shut the context down under a callback in flight (its publish then fails):

@@ -16,8 +16,7 @@ the change needs and may refuse it by raising ValueError.  rclpy checks a descri
 and range before any callback, in its own words ("Trying to set a read-only parameter: q."), so the
 node's two set_parameters entry points check first, in ours.
 """
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 
 from .settings import SettingsError, check_value, fixed_reason, from_flat, leaves, renamed, unknown_error
