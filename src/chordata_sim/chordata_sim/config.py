@@ -1,6 +1,6 @@
 """The simulator's parameters: a dataclass tree with a documented default for every value.
 
-``SimConfig()`` holds the defaults (``config/sim.yaml`` holds the same values);
+``SimConfig()`` holds the defaults (``config/sim.yaml`` is written from them: ./dkmpc config);
 ``SimConfig.from_yaml(path)`` reads either a plain file with the sections ``arm``,
 ``pneumatics``, ``tracker``, ``integrator`` (and ``rod``) at the top, or a ROS 2 parameter file
 (``<node>: ros__parameters: {...}``) with the same sections among the node's parameters.

@@ -5,7 +5,7 @@
 # tracks best with config/mpc.yaml alone: ./dkmpc bench dynamics.)
 #   ros2 run dkmpc_controller mpc --ros-args --params-file .../mpc.yaml --params-file .../kmpc.yaml -p model:=K.npz
 #   ros2 run dkmpc_controller evaluate --model K.npz --config .../kmpc.yaml
-mpc:
+/**:
   ros__parameters:
     cost: latent
     q: [1.0]

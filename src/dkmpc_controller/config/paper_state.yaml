@@ -4,7 +4,7 @@
 # tens of mm: README, "The state").
 #   ros2 run dkmpc_controller mpc --ros-args --params-file .../mpc.yaml --params-file .../paper_state.yaml -p model:=M.npz
 #   ros2 run dkmpc_controller evaluate --model M.npz --config .../paper_state.yaml
-mpc:
+/**:
   ros__parameters:
     cost: latent
     q: [1.0]

@@ -23,7 +23,7 @@ A settings class may map old parameter names to new ones (``RENAMED = {'duration
 an old name is refused naming the new one.
 Other keys (e.g. estimate) are kept for the owner.  A node declares its ROS parameters from these
 (dkmpc_ros.params), ROS parameter files are read and layered onto them (params_files.py),
-config/*.yaml files are checked against them in the tests, and ``--help``
+each node's config/*.yaml defaults file is written from them (./dkmpc config), and ``--help``
 lists them (settings_help.py), so a default lives in one place.
 """
 from __future__ import annotations
