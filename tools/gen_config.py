@@ -67,13 +67,9 @@ Defaults inside the simulator's workspace (package README, "Workspace").'''),
     }
 
 
-# Parameters written as comments only, so that the file does not set them (the node takes the dataclass's
-# default): benchmarks/bench_mutants.py mutates these defaults in the code alone ("(not in the yaml)"),
-# which a value in the file would mask.  Empty this once those mutants edit the yaml too.
-COMMENTED = {
-    'chordata_driver/config/valves.yaml': ('rated_max_kpa',),
-    'dkmpc_controller/config/mpc.yaml': ('pose_margin_m', 'pose_limit_m'),
-}
+# Parameters to write as comments only, so that a file does not set them (the node takes the dataclass's
+# default), by file: none today (every default mutant of bench_mutants edits the code and the yaml).
+COMMENTED: dict = {}
 
 
 def generated():

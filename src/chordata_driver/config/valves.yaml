@@ -14,7 +14,7 @@
     n_channels: 9
     # rated pressure of the valves and bellows: limits above it are refused (raise it only for
     # hardware rated higher) [kPa]
-    # rated_max_kpa: 40.0    (the default; not set by this file)
+    rated_max_kpa: 40.0
     limits:
       # lower limit per channel (one value: every channel) [kPa]
       min_kpa: [0.0]

@@ -79,10 +79,10 @@
     reach_margin: 0.05
     # a pose further than this outside the training range of the tip (on any axis) is implausible:
     # treated as no pose [m]
-    # pose_margin_m: 0.1    (the default; not set by this file)
+    pose_margin_m: 0.1
     # a pose further than this from the base is implausible whatever the model (millimetres read as
     # metres) [m]
-    # pose_limit_m: 2.0    (the default; not set by this file)
+    pose_limit_m: 2.0
     # model: (required, no default) path of the model artifact (.npz) written by train
     # control rate (default: the tracker rate) [Hz]
     control_rate_hz: 20.0
