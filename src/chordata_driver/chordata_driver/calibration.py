@@ -174,7 +174,8 @@ def params_yaml(res: CalibrationResult, node_name='tracker', source=''):
              f'# azimuth residual per channel (deg): {res.azimuth_residual_deg}',
              f'# centre of each segment triangle off the axis (mm): {res.centroid_off_axis_mm}']
     lines += [f'# NOTE: {n}' for n in res.notes]
-    lines += [f'{node_name}:', '  ros__parameters:', '    calibration:',
+    # keyed /**/NAME: it reaches the tracker in any namespace (a plain 'tracker:' does not reach /arm2/tracker)
+    lines += [f'/**/{node_name}:', '  ros__parameters:', '    calibration:',
               f'      translation_m: {fmt(res.translation_m)}',
               f'      rotation_xyzw: {fmt(res.rotation_xyzw)}', '']
     return '\n'.join(lines)
