@@ -102,6 +102,9 @@ def plot_curve(rows, path):
         if key == 'O':
             ax.axhline(GOAL_MM, color='grey', lw=0.8, ls='--')
         ax.set_xscale('log')
+        lengths = sorted({r['minutes'] for r in rows})
+        ax.set_xticks(lengths, [f'{m:g}' for m in lengths])
+        ax.minorticks_off()
         ax.set_xlabel('minutes of excitation')
         ax.set_title(label, fontsize=10)
     axes[0].legend(fontsize=8)
