@@ -98,7 +98,7 @@ class FrameDecoder:
 
     def feed(self, data: bytes):
         self._buf.extend(data)
-        frames = []
+        frames: list[Frame] = []
         while True:
             start = self._buf.find(SOF)
             if start < 0:

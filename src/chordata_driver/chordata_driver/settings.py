@@ -11,11 +11,11 @@ import numpy as np
 
 from chordata_driver.rigid_transform import RigidTransform
 from chordata_driver.tracker_clock import ClockMapper
-from chordata_driver.tracker_core import PlausibleVolume, TrackerCore
+from chordata_driver.tracker_core import PlausibleVolume, TrackerBackend, TrackerCore
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_modbus import ModbusTransport
-from chordata_driver.valve_transports import NullTransport, SerialTransport
+from chordata_driver.valve_transports import NullTransport, SerialTransport, ValveTransport
 from dkmpc_ros import topics
 from dkmpc_ros.settings import param, section
 
@@ -177,6 +177,7 @@ def per_channel(values, n, name):
 
 def build_tracker(s: TrackerSettings):
     """-> (backend, TrackerCore); the backend is not opened yet."""
+    backend: TrackerBackend
     if s.backend == 'mtc':
         from chordata_driver.mtc_backend import MtcTrackerBackend
         backend = MtcTrackerBackend(s.mtc.library, s.mtc.calibration_dir, s.mtc.marker_dir, s.mtc.marker_name,
@@ -219,6 +220,7 @@ def build_valves(s: ValveSettings):
     lo, hi = valve_limits(s)
     limits = ValveLimits(lo, hi, max_rate_kpa_s=s.max_rate_kpa_s, watchdog_timeout_s=s.watchdog_timeout_s,
                          max_step_dt_s=s.max_step_dt_s)
+    tr: ValveTransport
     if s.backend == 'serial':
         tr = SerialTransport(s.serial.port, s.serial.baudrate, n, s.serial.ack_timeout_s, s.serial.retries)
     elif s.backend == 'modbus':

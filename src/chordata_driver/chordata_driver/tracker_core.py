@@ -33,8 +33,8 @@ class Frame:
     """One tracker frame in the camera frame and the device's clock."""
     time_s: float
     seen: bool
-    position_mm: np.ndarray = None         # (3,) marker origin in the camera frame, mm
-    quaternion_xyzw: np.ndarray = None     # (4,) marker orientation in the camera frame, or None
+    position_mm: np.ndarray | None = None      # (3,) marker origin in the camera frame, mm
+    quaternion_xyzw: np.ndarray | None = None  # (4,) marker orientation in the camera frame, or None
 
 
 class TrackerBackend:
@@ -83,24 +83,24 @@ class PlausibleVolume:
 
 @dataclass
 class TipSample:
-    stamp_s: float                 # host time of the measurement
-    position_m: np.ndarray         # (3,) tip in chordata_base, metres
-    orientation_xyzw: np.ndarray   # (4,) marker orientation in chordata_base, or None
+    stamp_s: float                         # host time of the measurement
+    position_m: np.ndarray                 # (3,) tip in chordata_base, metres
+    orientation_xyzw: np.ndarray | None    # (4,) marker orientation in chordata_base, or None
 
 
 class TrackerCore:
     def __init__(self, calibration: RigidTransform, clock: ClockMapper, tip_offset_m=(0, 0, 0),
-                 stats_window=100, plausible: PlausibleVolume = None, stale_after_s=1.0,
+                 stats_window=100, plausible: PlausibleVolume | None = None, stale_after_s=1.0,
                  clock_warn_ms=20.0):
         self.calibration, self.clock, self.clock_warn_ms = calibration, clock, float(clock_warn_ms)
         self.tip_offset = np.asarray(tip_offset_m, dtype=float).reshape(3)
         self.plausible, self.stale_after_s = plausible, float(stale_after_s)
         self.counters = dict(frames=0, dropouts=0, published=0, bad_frames=0, implausible=0)
-        self._arrivals = collections.deque(maxlen=stats_window)
-        self._latencies = collections.deque(maxlen=stats_window)
-        self.last_stamp = None
-        self.last_arrival = None
-        self.last_implausible = None           # (tip in chordata_base, m; looks like millimetres?)
+        self._arrivals: collections.deque[float] = collections.deque(maxlen=stats_window)
+        self._latencies: collections.deque[float] = collections.deque(maxlen=stats_window)
+        self.last_stamp: float | None = None
+        self.last_arrival: float | None = None
+        self.last_implausible: tuple[np.ndarray, bool] | None = None   # (tip in chordata_base, m; looks like millimetres?)
         self._implausible_reported = 0
 
     def process(self, frame: Frame, arrival_s):

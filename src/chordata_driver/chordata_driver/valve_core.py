@@ -71,8 +71,8 @@ class ValveSafetyCore:
         self.setpoints = np.zeros(n)
         self.vented = True
         self.status = 'vented: no command yet'
-        self._last_cmd_t = None
-        self._last_step_t = None
+        self._last_cmd_t: float | None = None
+        self._last_step_t: float | None = None
         self.counters = dict(received=0, accepted=0, rejected=0, clamped=0, watchdog_trips=0)
         self.last_reject = ''
 

@@ -30,7 +30,7 @@ class DriverState:
     """What one driver step did: the setpoints written, what the device measured."""
     stamp: float
     setpoints_kpa: np.ndarray
-    measured_kpa: np.ndarray = None      # None when the device did not answer (or has no sensors)
+    measured_kpa: np.ndarray | None = None   # None when the device did not answer (or has no sensors)
     vented: bool = True
     status: str = ''
     active: bool = False
@@ -48,14 +48,14 @@ class ValveDriver:
         self.reconnect_interval_s = float(reconnect_interval_s)
         self.active = False
         self.opened = False
-        self.link_down_since = None        # the time the device vanished; None while it is there
+        self.link_down_since: float | None = None   # the time the device vanished; None while it is there
         self._next_reconnect = 0.0
         self._restored = False             # reconnected since the last report()
         self.counters = dict(writes=0, no_answer=0, transport_errors=0, reconnects=0)
         self.consecutive_failures = 0      # writes in a row that failed or got no answer
         self.last_error = ''
-        self.last_measured = None
-        self._reported = {}                # counters at the previous report()
+        self.last_measured: np.ndarray | None = None
+        self._reported: dict[str, int] = {}         # counters at the previous report()
 
     def open(self):
         self.transport.open()

@@ -56,7 +56,7 @@ class ChordataPlant(PneumaticPlant):
         Minv = np.linalg.inv(self.M)
         self._A = np.block([[np.zeros((6, 6)), np.eye(6)], [-Minv @ self.K0, -Minv @ self.C]])
         self._B = np.vstack([np.zeros((6, 6)), Minv])
-        self._disc = OrderedDict()
+        self._disc: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()   # step_ns -> (G, G1)
         self._B_act_pa = self.model.B_act * 1e3            # N m per kPa
         self.reset(seed)
 

@@ -50,7 +50,7 @@ class Pneumatics:
         self.play_r = np.asarray(config.hysteresis_widths_kpa, float)
         self.play_w = np.asarray(config.hysteresis_weights, float)
         self.sensor_noise = float(config.sensor_noise_kpa)
-        self._half = OrderedDict()
+        self._half: OrderedDict[int, tuple[float, float]] = OrderedDict()   # step_ns -> half-step decays
         self.reset(seed)
 
     def reset(self, seed=None):

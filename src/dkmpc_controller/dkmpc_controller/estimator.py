@@ -39,12 +39,12 @@ DISTURBANCES = ('output', 'input', 'both', 'latent')
 
 @dataclass
 class Estimate:
-    z: np.ndarray                  # (n_z,) the latent at the measurement (filtered where a filter runs)
-    z0: np.ndarray                 # (n_z,) the plan's start: z predicted over the inputs sent since
-    d_latent: np.ndarray = None    # (n_z,) Bd d: added to every predicted step (None: no such term)
-    tip_offset: np.ndarray = None  # (n_tip,) Cd d: the model's tip plus this is the measured tip
-    ref_shift_m: np.ndarray = None  # (n_tip,) integral mode: added to the references, m
-    d: np.ndarray = None           # the disturbance estimate itself (observer coordinates)
+    z: np.ndarray                          # (n_z,) the latent at the measurement (filtered where a filter runs)
+    z0: np.ndarray                         # (n_z,) the plan's start: z predicted over the inputs sent since
+    d_latent: np.ndarray | None = None     # (n_z,) Bd d: added to every predicted step (None: no such term)
+    tip_offset: np.ndarray | None = None   # (n_tip,) Cd d: the model's tip plus this is the measured tip
+    ref_shift_m: np.ndarray | None = None  # (n_tip,) integral mode: added to the references, m
+    d: np.ndarray | None = None            # the disturbance estimate itself (observer coordinates)
 
 
 def rollout(A, B, z, inputs, d_latent=None):

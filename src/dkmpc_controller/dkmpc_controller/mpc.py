@@ -157,13 +157,13 @@ class Tuning:
 
 @dataclass
 class _State:
-    plan: np.ndarray = None            # (H, n_u) last plan, normalised, clipped
+    plan: np.ndarray | None = None     # (H, n_u) last plan, normalised, clipped
     steps: int = 0
     fallbacks: int = 0
 
 
 class KoopmanMPC:
-    def __init__(self, model, config: MPCConfig = None):
+    def __init__(self, model, config: MPCConfig | None = None):
         self.model = model
         self.cfg = cfg = config or MPCConfig()
         if cfg.solver not in BACKENDS:

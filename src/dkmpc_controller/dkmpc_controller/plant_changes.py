@@ -56,7 +56,7 @@ PLANT_CHANGES = (
 BY_NAME = {c.name: c for c in PLANT_CHANGES}
 
 # (trajectory, make_trajectory options) run on every plant unless evaluate's --trajectory names others
-TRAJECTORIES = (('O', {}), ('circle', {'speed': 0.05}), ('steps', {'size': 0.06}))
+TRAJECTORIES: tuple[tuple[str, dict[str, float]], ...] = (('O', {}), ('circle', {'speed': 0.05}), ('steps', {'size': 0.06}))
 
 
 def select(text):

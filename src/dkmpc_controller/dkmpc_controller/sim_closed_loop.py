@@ -19,7 +19,7 @@ from .mpc import KoopmanMPC, MPCConfig
 from .reference_track import ReferenceTrack
 
 
-def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_config=None,
+def run_closed_loop(model, trajectory, config: MPCConfig | None = None, seed=0, sim_config=None,
                     settle_s=3.0, reference_lead_s=0.0, tail_s=0.0, pose_timeout_s=0.5, plant='pcc'):
     """Track (t, xyz) with KoopmanMPC(model, config) on a fresh Simulator(sim_config, seed, plant)."""
     from chordata_sim.simulator import Simulator
@@ -36,11 +36,13 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
     loop.on_reference(track)
     t_end = track.end + tail_s
     n_ticks = int(np.ceil(t_end / dt)) + 1
-    stamps, tips, us, tus, steps, solves, iters = [], [], [], [], [], [], []
-    statuses = {}
-    stages = {k: [] for k in ('encode', 'estimate', 'target', 'qp')}
-    true_at = {}
-    for k in range(n_ticks):
+    stamps: list[float] = []
+    tips: list[np.ndarray] = []
+    us, tus, steps, solves, iters = [], [], [], [], []
+    statuses: dict[str, int] = {}                      # status word -> ticks
+    stages: dict[str, list[float]] = {k: [] for k in ('encode', 'estimate', 'target', 'qp')}
+    true_at: dict[int, np.ndarray] = {}                # tick -> the simulator's true tip
+    for _ in range(n_ticks):
         now = sim.t
         loop.on_pressure(now, sim.pressures_kpa(), now)     # the sim's pressure state, once per period
         u, rep = loop.tick(now)
@@ -49,8 +51,8 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
             steps.append(rep.step_time_s)
             solves.append(rep.solve_time_s)
             iters.append(rep.iterations)
-            for k, v in stages.items():
-                v.append(getattr(rep, f'{k}_time_s'))
+            for stage, v in stages.items():
+                v.append(getattr(rep, f'{stage}_time_s'))
         sim.command(u)
         us.append(np.asarray(u, float))
         tus.append(now)
@@ -59,12 +61,11 @@ def run_closed_loop(model, trajectory, config: MPCConfig = None, seed=0, sim_con
             loop.on_pose(s.stamp, s.position, s.available)
             stamps.append(s.stamp)
             tips.append(np.asarray(s.position, float))
-    stamps = np.array(stamps)
-    tips = np.array(tips)
-    keep = (stamps >= track.start) & (stamps <= track.end)
-    ref = track.sample(stamps[keep])
-    true_tip = np.array([true_at.get(int(round(s / dt)), np.full(3, np.nan)) for s in stamps[keep]])
-    return ClosedLoopResult(t=stamps[keep] - track.start, tip=tips[keep], ref=ref, true_tip=true_tip,
+    t_s, tip_xyz = np.array(stamps), np.array(tips)
+    keep = (t_s >= track.start) & (t_s <= track.end)
+    ref = track.sample(t_s[keep])
+    true_tip = np.array([true_at.get(int(round(s / dt)), np.full(3, np.nan)) for s in t_s[keep]])
+    return ClosedLoopResult(t=t_s[keep] - track.start, tip=tip_xyz[keep], ref=ref, true_tip=true_tip,
                             u=np.array(us), t_u=np.array(tus) - track.start, step_s=np.array(steps),
                             statuses=statuses, solve_s=np.array(solves), iterations=np.array(iters),
                             stages={k: np.array(v) for k, v in stages.items()})

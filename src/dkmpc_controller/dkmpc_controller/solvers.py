@@ -48,7 +48,7 @@ class QPSolver:
 
     name = 'base'
 
-    def __init__(self, problem: MPCProblem, settings: SolverSettings, condensed: Condensed = None):
+    def __init__(self, problem: MPCProblem, settings: SolverSettings, condensed: Condensed | None = None):
         self.p = problem
         self.settings = settings
         self.c = condensed if condensed is not None else Condensed(problem)
@@ -202,7 +202,8 @@ class OSQPCondensedSolver(_OSQPBase):
         return self._result(res, time.perf_counter() - t0, 0)
 
 
-def make_solver(name, problem: MPCProblem, settings: SolverSettings = None, condensed=None) -> QPSolver:
+def make_solver(name, problem: MPCProblem, settings: SolverSettings | None = None,
+                condensed: Condensed | None = None) -> QPSolver:
     settings = settings or SolverSettings()
     classes = {'daqp': DAQPSolver, 'osqp': OSQPSparseSolver, 'osqp_condensed': OSQPCondensedSolver}
     if name not in classes:

@@ -54,7 +54,7 @@ class StepReport:
     status: Status
     tracking_error_m: float = math.nan    # |tip - reference at the pose's stamp|
     reference_reachable: bool = True      # every reference of the horizon inside the training range
-    target_reachable: bool = None         # kalman: the steady-state target holds the last reference (None: no target)
+    target_reachable: bool | None = None  # kalman: the steady-state target holds the last reference (None: no target)
     iterations: int = 0                   # QP iterations
     encode_time_s: float = 0.0            # the stages of the step (timing.py): the state and the encoder,
     estimate_time_s: float = 0.0          # the observer and the latency roll-out,

@@ -94,7 +94,7 @@ def reference_at(t_s: float, path_t, path_xyz):
 def tracking_row(tip_xyz, ref_xyz) -> dict:
     """Tip and reference in millimetres, and the distance between them."""
     tip = np.asarray(tip_xyz, float) * 1e3
-    row = {'tip_mm': dict(zip('xyz', tip.tolist()))}
+    row: dict[str, dict[str, float] | float] = {'tip_mm': dict(zip('xyz', tip.tolist()))}
     if ref_xyz is not None:
         ref = np.asarray(ref_xyz, float) * 1e3
         row['reference_mm'] = dict(zip('xyz', ref.tolist()))

@@ -11,13 +11,15 @@ import functools
 import os
 import re
 from pathlib import Path
+from typing import Final
 
+from rosbags.interfaces import Connection
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 INTERFACE_PACKAGES = ('dkmpc_msgs',)
 STORAGES = ('mcap', 'sqlite3')
-BAG_VERSION = 9          # rosbag2 metadata version written by Jazzy's rosbag2
+BAG_VERSION: Final = 9   # rosbag2 metadata version written by Jazzy's rosbag2
 ROS_DISTRO = 'jazzy'     # what ros2 bag record writes; rosbags writes its own name
 
 
@@ -84,7 +86,7 @@ def set_ros_distro(bag, distro: str = ROS_DISTRO):
     meta.write_text(new)
 
 
-def add_topic(writer: Writer, topic: str, msgtype: str, ts=None, qos=()):
+def add_topic(writer: Writer, topic: str, msgtype: str, ts=None, qos=()) -> Connection:
     """Add a connection for ``topic`` of ``msgtype`` (``pkg/msg/Name``) with its definition and hash."""
     ts = ts or typestore()
     if msgtype not in ts.types:
@@ -141,8 +143,8 @@ class BagWriter:
         self.ts = ts or typestore()
         self.qos = qos or {}
         self._writer = open_writer(self.path, storage)
-        self._conns = {}
-        self.counts = {}
+        self._conns: dict[str, Connection] = {}
+        self.counts: dict[str, int] = {}
 
     def connection(self, topic: str, msgtype: str):
         conn = self._conns.get(topic)

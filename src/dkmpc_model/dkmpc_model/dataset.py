@@ -366,7 +366,7 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
     if on_nan not in ('raise', 'drop'):
         raise DatasetError(f"on_nan must be 'raise' or 'drop', got {on_nan!r}")
     segments, sources, periods = [], [], []
-    dims = None
+    dims: tuple[int, int, list[str], list[str]] | None = None    # n_x, n_u and their names, from the first bag
     fields = {'tip': tip_fields, 'command': command_fields}
     topics = {'tip': tip_topic, 'command': command_topic}
     if pressure_topic:
@@ -411,6 +411,7 @@ def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressur
                             n_tuples=int(sum(s.n_tuples for s in segs)), nan_dropped=int((~ok).sum()
                             + (~okc).sum()), stamps_from_log_time=[t for t, f in
                             ((tip_topic, tip_log), (command_topic, cmd_log)) if f], **info))
+    assert dims is not None             # paths is not empty: the first bag set dims or raised
     trajs = Trajectories(segments, dims[0] + n_p, dims[1],
                          float(np.median(np.concatenate(periods))) if periods else math.nan,
                          tip_topic, command_topic, list(dims[2]) + list(p_names), list(dims[3]), sources,
@@ -490,7 +491,7 @@ def split_blocks(trajs: Trajectories, fractions=(0.7, 0.15, 0.15), seed=0, n_blo
     rng = np.random.default_rng(seed)
     owner = np.repeat(np.arange(3), counts)[rng.permutation(n_blocks)]    # block -> split
     edges = np.round(np.linspace(0, N, n_blocks + 1)).astype(int)
-    parts = ([], [], [])
+    parts: tuple[list[Segment], ...] = ([], [], [])       # train, validation, test
     g0 = 0
     for seg in trajs.segments:
         g = g0 + np.arange(seg.n_tuples)

@@ -32,7 +32,7 @@ def float_field_paths(msg, prefix: str = '') -> list[tuple[str, int | None]]:
     PointStamped -> [('point.x', None), ('point.y', None), ('point.z', None)];
     PressureCommand -> [('pressures_kpa', 9)].  Integer, bool and string fields are skipped.
     """
-    out = []
+    out: list[tuple[str, int | None]] = []
     for name in _fields(msg):
         value = getattr(msg, name)
         path = prefix + name

@@ -68,7 +68,7 @@ def open_bag(path):
 
 
 def topics(reader) -> dict[str, Topic]:
-    out = {}
+    out: dict[str, Topic] = {}
     for c in reader.connections:
         prev = out.get(c.topic)
         offered = getattr(c.ext, 'offered_qos_profiles', ())
