@@ -4,6 +4,7 @@ The robot PC's install (requirements-robot.txt) carries no scipy (143 MB of its 
 runs there with numpy only.  Both agree with scipy.linalg to round-off (test_sim_linalg.py).
 """
 import numpy as np
+from numpy.typing import ArrayLike
 
 # Pade 13 coefficients and the 1-norm bound up to which it is accurate (Higham 2005, as scipy.linalg.expm)
 _B13 = (64764752532480000., 32382376266240000., 7771770303897600., 1187353796428800., 129060195264000.,
@@ -11,7 +12,7 @@ _B13 = (64764752532480000., 32382376266240000., 7771770303897600., 1187353796428
 _THETA13 = 5.371920351148152
 
 
-def expm(A):
+def expm(A: ArrayLike) -> np.ndarray:
     """The matrix exponential of a square matrix: Pade 13 with scaling and squaring."""
     A = np.asarray(A, dtype=float)
     norm = float(np.linalg.norm(A, 1))
@@ -30,7 +31,7 @@ def expm(A):
     return R
 
 
-def generalized_eigh(K, M):
+def generalized_eigh(K: ArrayLike, M: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(w, V) with K V = M V diag(w), V^T M V = I, w ascending: K symmetric, M symmetric positive definite."""
     L = np.linalg.cholesky(np.asarray(M, dtype=float))
     Li = np.linalg.inv(L)

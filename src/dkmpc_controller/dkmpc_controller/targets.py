@@ -19,10 +19,12 @@ tip within the bounds, so an unreachable reference is followed as closely as the
 target's cost, and was dropped.)
 """
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 class TargetCalculator:
-    def __init__(self, A, B, n_tip, lo, hi, Bd=None, Cd=None):
+    def __init__(self, A: np.ndarray, B: np.ndarray, n_tip: int, lo: np.ndarray, hi: np.ndarray,
+                 Bd: np.ndarray | None = None, Cd: np.ndarray | None = None) -> None:
         n_z, n_u = B.shape
         self.n_z, self.n_u, self.n_tip = n_z, n_u, n_tip
         E = np.eye(n_tip, n_z)
@@ -40,7 +42,8 @@ class TargetCalculator:
         self.Md = np.ascontiguousarray(Kp[n_z:, :n_z] @ Bd - Kp[n_z:, n_z:] @ Cd)
         self.lo, self.hi = lo, hi
 
-    def inputs(self, Y, d, z, u_nom):
+    def inputs(self, Y: ArrayLike, d: np.ndarray | None, z: np.ndarray,
+               u_nom: np.ndarray) -> tuple[np.ndarray, bool]:
         """Targets u_s (H, n_u) for reference tips Y (H, n_tip), the disturbance d, the current latent z
         and input u_nom, clipped to the bounds; and whether the last one was inside them."""
         c = self.Nz @ z + self.Nuu @ u_nom

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields
+from typing import Any, NoReturn, Self
 
 import numpy as np
 
@@ -31,6 +33,8 @@ MODES = ('step', 'ramp', 'smooth')
 SIGNALS = ('random', 'multiscale', 'multisine', 'mix')
 # The multisine's sum has a standard deviation of this fraction of the half-range: clipped rarely.
 MULTISINE_STD = 0.5
+# A held level: one channel's (float) when channels switch independently, else every channel's (n,).
+Level = float | np.ndarray
 
 
 class ExcitationError(SettingsError):
@@ -69,7 +73,7 @@ class ExcitationConfig:
     seed: int = param(0, 'seed of the random schedule', lo=0, hi=2**31 - 1)
 
     @classmethod
-    def from_dict(cls, d, where='excitation settings'):
+    def from_dict(cls, d: Mapping[str, Any], where: str = 'excitation settings') -> Self:
         try:
             cfg = from_flat(cls, d, where)
         except SettingsError as e:
@@ -77,10 +81,10 @@ class ExcitationConfig:
         cfg.validate(where)
         return cfg
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
-    def _per_channel(self, name):
+    def _per_channel(self, name: str) -> np.ndarray:
         v = np.atleast_1d(np.asarray(getattr(self, name), dtype=np.float64))
         if v.size == 1:
             v = np.full(self.n_channels, v[0])
@@ -90,16 +94,16 @@ class ExcitationConfig:
             raise ExcitationError(f'{name} must be finite, got {v.tolist()}')
         return v
 
-    def bounds(self):
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self._per_channel('lower_kpa'), self._per_channel('upper_kpa')
 
-    def final(self):
+    def final(self) -> np.ndarray:
         lo, hi = self.bounds()
         f = self._per_channel('final_kpa')
         return np.clip(f, lo, hi)
 
-    def validate(self, where='excitation settings'):
-        def bad(msg):
+    def validate(self, where: str = 'excitation settings') -> None:
+        def bad(msg: str) -> NoReturn:
             raise ExcitationError(f'{where}: {msg}')
         if int(self.n_channels) < 1:
             bad(f'n_channels must be >= 1, got {self.n_channels}')
@@ -147,7 +151,7 @@ class ExciteSettings(ExcitationConfig):
 class Excitation:
     """The random schedule of one seed: ``value(t)`` (kPa, shape (n,)) for t >= 0 s since the start."""
 
-    def __init__(self, config: ExcitationConfig | None = None, **overrides):
+    def __init__(self, config: ExcitationConfig | None = None, **overrides: Any) -> None:
         cfg = config or ExcitationConfig()
         if overrides:
             cfg = ExcitationConfig.from_dict({**cfg.to_dict(), **overrides})
@@ -158,8 +162,8 @@ class Excitation:
         streams = self.n if cfg.independent else 1
         self._rngs = [np.random.default_rng([int(cfg.seed), i]) for i in range(streams)]
         # per stream: switch times (start of each hold) and the level vectors held
-        self._times = [[0.0] for _ in range(streams)]
-        self._levels = [[self._draw(i)] for i in range(streams)]
+        self._times: list[list[float]] = [[0.0] for _ in range(streams)]
+        self._levels: list[list[Level]] = [[self._draw(i)] for i in range(streams)]
         # multisine: tones (Hz) and per channel phases from their own stream (the levels' draws
         # stay those of the same seed); with `independent` false all channels share the phases.
         tones = int(cfg.multisine_tones)
@@ -170,25 +174,25 @@ class Excitation:
         self._tone_amp = MULTISINE_STD / math.sqrt(tones / 2)    # sum of `tones` unit sines: std sqrt(tones / 2)
 
     # -- schedule ---------------------------------------------------------------------------
-    def _draw(self, i):
+    def _draw(self, i: int) -> Level:
         u = self._rngs[i].uniform(size=1 if self.config.independent else self.n)
         if self.config.independent:
             return self.lo[i] + u[0] * (self.hi[i] - self.lo[i])
         return self.lo + u * (self.hi - self.lo)
 
-    def _hold(self, rng):
+    def _hold(self, rng: np.random.Generator) -> float:
         c = self.config
         if c.signal == 'random':
             return rng.uniform(c.hold_min_s, c.hold_max_s)
         return math.exp(rng.uniform(math.log(c.multiscale_min_s), math.log(c.multiscale_max_s)))
 
-    def _extend(self, i, t):
+    def _extend(self, i: int, t: float) -> None:
         times, levels, rng = self._times[i], self._levels[i], self._rngs[i]
         while times[-1] <= t:
             times.append(times[-1] + self._hold(rng))
             levels.append(self._draw(i))
 
-    def _stream_value(self, i, t):
+    def _stream_value(self, i: int, t: float) -> Level:
         self._extend(i, t)
         times, levels = self._times[i], self._levels[i]
         j = bisect.bisect_right(times, t) - 1          # hold j started at times[j] <= t
@@ -201,7 +205,7 @@ class Excitation:
             s = 0.5 - 0.5 * math.cos(math.pi * s)
         return levels[j - 1] + s * (level - levels[j - 1])
 
-    def _multisine(self, t):
+    def _multisine(self, t: float) -> np.ndarray:
         mid, half = 0.5 * (self.hi + self.lo), 0.5 * (self.hi - self.lo)
         s = np.sin(2 * math.pi * self._freqs * t + self._phases).sum(axis=1) * self._tone_amp
         return mid + half * s

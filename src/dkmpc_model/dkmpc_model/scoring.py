@@ -12,14 +12,39 @@ All figures use the same starts, so `samples` is the number of (start, N-step wi
 For a model with history, past inputs or pressures, loaded segments ([tip, pressures]) are
 stacked first (history.stack_state) and the errors are those of the current tip, the first n_tip values.
 """
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any, Protocol
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .dataset import Segment, Trajectories
 
 
 class ScoringError(ValueError):
     pass
 
 
-def windows(segments, steps):
+class Predictor(Protocol):
+    """What score() uses of a model (KoopmanModel, or a stand-in in the tests)."""
+
+    @property
+    def model_id(self) -> str: ...
+    @property
+    def kind(self) -> str: ...
+    @property
+    def n_x(self) -> int: ...
+    @property
+    def n_u(self) -> int: ...
+
+    def rollout(self, x0: np.ndarray, U_kpa: np.ndarray) -> np.ndarray:
+        """States (M, N, n_x) from x0 (M, n_x) under the inputs U_kpa (M, N, n_u)."""
+        ...
+
+
+def windows(segments: Iterable[Segment], steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stack every N-step window: X0 (M, n_x), U (M, N, n_u), X_true (M, N, n_x)."""
     X0, U, Xt = [], [], []
     for seg in segments:
@@ -37,21 +62,22 @@ def windows(segments, steps):
     return np.concatenate(X0), np.concatenate(U), np.concatenate(Xt)
 
 
-def _rmse_mm(err):
+def _rmse_mm(err: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(err ** 2, axis=-1))) * 1e3)
 
 
-def score(model, segments, steps=10, chunk=4096):
+def score(model: Predictor, segments: Trajectories | Iterable[Segment], steps: int = 10,
+          chunk: int = 4096) -> dict[str, Any]:
     """The prediction-error figures (dict, JSON-ready) of `model` on `segments`."""
     if steps < 1:
         raise ScoringError(f'steps must be >= 1, got {steps}')
-    segments = list(getattr(segments, 'segments', segments))
+    segs: list[Segment] = list(segments.segments if hasattr(segments, 'segments') else segments)
     from .history import StateSpec, stack_state
     spec = StateSpec.of(model)
     n_tip = spec.n_tip
-    if not spec.plain and segments and np.shape(segments[0].x)[1] == spec.raw_width:
-        segments = [s for s in (stack_state(seg, spec) for seg in segments) if s is not None]
-    X0, U, Xt = windows(segments, steps)
+    if not spec.plain and segs and np.shape(segs[0].x)[1] == spec.raw_width:
+        segs = [s for s in (stack_state(seg, spec) for seg in segs) if s is not None]
+    X0, U, Xt = windows(segs, steps)
     if X0.shape[1] != model.n_x or U.shape[2] != model.n_u:
         raise ScoringError(f'the data has n_x = {X0.shape[1]}, n_u = {U.shape[2]}; the model '
                            f'{model.model_id} has n_x = {model.n_x}, n_u = {model.n_u}')
@@ -77,7 +103,7 @@ def score(model, segments, steps=10, chunk=4096):
     }
 
 
-def format_table(result):
+def format_table(result: dict[str, Any]) -> str:
     """A short text table of a score() result."""
     n = result['steps']
     lines = [f"model {result['model_id']} ({result['kind']}), {result['samples']} windows of {n} steps",

@@ -36,7 +36,7 @@ DIAGNOSTICS = '/diagnostics'
 RECORDED = (TIP, PRESSURE_CMD, PRESSURE_STATE)
 
 
-def resolved(name, namespace='/'):
+def resolved(name: str, namespace: str = '/') -> str:
     """The absolute name a relative ``name`` has in ``namespace`` (how a bag recorded there names it):
     resolved('chordata/tip') == '/chordata/tip', resolved('chordata/tip', '/arm2') == '/arm2/chordata/tip'."""
     if name.startswith('/'):
