@@ -20,6 +20,7 @@ and hunts again from the next byte, so it resynchronises after any corruption.
 """
 import math
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 SOF = 0xA5
@@ -55,19 +56,19 @@ class Frame:
     type: int
     seq: int
     flags: int = 0
-    counts: tuple = ()       # raw uint16 values (units of 0.01 kPa)
+    counts: tuple[int, ...] = ()   # raw uint16 values (units of 0.01 kPa)
 
     @property
-    def kpa(self):
+    def kpa(self) -> list[float]:
         return [c * UNIT_KPA for c in self.counts]
 
 
-def kpa_to_counts(values_kpa):
+def kpa_to_counts(values_kpa: Iterable[float]) -> tuple[int, ...]:
     """kPa -> uint16 counts of 0.01 kPa, rounded down (the wire value never exceeds the setpoint).
 
     ValueError outside 0..655.35 kPa or non-finite.
     """
-    out = []
+    out: list[int] = []
     for i, v in enumerate(values_kpa):
         c = math.floor(float(v) * 100.0 + 1e-6) if math.isfinite(v) else None
         if c is None or not 0 <= c <= 0xFFFF:
@@ -90,13 +91,13 @@ def encode(frame: Frame) -> bytes:
 class FrameDecoder:
     """Incremental decoder: feed() bytes, get complete frames; counts what it had to drop."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._buf = bytearray()
         self.crc_errors = 0
         self.bad_length = 0
         self.junk_bytes = 0
 
-    def feed(self, data: bytes):
+    def feed(self, data: bytes) -> list[Frame]:
         self._buf.extend(data)
         frames: list[Frame] = []
         while True:
@@ -133,5 +134,5 @@ class FrameDecoder:
             frames.append(Frame(ftype, seq, flags, counts))
             del self._buf[:total]
 
-    def reset(self):
+    def reset(self) -> None:
         self._buf.clear()

@@ -14,8 +14,10 @@ Safety behaviour (the package README repeats it):
 """
 import math
 from dataclasses import dataclass
+from typing import Any, Self
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 @dataclass
@@ -28,10 +30,10 @@ class ValveLimits:
     max_step_dt_s: float = 0.1
 
     @classmethod
-    def uniform(cls, n_channels=9, lo=0.0, hi=40.0, **kw):
+    def uniform(cls, n_channels: int = 9, lo: float = 0.0, hi: float = 40.0, **kw: Any) -> Self:
         return cls(np.full(n_channels, float(lo)), np.full(n_channels, float(hi)), **kw)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         self.lo_kpa = np.asarray(self.lo_kpa, dtype=float).reshape(-1)
         self.hi_kpa = np.asarray(self.hi_kpa, dtype=float).reshape(-1)
         n = self.lo_kpa.size
@@ -50,7 +52,7 @@ class ValveLimits:
                 raise ValueError(f'limits: {name} must be a positive number, got {v!r}')
 
     @property
-    def n_channels(self):
+    def n_channels(self) -> int:
         return self.lo_kpa.size
 
 
@@ -64,7 +66,7 @@ class Verdict:
 class ValveSafetyCore:
     """Validate, clamp, rate-limit and watchdog pressure setpoints; times are seconds (any clock)."""
 
-    def __init__(self, limits: ValveLimits):
+    def __init__(self, limits: ValveLimits) -> None:
         self.limits = limits
         n = limits.n_channels
         self.target = np.zeros(n)
@@ -77,10 +79,10 @@ class ValveSafetyCore:
         self.last_reject = ''
 
     @property
-    def n_channels(self):
+    def n_channels(self) -> int:
         return self.limits.n_channels
 
-    def command(self, pressures_kpa, now) -> Verdict:
+    def command(self, pressures_kpa: ArrayLike, now: float) -> Verdict:
         """Offer a command; returns whether it was accepted and why not."""
         self.counters['received'] += 1
         n = self.n_channels
@@ -104,7 +106,7 @@ class ValveSafetyCore:
         self.status = f'ok (clamped {n_clamped} channels)' if n_clamped else 'ok'
         return Verdict(True, self.status, n_clamped)
 
-    def _reject(self, reason):
+    def _reject(self, reason: str) -> Verdict:
         self.counters['rejected'] += 1
         self.last_reject = reason
         if not self.vented:
@@ -113,7 +115,7 @@ class ValveSafetyCore:
             self.status = reason + ' (vented: no good command)'
         return Verdict(False, reason)
 
-    def vent(self, reason):
+    def vent(self, reason: str) -> None:
         """Go to the safe state now: all setpoints 0 kPa until the next valid command."""
         self.vented = True
         self.target = np.zeros(self.n_channels)
@@ -121,7 +123,7 @@ class ValveSafetyCore:
         self._last_cmd_t = None
         self.status = 'vented: ' + reason
 
-    def step(self, now) -> np.ndarray:
+    def step(self, now: float) -> np.ndarray:
         """The setpoints to send at time `now` (a copy)."""
         now = float(now)
         if not self.vented and self._last_cmd_t is not None:

@@ -12,6 +12,7 @@ have the message.
 """
 import math
 from dataclasses import dataclass, replace
+from typing import Self
 
 WORDS = ('solved', 'fallback', 'hold', 'vent', 'refused')
 
@@ -20,28 +21,28 @@ WORDS = ('solved', 'fallback', 'hold', 'vent', 'refused')
 class Status:
     word: str
     detail: str = ''
-    notes: tuple = ()
+    notes: tuple[str, ...] = ()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.word not in WORDS:
             raise ValueError(f'status word {self.word!r}: one of {", ".join(WORDS)}')
 
     @property
-    def planning(self):
+    def planning(self) -> bool:
         """Whether the command came from the MPC (a plan or its fallback), not hold / vent."""
         return self.word in ('solved', 'fallback')
 
-    def with_note(self, note):
+    def with_note(self, note: str) -> Self:
         return replace(self, notes=self.notes + (note,))
 
-    def text(self):
+    def text(self) -> str:
         head = f'{self.word}: {self.detail}' if self.detail else self.word
         return '; '.join((head,) + tuple(self.notes))
 
     __str__ = text
 
     @classmethod
-    def parse(cls, text):
+    def parse(cls, text: str) -> Self:
         head, *notes = text.split('; ')
         word, _, detail = head.partition(': ')
         return cls(word, detail, tuple(notes))
