@@ -62,7 +62,12 @@ def graph_complete(node, expected):
         if node.get_publishers_info_by_topic('/rosout') else None
     rosout = [p for p in node.get_publishers_info_by_topic('/rosout') if bytes(p.endpoint_gid[:12]) != own]
     participants = {bytes(p.endpoint_gid[:12]) for p in rosout}
-    return len(participants) >= expected - 1 and len(other_nodes(node)) >= len(rosout)
+    # each /rosout writer names its node once ros_discovery_info has come (until then its name is
+    # unknown): the graph is whole when every such node is among the names; a count alone passed when
+    # one node's name and another node's writer had arrived, and listed one node short (1 in 20-40)
+    names = set(other_nodes(node))
+    named = all((p.node_namespace.rstrip('/') + '/' + p.node_name) in names for p in rosout)
+    return len(participants) >= expected - 1 and named
 
 
 def wait_discovery(node, spin_time, query, ready=None):
