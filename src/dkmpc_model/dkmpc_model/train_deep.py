@@ -6,11 +6,12 @@ training split: ``train.fit_scalers()``; the model file keeps them),
 trains seeded with Adam, evaluates the validation loss after every epoch and returns the network
 with the best validation weights.  Two schedules:
 
-- ``cosine`` (the default): a fixed budget of ``updates`` batch updates (as many epochs as that
-  takes; or ``epochs`` epochs where given), the learning rate annealed along a half cosine from ``lr`` to ``lr * lr_final``.
-  Measured on the demo's data (dkmpc_model README, "The deep model"): batch 64 at lr 5e-3 annealed over 9000
-  updates reaches a lower validation loss in 20 epochs than the paper's constant 1e-3 in 60, and
-  the same budget in updates fits every size of data set: a small one runs more epochs;
+- ``cosine`` (the default): a fixed budget of ``updates`` batch updates (as many whole epochs as
+  that takes, or ``epochs`` where given), the rate annealed along a half cosine from ``lr`` to
+  ``lr * lr_final``.  Measured on the demo's data (dkmpc_model README, "The deep model"): batch 64 at
+  lr 5e-3 over 9000 updates (20 epochs) reached a validation loss of 0.0152, the plateau rule at
+  lr 1e-3 0.0202 in the 26 epochs a 270 s limit allowed; a budget in updates fits a data set of any
+  size (a small one runs more epochs);
 - ``plateau`` (``--paper-hyperparameters``, with the paper's Table II: lr 1e-3, batch 64): the
   rate halves after ``lr_decay_patience`` epochs without progress, and training stops after
   ``patience`` epochs without improvement or at ``epochs``.
@@ -31,8 +32,6 @@ from .koopman_net import DeepKoopman, NetConfig
 from .losses import LossWeights, koopman_losses
 
 TERMS = ('total', 'recon', 'linear', 'pred', 'decoded', 'l2')
-
-
 SCHEDULES = ('cosine', 'plateau')
 
 
