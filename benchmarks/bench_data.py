@@ -120,7 +120,9 @@ def ensure_model(d, bag, seed, epochs, fresh):
     model, side = d / 'dkmpc.npz', d / 'dkmpc.json'
     cmd = [bd.exe('dkmpc_model', 'train'), str(bag), '--kind', 'deep', '--out', str(model), '--seed', str(seed),
            '--no-progress', '--json', str(d / 'dkmpc.report.json')] + (['--epochs', str(epochs)] if epochs else [])
-    key = [Path(cmd[0]).name] + cmd[1:]
+    # the command and train's defaults: a changed default (the schedule, the rate) trains again
+    from dkmpc_model.train_deep import TrainConfig
+    key = [Path(cmd[0]).name] + cmd[1:] + [json.dumps(TrainConfig().to_dict(), sort_keys=True)]
     if not fresh and model.exists() and side.exists() and json.loads(side.read_text()).get('command') == key:
         return model, json.loads(side.read_text())['report']
     print(f'=== training {model}', flush=True)
@@ -144,15 +146,8 @@ def run_point(signal, minutes, seed, ctx):
         print(f'!!! {name}: {e}', flush=True)
         return row
     row['model'], row['train'] = str(model), report
-    score = None
     out = ctx['out'] / f'{signal}-{minutes:g}min-seed{seed}'
-    try:
-        js = out / 'score.json'
-        bd.run_logged([bd.exe('dkmpc_model', 'score'), '--model', str(model), str(ctx['test_bag']), '--steps', '10',
-                       '--json', str(js)], out / 'score.log')
-        score = json.loads(js.read_text())
-    except Exception as e:       # noqa: BLE001
-        row['failed']['score'] = str(e)
+    score = bd.score_on(name, model, ctx['test_bag'], out, row)
     results = bd.run_experiments(name, model, ctx['experiments'], [], seed, out, row)
     row['cells'].update(bd.cells_of(report, score, results), epochs=report.get('epochs_run'))
     row['stopped'] = report.get('stopped')

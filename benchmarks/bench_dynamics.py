@@ -292,6 +292,23 @@ def run_experiments(name, model, experiments, extra_args, seed, out, row):
             print(f'!!! {name} {exp}: {e}', flush=True)
     return results
 
+def score_on(name, model, bag, out, row):
+    """`score --steps 10` of model on bag (its JSON, also summed up in row['score']), or None with the
+    failure in row['failed']."""
+    try:
+        js = out / 'score.json'
+        run_logged([exe('dkmpc_model', 'score'), '--model', str(model), str(bag), '--steps', '10',
+                    '--json', str(js)], out / 'score.log')
+        score = json.loads(js.read_text())
+    except Exception as e:       # noqa: BLE001 - a failed score is reported, the bench goes on
+        row['failed']['score'] = str(e)
+        print(f'!!! {name}: score failed: {e}', flush=True)
+        return None
+    row['score'] = {k: score.get(k) for k in ('one_step_rmse_mm', 'n_step_rmse_mm', 'n_step_mean_mm', 'samples',
+                                               'persistence_one_step_rmse_mm', 'persistence_n_step_rmse_mm')}
+    return score
+
+
 def run_row(variant, kind, ctx):
     """One (variant, kind) row: train (or the cache), score, the experiments.  Failures are recorded
     in row['failed'] (a failed training ends the row), never raised."""
@@ -309,18 +326,7 @@ def run_row(variant, kind, ctx):
         print(f'!!! {name}: training failed: {e}', flush=True)
         return row
     row['model'], row['train'] = str(model), report
-    score = None
-    try:
-        js = out / 'score.json'
-        run_logged([exe('dkmpc_model', 'score'), '--model', str(model), str(ctx['test_bag']), '--steps', '10',
-                    '--json', str(js)], out / 'score.log')
-        score = json.loads(js.read_text())
-        row['score'] = {k: score.get(k) for k in ('one_step_rmse_mm', 'n_step_rmse_mm', 'n_step_mean_mm',
-                                                   'samples', 'persistence_one_step_rmse_mm',
-                                                   'persistence_n_step_rmse_mm')}
-    except Exception as e:       # noqa: BLE001
-        row['failed']['score'] = str(e)
-        print(f'!!! {name}: score failed: {e}', flush=True)
+    score = score_on(name, model, ctx['test_bag'], out, row)
     results = run_experiments(name, model, ctx['experiments'], controller_args(settings), ctx['seed'], out, row)
     row['cells'] = cells_of(report, score, results)
     return row
