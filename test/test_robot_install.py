@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# what the robot install holds (README "A robot PC"): the drivers, the simulator and the recorder
+# what the robot install holds (docs/usage.md "A robot PC"): the drivers, the simulator and the recorder
 ROBOT_EXECUTABLES = {
     'tracker': 'chordata_driver.tracker_node', 'valves': 'chordata_driver.valves_node',
     'calibrate': 'chordata_driver.calibrate_node', 'check': 'chordata_driver.check_node',

@@ -1,4 +1,4 @@
-# The real robot's drivers (README "Switching from the simulator to the real robot"): the MicronTracker
+# The real robot's drivers (docs/usage.md "Switching from the simulator to the real robot"): the MicronTracker
 # node and the valve driver, each with its config file.  The hardware arguments have no defaults.
 #   ros2 launch chordata_driver robot.launch.yaml serial_port:=/dev/ttyACM0 mtc_library:=/usr/lib/libMTC.so \
 #     calibration_dir:=/path/CalibrationFiles marker_dir:=/path/Markers marker_name:=tip \

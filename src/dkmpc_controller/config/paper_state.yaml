@@ -1,7 +1,7 @@
 # Controller settings for a DK-MPC model of the paper's state (the tip alone: train --paper-state),
 # on top of config/mpc.yaml: the paper's latent cost (Eq. 11) with the weights chosen on it.
 # The default tip cost with its higher weight drives such a model unstable (steps overshoot by
-# tens of mm: README, "The state").
+# tens of mm: docs/results.md, "The state").
 #   ros2 run dkmpc_controller mpc --ros-args --params-file .../mpc.yaml --params-file .../paper_state.yaml -p model:=M.npz
 #   ros2 run dkmpc_controller evaluate --model M.npz --config .../paper_state.yaml
 /**:

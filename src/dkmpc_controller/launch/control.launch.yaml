@@ -1,4 +1,4 @@
-# The control PC's half of a two-computer graph (README "Two computers"): the encoder service, the
+# The control PC's half of a two-computer graph (docs/usage.md "Two computers"): the encoder service, the
 # controller and the reference; record:=true adds the recorder.  The robot PC runs
 # chordata_driver robot.launch.yaml (or the simulator).
 #   ros2 launch dkmpc_controller control.launch.yaml model:=models/dkmpc.npz record:=true bag:=bags/run1

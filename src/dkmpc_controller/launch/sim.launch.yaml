@@ -1,4 +1,4 @@
-# The simulated graph in one command (README "Running the nodes by hand"): the simulator, the encoder
+# The simulated graph in one command (docs/usage.md "Running the nodes by hand"): the simulator, the encoder
 # service, the reference and the controller; viz:=true adds the Foxglove live view.
 #   ros2 launch dkmpc_controller sim.launch.yaml model:=runs/cache/seed0-n45607/dkmpc-h2i2.npz
 # ROS 2's YAML launch format: the same file runs with ros2 launch on a full Jazzy install.

@@ -18,7 +18,7 @@ from . import device
 from .dataset import add_topic_options
 from .scoring import format_table, score
 
-# The default state, chosen by measurement (README, "The state"); without pressures in the bags
+# The default state, chosen by measurement (docs/results.md, "The state"); without pressures in the bags
 # the best state without them.
 DEFAULT_PRESSURE_TOPIC = '/chordata/pressure_state'
 # Measured (./dkmpc bench dynamics): the tip now and 2 earlier samples with the 2 previous inputs,
@@ -210,7 +210,7 @@ def build_parser():
     p.add_argument('--json', metavar='OUT', help='also write the training report as JSON')
     p.add_argument('--no-progress', action='store_true', help='no progress bars')
     d = p.add_argument_group('deep model (defaults: the paper\'s network and loss, Table II, with a measured '
-                             'schedule; README "Training")')
+                             'schedule; dkmpc_model README "The deep model")')
     d.add_argument('--schedule', choices=('cosine', 'plateau'), default=None,
                    help='cosine: --updates batch updates, the rate annealed to 1 %% (default); plateau: the rate '
                    'halved after 3 epochs without progress, early stop after --patience (the paper\'s rule)')

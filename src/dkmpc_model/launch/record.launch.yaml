@@ -1,4 +1,4 @@
-# A training recording (README "Recording a training bag"): the recorder, then the random excitation;
+# A training recording (docs/usage.md "Recording a training bag"): the recorder, then the random excitation;
 # when excite ends (duration_s) the launch stops the recorder, which closes the bag.  Start the
 # simulator or the robot's drivers (chordata_driver robot.launch.yaml) first.
 #   ros2 launch dkmpc_model record.launch.yaml bag:=bags/run1 duration_s:=600.0 seed:=1

@@ -1,7 +1,7 @@
 """QoS profiles by role: the one place a dkmpc topic's QoS is chosen (ROS glue).
 
 The periodic streams (tip, pressure state, pressure command: 20 Hz each) may cross a lossy link
-between a robot PC and a control PC (README "Two computers").  Their writers and readers get
+between a robot PC and a control PC (docs/usage.md "Two computers").  Their writers and readers get
 different profiles on purpose; a reliable writer matches best-effort and reliable readers alike:
 - STREAM_OUT (every writer of a periodic stream): reliable, keep the last 20 (1 s at 20 Hz).
   Reliable so that a reader that wants every sample (the recorder) can have a lost one repaired;
