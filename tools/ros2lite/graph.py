@@ -7,6 +7,7 @@ import time
 
 DEFAULT_SPIN_TIME = 0.5      # at least this long, as ros2cli without its daemon
 SETTLE_S = 0.25              # ... and until the graph has not changed for this long
+LITE_NODE_PREFIX = '_ros2cli_lite_'   # this tool's own hidden node, one per command
 MAX_EXTRA_S = 5.5            # ... but at most this much longer: a loaded 2-core machine took 3 s to see 4 nodes
 
 
@@ -24,7 +25,7 @@ def graph_node():
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f'_ros2cli_lite_{os.getpid()}', start_parameter_services=False)
+    node = rclpy.create_node(f'{LITE_NODE_PREFIX}{os.getpid()}', start_parameter_services=False)
     try:
         yield node
     finally:
@@ -60,7 +61,11 @@ def graph_complete(node, expected):
     its endpoints (ros_discovery_info): the graph is whole when the names caught up with the publishers."""
     own = bytes(node.get_publishers_info_by_topic('/rosout')[0].endpoint_gid[:12]) \
         if node.get_publishers_info_by_topic('/rosout') else None
-    rosout = [p for p in node.get_publishers_info_by_topic('/rosout') if bytes(p.endpoint_gid[:12]) != own]
+    # Other ros2 commands' nodes are left out: one that has just exited can linger in the graph after its
+    # discovery port is free, and counted as a participant it stood in for a node not yet seen (the sim
+    # missing from `node list` once in 10-40 calls in a row).  A live one makes this wait its longest.
+    rosout = [p for p in node.get_publishers_info_by_topic('/rosout')
+              if bytes(p.endpoint_gid[:12]) != own and not p.node_name.startswith(LITE_NODE_PREFIX)]
     participants = {bytes(p.endpoint_gid[:12]) for p in rosout}
     # each /rosout writer names its node once ros_discovery_info has come (until then its name is
     # unknown): the graph is whole when every such node is among the names; a count alone passed when
