@@ -11,6 +11,23 @@ LITE_NODE_PREFIX = '_ros2cli_lite_'   # this tool's own hidden node, one per com
 MAX_EXTRA_S = 5.5            # ... but at most this much longer: a loaded 2-core machine took 3 s to see 4 nodes
 
 
+def add_spin_time(ap):
+    """The --spin-time option every graph query takes (ros2cli's)."""
+    ap.add_argument('--spin-time', type=float, default=DEFAULT_SPIN_TIME,
+                    help=f'seconds to wait for discovery at least (default {DEFAULT_SPIN_TIME})')
+
+
+def print_names(found, count=False, show_types=False):
+    """A list verb's answer: the count, or one name per line ('name [type, ...]' with show_types);
+    found: names, or (name, types) pairs."""
+    if count:
+        print(len(found))
+        return
+    for item in found:
+        name, types = item if isinstance(item, tuple) else (item, ())
+        print(f'{name} [{", ".join(types)}]' if show_types else name)
+
+
 def fail(msg, code=1):
     print(msg, file=sys.stderr)
     sys.exit(code)

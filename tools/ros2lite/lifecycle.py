@@ -5,11 +5,6 @@ import sys
 from . import graph
 
 
-def _spin_time(ap):
-    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
-                    help=f'seconds to wait for discovery at least (default {graph.DEFAULT_SPIN_TIME})')
-
-
 def lifecycle_nodes(node, spin_time):
     def query():
         return sorted(n.rsplit('/', 1)[0] for n, t in node.get_service_names_and_types()
@@ -21,15 +16,11 @@ def cmd_nodes(argv):
     ap = argparse.ArgumentParser(prog='ros2 lifecycle nodes', description='Output a list of nodes with lifecycle')
     ap.add_argument('-a', '--all', action='store_true', help='Display all nodes even hidden ones')
     ap.add_argument('-c', '--count-nodes', action='store_true', help='Only display the number of nodes discovered')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     with graph.graph_node() as node:
         names = [n for n in lifecycle_nodes(node, args.spin_time) if args.all or not graph.hidden(n)]
-    if args.count_nodes:
-        print(len(names))
-        return
-    for n in names:
-        print(n)
+    graph.print_names(names, args.count_nodes)
 
 
 def _lifecycle_node(node, name, spin_time):
@@ -42,7 +33,7 @@ def _lifecycle_node(node, name, spin_time):
 def cmd_get(argv):
     ap = argparse.ArgumentParser(prog='ros2 lifecycle get', description='Get lifecycle state for one or more nodes')
     ap.add_argument('node_name', help='Name of the ROS node')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     from lifecycle_msgs.srv import GetState
     with graph.graph_node() as node:
@@ -58,7 +49,7 @@ def cmd_set(argv):
     ap.add_argument('node_name', help='Name of the ROS node')
     ap.add_argument('transition', help='The lifecycle transition (configure, activate, deactivate, cleanup, '
                     'shutdown; or its id)')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions

@@ -5,32 +5,23 @@ import sys
 from . import graph
 
 
-def _spin_time(ap):
-    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
-                    help=f'seconds to wait for discovery at least (default {graph.DEFAULT_SPIN_TIME})')
-
-
 def cmd_list(argv):
     ap = argparse.ArgumentParser(prog='ros2 node list', description='Output a list of available nodes')
     ap.add_argument('-a', '--all', action='store_true', help='Display all nodes even hidden ones')
     ap.add_argument('-c', '--count-nodes', action='store_true', help='Only display the number of nodes discovered')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     with graph.graph_node() as node:
         names = graph.wait_discovery(node, args.spin_time, lambda: graph.other_nodes(node))
     names = [n for n in names if args.all or not graph.hidden(n)]
-    if args.count_nodes:
-        print(len(names))
-        return
-    for n in names:
-        print(n)
+    graph.print_names(names, args.count_nodes)
 
 
 def cmd_info(argv):
     ap = argparse.ArgumentParser(prog='ros2 node info', description='Output information about a node')
     ap.add_argument('node_name', help='Node name to request information')
     ap.add_argument('--include-hidden', action='store_true', help='Display hidden topics, services, and actions as well')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     with graph.graph_node() as node:
         fqn = graph.find_node(node, args.node_name, args.spin_time)

@@ -10,14 +10,10 @@ LABELS = {  # rcl_interfaces/msg/ParameterType -> ros2 param get's words
     9: 'String values are:'}
 
 
-def _spin_time(ap):
-    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
-                    help=f'seconds to wait for discovery at least (default {graph.DEFAULT_SPIN_TIME})')
-
 
 def _node_arg(ap):
     ap.add_argument('node_name', help='Name of the ROS node')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
 
 
 def list_names(node, fqn):
@@ -47,7 +43,7 @@ def cmd_list(argv):
     ap = argparse.ArgumentParser(prog='ros2 param list', description='Output a list of available parameters')
     ap.add_argument('node_name', nargs='?', help='Name of the ROS node (default: every node)')
     ap.add_argument('--filter', help='Only the parameters whose names contain this text')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     with graph.graph_node() as node:
         if args.node_name:

@@ -9,11 +9,6 @@ from .msg_yaml import FieldError, set_message_fields
 from .topic import parse_values
 
 
-def _spin_time(ap):
-    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
-                    help=f'seconds to wait for discovery at least (default {graph.DEFAULT_SPIN_TIME})')
-
-
 def service_class(type_name):
     """'pkg/srv/Name' (or 'pkg/Name') -> the rclpy service class; exit 2 when it is not installed."""
     parts = type_name.split('/')
@@ -37,22 +32,18 @@ def cmd_list(argv):
     ap.add_argument('-t', '--show-types', action='store_true', help='Additionally show the service type')
     ap.add_argument('-c', '--count-services', action='store_true', help='Only display the number of services discovered')
     ap.add_argument('--include-hidden-services', action='store_true', help='Consider hidden services as well')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     with graph.graph_node() as node:
         found = [(n, t) for n, t in services(node, args.spin_time)
                  if args.include_hidden_services or not graph.hidden(n)]
-    if args.count_services:
-        print(len(found))
-        return
-    for name, types in found:
-        print(f'{name} [{", ".join(types)}]' if args.show_types else name)
+    graph.print_names(found, args.count_services, args.show_types)
 
 
 def cmd_type(argv):
     ap = argparse.ArgumentParser(prog='ros2 service type', description='Output a service\'s type')
     ap.add_argument('service_name', help="Name of the ROS service to get type (e.g. '/add_two_ints')")
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     name = graph.absolute(args.service_name)
     with graph.graph_node() as node:
@@ -74,7 +65,7 @@ def cmd_call(argv):
                     "format (e.g. '{a: 1, b: 2}')")
     ap.add_argument('-r', '--rate', type=float, help='Repeat the call at a specific rate in Hz')
     ap.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for the response (default 10)')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     name = graph.absolute(args.service_name)
     if args.service_type and '/' not in args.service_type and args.values == '{}':

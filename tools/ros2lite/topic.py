@@ -8,11 +8,6 @@ from . import graph
 from .msg_yaml import FieldError, message_to_yaml, set_message_fields
 
 
-def _spin_time(ap):
-    ap.add_argument('--spin-time', type=float, default=graph.DEFAULT_SPIN_TIME,
-                    help=f'seconds to wait for discovery (default {graph.DEFAULT_SPIN_TIME})')
-
-
 def _topic(name):
     return name if name.startswith('/') else '/' + name
 
@@ -22,16 +17,12 @@ def cmd_list(argv):
     ap.add_argument('-t', '--show-types', action='store_true', help='Additionally show the topic type')
     ap.add_argument('-c', '--count-topics', action='store_true', help='Only display the number of topics discovered')
     ap.add_argument('--include-hidden-topics', action='store_true', help='Consider hidden topics as well')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     with graph.graph_node() as node:
         topics = graph.wait_discovery(node, args.spin_time, lambda: sorted(node.get_topic_names_and_types()))
     topics = [(n, t) for n, t in topics if args.include_hidden_topics or not graph.hidden(n)]
-    if args.count_topics:
-        print(len(topics))
-        return
-    for name, types in topics:
-        print(f'{name} [{", ".join(types)}]' if args.show_types else name)
+    graph.print_names(topics, args.count_topics, args.show_types)
 
 
 def cmd_echo(argv):
@@ -48,7 +39,7 @@ def cmd_echo(argv):
     ap.add_argument('-l', '--truncate-length', type=int, default=128,
                     help='The length to truncate arrays, bytes, and string to (default: 128)')
     ap.add_argument('--flow-style', action='store_true', help='Print collections in the block style')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     topic = _topic(args.topic_name)
     limit = 1 if args.once else args.times
@@ -98,7 +89,7 @@ def cmd_hz(argv):
     ap.add_argument('topic_name', help="Name of the ROS topic to listen to (e.g. '/chatter')")
     ap.add_argument('-w', '--window', type=int, default=10000, help='window size, in # of messages, for '
                     'calculating rate (default: 10000)')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     topic = _topic(args.topic_name)
     rate = _Rate(args.window)
@@ -123,7 +114,7 @@ def cmd_info(argv):
     ap.add_argument('topic_name', help="Name of the ROS topic to get info (e.g. '/chatter')")
     ap.add_argument('-v', '--verbose', action='store_true', help='Prints detailed information like the node '
                     'name, node namespace, topic type, GUID and QoS Profile of the publishers and subscribers')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     topic = _topic(args.topic_name)
     end = '\n\n' if args.verbose else '\n'
@@ -195,7 +186,7 @@ def cmd_pub(argv):
     ap.add_argument('--qos-reliability', choices=('reliable', 'best_effort'), help='Quality of service reliability')
     ap.add_argument('--qos-durability', choices=('volatile', 'transient_local'),
                     help='Quality of service durability (default: transient_local if a subscriber asks for it)')
-    _spin_time(ap)
+    graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     if args.rate <= 0:
         graph.fail(f'ros2 topic pub: -r/--rate must be > 0, not {args.rate}', 2)
