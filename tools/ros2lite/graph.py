@@ -109,12 +109,18 @@ def wait_discovery(node, spin_time, query, ready=None):
         now = time.monotonic()
         if now - start >= spin_time + MAX_EXTRA_S:
             return last[1]
-        if now - start >= spin_time and now - last_change >= SETTLE_S and ready(last[1]):
-            return last[1]
-        time.sleep(0.02)
+        # ready() reads the graph as it is now, which may be ahead of `last`: a node whose writer and
+        # name arrived together in the last 20 ms made it true while `last` lacked that node (the
+        # encoder missing from `node list` once in CI).  So the answer returned is one queried after
+        # ready() held, and only if it is still `last`.
+        complete = now - start >= spin_time and now - last_change >= SETTLE_S and ready(last[1])
+        if not complete:
+            time.sleep(0.02)
         cur = (other_nodes(node), query())
         if cur != last:
             last, last_change = cur, time.monotonic()
+        elif complete:
+            return cur[1]
 
 
 def absolute(name):
