@@ -52,3 +52,34 @@ def test_never_ready_returns_the_latest_answer_after_the_cap(monkeypatch):
     monkeypatch.setattr(graph, 'MAX_EXTRA_S', 0.3)
     node = ScriptedGraph(['/mpc'])
     assert graph.wait_discovery(node, 0.0, lambda: graph.other_nodes(node), ready=lambda _a: False) == ['/mpc']
+
+
+class Writer:
+    def __init__(self, name, participant):
+        self.node_name, self.node_namespace = name, '/'
+        self.endpoint_gid = bytes([participant] * 12) + bytes(4)
+
+
+class RosoutGraph(ScriptedGraph):
+    """/rosout writers in the middleware's order: this command's own need not come first."""
+
+    def __init__(self, writers):
+        super().__init__([w.node_name for w in writers if not w.node_name.startswith(graph.LITE_NODE_PREFIX)])
+        self.writers = writers
+
+    def get_publishers_info_by_topic(self, topic):
+        assert topic == '/rosout'
+        return self.writers
+
+
+def test_the_graph_is_complete_whatever_order_the_writers_come_in():
+    own = Writer('_ros2cli_lite_1', 1)
+    for writers in ([own, Writer('valves', 2)], [Writer('valves', 2), own]):
+        assert graph.graph_complete(RosoutGraph(writers), expected=2)
+
+
+def test_the_graph_is_not_complete_while_a_participant_is_unseen():
+    node = RosoutGraph([Writer('valves', 2), Writer('_ros2cli_lite_1', 1)])
+    assert not graph.graph_complete(node, expected=3)        # a third participant's port is bound
+    node.names.remove('valves')                              # its writer seen, its name not yet
+    assert not graph.graph_complete(node, expected=2)

@@ -76,13 +76,14 @@ def graph_complete(node, expected):
     """Every local participant seen, and every node of theirs: each node has one /rosout publisher, the
     first 12 bytes of an endpoint's gid are its participant's, and a node's name arrives a moment after
     its endpoints (ros_discovery_info): the graph is whole when the names caught up with the publishers."""
-    own = bytes(node.get_publishers_info_by_topic('/rosout')[0].endpoint_gid[:12]) \
-        if node.get_publishers_info_by_topic('/rosout') else None
-    # Other ros2 commands' nodes are left out: one that has just exited can linger in the graph after its
-    # discovery port is free, and counted as a participant it stood in for a node not yet seen (the sim
-    # missing from `node list` once in 10-40 calls in a row).  A live one makes this wait its longest.
+    # This command's own writer is left out by its name (it was once taken as the list's first, which
+    # is whichever node the middleware listed first: a live node then counted as this one, and the
+    # wait ran to its cap, 5.5 s, in one call of three).  Other ros2 commands' nodes are left out too:
+    # one that has just exited can linger in the graph after its discovery port is free, and counted
+    # as a participant it stood in for a node not yet seen (the sim missing from `node list` once in
+    # 10-40 calls in a row).  A live one makes this wait its longest.
     rosout = [p for p in node.get_publishers_info_by_topic('/rosout')
-              if bytes(p.endpoint_gid[:12]) != own and not p.node_name.startswith(LITE_NODE_PREFIX)]
+              if not p.node_name.startswith(LITE_NODE_PREFIX)]
     participants = {bytes(p.endpoint_gid[:12]) for p in rosout}
     # each /rosout writer names its node once ros_discovery_info has come (until then its name is
     # unknown): the graph is whole when every such node is among the names; a count alone passed when
