@@ -1,5 +1,6 @@
 """What each layer may import: the cores no rclpy; the model and controller no simulator (only the
-modules named sim_* / collect_sim drive it); the driver neither the simulator nor the model."""
+modules named sim_* / collect_sim drive it); the driver neither the simulator nor the model; no
+production module the test doubles (the testing subpackages)."""
 import subprocess
 import sys
 
@@ -25,7 +26,8 @@ CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve
          'dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.scaling', 'dkmpc_model.excitation',
          'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_model.readout', 'dkmpc_model.residuals', 'dkmpc_model.history', 'dkmpc_controller.mpc', 'dkmpc_controller.estimator', 'dkmpc_controller.targets', 'dkmpc_controller.control_loop',
          'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.params_files', 'dkmpc_ros.settings_help', 'dkmpc_ros.conversions',
-         'dkmpc_ros.processes']
+         'dkmpc_ros.processes', 'chordata_driver.testing.fake_valve_mcu', 'chordata_driver.testing.host_firmware',
+         'dkmpc_controller.testing.fake_model']
 LAYERS = {
     'cores without rclpy': (['rclpy'], CORES),
     'model and controller without the simulator': (
@@ -39,6 +41,13 @@ LAYERS = {
          'chordata_driver.calibrate_node', 'chordata_driver.check_node', 'chordata_driver.ros_arm']),
     'simulator without the model or the controller': (
         ['dkmpc_model', 'dkmpc_controller', 'chordata_driver'], ['chordata_sim.sim_node', 'chordata_sim.simulator']),
+    'production without the test doubles': (
+        ['chordata_driver.testing', 'dkmpc_controller.testing'],
+        ['chordata_driver.tracker_node', 'chordata_driver.valves_node', 'chordata_driver.calibrate_node',
+         'chordata_driver.check_node', 'chordata_driver.ros_arm', 'dkmpc_controller.mpc_node',
+         'dkmpc_controller.reference_node', 'dkmpc_controller.evaluate_cli', 'dkmpc_controller.viz_node',
+         'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop', 'dkmpc_model.train_cli',
+         'dkmpc_model.encoder_node', 'chordata_sim.sim_node']),
 }
 
 

@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from chordata_driver import host_firmware
-from chordata_driver.fake_valve_mcu import FakeValveMCU
-from chordata_driver.wire_faults import FaultyWire
+from chordata_driver.testing import host_firmware
+from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
+from chordata_driver.testing.wire_faults import FaultyWire
 
 HERE = Path(__file__).resolve().parent
 FIRMWARE_DIR = HERE.parent / 'firmware'

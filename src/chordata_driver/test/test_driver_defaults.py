@@ -20,7 +20,7 @@ from ament_index_python.packages import get_package_share_directory
 from geometry_msgs.msg import PointStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-from chordata_driver.fake_valve_mcu import FakeValveMCU
+from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
 from chordata_driver.tracker_core import Frame
 from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram

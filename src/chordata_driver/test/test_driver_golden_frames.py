@@ -12,9 +12,9 @@ import time
 
 import pytest
 
-from chordata_driver import host_firmware
 from chordata_driver import serial_protocol as sp
-from chordata_driver.fake_valve_mcu import WireCodec
+from chordata_driver.testing import host_firmware
+from chordata_driver.testing.fake_valve_mcu import WireCodec
 
 H = bytes.fromhex
 GOLDEN = {   # name: (bytes, Frame)

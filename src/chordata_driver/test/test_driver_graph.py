@@ -16,7 +16,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 
 import dkmpc_testing
 from chordata_driver import serial_protocol as sp
-from chordata_driver.fake_valve_mcu import FakeValveMCU, RandomFaults
+from chordata_driver.testing.fake_valve_mcu import FakeValveMCU, RandomFaults
 from chordata_driver.udp_backend import format_datagram
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as conv

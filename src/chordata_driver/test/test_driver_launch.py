@@ -14,7 +14,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 import dkmpc_testing
 from chordata_driver import serial_protocol as sp
-from chordata_driver.fake_valve_mcu import FakeValveMCU
+from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as conv
 from dkmpc_ros import qos

@@ -10,8 +10,8 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from rclpy.qos import qos_profile_sensor_data
 
 from chordata_driver import serial_protocol as sp
-from chordata_driver.fake_valve_mcu import FakeValveMCU
 from chordata_driver.settings import ValveSettings, build_valves
+from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
 from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode

@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from chordata_driver.fake_valve_mcu import RandomFaults
+from chordata_driver.testing.fake_valve_mcu import RandomFaults
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_transports import SerialTransport

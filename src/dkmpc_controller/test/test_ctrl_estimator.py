@@ -4,10 +4,10 @@ import pytest
 
 from dkmpc_controller.condense import Condensed, MPCProblem
 from dkmpc_controller.estimator import KalmanEstimator, ObserverTuning, rollout
-from dkmpc_controller.fake_model import FakeKoopmanModel
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.solvers import BACKENDS, SolverSettings, make_solver
 from dkmpc_controller.targets import TargetCalculator
+from dkmpc_controller.testing.fake_model import FakeKoopmanModel
 
 TIP = dict(cost='tip', horizon=10, q=[100.0], r=[1e-4], r_rate=[0.0], time_limit_s=0.0)
 

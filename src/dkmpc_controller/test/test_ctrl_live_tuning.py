@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from dkmpc_controller.control_loop import ControlLoop
-from dkmpc_controller.fake_model import FakeKoopmanModel
 from dkmpc_controller.mpc import LIVE, KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.settings import MpcNodeSettings
+from dkmpc_controller.testing.fake_model import FakeKoopmanModel
 
 
 def make_loop(**cfg):

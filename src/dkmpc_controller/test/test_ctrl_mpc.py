@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dkmpc_controller.fake_model import FakeKoopmanModel
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.solvers import BACKENDS
+from dkmpc_controller.testing.fake_model import FakeKoopmanModel
 
 LATENT = dict(cost='latent', q=[1.0], r_rate=[3.0])     # the paper's cost, as these cases were set for
 

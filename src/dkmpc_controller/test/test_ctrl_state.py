@@ -4,9 +4,9 @@ from the stamps, and the state's inputs are those applied before the measurement
 import numpy as np
 
 from dkmpc_controller.control_loop import ControlLoop
-from dkmpc_controller.fake_model import pressure_model
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
+from dkmpc_controller.testing.fake_model import pressure_model
 
 TIP = np.array([0.0, 0.0, 0.445])
 
@@ -68,7 +68,7 @@ def test_latency_counted_from_stamps_and_inputs_before_the_measurement():
 
 
 def test_a_dropped_frame_is_not_a_new_history_sample_and_is_predicted_over():
-    from dkmpc_controller.fake_model import FakeKoopmanModel
+    from dkmpc_controller.testing.fake_model import FakeKoopmanModel
     m = FakeKoopmanModel(n_x=6, n_z=10, x_lo=(-0.1, -0.1, 0.3) * 2, x_hi=(0.1, 0.1, 0.45) * 2)
     m.history, m.n_tip = 1, 3
     seen = []
@@ -99,7 +99,7 @@ def _closed_loop_record(delay_source, seconds=12.0, seed=4):
     (tip + 2 earlier tips + 2 previous inputs): every state the MPC encoded for a fresh pose, with the
     pose's stamp; every tip sample and every command sent, with their stamps, as a recorder has them."""
     from chordata_sim.simulator import Simulator
-    from dkmpc_controller.fake_model import FakeKoopmanModel
+    from dkmpc_controller.testing.fake_model import FakeKoopmanModel
     lo = [-0.1, -0.1, 0.3] * 3 + [0.0] * 18
     hi = [0.1, 0.1, 0.48] * 3 + [40.0] * 18
     m = FakeKoopmanModel(n_x=27, n_z=30, x_lo=lo, x_hi=hi, seed=2, rho=0.5)

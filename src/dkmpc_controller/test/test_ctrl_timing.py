@@ -40,8 +40,8 @@ def test_a_slow_step_warns():
 def test_the_mpc_step_reports_its_stages():
     import numpy as np
 
-    from dkmpc_controller.fake_model import FakeKoopmanModel
     from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
+    from dkmpc_controller.testing.fake_model import FakeKoopmanModel
     m = FakeKoopmanModel(seed=1)
     mpc = KoopmanMPC(m, MPCConfig(horizon=5, offset_free='kalman', time_limit_s=0.0))
     _, rep = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.zeros(3)))

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from dkmpc_controller.fake_model import FakeKoopmanModel, pressure_model
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
+from dkmpc_controller.testing.fake_model import FakeKoopmanModel, pressure_model
 from dkmpc_model.artifact import KoopmanModel
 
 TIP_COST = dict(cost='tip', horizon=6, q=[2.0], r=[0.05], r_rate=[0.5], terminal_weight=3.0,

@@ -20,7 +20,7 @@ import time
 import tty
 from dataclasses import dataclass
 
-from chordata_driver.fake_valve_codec import (  # noqa: F401
+from chordata_driver.testing.fake_valve_codec import (  # noqa: F401
     ACK,
     FLAG_WATCHDOG,
     NAK,
@@ -32,7 +32,7 @@ from chordata_driver.fake_valve_codec import (  # noqa: F401
     VENT,
     WireCodec,
 )
-from chordata_driver.wire_faults import FAULTS, FrameSplitter, damage_answer, flip_bit
+from chordata_driver.testing.wire_faults import FAULTS, FrameSplitter, damage_answer, flip_bit
 
 
 @dataclass

@@ -12,7 +12,7 @@ import threading
 import time
 from pathlib import Path
 
-from chordata_driver.fake_valve_mcu import Received
+from chordata_driver.testing.fake_valve_mcu import Received
 
 NAK_WHY = {1: 'not a request type', 2: 'wrong channel count', 3: 'a value above the limit'}
 
