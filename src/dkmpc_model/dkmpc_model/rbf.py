@@ -16,7 +16,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.cluster.vq import kmeans2
 
-from .artifact import KoopmanModel
+from .artifact import KoopmanModel, RbfLifting
+from .stability import spectral_radius
 
 
 @dataclass
@@ -54,10 +55,13 @@ def choose_centers(Xn, n, method='kmeans', seed=0):
 
 
 def lift(Xn, centers, width):
-    """Normalised states (..., n_x) -> lifted states (..., n_x + n_c)."""
-    Xn = np.asarray(Xn, dtype=np.float64)
-    d2 = np.sum((Xn[..., None, :] - centers) ** 2, axis=-1)
-    return np.concatenate([Xn, np.exp(-d2 / (2.0 * width ** 2))], axis=-1)
+    """Normalised states (..., n_x) -> lifted states (..., n_x + n_c), by the model file's own
+    encoding (artifact.RbfLifting): training lifts exactly as inference will."""
+    centers = np.asarray(centers, dtype=np.float64)
+    n_x = centers.shape[1]
+    C = np.eye(n_x, n_x + len(centers))
+    arrays, meta = RbfLifting.file_entries(centers, width, C)
+    return RbfLifting(arrays, meta, n_x, C.shape[1]).encode(np.asarray(Xn, dtype=np.float64))
 
 
 def fit_edmdc(Z, Un, Z_next, ridge):
@@ -68,10 +72,6 @@ def fit_edmdc(Z, Un, Z_next, ridge):
     K = np.linalg.solve(gram, G.T @ Z_next).T            # (n_z, n_z + n_u)
     n_z = Z.shape[1]
     return K[:, :n_z], K[:, n_z:]
-
-
-def spectral_radius(A):
-    return float(np.max(np.abs(np.linalg.eigvals(A)))) if A.size else 0.0
 
 
 def fit_rbf(X, U, X_next, x_scaler, u_scaler, config=None, meta=None):

@@ -28,7 +28,7 @@ def with_readout(model, X):
     from .artifact import KoopmanModel
     Xn = np.asarray(model.normalize_x(X), dtype=np.float64)
     coef, rmse = fit_readout(model.encode_normalized(Xn), Xn[:, :model.n_tip])
-    half = (np.asarray(model.x_scaler.hi) - np.asarray(model.x_scaler.lo))[:model.n_tip] / 2.0
+    half = model.x_scaler.half_range[:model.n_tip]
     info = {'fit_states': int(len(X)), 'rmse_m': (rmse * half).tolist()}
     meta = dict(model.metadata, readout=info)
     meta.pop('model_id', None)

@@ -71,6 +71,11 @@ class MinMaxScaler:
         return int(self.lo.size)
 
     @property
+    def half_range(self):
+        """(hi - lo) / 2 per feature: one normalised unit in physical units (span 1 where hi == lo)."""
+        return self._half.copy()
+
+    @property
     def range(self):
         """(lo, hi): what a model file stores of this scaler."""
         return self.lo.copy(), self.hi.copy()

@@ -97,8 +97,7 @@ def decoded_weights(metric, x_scaler):
         return None
     if metric != 'physical':
         raise ValueError(f"decoded_metric must be 'normalised' or 'physical', got {metric!r}")
-    zero = x_scaler.inverse_transform(np.zeros(x_scaler.n))
-    half2 = (x_scaler.inverse_transform(np.ones(x_scaler.n)) - zero) ** 2
+    half2 = x_scaler.half_range ** 2
     return torch.tensor(half2 / half2.mean(), dtype=torch.float32)
 
 

@@ -83,3 +83,11 @@ def test_the_model_file_scales_with_the_scaler_it_was_built_from(tmp_path):
     assert np.array_equal(back.normalize_u(U), su.transform(U))
     assert np.array_equal(back.denormalize_x(sx.transform(X)), sx.inverse_transform(sx.transform(X)))
     assert np.array_equal(back.x_scaler.lo, sx.lo) and np.array_equal(back.u_scaler.hi, su.hi)
+
+
+def test_the_half_range_is_one_normalised_unit_in_physical_units():
+    """half_range, the one home of (hi - lo) / 2 (the deep model's physical weights and the readout's
+    rmse use it): one normalised unit back in physical units, and a span of 1 where hi == lo."""
+    sc = MinMaxScaler([0.0, -1.0, 2.0], [4.0, 1.0, 2.0])
+    np.testing.assert_array_equal(sc.half_range, [2.0, 1.0, 0.5])
+    np.testing.assert_allclose(sc.inverse_transform(np.ones(3)) - sc.inverse_transform(np.zeros(3)), sc.half_range)

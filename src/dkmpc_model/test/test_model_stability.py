@@ -1,6 +1,7 @@
 """A stable lifted model: the deep model's A is projected onto spectral radius <= 1 at training."""
 
 import numpy as np
+import pytest
 import torch
 
 from dkmpc_model import train_deep as td
@@ -57,3 +58,12 @@ def test_training_stores_a_stable_A_even_when_the_net_learnt_an_unstable_one(mon
     assert st['projected'] and abs(st['spectral_radius_trained'] - 1.0005) < 1e-6
     assert st['spectral_radius'] <= 1.0 and info['spectral_radius'] <= 1.0
     assert any('spectral radius of A' in line and '1.00050' in line for line in lines)
+
+
+def test_spectral_radius_is_the_largest_eigenvalue_modulus_and_has_one_home():
+    """A rotation by 90 degrees scaled by 2 has eigenvalues +-2i: radius 2 (not its real parts, 0);
+    the RBF fit's stability check uses this same function."""
+    from dkmpc_model import rbf
+    assert spectral_radius([[0.0, -2.0], [2.0, 0.0]]) == pytest.approx(2.0)
+    assert spectral_radius(np.zeros((0, 0))) == 0.0
+    assert rbf.spectral_radius is spectral_radius
