@@ -91,6 +91,8 @@ MUTANTS = [
     Mutant('qos: latched topics volatile', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('                     durability=DurabilityPolicy.TRANSIENT_LOCAL)', '                     durability=DurabilityPolicy.VOLATILE)')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
     Mutant('record: latched when any publisher is', 'src/dkmpc_model/dkmpc_model/record_cli.py', [('latched = bool(endpoints) and all(', 'latched = bool(endpoints) and any(')], ['src/dkmpc_model/test/test_data_record_graph.py', '-k', 'subscription_qos']),
     Mutant('encoder: max_batch off by one', 'src/dkmpc_model/dkmpc_model/encoder_node.py', [('if n > limit:', 'if n > limit + 1:')], ['src/dkmpc_model/test/test_model_encoder_graph.py', '-k', 'round_trip']),
+    Mutant('arm geometry: the bowl flatter', 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py', [('BOWL_CURVATURE_M = 0.6 ', 'BOWL_CURVATURE_M = 0.7 ')], ['src/dkmpc_ros/test/test_arm_geometry.py']),
+    Mutant('arm geometry: the millimetre rule without the distance', 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py', [('if not float(np.linalg.norm(p)) > MM_AS_M_MIN_M:', 'if False:')], ['src/dkmpc_ros/test/test_arm_geometry.py']),
     Mutant('tracker: never stale', 'src/chordata_driver/chordata_driver/tracker_core.py', [('return self.last_arrival is None or now - self.last_arrival > self.stale_after_s', 'return self.last_arrival is None')], ['src/chordata_driver/test/test_driver_tracker.py', '-k', 'frame_rate']),
     # -- the valve driver and its serial protocol ------------------------------------------------
     Mutant('valves: watchdog comparison inverted', 'src/chordata_driver/chordata_driver/valve_core.py', [('if age > self.limits.watchdog_timeout_s:', 'if age < self.limits.watchdog_timeout_s:')], [VALVE_T]),
@@ -123,6 +125,17 @@ def default(name, code, edit, yaml=None, yaml_edit=None, tests=()):
     """A default mutant: `edit` in the code, `yaml_edit` in the shipped yaml (where the yaml has it)."""
     return Mutant('default ' + name, code, [edit], list(tests),
                   also=[(yaml, [yaml_edit])] if yaml else [])
+
+
+ARM_GEO = 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py'
+BOX_TESTS = [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published',
+             CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']
+
+
+def box_default(name, edit, yaml_edit, tests=BOX_TESTS):
+    """A mutant of the one plausibility box, with the tracker's and the reference's yaml."""
+    return Mutant('default box: ' + name, ARM_GEO, [edit], list(tests),
+                  also=[(DRV_CFG + 'tracker.yaml', [yaml_edit]), (CTL_CFG + 'reference.yaml', [yaml_edit])])
 
 
 DEFAULT_MUTANTS = [
@@ -160,10 +173,13 @@ DEFAULT_MUTANTS = [
             ('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,'),
             tests=[SIM_TIME + 'test_the_command_stream_qos']),
     # -- the tracker (tracker.yaml) ---------------------------------------------------------------------
-    default('tracker: plausible.max_m z 0.8 -> 1.0 m', DRV_SET, ('max_m: list = param([0.6, 0.6, 0.8],', 'max_m: list = param([0.6, 0.6, 1.0],'),
-            DRV_CFG + 'tracker.yaml', ('max_m: [0.6, 0.6, 0.8]', 'max_m: [0.6, 0.6, 1.0]'), [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
-    default('tracker: plausible.min_m x, y -0.6 -> -0.7 m', DRV_SET, ('min_m: list = param([-0.6, -0.6, -0.3],', 'min_m: list = param([-0.7, -0.7, -0.3],'),
-            DRV_CFG + 'tracker.yaml', ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.7, -0.7, -0.3]'), [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
+    # the plausibility box has one home (dkmpc_ros/arm_geometry.py): the tracker and the reference node change together
+    box_default('plausible.max_m z 0.8 -> 1.0 m', ('PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)', 'PLAUSIBLE_MAX_M = (0.6, 0.6, 1.0)'),
+                ('max_m: [0.6, 0.6, 0.8]', 'max_m: [0.6, 0.6, 1.0]')),
+    box_default('plausible.min_m x, y -0.6 -> -0.7 m', ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.7, -0.7, -0.3)'),
+                ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.7, -0.7, -0.3]'), tests=[DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
+    box_default('plausible.min_m z -0.3 -> -0.5 m', ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.5)'),
+                ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.6, -0.6, -0.5]')),
     default('tracker: stale_after_s 1 -> 5 s', DRV_SET, ('stale_after_s: float = param(1.0,', 'stale_after_s: float = param(5.0,'),
             DRV_CFG + 'tracker.yaml', ('stale_after_s: 1.0', 'stale_after_s: 5.0'), [DRV_D + 'test_diagnostics_say_no_frames_after_the_documented_silence']),
     default('tracker: mtc.rotation conjugate -> as_read', DRV_SET, ("rotation: str = param('conjugate',", "rotation: str = param('as_read',"),
@@ -208,14 +224,6 @@ DEFAULT_MUTANTS = [
             CTL_CFG + 'mpc.yaml', ('u_max_kpa: 40.0', 'u_max_kpa: 30.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
     default('mpc: u_min_kpa 0 -> 5 kPa', MPC, ('u_min_kpa: float = param(0.0,', 'u_min_kpa: float = param(5.0,'),
             CTL_CFG + 'mpc.yaml', ('u_min_kpa: 0.0', 'u_min_kpa: 5.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
-    default('reference: plausible.max_m z 0.8 -> 1.0 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
-            ('PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)', 'PLAUSIBLE_MAX_M = (0.6, 0.6, 1.0)'),
-            CTL_CFG + 'reference.yaml', ('max_m: [0.6, 0.6, 0.8]', 'max_m: [0.6, 0.6, 1.0]'),
-            [CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']),
-    default('reference: plausible.min_m z -0.3 -> -0.5 m', 'src/dkmpc_controller/dkmpc_controller/references.py',
-            ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.5)'),
-            CTL_CFG + 'reference.yaml', ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.6, -0.6, -0.5]'),
-            [CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']),
 ]
 MUTANTS += DEFAULT_MUTANTS
 

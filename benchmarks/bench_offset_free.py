@@ -24,7 +24,7 @@ one result), for each variant, model and seed:
     |mean(measured tip) - reference|, goal <= 0.3 mm.  Two set-points (SETPOINTS), both well inside
     the workspace and the training range, away from its lateral rim: 'mid' (10, 10, 448.5) mm, in the
     letters' plane and in the middle of the shell (the tip reaches z 446.7-449.7 mm there; the bowl
-    z_mid(r) = 450 - r^2/600 mm, on which the circle, figure-8 and steps lie, is near the shell's
+    z(r) = 450 - r^2/600 mm (arm_geometry.bowl_z), on which the circle, figure-8 and steps lie, is near the shell's
     upper edge close to the axis), and 'bowl' (30, 25, 447.46) mm, on the bowl 39 mm from the axis
     (z 445.0-448.0 mm reachable there).  Each, and each less the bias (where the true tip has to
     sit), is statically reachable (Simulator.static_tip at 0-40 kPa; test/test_bench_offset_free.py).
@@ -83,7 +83,7 @@ QUICK_EXPERIMENTS = {
     'plants': ['--plant-changes', 'payload,tip_offset', '--trajectory', 'O'],
 }
 SETPOINTS = {'mid': (0.010, 0.010, 0.4485),      # r = 14 mm, the letters' plane, mid-shell
-             'bowl': (0.030, 0.025, 0.44746)}    # r = 39 mm on the bowl z_mid(r)
+             'bowl': (0.030, 0.025, 0.44746)}    # r = 39 mm on the bowl (arm_geometry.bowl_z)
 HOLD_S, WINDOW_S = 10.0, 2.0
 NEVER = 'never'
 

@@ -1,6 +1,8 @@
 """Quaternions and the rigid transform camera -> chordata_base (no rclpy): the tracker's geometry."""
 import numpy as np
 
+from dkmpc_ros.arm_geometry import fmt_vector
+
 
 def quat_normalized(q, what='quaternion'):
     q = np.asarray(q, dtype=float).reshape(-1)
@@ -26,10 +28,6 @@ def unit_quaternion(q, name, tol=1e-3):
         raise ValueError(f'{name} {q.tolist()} has norm {n:.6g}, not 1: normalise it '
                          f'({fmt_vector(q / n)})')
     return q / n
-
-
-def fmt_vector(v):
-    return '[' + ', '.join(f'{x + 0.0:.4g}' for x in v) + ']'         # + 0.0: no '-0'
 
 
 def quat_to_matrix(q):

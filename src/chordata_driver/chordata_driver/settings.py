@@ -11,12 +11,13 @@ import numpy as np
 
 from chordata_driver.rigid_transform import RigidTransform
 from chordata_driver.tracker_clock import ClockMapper
-from chordata_driver.tracker_core import PlausibleVolume, TrackerBackend, TrackerCore
+from chordata_driver.tracker_core import TrackerBackend, TrackerCore
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_modbus import ModbusTransport
 from chordata_driver.valve_transports import NullTransport, SerialTransport, ValveTransport
 from dkmpc_ros import topics
+from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume
 from dkmpc_ros.settings import param, section
 
 CAMERAS = ('mtc', 'udp')
@@ -52,12 +53,11 @@ class TrackerClock:
 
 @dataclass
 class Plausible:
-    # The 450 mm arm hangs from the origin along +z; its bellows lengthen it and it can bend up
-    # sideways: a tip outside this box is a unit or calibration mistake, never the arm.
+    # the box of dkmpc_ros.arm_geometry (a tip outside it is a unit or calibration mistake, never the arm);
     # changeable while the tracker runs (ros2 param set /tracker plausible.max_m ...): the next frame is judged by it
-    min_m: list = param([-0.6, -0.6, -0.3], 'lowest plausible tip in chordata_base [x, y, z]; a tip outside '
+    min_m: list = param(list(PLAUSIBLE_MIN_M), 'lowest plausible tip in chordata_base [x, y, z]; a tip outside '
                         'min_m..max_m is not published (diagnostics warn)', length=3, unit='m', read_only=False)
-    max_m: list = param([0.6, 0.6, 0.8], 'highest plausible tip in chordata_base [x, y, z]', length=3, unit='m',
+    max_m: list = param(list(PLAUSIBLE_MAX_M), 'highest plausible tip in chordata_base [x, y, z]', length=3, unit='m',
                         read_only=False)
 
 

@@ -14,18 +14,14 @@ import numpy as np
 
 from chordata_driver.rigid_transform import (  # noqa: F401
     RigidTransform,
-    fmt_vector,
     quat_multiply,
     quat_normalized,
     quat_to_matrix,
     unit_quaternion,
 )
 from chordata_driver.tracker_clock import ClockMapper
+from dkmpc_ros.arm_geometry import PlausibleVolume, fmt_vector, read_as_millimetres
 from dkmpc_ros.conversions import ERROR, OK, WARN
-
-# No tracker measures this far (MicronTracker: about 2 m); a camera point beyond it that becomes
-# plausible once divided by 1000 was sent in millimetres where metres were expected.
-MM_AS_M_MIN_M = 10.0
 
 
 @dataclass
@@ -61,24 +57,6 @@ class TrackerBackend:
 
     def close(self):
         raise NotImplementedError
-
-
-class PlausibleVolume:
-    """The box in chordata_base (metres, per axis min..max) where a real tip can be."""
-
-    def __init__(self, min_m, max_m, what='plausible'):
-        lo, hi = (np.asarray(v, dtype=float).reshape(-1) for v in (min_m, max_m))
-        if lo.size != 3 or hi.size != 3 or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-            raise ValueError(f'{what}.min_m and {what}.max_m need 3 finite values in metres each')
-        if np.any(lo >= hi):
-            raise ValueError(f'{what}.min_m {lo.tolist()} must be below {what}.max_m {hi.tolist()} on every axis')
-        self.lo, self.hi, self.what = lo, hi, what
-
-    def contains(self, p):
-        return bool(np.all(p >= self.lo) and np.all(p <= self.hi))
-
-    def describe(self):
-        return f'{self.what}.min_m {fmt_vector(self.lo)} .. {self.what}.max_m {fmt_vector(self.hi)}'
 
 
 @dataclass
@@ -142,9 +120,8 @@ class TrackerCore:
 
     def _implausible(self, p_base, p_marker, offset):
         self.counters['implausible'] += 1
-        # the same frame read as millimetres: plausible then, and too far for any tracker now?
-        as_mm = self.calibration.apply(p_marker / 1000.0 + offset)
-        looks_mm = bool(np.linalg.norm(p_marker) > MM_AS_M_MIN_M and self.plausible.contains(as_mm))
+        # the camera point read as millimetres: plausible then, and too far for any tracker now?
+        looks_mm = read_as_millimetres(p_marker, self.plausible, lambda q: self.calibration.apply(q + offset))
         self.last_implausible = (p_base, looks_mm)
 
     def implausible_message(self):

@@ -22,6 +22,8 @@ import os
 
 import numpy as np
 
+from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume, bowl_z, read_as_millimetres
+
 NAMES = ('O', 'T', 'H', 'U', 'targets', 'circle', 'figure8', 'steps')
 CURVES = ('circle', 'figure8')
 
@@ -42,16 +44,13 @@ DEFAULTS = {
     'curve_size': 0.07,          # circle / figure8: +-35 mm
     'steps_size': 0.06,          # 60 mm set-point steps
     'steps_dwell': 3.0,
-    'bowl_z0': 0.450,            # the bowl z = bowl_z0 - r^2 / bowl_r2 (chordata_sim README, "Workspace")
-    'bowl_r2': 0.6,
 }
 
 
 def on_bowl(xy):
-    """(N, 2) m -> (N, 3) m on the reachable bowl."""
+    """(N, 2) m -> (N, 3) m on the reachable bowl (arm_geometry.bowl_z)."""
     xy = np.asarray(xy, dtype=float)
-    z = DEFAULTS['bowl_z0'] - np.sum(xy ** 2, axis=1) / DEFAULTS['bowl_r2']
-    return np.column_stack([xy, z])
+    return np.column_stack([xy, bowl_z(np.hypot(xy[:, 0], xy[:, 1]))])
 
 # Strokes in the unit square [-0.5, 0.5]^2 (u to the right, v up), one continuous pen path each.
 _LETTERS = {
@@ -206,17 +205,14 @@ def make_trajectory(name, size=None, centre=None, plane=None, duration=None, spe
     return resample_constant_speed(xyz, duration, dt)
 
 
-PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)     # a box around the 450 mm arm in chordata_base (z down the arm);
-PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)        # the tracker's plausible.min_m / max_m defaults
-
-
 def check_plausible(xyz, lo=PLAUSIBLE_MIN_M, hi=PLAUSIBLE_MAX_M, name='path'):
     """ValueError for the first point outside the box [lo, hi] m (a path in millimetres read as metres)."""
-    xyz, lo, hi = np.asarray(xyz, float), np.asarray(lo, float), np.asarray(hi, float)
-    bad = np.flatnonzero(np.any((xyz < lo) | (xyz > hi), axis=1))
+    box = PlausibleVolume(lo, hi)
+    xyz, lo, hi = np.asarray(xyz, float), box.lo, box.hi
+    bad = np.flatnonzero(box.outside(xyz))
     if bad.size:
         p = xyz[bad[0]]
-        hint = ' (millimetres read as metres?)' if np.max(np.abs(p)) > 10 * np.max(np.abs(hi)) else ''
+        hint = ' (millimetres read as metres?)' if read_as_millimetres(p, box) else ''
         raise ValueError(f'{name}: point {bad[0]} at [{", ".join(f"{v:.4g}" for v in p)}] m is outside the plausible '
                          f'volume [{", ".join(f"{v:g}" for v in lo)}]..[{", ".join(f"{v:g}" for v in hi)}] m{hint}; '
                          f'{bad.size} of {len(xyz)} points are outside it')

@@ -4,6 +4,7 @@ import pytest
 
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.references import DEFAULTS, NAMES, load_csv, make_trajectory
+from dkmpc_ros.arm_geometry import bowl_z
 
 
 def test_interpolates_holds_before_and_after():
@@ -91,7 +92,7 @@ def test_defaults_lie_inside_the_simulators_static_workspace(name):
     _, xyz = make_trajectory(name)
     assert np.all(workspace.inside_static(xyz, tol=0.0)), name
     r = np.hypot(xyz[:, 0], xyz[:, 1])
-    assert np.all(np.abs(xyz[:, 2] - workspace.z_mid(r)) < 0.002)   # near the bowl's centre surface
+    assert np.all(np.abs(xyz[:, 2] - bowl_z(r)) < 0.002)   # near the bowl's centre surface
 
 
 def test_a_path_in_millimetres_is_refused_with_a_hint():
