@@ -33,6 +33,8 @@ import sys
 import time
 from pathlib import Path
 
+from dkmpc_ros import topics
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # ---- what is compared: edit here -----------------------------------------------------------
@@ -51,7 +53,7 @@ VARIANTS = {
     'h2i2': {'train': ['--history', '2', '--input-history', '2'],          # the default state
              'deep': {'sets': []},
              'rbf': {'sets': []}},
-    'h2i2p': {'train': ['--history', '2', '--input-history', '2', '--pressure-topic', '/chordata/pressure_state'],
+    'h2i2p': {'train': ['--history', '2', '--input-history', '2', '--pressure-topic', topics.resolved(topics.PRESSURE_STATE)],
               'deep': {'sets': []},
               'rbf': {'sets': []}},
 }

@@ -133,8 +133,9 @@ BOX_TESTS = [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published',
 
 
 def box_default(name, edit, yaml_edit, tests=BOX_TESTS):
-    """A mutant of the one plausibility box, with the tracker's and the reference's yaml."""
-    return Mutant('default box: ' + name, ARM_GEO, [edit], list(tests),
+    """A mutant of the one plausibility box, with the tracker's and the reference's yaml: a default of both
+    rows of the defaults table (test_defaults_table), so named after both."""
+    return Mutant(f'default tracker: {name} = default reference: {name} (one box)', ARM_GEO, [edit], list(tests),
                   also=[(DRV_CFG + 'tracker.yaml', [yaml_edit]), (CTL_CFG + 'reference.yaml', [yaml_edit])])
 
 

@@ -13,6 +13,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 
@@ -34,12 +35,12 @@ class Watch:
         self.node = node
         self.cmds, self.status, self.sim_state, self.valve_state, self.tips, self.diag = [], [], [], [], [], []
         sub = node.create_subscription
-        sub(PressureCommand, '/chordata/pressure_cmd', lambda m: self.cmds.append((time.monotonic(), m)), RELIABLE)
-        sub(ControllerStatus, '/dkmpc/status', lambda m: self.status.append((time.monotonic(), m)), RELIABLE)
+        sub(PressureCommand, topics.resolved(topics.PRESSURE_CMD), lambda m: self.cmds.append((time.monotonic(), m)), RELIABLE)
+        sub(ControllerStatus, topics.resolved(topics.STATUS), lambda m: self.status.append((time.monotonic(), m)), RELIABLE)
         # Best-effort subscriptions match both best-effort and reliable publishers.
-        sub(PressureState, '/chordata/pressure_state', lambda m: self.sim_state.append((time.monotonic(), m)), ANY)
+        sub(PressureState, topics.resolved(topics.PRESSURE_STATE), lambda m: self.sim_state.append((time.monotonic(), m)), ANY)
         sub(PressureState, VALVE_STATE, lambda m: self.valve_state.append((time.monotonic(), m)), ANY)
-        sub(PointStamped, '/chordata/tip', lambda m: self.tips.append((time.monotonic(), m)), qos_profile_sensor_data)
+        sub(PointStamped, topics.resolved(topics.TIP), lambda m: self.tips.append((time.monotonic(), m)), qos_profile_sensor_data)
         sub(DiagnosticArray, '/diagnostics', lambda m: self.diag.append(m), ANY)
 
     def spin_until(self, pred, timeout):
@@ -74,7 +75,7 @@ def publish_setpoint_path(node, xyz):
     """A one-pose nav_msgs/Path (a set-point), latched, as a user would publish it."""
     from geometry_msgs.msg import PoseStamped
     from nav_msgs.msg import Path
-    pub = node.create_publisher(Path, '/dkmpc/reference', LATCHED)
+    pub = node.create_publisher(Path, topics.resolved(topics.REFERENCE), LATCHED)
     path = Path()
     path.header.frame_id = 'chordata_base'
     path.header.stamp = node.get_clock().now().to_msg()
@@ -184,7 +185,7 @@ def test_malformed_command_burst_never_leaves_the_limits(ros_node, launch):
     w = Watch(ros_node)
     sim = launch('chordata_sim', 'sim')
     valves = start_valves(launch)
-    pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
     # sim, valves, and this node's own Watch
     assert dkmpc_testing.wait_for_subscribers(ros_node, pub, count=3, timeout=60), (sim.output(), valves.output())
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 import dkmpc_testing
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,14 +55,14 @@ def test_sim_launch_brings_up_the_graph_and_the_mpc_commands(ros_node, ros2_laun
     from dkmpc_msgs.msg import PressureCommand
     from dkmpc_ros import qos
     cmds = []
-    ros_node.create_subscription(PressureCommand, '/chordata/pressure_cmd', cmds.append, qos.STREAM_IN)
+    ros_node.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD), cmds.append, qos.STREAM_IN)
     launch = ros2_launch('dkmpc_controller', 'sim.launch.yaml', f'model:={small_models["deep"]}', 'trajectory:=T')
     want = {'/chordata_sim', '/encoder', '/mpc', '/reference'}
     assert dkmpc_testing.spin_until(ros_node, lambda: want <= nodes(ros_node) and len(cmds) >= 20, 90), \
         launch.output()
-    topics = dict(ros_node.get_topic_names_and_types())
-    for t in ('/chordata/tip', '/chordata/pressure_state', '/dkmpc/reference', '/dkmpc/status', '/dkmpc/model_info'):
-        assert t in topics, topics
+    in_graph = dict(ros_node.get_topic_names_and_types())
+    for t in (topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_STATE), topics.resolved(topics.REFERENCE), topics.resolved(topics.STATUS), topics.resolved(topics.MODEL_INFO)):
+        assert t in in_graph, in_graph
     assert all(len(c.pressures_kpa) == 9 for c in cmds)
     assert launch.stop() == 0
     out = launch.output()
@@ -85,7 +86,7 @@ def test_control_launch_drives_a_separately_started_sim(ros_node, ros2_launch, l
     from dkmpc_ros import qos
     launch('chordata_sim', 'sim')                             # the robot PC's half
     cmds = []
-    ros_node.create_subscription(PressureCommand, '/chordata/pressure_cmd', cmds.append, qos.STREAM_IN)
+    ros_node.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD), cmds.append, qos.STREAM_IN)
     ctl = ros2_launch('dkmpc_controller', 'control.launch.yaml', f'model:={small_models["deep"]}', 'record:=true',
                       f'bag:={tmp_path / "bag"}')
     want = {'/encoder', '/mpc', '/reference', '/dkmpc_record', '/chordata_sim'}
@@ -105,4 +106,4 @@ def test_record_launch_excites_records_and_ends_by_itself(ros_node, launch, tmp_
     import yaml
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']}
-    assert counts.get('/chordata/pressure_cmd', 0) >= 20 and counts.get('/chordata/tip', 0) >= 20, counts  # 60 sent
+    assert counts.get(topics.resolved(topics.PRESSURE_CMD), 0) >= 20 and counts.get(topics.resolved(topics.TIP), 0) >= 20, counts  # 60 sent

@@ -11,6 +11,7 @@ from chordata_sim.sim_node import SimNodeSettings
 from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings, VizSettings
 from dkmpc_model.encoder_node import EncoderSettings
 from dkmpc_model.excitation import ExciteSettings
+from dkmpc_ros import topics
 from dkmpc_ros.settings import names
 
 NODES = {
@@ -45,7 +46,7 @@ def test_excite_help_sends_nothing(ros_node, launch):
     from dkmpc_msgs.msg import PressureCommand
     from dkmpc_ros import qos
     got = []
-    ros_node.create_subscription(PressureCommand, '/chordata/pressure_cmd', got.append, qos.STREAM_IN)
+    ros_node.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD), got.append, qos.STREAM_IN)
     proc = launch('dkmpc_model', 'excite', '--help', '--ros-args', '-p', 'wait_for_subscriber_s:=0.0')
     assert proc.wait(timeout=30) == 0
     dkmpc_testing.spin_for(ros_node, 1.0)

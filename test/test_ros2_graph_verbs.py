@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 import dkmpc_testing
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,7 +36,7 @@ def sim(tmp_path_factory):
                                                log_dir=tmp_path_factory.mktemp('sim'))
     # the first calls may race the sim's start: wait until ros2 itself sees it
     deadline = time.monotonic() + 30
-    while '/chordata/tip' not in ros2('topic', 'list').stdout.split() and time.monotonic() < deadline:
+    while topics.resolved(topics.TIP) not in ros2('topic', 'list').stdout.split() and time.monotonic() < deadline:
         time.sleep(0.5)
     yield p
     p.stop()
@@ -63,7 +64,7 @@ def test_node_list_shows_the_sim_and_not_itself(sim, ros_node):
 
 
 def test_topic_echo_once_prints_a_message_as_yaml(sim):
-    r = ros2('topic', 'echo', '/chordata/tip', '--once')
+    r = ros2('topic', 'echo', topics.resolved(topics.TIP), '--once')
     assert r.returncode == 0, r.stderr
     assert r.stdout.endswith('---\n')
     msg = yaml.safe_load(r.stdout.split('---')[0])
@@ -97,7 +98,7 @@ def test_topic_echo_any_installed_type_with_arrays_truncated_as_ros2cli(ros_node
 
 
 def test_topic_hz_reports_the_tracker_rate(sim):
-    hz = ros2_popen('topic', 'hz', '/chordata/tip')
+    hz = ros2_popen('topic', 'hz', topics.resolved(topics.TIP))
     time.sleep(5.0)
     os.killpg(hz.pid, signal.SIGINT)
     out, err = hz.communicate(timeout=10)
@@ -111,15 +112,15 @@ def test_topic_info_counts_endpoints_and_shows_qos(sim, ros_node):
     from geometry_msgs.msg import PointStamped
 
     from dkmpc_ros import qos
-    ros_node.create_subscription(PointStamped, '/chordata/tip', lambda m: None, qos.STREAM_IN)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), lambda m: None, qos.STREAM_IN)
     deadline = time.monotonic() + 30
     while True:
-        r = ros2('topic', 'info', '/chordata/tip', *SPIN)
+        r = ros2('topic', 'info', topics.resolved(topics.TIP), *SPIN)
         if 'Subscription count: 1' in r.stdout or time.monotonic() > deadline:
             break
     assert r.returncode == 0 and r.stdout.splitlines() == [
         'Type: geometry_msgs/msg/PointStamped', 'Publisher count: 1', 'Subscription count: 1'], r.stdout + r.stderr
-    v = ros2('topic', 'info', '/chordata/tip', '--verbose', *SPIN).stdout
+    v = ros2('topic', 'info', topics.resolved(topics.TIP), '--verbose', *SPIN).stdout
     assert v.startswith('Type: geometry_msgs/msg/PointStamped\n\nPublisher count: 1\n\nNode name: chordata_sim\n')
     pub, sub = v.split('Subscription count: 1')
     assert 'Endpoint type: PUBLISHER' in pub and 'Reliability: RELIABLE' in pub         # a stream writer (qos.STREAM_OUT)
@@ -143,9 +144,9 @@ def test_bag_info_prints_what_ros2_bag_info_prints(tmp_path):
     assert lines[5] == 'Duration:          1.050000000s'
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert lines[8] == f'Messages:          {meta["message_count"]}'
-    topics = [lines[9][19:]] + [ln[19:] for ln in lines[10:12]]
+    listed = [lines[9][19:]] + [ln[19:] for ln in lines[10:12]]
     assert 'Topic: /chordata/tip | Type: geometry_msgs/msg/PointStamped | Count: 21 | Serialization Format: cdr' \
-        in topics
+        in listed
     assert lines[12:] == ['Service:           0', 'Service information: ']
     r = ros2('bag', 'info', str(tmp_path / 'nope'))
     assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and 'No storage' in r.stderr

@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 import dkmpc_testing
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,8 +72,8 @@ def test_node_list(graph):
 
 
 def test_topic_list(graph):
-    want = {'/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state', '/dkmpc/reference',
-            '/dkmpc/status', '/dkmpc/model_info', '/diagnostics'}
+    want = {topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD), topics.resolved(topics.PRESSURE_STATE), topics.resolved(topics.REFERENCE),
+            topics.resolved(topics.STATUS), topics.resolved(topics.MODEL_INFO), '/diagnostics'}
     every_time('topic list', lambda r: ok(r) and want <= set(r.stdout.split()), 'topic', 'list', repeats=REPEATS)
 
 
@@ -80,19 +81,19 @@ def test_topic_echo_once_latched(graph):
     def check(r):
         return ok(r) and 'WARNING' not in r.stderr and \
             yaml.safe_load(r.stdout.split('---')[0])['header']['frame_id'] == 'chordata_base'
-    every_time('topic echo --once (latched)', check, 'topic', 'echo', '/dkmpc/reference', '--once', '--no-arr',
+    every_time('topic echo --once (latched)', check, 'topic', 'echo', topics.resolved(topics.REFERENCE), '--once', '--no-arr',
                repeats=REPEATS)
 
 
 def test_topic_echo_once_streaming(graph):
     def check(r):
         return ok(r) and 'WARNING' not in r.stderr and 0.3 < yaml.safe_load(r.stdout.split('---')[0])['point']['z'] < 0.5
-    every_time('topic echo --once (20 Hz)', check, 'topic', 'echo', '/chordata/tip', '--once', repeats=REPEATS)
+    every_time('topic echo --once (20 Hz)', check, 'topic', 'echo', topics.resolved(topics.TIP), '--once', repeats=REPEATS)
 
 
 def test_topic_info(graph):
     every_time('topic info', lambda r: ok(r, 'Type: geometry_msgs/msg/PointStamped', 'Publisher count: 1'),
-               'topic', 'info', '/chordata/tip')
+               'topic', 'info', topics.resolved(topics.TIP))
 
 
 def test_topic_pub_once(graph, ros_node):
@@ -137,14 +138,14 @@ def test_param_set_succeeds_on_a_writable_parameter_and_refuses_a_read_only_one(
 
 
 def test_service_list_type_call(graph):
-    every_time('service list', lambda r: ok(r) and {'/dkmpc/encode', '/dkmpc/decode'} <= set(r.stdout.split()),
+    every_time('service list', lambda r: ok(r) and {topics.resolved(topics.ENCODE), topics.resolved(topics.DECODE)} <= set(r.stdout.split()),
                'service', 'list')
     every_time('service type', lambda r: ok(r) and r.stdout.strip() == 'dkmpc_msgs/srv/Encode',
-               'service', 'type', '/dkmpc/encode')
+               'service', 'type', topics.resolved(topics.ENCODE))
     state = [0.0, 0.0, 0.449] * 3 + [0.0] * 18                             # the small model's 27-value state
     every_time('service call', lambda r: ok(r, 'requester: making request: dkmpc_msgs.srv.Encode_Request(',
                                             'response:\ndkmpc_msgs.srv.Encode_Response(success=True'),
-               'service', 'call', '/dkmpc/encode', 'dkmpc_msgs/srv/Encode', f'{{states: {state}}}', repeats=REPEATS)
+               'service', 'call', topics.resolved(topics.ENCODE), 'dkmpc_msgs/srv/Encode', f'{{states: {state}}}', repeats=REPEATS)
 
 
 def test_node_info(graph):

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 import two_hosts
 
+from dkmpc_ros import topics
+
 pytestmark = pytest.mark.graph
 
 VALVE_STATE = '/valves/pressure_state'
@@ -20,8 +22,8 @@ START_DELAY_S = 2.0
 CUT_AT_S, CUT_S = 5.0, 1.0  # into the path
 LOSS, DELAY_S = 0.02, 0.005
 WATCHDOG_S = 0.25
-ROBOT_TOPICS = ('/chordata/tip', '/chordata/pressure_state', VALVE_STATE, '/chordata/pressure_cmd')
-CONTROL_TOPICS = ROBOT_TOPICS + ('/dkmpc/status', '/dkmpc/reference')
+ROBOT_TOPICS = (topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_STATE), VALVE_STATE, topics.resolved(topics.PRESSURE_CMD))
+CONTROL_TOPICS = ROBOT_TOPICS + (topics.resolved(topics.STATUS), topics.resolved(topics.REFERENCE))
 S = 1e-9
 
 
@@ -81,13 +83,13 @@ class Run:
             self.link = pair.link_counts() if pair.link == 'tap' else None
         self.robot_bag = graph_bags.read_bag(out / 'robot_bag')
         self.control_bag = graph_bags.read_bag(out / 'control_bag')
-        path = self.control_bag['/dkmpc/reference'][-1].msg
+        path = self.control_bag[topics.resolved(topics.REFERENCE)][-1].msg
         stamps = [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in path.poses]
         self.t0, self.t1 = stamps[0], stamps[-1]
 
     def status(self, lo=None, hi=None):
         lo, hi = lo or self.t0, hi or self.t1
-        return [h.msg for h in self.control_bag.get('/dkmpc/status', []) if lo <= h.stamp_ns <= hi]
+        return [h.msg for h in self.control_bag.get(topics.resolved(topics.STATUS), []) if lo <= h.stamp_ns <= hi]
 
     def mean_error_mm(self, lo=None, hi=None, stat=np.mean):
         e = [m.tracking_error_m for m in self.status(lo, hi) if m.qp_status.startswith('solved')]
@@ -98,9 +100,9 @@ class Run:
         return [h.msg for h in self.robot_bag.get(VALVE_STATE, []) if lo <= h.log_ns <= hi]
 
     def latencies(self):
-        tip = graph_bags.latency_ms(self.robot_bag['/chordata/tip'], self.control_bag['/chordata/tip'])
-        cmd = graph_bags.latency_ms(self.control_bag['/chordata/pressure_cmd'],
-                                    self.robot_bag['/chordata/pressure_cmd'])
+        tip = graph_bags.latency_ms(self.robot_bag[topics.resolved(topics.TIP)], self.control_bag[topics.resolved(topics.TIP)])
+        cmd = graph_bags.latency_ms(self.control_bag[topics.resolved(topics.PRESSURE_CMD)],
+                                    self.robot_bag[topics.resolved(topics.PRESSURE_CMD)])
         return graph_bags.percentiles(tip), graph_bags.percentiles(cmd)
 
 
@@ -148,7 +150,7 @@ def test_shared_memory_cannot_bypass_the_link(namespaces, tmp_path):
     pair = two_hosts.HostPair.create('p', tmp_path, link='veth')
     try:
         pair.robot.start('chordata_sim', 'sim')
-        rec = pair.control.start('dkmpc_model', 'record', '-o', str(tmp_path / 'bag'), '/chordata/tip')
+        rec = pair.control.start('dkmpc_model', 'record', '-o', str(tmp_path / 'bag'), topics.resolved(topics.TIP))
         assert wait_output(rec, ['recording /chordata/tip'], 60), rec.output()
         time.sleep(2.0)
         pair.cut()
@@ -159,7 +161,7 @@ def test_shared_memory_cannot_bypass_the_link(namespaces, tmp_path):
         time.sleep(3.0)
     finally:
         pair.close()
-    heard = graph_bags.read_bag(tmp_path / 'bag')['/chordata/tip']
+    heard = graph_bags.read_bag(tmp_path / 'bag')[topics.resolved(topics.TIP)]
     before = [h for h in heard if h.log_ns < t_cut]
     during = [h for h in heard if t_cut + 0.2 / S < h.log_ns < t_restore]
     sent_during = [h for h in heard if t_cut + 0.05 / S < h.stamp_ns < t_restore - 0.05 / S
@@ -223,7 +225,7 @@ def test_the_control_recorder_loses_nothing_published_while_the_link_was_up(cut_
     def up(h):
         return (r.t_ready + int(1.0 / S) < h.log_ns < r.t_stop - int(1.0 / S)
                 and not r.t_cut - margin < h.log_ns < r.t_restore + margin)
-    for topic in ('/chordata/tip', '/chordata/pressure_state', VALVE_STATE):
+    for topic in (topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_STATE), VALVE_STATE):
         published = {h.stamp_ns for h in r.robot_bag[topic] if up(h)}
         heard = {h.stamp_ns for h in r.control_bag[topic]}
         assert len(published) > 100, (topic, len(published))   # enough to judge (about 220 on an idle host)

@@ -10,6 +10,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_msgs.srv import Decode, Encode
+from dkmpc_ros import topics
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 TIMEOUT = 30.0
@@ -20,14 +21,14 @@ def main():
     node = rclpy.create_node('interfaces_listener')
     qos = QoSProfile(depth=N, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
     seen = {'cmd': [], 'state': [], 'status': []}
-    node.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+    node.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD),
                              lambda m: seen['cmd'].append(list(m.pressures_kpa)), qos)
-    node.create_subscription(PressureState, '/chordata/pressure_state',
+    node.create_subscription(PressureState, topics.resolved(topics.PRESSURE_STATE),
                              lambda m: seen['state'].append([m.status, m.vented, list(m.setpoints_kpa)]), qos)
-    node.create_subscription(ControllerStatus, '/dkmpc/status',
+    node.create_subscription(ControllerStatus, topics.resolved(topics.STATUS),
                              lambda m: seen['status'].append([m.controller, m.qp_iterations]), qos)
-    enc = node.create_client(Encode, '/dkmpc/encode')
-    dec = node.create_client(Decode, '/dkmpc/decode')
+    enc = node.create_client(Encode, topics.resolved(topics.ENCODE))
+    dec = node.create_client(Decode, topics.resolved(topics.DECODE))
     out = {}
     deadline = time.monotonic() + TIMEOUT
     while time.monotonic() < deadline and min(len(v) for v in seen.values()) < N:

@@ -9,6 +9,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_msgs.srv import Decode, Encode
+from dkmpc_ros import topics
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 
@@ -18,9 +19,9 @@ def main():
     node = rclpy.create_node('interfaces_talker')
     qos = QoSProfile(depth=N, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
     pubs = {
-        'cmd': node.create_publisher(PressureCommand, '/chordata/pressure_cmd', qos),
-        'state': node.create_publisher(PressureState, '/chordata/pressure_state', qos),
-        'status': node.create_publisher(ControllerStatus, '/dkmpc/status', qos),
+        'cmd': node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), qos),
+        'state': node.create_publisher(PressureState, topics.resolved(topics.PRESSURE_STATE), qos),
+        'status': node.create_publisher(ControllerStatus, topics.resolved(topics.STATUS), qos),
     }
 
     def encode(req, resp):
@@ -38,8 +39,8 @@ def main():
         resp.model_id, resp.success = 'toy-model', True
         return resp
 
-    node.create_service(Encode, '/dkmpc/encode', encode)
-    node.create_service(Decode, '/dkmpc/decode', decode)
+    node.create_service(Encode, topics.resolved(topics.ENCODE), encode)
+    node.create_service(Decode, topics.resolved(topics.DECODE), decode)
     state = {'sent': 0}
 
     def tick():

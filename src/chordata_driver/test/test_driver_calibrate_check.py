@@ -10,6 +10,7 @@ from chordata_driver import bringup_check as bc
 from chordata_driver import calibration as cal
 from chordata_driver.arm_protocol import Recording, SimArm, Step, run_plan
 from chordata_driver.tracker_core import RigidTransform, quat_to_matrix
+from dkmpc_ros import topics
 
 sim_mod = pytest.importorskip('chordata_sim.simulator')
 
@@ -77,10 +78,10 @@ def test_calibration_from_a_bag_and_the_calibrate_cli(tmp_path, launch):
     bag = tmp_path / 'calib_bag'
     with BagWriter(bag, ts=ts) as w:
         for t, p in rec.commands:
-            w.write('/chordata/pressure_cmd', 'dkmpc_msgs/msg/PressureCommand',
+            w.write(topics.resolved(topics.PRESSURE_CMD), 'dkmpc_msgs/msg/PressureCommand',
                     cv.pressure_command(p.tolist(), cv.to_ns(t0 + t), types=ts.types), cv.to_ns(t0 + t))
         for t, xyz in rec.tips:
-            w.write('/chordata/tip', 'geometry_msgs/msg/PointStamped',
+            w.write(topics.resolved(topics.TIP), 'geometry_msgs/msg/PointStamped',
                     cv.point_stamped(xyz, cv.to_ns(t0 + t), 'camera', types=ts.types), cv.to_ns(t0 + t + 0.05))
     out = tmp_path / 'cal.yaml'
     proc = launch('chordata_driver', 'calibrate', '--ros-args', '-p', f'bag:={bag}', '-p', f'output:={out}')

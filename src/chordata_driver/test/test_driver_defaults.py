@@ -27,6 +27,7 @@ from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as cv
+from dkmpc_ros import topics
 from dkmpc_testing import spin_both
 
 RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -218,8 +219,8 @@ def test_the_valves_read_commands_best_effort_and_write_their_state_reliable(ros
     node, dev = valves()
     active(node)
     states = []
-    ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append, RELIABLE)
-    pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', BEST_EFFORT)
+    ros_node.create_subscription(PressureState, topics.resolved(topics.PRESSURE_STATE), states.append, RELIABLE)
+    pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), BEST_EFFORT)
     assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0), \
         'the valves do not read a best-effort command stream'
 
@@ -227,8 +228,8 @@ def test_the_valves_read_commands_best_effort_and_write_their_state_reliable(ros
         pub.publish(cv.pressure_command([12.0] * 9, time.time_ns()))
         return device_last(dev) == (12.0,) * 9 and any(list(s.setpoints_kpa) == [12.0] * 9 for s in states)
     assert spin_both(ros_node, node, applied, 10.0), (device_last(dev), len(states))
-    readers = {i.node_name: i.qos_profile for i in ros_node.get_subscriptions_info_by_topic('/chordata/pressure_cmd')}
-    writers = {i.node_name: i.qos_profile for i in ros_node.get_publishers_info_by_topic('/chordata/pressure_state')}
+    readers = {i.node_name: i.qos_profile for i in ros_node.get_subscriptions_info_by_topic(topics.resolved(topics.PRESSURE_CMD))}
+    writers = {i.node_name: i.qos_profile for i in ros_node.get_publishers_info_by_topic(topics.resolved(topics.PRESSURE_STATE))}
     assert readers['valves'].reliability == ReliabilityPolicy.BEST_EFFORT
     assert readers['valves'].durability == DurabilityPolicy.VOLATILE
     assert writers['valves'].reliability == ReliabilityPolicy.RELIABLE
@@ -283,7 +284,7 @@ def fake_camera(mtc_camera, rows, markers=('tip',)):
 
 def collect_tips(ros_node, node, n, timeout=10.0):
     tips = []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, RELIABLE)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, RELIABLE)
     spin_both(ros_node, node, lambda: len(tips) >= n, timeout)
     return tips
 
@@ -333,7 +334,7 @@ def send_and_collect(ros_node, node, frames, sentinel=(0.0, 0.0, 0.45)):
     """Send (socket, xyz_m) frames, then the sentinel from loopback; the tips published up to it
     (UDP on loopback and the reliable stream keep the order)."""
     tips = []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, RELIABLE)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, RELIABLE)
     assert spin_both(ros_node, node, lambda: node.tip_pub.get_subscription_count() > 0, 10.0)
     port = node.backend.port
     lo = udp_sender()

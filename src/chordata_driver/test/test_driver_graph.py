@@ -20,6 +20,7 @@ from chordata_driver.testing.fake_valve_mcu import FakeValveMCU, RandomFaults
 from chordata_driver.udp_backend import format_datagram
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as conv
+from dkmpc_ros import topics
 
 CONFIG = os.path.join(get_package_share_directory('chordata_driver'), 'config')
 MAX_KPA, RATE, STEP_DT = 30.0, 100.0, 0.02     # STEP_DT = 1 / rate_hz: at most 2 kPa per frame
@@ -47,15 +48,15 @@ def test_valves_and_tracker_processes(ros_node, launch):
                          '-p', 'calibration.translation_m:=[0.0, 0.0, 0.1]',
                          '-p', 'calibration.rotation_xyzw:=[1.0, 0.0, 0.0, 0.0]')     # 180 deg about x
         tips, states, diags = [], [], {}
-        ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
-        ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append,
+        ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, qos_profile_sensor_data)
+        ros_node.create_subscription(PressureState, topics.resolved(topics.PRESSURE_STATE), states.append,
                                      qos_profile_sensor_data)
         ros_node.create_subscription(DiagnosticArray, '/diagnostics',
                                      lambda m: diags.update({s.name: m for s in m.status}), 10)
-        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', QoSProfile(
+        pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE))
         assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=60), valves.output()
-        assert dkmpc_testing.wait_for_publishers(ros_node, '/chordata/tip', 1, timeout=60), tracker.output()
+        assert dkmpc_testing.wait_for_publishers(ros_node, topics.resolved(topics.TIP), 1, timeout=60), tracker.output()
         assert dkmpc_testing.spin_until(ros_node, lambda: 'chordata_driver: tracker' in diags
                                         and 'chordata_driver: valves' in diags, 30), tracker.output()
 
@@ -142,7 +143,7 @@ def test_valves_lifecycle_through_its_services(ros_node, launch):
         assert change(Transition.TRANSITION_CONFIGURE)
         assert [r.type for r in dev.snapshot()[0]] == [sp.VENT]
         assert change(Transition.TRANSITION_ACTIVATE)
-        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', QoSProfile(
+        pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE))
         assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30)
 
@@ -183,7 +184,7 @@ def test_valves_vent_on_sigterm_under_pressure(ros_node, launch):
         valves = launch('chordata_driver', 'valves', '--ros-args', '-p', 'backend:=serial',
                         '-p', f'serial.port:={dev.port}', '-p', 'autostart:=true', '-p', 'serial.ack_timeout_s:=0.1',
                         '-p', 'watchdog_timeout_s:=5.0')
-        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', QoSProfile(
+        pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE))
         assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30), valves.output()
 

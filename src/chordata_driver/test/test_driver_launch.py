@@ -17,7 +17,7 @@ from chordata_driver import serial_protocol as sp
 from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as conv
-from dkmpc_ros import qos
+from dkmpc_ros import qos, topics
 
 ROS2 = Path(__file__).resolve().parents[3] / 'tools' / 'bin' / 'ros2'
 
@@ -31,9 +31,9 @@ def test_robot_launch_drives_the_valves_publishes_tips_and_vents_first_on_ctrl_c
     cal.write_text('tracker:\n  ros__parameters:\n    calibration:\n      translation_m: [0.0, 0.0, 0.8]\n'
                    '      rotation_xyzw: [1.0, 0.0, 0.0, 0.0]\n')
     tips, states = [], []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
-    ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append, qos_profile_sensor_data)
-    pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', qos.STREAM_OUT)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PressureState, topics.resolved(topics.PRESSURE_STATE), states.append, qos_profile_sensor_data)
+    pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), qos.STREAM_OUT)
     log = open(tmp_path / 'launch.log', 'w')
     with FakeValveMCU() as dev:
         p = subprocess.Popen([sys.executable, str(ROS2), 'launch', 'chordata_driver', 'robot.launch.yaml',

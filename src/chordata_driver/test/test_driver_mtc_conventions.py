@@ -17,6 +17,7 @@ from chordata_driver.settings import TrackerSettings, build_tracker
 from chordata_driver.tracker_core import WARN, ClockMapper, RigidTransform, TrackerCore, quat_to_matrix
 from chordata_driver.udp_backend import UdpTrackerBackend, format_datagram
 from dkmpc_ros import conversions as conv
+from dkmpc_ros import topics
 from dkmpc_ros.settings import from_flat
 from dkmpc_testing import node_params as params
 from dkmpc_testing import spin_both
@@ -179,7 +180,7 @@ def test_tracker_lifecycle_configure_reads_activate_publishes(ros_node):
         backend='udp', udp__port=0, autostart=False, diagnostics_period_s=0.1,
         calibration__translation_m=[0.0, 0.0, 0.0], calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
     tips, diags = [], []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, qos_profile_sensor_data)
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     name = 'chordata_driver: tracker'
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

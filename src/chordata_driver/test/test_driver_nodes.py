@@ -17,6 +17,7 @@ from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
 from dkmpc_msgs.msg import PressureCommand, PressureState
 from dkmpc_ros import conversions as conv
+from dkmpc_ros import topics
 from dkmpc_ros.settings import SettingsError, from_flat, validate
 from dkmpc_testing import node_params as params
 from dkmpc_testing import spin_both
@@ -44,9 +45,9 @@ def test_valves_lifecycle_on_the_device(ros_node, valve_device):
         watchdog_timeout_s=0.3, max_rate_kpa_s=1000.0, limits__max_kpa=[30.0]))
     try:
         states = []
-        ros_node.create_subscription(PressureState, '/chordata/pressure_state', states.append,
+        ros_node.create_subscription(PressureState, topics.resolved(topics.PRESSURE_STATE), states.append,
                                      qos_profile_sensor_data)
-        pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', 5)
+        pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), 5)
         node.trigger_configure()
         assert node.driver is not None and node.driver.opened
         assert spin_both(ros_node, node, lambda: dev.snapshot()[0], 5.0)
@@ -91,7 +92,7 @@ def test_valves_vent_on_lifecycle_shutdown_under_pressure(ros_node):
             backend='serial', serial__port=dev.port, serial__ack_timeout_s=0.2, max_rate_kpa_s=1000.0,
             watchdog_timeout_s=5.0))
         try:
-            pub = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', 5)
+            pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), 5)
             node.trigger_configure()
             node.trigger_activate()
             assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
@@ -126,8 +127,8 @@ def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
         calibration__translation_m=[0.0, 0.0, 0.5],
         calibration__rotation_xyzw=[0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]))
     tips, poses, diags = [], [], []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
-    ros_node.create_subscription(PoseStamped, '/chordata/tip_pose', poses.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PoseStamped, topics.resolved(topics.TIP_POSE), poses.append, qos_profile_sensor_data)
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -160,7 +161,7 @@ def test_tracker_does_not_publish_millimetres_as_metres(ros_node):
         backend='udp', udp__port=0, diagnostics_period_s=0.1, stale_after_s=0.5,
         calibration__translation_m=[0.0, 0.0, 0.0], calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
     tips, diags = [], []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, qos_profile_sensor_data)
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     name = 'chordata_driver: tracker'
@@ -203,7 +204,7 @@ def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path, libmtc):
         mtc__marker_name='tip', diagnostics_period_s=0.1, clock__mode='device',
         calibration__translation_m=[0.0, 0.0, 0.0], calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
     tips, diags = [], []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, qos_profile_sensor_data)
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     try:
         def done():
@@ -230,7 +231,7 @@ def test_the_plausible_box_changes_while_the_tracker_runs(ros_node):
         backend='udp', udp__port=0, calibration__translation_m=[0.0, 0.0, 0.0],
         calibration__rotation_xyzw=[0.0, 0.0, 0.0, 1.0]))
     tips = []
-    ros_node.create_subscription(PointStamped, '/chordata/tip', tips.append, qos_profile_sensor_data)
+    ros_node.create_subscription(PointStamped, topics.resolved(topics.TIP), tips.append, qos_profile_sensor_data)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     send = lambda z: tx.sendto(f'{time.time()} 0 0 {z}'.encode(), ('127.0.0.1', node.backend.port))
     try:

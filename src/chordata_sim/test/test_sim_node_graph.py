@@ -13,6 +13,7 @@ import dkmpc_testing
 from chordata_sim.config import SimConfig
 from chordata_sim.simulator import Simulator
 from dkmpc_ros import conversions as cv
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 PARAMS = os.path.join(get_package_share_directory('chordata_sim'), 'config', 'sim.yaml')
@@ -75,7 +76,7 @@ def test_faster_than_real_time_publishes_clock_and_markers(launch, ros_node):
                   '-p', 'publish_markers:=true')
     clocks, markers = [], []
     ros_node.create_subscription(Clock, '/clock', clocks.append, 10)
-    ros_node.create_subscription(MarkerArray, '/chordata/backbone', markers.append, 1)
+    ros_node.create_subscription(MarkerArray, topics.resolved(topics.BACKBONE), markers.append, 1)
     probe = Probe(ros_node)
     probe.wait_ready(proc)
     assert dkmpc_testing.spin_until(ros_node, lambda: clocks, 15.0), proc.output()   # /clock discovered too

@@ -8,6 +8,7 @@ from visualization_msgs.msg import MarkerArray
 import dkmpc_testing
 from chordata_sim.simulator import Simulator
 from dkmpc_ros import conversions as cv
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 
@@ -25,7 +26,7 @@ def test_rod_node_publishes_at_the_tracker_rate_acts_on_commands_and_refuses_bad
     proc = launch('chordata_sim', 'sim', '--ros-args', '-p', 'plant:=rod', '-p', 'seed:=2',
                   '-p', 'diagnostics_period_s:=0.3', '-p', 'publish_markers:=true')
     markers = []
-    ros_node.create_subscription(MarkerArray, '/chordata/backbone', markers.append, 1)
+    ros_node.create_subscription(MarkerArray, topics.resolved(topics.BACKBONE), markers.append, 1)
     probe = Probe(ros_node)
     probe.wait_ready(proc)
     assert np.linalg.norm(cv.point_to_array(probe.tips[-1].point) - [0, 0, 0.45]) < 0.002

@@ -6,6 +6,7 @@ from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.testing.fake_model import FakeKoopmanModel
+from dkmpc_ros import topics
 
 
 def make_loop(**kw):
@@ -147,7 +148,7 @@ def test_a_channel_count_mismatch_sends_nothing():
     x = m.denormalize_x(np.zeros(3))
     loop.on_reference(ReferenceTrack([0.0], [x]))
     loop.on_pose(0.0, x, 0.0)
-    loop.on_channels(18, '/chordata/pressure_state')
+    loop.on_channels(18, topics.resolved(topics.PRESSURE_STATE))
     u, rep = loop.tick(0.05)
     assert u is None and rep.status.word == 'refused'
     assert rep.status.detail == ('the model has 9 inputs but /chordata/pressure_state report 18 channels: '

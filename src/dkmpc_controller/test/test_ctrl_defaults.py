@@ -21,6 +21,7 @@ from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import KoopmanMPC
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.settings import MpcNodeSettings
+from dkmpc_ros import topics
 from dkmpc_ros.params_files import from_params_files
 
 TRAIN_LO, TRAIN_HI = np.array([-0.05, -0.05, 0.38]), np.array([0.05, 0.05, 0.45])   # the model's tip range, m
@@ -132,15 +133,15 @@ def sim_time_run(tmp_path_factory):
         ex.add_node(node)
         ex.add_node(tester)
         cmds, status = [], []
-        tester.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+        tester.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD),
                                    lambda m: cmds.append((stamp_ns(m), np.array(m.pressures_kpa))),
                                    RELIABLE)
-        tester.create_subscription(ControllerStatus, '/dkmpc/status',
+        tester.create_subscription(ControllerStatus, topics.resolved(topics.STATUS),
                                    lambda m: status.append((stamp_ns(m), m.qp_status, m.pose_fresh)),
                                    RELIABLE)
         clock_pub = tester.create_publisher(Clock, '/clock', 10)
-        tip_pub = tester.create_publisher(PointStamped, '/chordata/tip', BEST_EFFORT)      # as a lossy tracker
-        path_pub = tester.create_publisher(PathMsg, '/dkmpc/reference', qos.LATCHED)
+        tip_pub = tester.create_publisher(PointStamped, topics.resolved(topics.TIP), BEST_EFFORT)      # as a lossy tracker
+        path_pub = tester.create_publisher(PathMsg, topics.resolved(topics.REFERENCE), qos.LATCHED)
         spin(ex, lambda: clock_pub.get_subscription_count() >= 1, what='the node on /clock')
         spin(ex, lambda: tip_pub.get_subscription_count() >= 1, what='the node reading a best-effort tip stream')
         spin(ex, lambda: node.cmd_pub.get_subscription_count() >= 1, what='a reliable reader of the commands')
@@ -165,8 +166,8 @@ def sim_time_run(tmp_path_factory):
             t += STEP
         spin(ex, lambda: len(cmds) >= len(node.ticks) and len(status) >= len(node.ticks),
              what=f'{len(node.ticks)} commands and status (got {len(cmds)}, {len(status)})')
-        writers = tester.get_publishers_info_by_topic('/chordata/pressure_cmd')
-        readers = tester.get_subscriptions_info_by_topic('/chordata/tip')
+        writers = tester.get_publishers_info_by_topic(topics.resolved(topics.PRESSURE_CMD))
+        readers = tester.get_subscriptions_info_by_topic(topics.resolved(topics.TIP))
         endpoints = {'cmd_writer': {i.node_name: i.qos_profile for i in writers},
                      'tip_reader': {i.node_name: i.qos_profile for i in readers}}
         yield types.SimpleNamespace(ticks=list(node.ticks), tips=node.tips, cmds=cmds, status=status,

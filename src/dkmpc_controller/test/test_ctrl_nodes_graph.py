@@ -7,6 +7,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
+from dkmpc_ros import topics
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -19,9 +20,9 @@ class Recorder:
     def __init__(self, node):
         from dkmpc_msgs.msg import ControllerStatus, PressureCommand
         self.cmds, self.status = [], []
-        node.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+        node.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD),
                                  lambda m: self.cmds.append(np.array(m.pressures_kpa)), RELIABLE)
-        node.create_subscription(ControllerStatus, '/dkmpc/status', lambda m: self.status.append(m), RELIABLE)
+        node.create_subscription(ControllerStatus, topics.resolved(topics.STATUS), lambda m: self.status.append(m), RELIABLE)
 
 
 @pytest.mark.graph
@@ -33,14 +34,14 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     from dkmpc_ros import conversions as cv
     model = write_rbf_artifact(tmp_path / 'm.npz')
     # a fake encoder identity naming ANOTHER model id (latched, as the encoder node): the node must warn
-    info_pub = ros_node.create_publisher(String, '/dkmpc/model_info', LATCHED)
+    info_pub = ros_node.create_publisher(String, topics.resolved(topics.MODEL_INFO), LATCHED)
     info_pub.publish(String(data='{"model_id": "deep-000000000000", "loaded": true}'))
     rec = Recorder(ros_node)
     from diagnostic_msgs.msg import DiagnosticArray
     diags = []
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, RELIABLE)
-    path_pub = ros_node.create_publisher(Path, '/dkmpc/reference', LATCHED)
-    tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
+    path_pub = ros_node.create_publisher(Path, topics.resolved(topics.REFERENCE), LATCHED)
+    tip_pub = ros_node.create_publisher(PointStamped, topics.resolved(topics.TIP), qos_profile_sensor_data)
     now = lambda: ros_node.get_clock().now().nanoseconds * 1e-9
     t = now() + np.arange(0, 60, 0.5)
     xyz = np.tile([0.0, 0.0, 0.42], (len(t), 1))
@@ -115,9 +116,9 @@ def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
                   '-p', 'duration_s:=10.0', '-p', 'start_delay_s:=3.0', '-p', 'size:=0.03')
     got = []
     # subscribe late: transient-local must still deliver the path
-    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_publishers('/dkmpc/reference') > 0, 60), \
+    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_publishers(topics.resolved(topics.REFERENCE)) > 0, 60), \
         proc.output()
-    ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
+    ros_node.create_subscription(Path, topics.resolved(topics.REFERENCE), got.append, LATCHED)
     assert dkmpc_testing.spin_until(ros_node, lambda: got, 30), proc.output()
     track = path_to_track(got[0])
     assert len(got[0].poses) == 201
@@ -135,7 +136,7 @@ def test_reference_node_repeats_laps_back_to_back(ros_node, launch):
     from dkmpc_ros.conversions import path_to_arrays
     path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     got = []
-    ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
+    ros_node.create_subscription(Path, topics.resolved(topics.REFERENCE), got.append, LATCHED)
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration_s:=1.0',
                   '-p', 'start_delay_s:=0.5', '-p', 'repeat:=true')
     assert dkmpc_testing.spin_until(ros_node, lambda: len(got) >= 3, 60), proc.output()
@@ -158,7 +159,7 @@ def test_reference_node_refuses_a_csv_in_millimetres(launch, tmp_path):
 @pytest.mark.graph
 def test_reference_node_warns_when_the_path_leaves_the_training_range(ros_node, launch):
     from std_msgs.msg import String
-    info = ros_node.create_publisher(String, '/dkmpc/model_info', LATCHED)
+    info = ros_node.create_publisher(String, topics.resolved(topics.MODEL_INFO), LATCHED)
     info.publish(String(data='{"model_id": "deep-0123456789ab", "loaded": true, '
                              '"tip_range_m": {"lo": [-0.01, -0.01, 0.40], "hi": [0.01, 0.01, 0.46]}}'))
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O')      # 40 mm letter
@@ -177,8 +178,8 @@ def test_mpc_node_over_its_time_limit_falls_back_and_says_so(ros_node, launch, t
     from dkmpc_ros import conversions as cv
     write_rbf_artifact(tmp_path / 'm.npz')
     rec = Recorder(ros_node)
-    path_pub = ros_node.create_publisher(Path, '/dkmpc/reference', LATCHED)
-    tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
+    path_pub = ros_node.create_publisher(Path, topics.resolved(topics.REFERENCE), LATCHED)
+    tip_pub = ros_node.create_publisher(PointStamped, topics.resolved(topics.TIP), qos_profile_sensor_data)
     now_ns = lambda: ros_node.get_clock().now().nanoseconds
     path_pub.publish(cv.path([now_ns() * 1e-9], [[0.02, 0.0, 0.42]], now_ns(), 'chordata_base'))
     proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
@@ -207,7 +208,7 @@ def test_mpc_with_sim_time_waits_for_the_clock(ros_node, launch, tmp_path):
     from dkmpc_ros import conversions as cv
     write_rbf_artifact(tmp_path / 'm.npz')
     rec = Recorder(ros_node)
-    tip_pub = ros_node.create_publisher(PointStamped, '/chordata/tip', qos_profile_sensor_data)
+    tip_pub = ros_node.create_publisher(PointStamped, topics.resolved(topics.TIP), qos_profile_sensor_data)
     clock_pub = ros_node.create_publisher(Clock, '/clock', 10)
     proc = launch('dkmpc_controller', 'mpc', '--ros-args', '-p', f'model:={tmp_path / "m.npz"}',
                   '-p', 'use_sim_time:=true', '-p', 'encoder_check_timeout_s:=0.0')
@@ -236,7 +237,7 @@ def test_reference_node_on_sim_time_stamps_its_laps_from_the_first_clock(ros_nod
     from dkmpc_ros import conversions as cv
     from dkmpc_ros.conversions import path_to_arrays
     got = []
-    ros_node.create_subscription(Path, '/dkmpc/reference', got.append, LATCHED)
+    ros_node.create_subscription(Path, topics.resolved(topics.REFERENCE), got.append, LATCHED)
     clock_pub = ros_node.create_publisher(Clock, '/clock', 10)
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p', 'duration_s:=1.0',
                   '-p', 'start_delay_s:=0.5', '-p', 'repeat:=true', '-p', 'use_sim_time:=true')

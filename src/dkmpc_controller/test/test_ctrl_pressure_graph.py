@@ -12,10 +12,11 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 
-PT = '/chordata/pressure_state'
+PT = topics.resolved(topics.PRESSURE_STATE)
 RELAY = '/relay/pressure_state'          # the mpc's pressure state in the loss test: the test relays it
 SETPOINT = np.array([0.03, 0.0, 0.447])  # 30 mm beside the rest pose, on the workspace's bowl
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -46,11 +47,11 @@ class Watch:
         self.node = node
         self.cmds, self.status, self.tips = {}, [], []   # cmds: stamp ns -> kPa; status: (t, stamp ns, msg)
         stamp = lambda m: cv.time_to_ns(m.header.stamp)
-        node.create_subscription(PressureCommand, '/chordata/pressure_cmd',
+        node.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD),
                                  lambda m: self.cmds.__setitem__(stamp(m), np.array(m.pressures_kpa)), RELIABLE)
-        node.create_subscription(ControllerStatus, '/dkmpc/status',
+        node.create_subscription(ControllerStatus, topics.resolved(topics.STATUS),
                                  lambda m: self.status.append((time.monotonic(), stamp(m), m)), RELIABLE)
-        node.create_subscription(PointStamped, '/chordata/tip', lambda m: self.tips.append(
+        node.create_subscription(PointStamped, topics.resolved(topics.TIP), lambda m: self.tips.append(
             (time.monotonic(), np.array([m.point.x, m.point.y, m.point.z]))), qos_profile_sensor_data)
 
     def spin_until(self, pred, timeout):
@@ -83,7 +84,7 @@ def publish_setpoint(node, xyz):
     from nav_msgs.msg import Path
 
     from dkmpc_ros import conversions as cv
-    pub = node.create_publisher(Path, '/dkmpc/reference', LATCHED)
+    pub = node.create_publisher(Path, topics.resolved(topics.REFERENCE), LATCHED)
     t_ns = node.get_clock().now().nanoseconds
     pub.publish(cv.path([t_ns * 1e-9], [list(map(float, xyz))], t_ns, 'chordata_base'))
     return pub

@@ -13,10 +13,11 @@ import pytest
 import dkmpc_testing
 from dkmpc_controller import viz_scene as vs
 from dkmpc_controller.viz_layout import layout_json
+from dkmpc_ros import topics
 
 LAYOUT = Path(__file__).resolve().parents[1] / 'config' / 'foxglove_layout.json'
-SERVED = {'/viz/tip', '/viz/reference', '/viz/backbone', '/viz/tf', '/viz/tracking', '/chordata/pressure_cmd',
-          '/chordata/pressure_state', '/dkmpc/status'}
+SERVED = {'/viz/tip', '/viz/reference', '/viz/backbone', '/viz/tf', '/viz/tracking', topics.resolved(topics.PRESSURE_CMD),
+          topics.resolved(topics.PRESSURE_STATE), topics.resolved(topics.STATUS)}
 
 
 def test_reference_is_sampled_as_the_controller_does_and_rows_are_in_mm():
@@ -94,8 +95,8 @@ def test_viz_advertises_its_channels_and_streams_while_the_sim_runs(ros_node, la
     assert dkmpc_testing.spin_until(ros_node, lambda: 'WebSocket server on ws://127.0.0.1:' in viz.output(), 30), \
         viz.output()
     port = int(re.search(r'ws://127\.0\.0\.1:(\d+)', viz.output()).group(1))
-    cmd = ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', qos.STREAM_OUT)
-    status = ros_node.create_publisher(ControllerStatus, '/dkmpc/status', qos.STATUS)
+    cmd = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), qos.STREAM_OUT)
+    status = ros_node.create_publisher(ControllerStatus, topics.resolved(topics.STATUS), qos.STATUS)
     # viz subscribes what this test publishes: wait for it, so that no message goes before it listens
     assert dkmpc_testing.wait_for_subscribers(ros_node, status, 1, timeout=30.0), viz.output()
     assert dkmpc_testing.wait_for_subscribers(ros_node, cmd, 2, timeout=30.0), viz.output()     # sim + viz
@@ -115,10 +116,10 @@ def test_viz_advertises_its_channels_and_streams_while_the_sim_runs(ros_node, la
     assert enc['/viz/backbone'] == ('protobuf', 'foxglove.SceneUpdate') and enc['/viz/tracking'][0] == 'json'
     assert SERVED <= set(client.messages), set(SERVED) - set(client.messages)
     assert len(client.messages['/viz/tip']) > 40                            # 20 Hz for about 5 s
-    state = json.loads(client.messages['/chordata/pressure_state'][-1])
+    state = json.loads(client.messages[topics.resolved(topics.PRESSURE_STATE)][-1])
     assert len(state['pressures_kpa']) == 9 and state['setpoints_kpa'] == [5.0] * 9 and not state['vented']
-    assert json.loads(client.messages['/chordata/pressure_cmd'][-1]) == {'pressures_kpa': [5.0] * 9}
-    assert json.loads(client.messages['/dkmpc/status'][-1])['qp_status'] == 'solved'
+    assert json.loads(client.messages[topics.resolved(topics.PRESSURE_CMD)][-1]) == {'pressures_kpa': [5.0] * 9}
+    assert json.loads(client.messages[topics.resolved(topics.STATUS)][-1])['qp_status'] == 'solved'
     track = json.loads(client.messages['/viz/tracking'][-1])
     assert 400 < track['tip_mm']['z'] < 460 and 'reference_mm' in track and track['error_mm'] < 100
     assert b'backbone' in client.messages['/viz/backbone'][-1] and b'reference' in client.messages['/viz/reference'][-1]

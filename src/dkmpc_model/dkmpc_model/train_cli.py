@@ -14,13 +14,15 @@ import sys
 import time
 from pathlib import Path
 
+from dkmpc_ros import topics
+
 from . import device
 from .dataset import add_topic_options
 from .scoring import format_table, score
 
 # The default state, chosen by measurement (docs/results.md, "The state"); without pressures in the bags
 # the best state without them.
-DEFAULT_PRESSURE_TOPIC = '/chordata/pressure_state'
+DEFAULT_PRESSURE_TOPIC = topics.resolved(topics.PRESSURE_STATE)
 # Measured (./dkmpc bench dynamics): the tip now and 2 earlier samples with the 2 previous inputs,
 # latent 32, tracks as well as or better than the same with measured pressures, and needs no
 # pressure sensors.

@@ -10,6 +10,7 @@ from dkmpc_model import bag_io
 from dkmpc_model import message_fields as mf
 from dkmpc_model.bag_io import typestore
 from dkmpc_ros import conversions as rc
+from dkmpc_ros import topics
 
 BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
 
@@ -25,11 +26,11 @@ def rosidl_hash(pkg, name):
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
 def test_metadata_and_type_hashes_match_rosidl(tmp_path, storage):
     bag = tmp_path / 'bag'
-    with bag_io.BagWriter(bag, storage, qos={'/chordata/tip': [bag_io.qos_profile(reliable=False)]}) as w:
-        w.write('/chordata/tip', mf.TIP_TYPE, rc.point_stamped([0.0, 0.1, 0.4], 10**18, 'chordata_base', types=BAG), 10**18 + 5)
-        w.write('/chordata/pressure_cmd', mf.COMMAND_TYPE, rc.pressure_command(np.arange(9.0), 10**18 + 7, types=BAG),
+    with bag_io.BagWriter(bag, storage, qos={topics.resolved(topics.TIP): [bag_io.qos_profile(reliable=False)]}) as w:
+        w.write(topics.resolved(topics.TIP), mf.TIP_TYPE, rc.point_stamped([0.0, 0.1, 0.4], 10**18, 'chordata_base', types=BAG), 10**18 + 5)
+        w.write(topics.resolved(topics.PRESSURE_CMD), mf.COMMAND_TYPE, rc.pressure_command(np.arange(9.0), 10**18 + 7, types=BAG),
                 10**18 + 7)
-        w.write('/chordata/pressure_state', mf.STATE_TYPE,
+        w.write(topics.resolved(topics.PRESSURE_STATE), mf.STATE_TYPE,
                 rc.pressure_state(np.ones(9), np.zeros(9), 10**18 + 9, True, 'vented', types=BAG), 10**18 + 9)
         w.set_custom_data('dkmpc.test', 'ok 1')
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
@@ -37,16 +38,16 @@ def test_metadata_and_type_hashes_match_rosidl(tmp_path, storage):
     assert meta['ros_distro'] == 'jazzy'            # what ros2 bag record writes, not 'rosbags'
     assert meta['message_count'] == 3 and meta['custom_data'] == {'dkmpc.test': 'ok 1'}
     assert (bag / meta['relative_file_paths'][0]).exists()
-    topics = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
-    assert set(topics) == {'/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'}
-    for topic, (pkg, name) in {'/chordata/tip': ('geometry_msgs', 'PointStamped'),
-                               '/chordata/pressure_cmd': ('dkmpc_msgs', 'PressureCommand'),
-                               '/chordata/pressure_state': ('dkmpc_msgs', 'PressureState')}.items():
-        md = topics[topic]['topic_metadata']
+    written = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
+    assert set(written) == {topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD), topics.resolved(topics.PRESSURE_STATE)}
+    for topic, (pkg, name) in {topics.resolved(topics.TIP): ('geometry_msgs', 'PointStamped'),
+                               topics.resolved(topics.PRESSURE_CMD): ('dkmpc_msgs', 'PressureCommand'),
+                               topics.resolved(topics.PRESSURE_STATE): ('dkmpc_msgs', 'PressureState')}.items():
+        md = written[topic]['topic_metadata']
         assert md['type'] == f'{pkg}/msg/{name}' and md['serialization_format'] == 'cdr'
         assert md['type_description_hash'] == rosidl_hash(pkg, name)
-        assert topics[topic]['message_count'] == 1
-    qos = topics['/chordata/tip']['topic_metadata']['offered_qos_profiles']
+        assert written[topic]['message_count'] == 1
+    qos = written[topics.resolved(topics.TIP)]['topic_metadata']['offered_qos_profiles']
     assert qos[0]['reliability'] == 'best_effort'
 
 

@@ -9,6 +9,7 @@ from dkmpc_model.collect_sim import collect, load_excite_config, main
 from dkmpc_model.dataset import load_bags
 from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError
 from dkmpc_ros import conversions as rc
+from dkmpc_ros import topics
 
 T0 = 1_800_000_000_000_000_000
 
@@ -37,10 +38,10 @@ def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):
     exc_cfg = ExcitationConfig(hold_min_s=0.2, hold_max_s=0.6, final_kpa=[3.0])
     collect(tmp_path / 'b', 200, seed=5, excitation=exc_cfg, start_ns=T0, progress=False)
     msgs = read_all(tmp_path / 'b')
-    assert set(msgs) == {'/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'}
+    assert set(msgs) == {topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD), topics.resolved(topics.PRESSURE_STATE)}
     sim = SimConfig()
     period, lat = 1.0 / sim.tracker.rate_hz, sim.tracker.latency_s
-    tips = msgs['/chordata/tip']
+    tips = msgs[topics.resolved(topics.TIP)]
     st = np.array([rc.stamp_ns(m) for _, m in tips])
     logs = np.array([log for log, _ in tips])
     np.testing.assert_allclose((logs - st) / 1e9, lat, atol=1e-9)       # delivered after the latency
@@ -49,7 +50,7 @@ def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):
     assert all(m.header.frame_id == 'chordata_base' for _, m in tips)
     z = np.array([m.point.z for _, m in tips])
     assert 0.3 < z.mean() < 0.5                                          # an arm hanging down, in m
-    cmds = msgs['/chordata/pressure_cmd']
+    cmds = msgs[topics.resolved(topics.PRESSURE_CMD)]
     cst = np.array([rc.stamp_ns(m) for _, m in cmds])
     np.testing.assert_array_equal(cst, [log for log, _ in cmds])
     np.testing.assert_allclose(np.diff(cst[:-1]) / 1e9, 0.05, atol=1e-9)
@@ -59,7 +60,7 @@ def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):
     for k, (_, m) in enumerate(cmds[:-1]):
         np.testing.assert_allclose(m.pressures_kpa, exc.command(k))
     np.testing.assert_allclose(cmds[-1][1].pressures_kpa, 3.0)             # the final pressure
-    states = msgs['/chordata/pressure_state']
+    states = msgs[topics.resolved(topics.PRESSURE_STATE)]
     assert len(states) > 150
     p = np.array([m.pressures_kpa for _, m in states])
     sp = np.array([m.setpoints_kpa for _, m in states])

@@ -16,10 +16,11 @@ from dkmpc_model.dataset import (
 )
 from dkmpc_model.scaling import ScalingWarning
 from dkmpc_ros import conversions as rc
+from dkmpc_ros import topics
 
 BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
 
-TIP, CMD = '/chordata/tip', '/chordata/pressure_cmd'
+TIP, CMD = topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD)
 T0 = 1_700_000_000_000_000_000      # an epoch-like start, ns
 P = 50_000_000                      # 20 Hz tracker period, ns
 LAT = 20_000_000                    # tracker latency (log time = stamp + latency)
@@ -254,7 +255,7 @@ def test_missing_topic_lists_the_bag_topics(tmp_path):
         load_bags(bag, command_topic='/other/cmd')
     msg = str(e.value)
     assert "no topic '/other/cmd'" in msg and '/chordata/tip (geometry_msgs/msg/PointStamped)' in msg
-    assert str(bag) in msg and '/chordata/pressure_cmd' in msg
+    assert str(bag) in msg and topics.resolved(topics.PRESSURE_CMD) in msg
 
 
 def test_nan_in_the_data_is_counted_and_located(tmp_path):

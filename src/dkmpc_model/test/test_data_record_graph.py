@@ -12,6 +12,7 @@ from rosbags.highlevel import AnyReader
 import dkmpc_testing
 from dkmpc_model.excitation import Excitation, ExcitationConfig
 from dkmpc_ros import conversions as rc
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -185,9 +186,9 @@ def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_
     # the recorder subscribes to a topic once it has a publisher: a silent one here makes it subscribe
     # to the commands before excite starts (excite starts when the sim or the recorder subscribed)
     from dkmpc_msgs.msg import PressureCommand
-    ros_node.create_publisher(PressureCommand, '/chordata/pressure_cmd', RELIABLE)
-    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers('/chordata/tip') >= 1
-                                    and ros_node.count_subscribers('/chordata/pressure_cmd') >= 2, 30), rec.output()
+    ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), RELIABLE)
+    assert dkmpc_testing.spin_until(ros_node, lambda: ros_node.count_subscribers(topics.resolved(topics.TIP)) >= 1
+                                    and ros_node.count_subscribers(topics.resolved(topics.PRESSURE_CMD)) >= 2, 30), rec.output()
     exc = launch('dkmpc_model', 'excite', '--ros-args', '-p', 'duration_s:=6.0', '-p', 'seed:=1',
                  '-p', 'wait_for_subscriber_s:=30.0')
     assert exc.wait(60) == 0, exc.output()
@@ -195,9 +196,9 @@ def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_
     wait_closed(rec, bag)
     assert sim.alive(), sim.output()
     msgs = read_bag(bag)
-    assert set(msgs) == {'/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'}, rec.output()
-    tips = sorted(rc.stamp_ns(m) for _, m in msgs['/chordata/tip'])
-    first_cmd = min(rc.stamp_ns(m) for _, m in msgs['/chordata/pressure_cmd'])
+    assert set(msgs) == {topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD), topics.resolved(topics.PRESSURE_STATE)}, rec.output()
+    tips = sorted(rc.stamp_ns(m) for _, m in msgs[topics.resolved(topics.TIP)])
+    first_cmd = min(rc.stamp_ns(m) for _, m in msgs[topics.resolved(topics.PRESSURE_CMD)])
     # expected: consecutive samples one tracker period apart, the later one after the first command
     expected = sum(1 for a, b in zip(tips, tips[1:]) if abs((b - a) - 50_000_000) < 1_000_000 and b > first_cmd)
     tr = load_bags(bag)

@@ -7,6 +7,7 @@ import pytest
 
 import dkmpc_testing
 from dkmpc_model.artifact import KoopmanModel
+from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 
@@ -49,8 +50,8 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
     from dkmpc_msgs.srv import Decode, Encode
     model, path = small_model(tmp_path)
     proc = launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}', '-p', 'max_batch:=3')
-    enc = ros_node.create_client(Encode, '/dkmpc/encode')
-    dec = ros_node.create_client(Decode, '/dkmpc/decode')
+    enc = ros_node.create_client(Encode, topics.resolved(topics.ENCODE))
+    dec = ros_node.create_client(Decode, topics.resolved(topics.DECODE))
 
     X = np.array([[0.01, -0.02, 0.40], [0.05, 0.03, 0.35], [-0.08, 0.0, 0.44]])
     req = Encode.Request(points=[Point(x=a, y=b, z=c) for a, b, c in X])
@@ -65,7 +66,7 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
     assert np.allclose([[p.x, p.y, p.z] for p in res.points], model.decode(Z))
 
     # The latched info arrives to a subscriber that joins late.
-    info = latched_info(ros_node, '/dkmpc/model_info')
+    info = latched_info(ros_node, topics.resolved(topics.MODEL_INFO))
     assert info['model_id'] == model.model_id and info['loaded']
     assert (info['n_x'], info['n_u'], info['n_z'], info['kind']) == (3, 9, 12, 'deep')
     assert info['tip_range_m'] == {'lo': [-0.1, -0.1, 0.3], 'hi': [0.1, 0.1, 0.45]}   # the training range
@@ -196,8 +197,8 @@ def test_encoder_takes_full_states_and_refuses_a_wrong_size_by_name(tmp_path, la
                               meta={'n_pressure': 9, 'input_history': 1, 'history': 0, 'n_tip': 3})
     path = model.save(tmp_path / 'state_model.npz')
     launch('dkmpc_model', 'encoder', '--ros-args', '-p', f'model:={path}')
-    enc = ros_node.create_client(Encode, '/dkmpc/encode')
-    dec = ros_node.create_client(Decode, '/dkmpc/decode')
+    enc = ros_node.create_client(Encode, topics.resolved(topics.ENCODE))
+    dec = ros_node.create_client(Decode, topics.resolved(topics.DECODE))
     S = rng.uniform(lo, hi, size=(2, n_x))
     res = call(ros_node, enc, Encode.Request(states=S.ravel().tolist()), timeout=30.0)
     assert res.success, res.message
@@ -210,5 +211,5 @@ def test_encoder_takes_full_states_and_refuses_a_wrong_size_by_name(tmp_path, la
     assert not bad.success and 'states has 41 values' in bad.message and 'n_x = 21' in bad.message
     pts = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)]))
     assert not pts.success and 'send it in states' in pts.message
-    info = latched_info(ros_node, '/dkmpc/model_info')
+    info = latched_info(ros_node, topics.resolved(topics.MODEL_INFO))
     assert info['n_pressure'] == 9 and info['input_history'] == 1

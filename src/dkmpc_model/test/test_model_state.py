@@ -6,8 +6,9 @@ import pytest
 from dkmpc_model.artifact import load_model
 from dkmpc_model.dataset import DatasetError, Segment, Trajectories, align_samples, load_bags
 from dkmpc_model.history import StateSpec, stack_state, with_state
+from dkmpc_ros import topics
 
-PT = '/chordata/pressure_state'
+PT = topics.resolved(topics.PRESSURE_STATE)
 
 
 @pytest.fixture(scope='module')
@@ -17,7 +18,7 @@ def bags(tmp_path_factory):
     d = tmp_path_factory.mktemp('state_bags')
     collect(d / 'with', 400, seed=5, progress=False)
     collect(d / 'without', 400, seed=6, progress=False,
-            topics=('/chordata/tip', '/chordata/pressure_cmd', '/elsewhere/state'))
+            topics=(topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD), '/elsewhere/state'))
     return d / 'with', d / 'without'
 
 

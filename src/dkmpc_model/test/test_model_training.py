@@ -14,6 +14,7 @@ from dkmpc_model.losses import LossWeights
 from dkmpc_model.scoring import ScoringError, score, windows
 from dkmpc_model.train_cli import build_parser, fit
 from dkmpc_model.train_deep import TrainConfig, train_deep
+from dkmpc_ros import topics
 
 
 def sim_run(n, seed=0, hold=(0.3, 1.5)):
@@ -116,10 +117,10 @@ def write_sim_bag(path, n, seed):
     with BagWriter(path, 'mcap') as w:
         for t, u in cmds:
             ns = int(round(t * 1e9))
-            w.write('/chordata/pressure_cmd', mf.COMMAND_TYPE, rc.pressure_command(u, ns, types=BAG), ns)
+            w.write(topics.resolved(topics.PRESSURE_CMD), mf.COMMAND_TYPE, rc.pressure_command(u, ns, types=BAG), ns)
         for s in samples:
             ns = int(round(s.stamp * 1e9))
-            w.write('/chordata/tip', mf.TIP_TYPE, rc.point_stamped(s.position, ns, 'chordata_base', types=BAG),
+            w.write(topics.resolved(topics.TIP), mf.TIP_TYPE, rc.point_stamped(s.position, ns, 'chordata_base', types=BAG),
                     int(round(s.available * 1e9)))
     return path
 
@@ -286,7 +287,7 @@ def test_train_and_score_refuse_a_command_topic_of_another_type(collected_bag, t
     rbf = ['--kind', 'rbf', '--centers', '20', '--no-progress']
     # the newcomer's mistake: PressureState holds measured pressures and setpoints (n_u = 18)
     assert train_cli.main([str(collected_bag), '--out', str(out), '--command-topic',
-                           '/chordata/pressure_state', *rbf]) == 2
+                           topics.resolved(topics.PRESSURE_STATE), *rbf]) == 2
     err = one_line_error(capsys)
     for words in (str(collected_bag), "'/chordata/pressure_state'", 'dkmpc_msgs/msg/PressureState',
                   'not dkmpc_msgs/msg/PressureCommand', 'setpoints_kpa[9]: 18 values', '--command-fields'):
@@ -294,14 +295,14 @@ def test_train_and_score_refuse_a_command_topic_of_another_type(collected_bag, t
     assert not out.exists()
     # naming the fields is the way to train on another type
     assert train_cli.main([str(collected_bag), '--out', str(out), '--command-topic',
-                           '/chordata/pressure_state', '--command-fields', 'setpoints_kpa', *rbf]) == 0
+                           topics.resolved(topics.PRESSURE_STATE), '--command-fields', 'setpoints_kpa', *rbf]) == 0
     assert load_model(out).n_u == 9
     capsys.readouterr()
     assert score_cli.main(['--model', str(out), str(collected_bag), '--command-topic',
-                           '/chordata/pressure_state']) == 2
+                           topics.resolved(topics.PRESSURE_STATE)]) == 2
     assert '--command-fields' in one_line_error(capsys)
     assert score_cli.main(['--model', str(out), str(collected_bag), '--command-topic',
-                           '/chordata/pressure_state', '--command-fields', 'setpoints_kpa']) == 0
+                           topics.resolved(topics.PRESSURE_STATE), '--command-fields', 'setpoints_kpa']) == 0
 
 
 def test_an_option_of_the_other_kind_is_refused_not_ignored(collected_bag, tmp_path, capsys):

@@ -11,13 +11,13 @@ from rosbags.rosbag2 import Reader
 import dkmpc_testing
 from dkmpc_model import bag_io
 from dkmpc_ros import conversions as rc
-from dkmpc_ros import qos
+from dkmpc_ros import qos, topics
 
 pytestmark = pytest.mark.graph
 # best effort as the nodes subscribe, but deep: a test process slowed by a busy CPU drops nothing
 DEEP_SENSOR = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
 DELAY = ('--delay', '5')         # seconds play waits for discovery (see spin_while_playing)
-TIP, CMD, STATE = '/chordata/tip', '/chordata/pressure_cmd', '/chordata/pressure_state'
+TIP, CMD, STATE = topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD), topics.resolved(topics.PRESSURE_STATE)
 
 
 def bag_messages(bag):
