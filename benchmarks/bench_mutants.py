@@ -46,8 +46,9 @@ class Mutant:
 
 
 SIM, PHYS = 'src/chordata_sim/chordata_sim/', 'src/chordata_sim/test/test_sim_physics.py'
-DS = 'src/dkmpc_model/dkmpc_model/dataset.py'
+AL = 'src/dkmpc_model/dkmpc_model/alignment.py'
 DS_T = 'src/dkmpc_model/test/test_data_dataset.py'
+AL_T = 'src/dkmpc_model/test/test_model_alignment.py'
 MPC, COND, SOLV = ('src/dkmpc_controller/dkmpc_controller/' + f for f in ('mpc.py', 'condense.py', 'solvers.py'))
 MPC_T = 'src/dkmpc_controller/test/test_ctrl_mpc.py'
 QP_T = 'src/dkmpc_controller/test/test_ctrl_qp.py'
@@ -65,10 +66,11 @@ MUTANTS = [
     Mutant('sim: no corrector step', SIM + 'plant.py', [('self._x = xp + G1 @ (r1 - r0)', 'self._x = xp')], [PHYS]),
     Mutant('sim: tracker noise +30 %', SIM + 'config.py', [('noise_std_m: float = _p(2.5e-4,', 'noise_std_m: float = _p(3.25e-4,')], [PHYS]),
     Mutant('sim: tracker bias not applied', SIM + 'tracker.py', [('self.source() + self.bias + self.noise', 'self.source() + self.noise')], [PHYS]),
-    # -- the dataset -----------------------------------------------------------------------------
-    Mutant('dataset: gap boundary exclusive (1.5x is a dropout)', DS, [('gap_ok = gaps <= limit', 'gap_ok = gaps < limit')], [DS_T]),
-    Mutant('dataset: alignment off by one (command <= t_{k+1})', DS, [("side = 'left' if align == 'before_next' else 'right'", "side = 'right'")], [DS_T]),
-    Mutant('dataset: alignment at t_k, not before t_{k+1}', DS, [("when = tip_ns[1:] if align == 'before_next' else tip_ns[:-1]", 'when = tip_ns[:-1]')], [DS_T]),
+    # -- the alignment rule (dataset, collect_sim, the control loop) -----------------------------
+    Mutant('alignment: gap boundary exclusive (1.5x is a dropout)', AL, [('return np.asarray(gap_ns) <= limit_ns', 'return np.asarray(gap_ns) < limit_ns')], [DS_T, AL_T]),
+    Mutant('alignment: off by one (command <= t_{k+1})', AL, [("= 'left' if align == 'before_next' else 'right'", "= 'right'")], [DS_T, AL_T]),
+    Mutant('alignment: at t_k, not before t_{k+1}', AL, [("when = t_next if align == 'before_next' else t_k", 'when = t_k')], [DS_T, AL_T]),
+    Mutant('alignment: online latency counts only the commands after the stamp', AL, [('if t >= stamp_s - STAMP_TOLERANCE_S)', 'if t > stamp_s + STAMP_TOLERANCE_S)')], [AL_T]),
     # -- models and training ---------------------------------------------------------------------
     Mutant('rbf: the ridge does not grow on a retry', 'src/dkmpc_model/dkmpc_model/rbf.py', [('ridge = max(ridge * 10.0, 1e-9)', 'ridge = max(ridge * 1.0, 1e-9)')], ['src/dkmpc_model/test/test_model_rbf.py']),
     Mutant('rbf: stability test inverted', 'src/dkmpc_model/dkmpc_model/rbf.py', [('if radius <= cfg.max_radius or attempt', 'if radius > cfg.max_radius or attempt')], ['src/dkmpc_model/test/test_model_rbf.py']),

@@ -21,11 +21,12 @@ Rules:
 - Latency: every command sent is remembered with its time; with delay_source 'stamps' the MPC
   predicts the measured state over the commands sent at or after the pose's stamp (the tracker's
   latency, measured each step); 'fixed': over delay_steps of them.
+- Both pairings (latency, pressures) are the training's alignment rule: dkmpc_model.alignment.
 - A run-time change (stage) is put in use at the start of the next tick, never inside one: what it
   needs was built before (KoopmanMPC.retune), the swap only assigns; that tick's status notes
   'retuned: NAMES'.
 - A model whose state has measured pressures (loop.on_pressure): the pose is paired with the last
-  pressure state stamped at or before it, at most pressure_max_age_s older (the training rule).  No
+  pressure state stamped at or before it, at most pressure_max_age_s older.  No
   pressure state yet, none for longer than pose_timeout_s, or none that pairs with the pose: as no
   pose (hold, then vent).
 """
@@ -35,15 +36,17 @@ from dataclasses import replace
 
 import numpy as np
 
+from dkmpc_model import alignment
+
 from .status import Status, StepReport
 
 ON_TIMEOUT = ('hold', 'vent')
 
 
 def pressure_max_age_for(model, dt):
-    """The training rule for pairing a pose with a pressure state: at most 1.5 of the model's tip
-    periods older (dataset.align_samples; the control period where the model does not say)."""
-    return 1.5 * float((getattr(model, 'metadata', None) or {}).get('dt') or dt) + 1e-6
+    """The oldest pressure state that pairs with a pose (alignment.py: the training rule), from the
+    model's tip period (the control period where the model does not say)."""
+    return alignment.pressure_max_age_s((getattr(model, 'metadata', None) or {}).get('dt') or dt)
 
 
 class ControlLoop:
@@ -117,13 +120,6 @@ class ControlLoop:
             return False
         self.pressures.append((float(stamp_s), p, float(now_s)))
         return True
-
-    def _pressure_for(self, stamp_s):
-        """The pressures paired with a pose stamped stamp_s (the training rule), or None."""
-        for st, p, _ in reversed(self.pressures):
-            if st <= stamp_s + 1e-6:
-                return p if stamp_s - st <= self.pressure_max_age_s else None
-        return None
 
     def on_pose(self, stamp_s, xyz, now_s):
         xyz = np.asarray(xyz, dtype=float)
@@ -211,7 +207,8 @@ class ControlLoop:
         if self.needs_pressure:
             last = self.pressures[-1] if self.pressures else None
             p_age = None if last is None else now_s - last[2]
-            pressure = None if p_age is None or p_age > self.pose_timeout_s else self._pressure_for(stamp)
+            pressure = None if p_age is None or p_age > self.pose_timeout_s else alignment.paired_pressure(
+                self.pressures, stamp, self.pressure_max_age_s)
             if pressure is None:
                 why = ('no pressure state yet' if last is None else f'no pressure state for {p_age:.2f} s'
                        if p_age > self.pose_timeout_s else
@@ -231,7 +228,7 @@ class ControlLoop:
         self._stale = self._stale + 1 if stamp == self._planned_stamp else 0
         self._planned_stamp = stamp
         if self.delay_source == 'stamps':
-            delay = sum(1 for t in self.sent if t >= stamp - 1e-6)
+            delay = alignment.inputs_sent_since(self.sent, stamp)
         else:
             delay = self.delay_steps + self._stale
         u, info = self.mpc.step(x, refs, ref_now=ref_now, pressure=pressure, delay=delay, fresh=self._stale == 0)

@@ -11,7 +11,7 @@ stamps and log times:
   * /chordata/pressure_state (PressureState): measured pressures and setpoints once per tracker
     period (or --state-rate-hz), vented and status as the `sim` node reports them.
 Stamps are the wall-clock time at the start plus the simulation time.  It stops as soon as the
-bag holds N tuples usable by dkmpc_model.dataset.load_bags (same alignment and dropout rule).
+bag holds N tuples usable by dkmpc_model.dataset.load_bags (alignment.TupleCounter: the same rule).
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ import numpy as np
 
 from dkmpc_model import bag_io
 from dkmpc_model import message_fields as mf
+from dkmpc_model.alignment import TupleCounter
 from dkmpc_model.excitation import SIGNALS, Excitation, ExcitationConfig, ExcitationError, ExciteSettings
 from dkmpc_ros import conversions as rc
 from dkmpc_ros import topics
@@ -53,26 +54,6 @@ def load_excite_config(path) -> ExcitationConfig:
     except SettingsError as err:
         raise ExcitationError(str(err)) from None
     return ExcitationConfig.from_dict(settings.excitation_config().to_dict(), where=str(path))
-
-
-class TupleCounter:
-    """Counts the tuples dataset.load_bags will find, as samples arrive (stamps in ns)."""
-
-    def __init__(self, period_ns, gap_factor=1.5):
-        self.limit = gap_factor * period_ns
-        self.prev = None
-        self.first_cmd = None
-        self.n = 0
-
-    def command(self, stamp_ns):
-        if self.first_cmd is None:
-            self.first_cmd = stamp_ns
-
-    def sample(self, stamp_ns):
-        if (self.prev is not None and stamp_ns - self.prev <= self.limit
-                and self.first_cmd is not None and self.first_cmd < stamp_ns):
-            self.n += 1
-        self.prev = stamp_ns
 
 
 def _phase(want_ns, period_ns, substep_ns):

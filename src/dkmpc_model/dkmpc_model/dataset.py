@@ -2,32 +2,19 @@
 
 No ROS imports, no torch.  See the README section "Data collection" for the full rule set.
 
-Alignment rule (by header stamps, in integer nanoseconds):
-    x_k   = the tip at tracker sample k (stamp t_k = measurement time);
-    u_k   = the LAST command whose stamp is strictly before t_{k+1}, i.e. the command in effect at
-            the end of the interval (t_k, t_{k+1}) and thus the newest input the plant saw before
-            x_{k+1} was measured;
-    x_k+1 = the next tracker sample.
-Why: in closed loop the controller receives x_k at t_k + latency, solves, and publishes its
-command u_k at once; with latency + solve time shorter than the tracker period that command is
-stamped inside (t_k, t_{k+1}), so this rule pairs x_k with exactly the command the controller
-decides from x_k, and the model's x_{k+1} = f(x_k, u_k) is the relation the MPC uses.  (The
-rule "last command stamped <= t_k" would pair x_k with the command decided from x_{k-1}: the
-model would then learn an input the controller can no longer change.)  ``align='at_sample'``
-selects that older rule for comparison.
+The alignment rule (which command and which pressure state go with a tip sample, when a gap is
+a dropout, how old a pressure state may be) lives in dkmpc_model.alignment, shared with
+collect_sim and the controller: x_k the tip at sample k, u_k the last command stamped strictly
+before t_{k+1} (``align='at_sample'``: the older rule, last command stamped <= t_k, for
+comparison), x_{k+1} the next sample.
 
-Dropouts: a gap between consecutive sample stamps above ``gap_factor`` times the bag's median
-period (default 1.5) is a dropout; the pair across it is dropped, never interpolated.  Pairs
-with no command stamped before t_{k+1} are dropped too.  Tip samples are sorted by stamp
-(messages can arrive out of order); a repeated stamp keeps the first sample received.
-Segments are the maximal runs of kept pairs; they never span a dropout or a bag boundary.
-
-Measured pressures (optional, ``pressure_topic``): each tip sample k is paired with the LAST
-pressure state whose stamp is at or before t_k (the pressures when the tip was measured, what a
-controller holding that pose has too), if it is at most ``pressure_max_age`` s older (default:
-gap_factor times the median tip period); a sample without one is treated as a dropout (its pairs
-are dropped, counted as ``no_pressure``).  The sample's x is then [tip, pressures] (n_x = n_tip +
-n_pressure; Trajectories.n_pressure says how many trailing values are pressures).
+Here: tip samples are sorted by stamp (messages can arrive out of order); a repeated stamp keeps
+the first sample received.  The pairs across a dropout (``gap_factor`` times the bag's median
+period, or ``max_gap`` s), without a command, or (with ``pressure_topic``) without a paired
+pressure state (counted as ``no_pressure``) are dropped, never interpolated.  Segments are the
+maximal runs of kept pairs; they never span a dropout or a bag boundary.  With pressures a
+sample's x is [tip, pressures] (n_x = n_tip + n_pressure; Trajectories.n_pressure says how many
+trailing values are pressures).
 """
 from __future__ import annotations
 
@@ -38,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from dkmpc_model import alignment
 from dkmpc_model import message_fields as mf
 from dkmpc_model.scaling import MinMaxScaler
 from dkmpc_ros import conversions as rc
 
-ALIGN_RULES = ('before_next', 'at_sample')
+ALIGN_RULES = alignment.ALIGN_RULES
 # the types whose every float field is the data (tip point.x/y/z, the channels' pressures_kpa)
 STANDARD_TYPES = {'tip': mf.TIP_TYPE, 'command': mf.COMMAND_TYPE}
 
@@ -274,16 +262,18 @@ def _check_finite(vals, stamps, bag, topic, on_nan):
                        'them as dropouts')
 
 
-def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_next', max_gap=None,
-                  pressure=None):
-    """Segments from sample stamps/values and command stamps/values of one bag (the rule above).
+def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=alignment.GAP_FACTOR, align='before_next',
+                  max_gap=None, pressure=None):
+    """Segments from sample stamps/values and command stamps/values of one bag (alignment.py's rule).
 
     pressure: optional (stamps_ns, P (n, n_p), max_age_s or None): each sample gets the last
     pressure stamped at or before it, at most max_age_s older (default gap_factor periods).
     Returns (segments, info) where info counts dropouts, repeated stamps, out-of-order samples.
     """
-    if align not in ALIGN_RULES:
-        raise DatasetError(f"unknown align rule '{align}': choose one of {', '.join(ALIGN_RULES)}")
+    try:
+        alignment.check_rule(align)
+    except ValueError as err:
+        raise DatasetError(str(err)) from None
     tip_ns = np.asarray(tip_ns, dtype=np.int64)
     cmd_ns = np.asarray(cmd_ns, dtype=np.int64)
     X = np.asarray(X, dtype=np.float64).reshape(len(tip_ns), -1)
@@ -302,14 +292,10 @@ def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_ne
     cmd_ns, U = cmd_ns[corder], U[corder]
     if len(tip_ns) < 2:
         return [], dict(info, period=math.nan)
-    gaps = np.diff(tip_ns)
-    period = float(np.median(gaps))
-    limit = max_gap * 1e9 if max_gap is not None else gap_factor * period
-    gap_ok = gaps <= limit
+    period = float(np.median(np.diff(tip_ns)))
+    gap_ok = alignment.joined(np.diff(tip_ns), alignment.gap_limit_ns(period, gap_factor, max_gap))
     info['dropouts'] = int((~gap_ok).sum())
-    when = tip_ns[1:] if align == 'before_next' else tip_ns[:-1]
-    side = 'left' if align == 'before_next' else 'right'    # stamp < t_{k+1}  |  stamp <= t_k
-    cidx = np.searchsorted(cmd_ns, when, side=side) - 1
+    cidx = alignment.command_indices(cmd_ns, tip_ns[:-1], tip_ns[1:], align)
     has_cmd = cidx >= 0
     info['no_command'] = int((gap_ok & ~has_cmd).sum())
     valid = gap_ok & has_cmd
@@ -319,10 +305,8 @@ def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_ne
         P = np.asarray(P, dtype=np.float64).reshape(len(p_ns), -1)
         porder = np.argsort(p_ns, kind='stable')
         p_ns, P = p_ns[porder], P[porder]
-        age_limit = max_age * 1e9 if max_age is not None else gap_factor * period
-        pidx = np.searchsorted(p_ns, tip_ns, side='right') - 1       # last stamp <= t_k
+        pidx = alignment.pressure_indices(p_ns, tip_ns, alignment.gap_limit_ns(period, gap_factor, max_age))
         has_p = pidx >= 0
-        has_p[has_p] = (tip_ns[has_p] - p_ns[pidx[has_p]]) <= age_limit
         X = np.hstack([X, np.where(has_p[:, None], P[np.maximum(pidx, 0)], np.nan)])
         p_ok = has_p[:-1] & has_p[1:]
         info['no_pressure'] = int((valid & ~p_ok).sum())
@@ -342,7 +326,7 @@ def align_samples(tip_ns, X, cmd_ns, U, bag='', gap_factor=1.5, align='before_ne
 
 
 def load_bags(paths, tip_topic='/chordata/tip', command_topic='/chordata/pressure_cmd', *,
-              tip_fields=None, command_fields=None, gap_factor=1.5, max_gap=None,
+              tip_fields=None, command_fields=None, gap_factor=alignment.GAP_FACTOR, max_gap=None,
               align='before_next', on_nan='raise', min_tuples=1, expect_types=None,
               pressure_topic=None, pressure_fields=None, pressure_max_age=None) -> Trajectories:
     """Load one or more bags (folders, or a str) into Trajectories, by the module's alignment rule.

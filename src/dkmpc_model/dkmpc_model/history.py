@@ -3,7 +3,7 @@
     x_k = [tip_k, tip_{k-1}, ..., tip_{k-D},  p_k,  u_{k-1}, ..., u_{k-K}]
 
 D = ``history`` earlier tip samples (newest first), p_k the measured pressures paired with tip
-sample k (``n_pressure`` values; dataset.py: the last pressure state stamped at or before t_k),
+sample k (``n_pressure`` values; alignment.py: the last pressure state stamped at or before t_k),
 and K = ``input_history`` previous commands (u_{k-1} is the command of the interval before t_k,
 the dataset's pairing; newest first). The paper's state is D = K = 0 and no pressures.
 

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import device
+from . import alignment, device
 from .dataset import add_topic_options
 from .scoring import format_table, score
 
@@ -150,8 +150,7 @@ def fit(kind, train, val, args, progress=True, log=print):
              'n_tip': (train.n_x - n_p - K * train.n_u) // (D + 1)}
     if n_p:
         state.update(pressure_topic=getattr(args, 'pressure_topic', None) or train.pressure_topic,
-                     pressure_pairing='last pressure state stamped at or before the tip sample, at most '
-                     '1.5 tip periods older')
+                     pressure_pairing=alignment.PRESSURE_PAIRING)
     t0 = time.monotonic()
     if kind == 'deep':
         from .train_deep import train_deep
