@@ -12,7 +12,8 @@ current tip, the range the model normalises it with (n_tip values: 2 for a plana
 model with history the first n_tip coordinates of the state): a path outside it asks the model
 to extrapolate. For a model with history D (state = the
 tip now and D earlier samples), Encode takes groups of D + 1 points, newest first, one group
-per latent state, and Decode returns D + 1 points per latent state. A request with NaN/inf values, a wrong
+per latent state, and Decode returns D + 1 points per latent state (history.StateSpec groups them,
+the state definition training and the controller use). A request with NaN/inf values, a wrong
 latent_dim or a ragged latent array gets success = false and a message saying why; the node keeps
 serving. The `model` parameter is required, and a model that does not load ends the node at start
 (one line, exit 2): an encoder never runs without a model. Setting `model` at run time loads the
@@ -35,6 +36,7 @@ from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import SettingsError, param
 
 from .artifact import ArtifactError, load_model
+from .history import StateSpec
 
 
 @dataclass
@@ -66,16 +68,6 @@ def tip_range(model):
     return {'lo': model.tip_of(sx.lo).tolist(), 'hi': model.tip_of(sx.hi).tolist()}
 
 
-def state_layout(m):
-    """The layout of a model's state, in words."""
-    parts = [f'{m.history + 1} x {m.n_tip} tip values newest first']
-    if m.n_pressure:
-        parts.append(f'{m.n_pressure} pressures kPa')
-    if m.input_history:
-        parts.append(f'{m.input_history} x {m.n_u} previous inputs kPa newest first')
-    return ', then '.join(parts)
-
-
 def first_bad_row(A):
     bad = ~np.isfinite(A).all(axis=-1)
     return int(np.flatnonzero(bad)[0]) if bad.any() else None
@@ -97,6 +89,7 @@ class EncoderNode(Node):
 
     def use(self, model, path):
         self.model, self.path = model, path
+        self.spec = StateSpec.of(model)       # how points and rows make up the model's state
         self.get_logger().info(f'loaded {model.kind} model {model.model_id} from {path}: '
                                f'n_x={model.n_x}, n_u={model.n_u}, n_z={model.n_z}')
 
@@ -119,7 +112,7 @@ class EncoderNode(Node):
         return {'loaded': True, 'error': '', 'model_id': m.model_id, 'kind': m.kind, 'n_x': m.n_x,
                 'n_u': m.n_u, 'n_z': m.n_z, 'history': m.history, 'n_tip': m.n_tip, 'path': self.path,
                 'input_history': m.input_history, 'n_pressure': m.n_pressure,
-                'pressure_topic': m.metadata.get('pressure_topic', ''), 'state_layout': state_layout(m),
+                'pressure_topic': m.metadata.get('pressure_topic', ''), 'state_layout': self.spec.layout(),
                 'format_version': m.metadata.get('format_version'), 'dt': m.metadata.get('dt'),
                 'metrics': {k: metrics[k] for k in ('steps', 'one_step_rmse_mm', 'n_step_rmse_mm')
                             if k in metrics}, 'tip_range_m': tip_range(m)}
@@ -141,27 +134,21 @@ class EncoderNode(Node):
         return True
 
     def on_encode(self, request, response):
-        m = self.model
+        m, who = self.model, f'model {self.model.model_id}'
         if len(request.states):                                   # full states, row-major
-            S = np.asarray(request.states, dtype=np.float64)
-            if S.size % m.n_x:
-                return self._refuse(response, f'states has {S.size} values, not whole rows of the state size '
-                                              f'n_x = {m.n_x} of model {m.model_id} ({state_layout(m)})')
-            X = S.reshape(-1, m.n_x)
+            try:
+                X = self.spec.rows(request.states, who)
+            except ValueError as e:
+                return self._refuse(response, str(e))
             if not self._batch_ok(len(X), response):
                 return response
             return self._encoded(X, response)
         if not self._batch_ok(len(request.points), response):
             return response
-        if m.n_pressure or m.input_history:
-            return self._refuse(response, f'model {m.model_id} has a state of n_x = {m.n_x} ({state_layout(m)}): '
-                                          'send it in states, not points')
-        X = cv.points_to_array(request.points)[:, :m.n_tip]      # a planar model ignores z
-        if m.history:                                             # states of D + 1 points each
-            if len(X) % (m.history + 1):
-                return self._refuse(response, f'model {m.model_id} has history {m.history}: send groups '
-                                              f'of {m.history + 1} points (newest first), got {len(X)}')
-            X = X.reshape(-1, m.n_x)
+        try:                                                      # a planar model ignores z
+            X = self.spec.states_of_tips(cv.points_to_array(request.points)[:, :m.n_tip], who)
+        except ValueError as e:
+            return self._refuse(response, str(e))
         return self._encoded(X, response)
 
     def _encoded(self, X, response):
@@ -197,8 +184,7 @@ class EncoderNode(Node):
             return self._refuse(response, 'the decoded points are not finite (latent far out of range)')
         response.states = X.ravel().tolist()
         response.state_dim = self.model.n_x
-        m = self.model
-        X = X[:, :m.n_tip * (m.history + 1)].reshape(-1, m.n_tip)   # the tips: with history D + 1 per state
+        X = self.spec.tips_of(X)                                     # with history D + 1 per state
         if X.shape[1] == 2:                                          # planar: z = 0
             X = np.hstack([X, np.zeros((len(X), 1))])
         response.points = cv.array_to_points(X) if len(X) else []

@@ -73,6 +73,44 @@ class StateSpec:
             parts.append(v.reshape(-1))
         return np.concatenate(parts) if len(parts) > 1 else parts[0].copy()
 
+    @property
+    def tip_width(self):
+        """Values of a state that are tips: the tip now and the `history` earlier ones."""
+        return self.n_tip * (self.history + 1)
+
+    def layout(self):
+        """The layout of a state row, in words (what /dkmpc/model_info and the encoder's refusals say)."""
+        parts = [f'{self.history + 1} x {self.n_tip} tip values newest first']
+        if self.n_pressure:
+            parts.append(f'{self.n_pressure} pressures kPa')
+        if self.input_history:
+            parts.append(f'{self.input_history} x {self.n_u} previous inputs kPa newest first')
+        return ', then '.join(parts)
+
+    def rows(self, values, who='the model'):
+        """Full states given flat, row-major -> (N, n_x); ValueError unless whole rows."""
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        if v.size % self.n_x:
+            raise ValueError(f'states has {v.size} values, not whole rows of the state size n_x = {self.n_x} '
+                             f'of {who} ({self.layout()})')
+        return v.reshape(-1, self.n_x)
+
+    def states_of_tips(self, tips, who='the model'):
+        """Tips (N, n_tip) m in groups of history + 1, newest first -> states (N / (history + 1), n_x).
+        ValueError when the state holds more than tips (pressures, inputs) or the groups are not whole."""
+        t = np.asarray(tips, dtype=np.float64).reshape(-1, self.n_tip)
+        if self.n_pressure or self.input_history:
+            raise ValueError(f'{who} has a state of n_x = {self.n_x} ({self.layout()}): send it in states, '
+                             'not points')
+        if len(t) % (self.history + 1):
+            raise ValueError(f'{who} has history {self.history}: send groups of {self.history + 1} points '
+                             f'(newest first), got {len(t)}')
+        return t.reshape(-1, self.n_x)
+
+    def tips_of(self, states):
+        """The tips of states (N, n_x) -> (N (history + 1), n_tip), each state's newest first."""
+        return np.asarray(states)[:, :self.tip_width].reshape(-1, self.n_tip)
+
     def describe(self):
         parts = [f'tip{" + " + str(self.history) + " past tips" if self.history else ""}']
         if self.n_pressure:

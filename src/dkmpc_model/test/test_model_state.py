@@ -127,3 +127,27 @@ def test_the_online_state_buffer_builds_what_training_stacked_to_the_bit(bags, s
     buf.push_input(seg.u[-1] + 1.0)
     np.testing.assert_array_equal(buf.state(1, seg.x[-1, 3:3 + spec.n_pressure] if spec.n_pressure else None),
                                   rows[-1])
+
+
+def test_the_state_spec_groups_points_and_rows_as_stack_state_builds_them():
+    """The encoder service's grouping (StateSpec.states_of_tips, rows, tips_of) is the training state's."""
+    tips = np.arange(18.0).reshape(6, 3)
+    spec = StateSpec(3, history=2, n_u=2)
+    st = stack_state(Segment(tips, np.zeros((5, 2)), np.arange(6) * 0.05, 'b'), spec)
+    # each row's tips newest first: the points a client sends, in groups of history + 1
+    points = spec.tips_of(st.x)
+    np.testing.assert_array_equal(points[:3], tips[[2, 1, 0]])
+    np.testing.assert_array_equal(spec.states_of_tips(points), st.x)
+    np.testing.assert_array_equal(spec.rows(st.x.ravel()), st.x)
+    with pytest.raises(ValueError, match=r'model m has history 2: send groups of 3 points \(newest first\), got 4'):
+        spec.states_of_tips(points[:4], 'model m')
+    with pytest.raises(ValueError, match=r'states has 10 values, not whole rows of the state size n_x = 9'):
+        spec.rows(np.zeros(10))
+    full = StateSpec(3, history=1, n_pressure=9, input_history=1, n_u=9)
+    assert full.layout() == ('2 x 3 tip values newest first, then 9 pressures kPa, then 1 x 9 previous '
+                             'inputs kPa newest first')
+    assert StateSpec(2).layout() == '1 x 2 tip values newest first'
+    with pytest.raises(ValueError, match=r'has a state of n_x = 24 \(.*9 pressures.*\): send it in states'):
+        full.states_of_tips(np.zeros((2, 3)))
+    x = full.assemble(np.ones((2, 3)), np.full(9, 5.0), np.full((1, 9), 7.0))
+    np.testing.assert_array_equal(full.tips_of(x[None, :]), np.ones((2, 3)))
