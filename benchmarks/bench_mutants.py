@@ -84,7 +84,7 @@ MUTANTS = [
     Mutant('mpc: sign flip of the input-rate term in the condensed cost', COND, [('self.F_up = -2.0 *', 'self.F_up = 2.0 *')], [QP_T]),
     Mutant('mpc: fallback sends zeros, not the shifted plan', MPC, [("plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)", "plan, status = np.clip(0 * warm, self.lo, self.hi), Status('fallback', res.status)")], [MPC_T]),
     Mutant('mpc: time limit doubled', SOLV, [('elapsed > self.settings.time_limit_s', 'elapsed > 2 * self.settings.time_limit_s')], [MPC_T]),
-    Mutant('mpc: integral winds up towards unreachable references', MPC, [('                if reach:          # anti-windup', '                if True:          # anti-windup')], [MPC_T]),
+    Mutant('mpc: integral winds up towards unreachable references', 'src/dkmpc_controller/dkmpc_controller/estimator.py', [('        if reach:                        # anti-windup', '        if True:                        # anti-windup')], [MPC_T]),
     Mutant('control loop: hold timeout doubled', 'src/dkmpc_controller/dkmpc_controller/control_loop.py', [('held > self.hold_timeout_s', 'held > 2 * self.hold_timeout_s')], ['src/dkmpc_controller/test/test_ctrl_control_loop.py']),
     Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/sim_closed_loop.py', [('ref = track.sample(stamps[keep])', 'ref = track.sample(stamps[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     Mutant('evaluate: the plant changes run on the base plant', 'src/dkmpc_controller/dkmpc_controller/plant_changes.py', [('run_plan(plan, plant, ctx', 'run_plan(plan, base, ctx')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),

@@ -4,15 +4,20 @@
     mpc = KoopmanMPC(load_model('runs/dk.npz'), MPCConfig(horizon=20))
     u_kpa, report = mpc.step(x_tip, ref_points)   # x_tip (n_tip,) m, ref_points (H, n_tip) m; a StepReport
 
-Per step: z0 = phi(x_tip) (optionally predicted forward over the measurement latency with the
-inputs already sent), z_ref = phi(ref_points) (optionally shifted by an integral of the tracking
-error), one QP solve warm-started with the shifted previous plan, the first input clipped to
-the bounds and returned in kPa.  A failed or late solve returns the shifted previous plan
-(clipped) with report.status a Status with the word 'fallback'.
+Per step, three parts (``step`` composes them):
+- the estimator (``measure``, ``estimate``): the tip into the StateBuffer, z = phi(state), the
+  disturbance observer of ``offset_free`` and the prediction over the measurement latency with the
+  inputs already sent -> an Estimate (estimator.py);
+- the target calculation (``lifted_targets``): the references lifted into the QP's coordinates
+  (shifted by the integral mode's reference shift; with kalman the steady-state inputs, targets.py);
+- the QP (``solve`` -> Plan): one solve of the condensed QP built at start, warm-started with the
+  shifted previous plan, the plan clipped to the bounds, the first input in kPa.  A failed or late
+  solve returns the shifted previous plan (clipped) with a Status with the word 'fallback'.
 
 Works with any object exposing the artifact API (kind, model_id, n_x, n_u, n_z, A, B,
 encode, normalize_u, denormalize_u, normalize_x).
 """
+import math
 import time
 from dataclasses import asdict, dataclass, field, fields
 
@@ -153,6 +158,29 @@ class Tuning:
     estimator: object = None       # None: the running estimator is kept
     targets: object = None
     warnings: list = field(default_factory=list)
+
+
+@dataclass
+class LiftedTargets:
+    """What the target calculation gives the QP."""
+    Zr: np.ndarray                       # (H, n_z) the references of the horizon, in the QP's coordinates
+    u_ref: np.ndarray | None = None      # (H, n_u) steady-state inputs (kalman), normalised; None: u_ref = 0
+    reachable: bool | None = None        # whether the last target's inputs lie inside the bounds (None: no target)
+
+
+@dataclass
+class Plan:
+    """What one solve gives (KoopmanMPC.solve): the plan, its first input in kPa, the solver's figures."""
+    U: np.ndarray                        # (H, n_u) normalised; a fallback: the shifted previous plan
+    u_kpa: np.ndarray                    # (n_u,) the first input, kPa, clipped to the bounds
+    status: Status                       # solved | fallback (why)
+    iterations: int = 0
+    solve_time_s: float = 0.0
+    cost: float = math.nan               # the plan's cost (condense.py); NaN on a fallback
+
+    @property
+    def fallback(self):
+        return self.status.word == 'fallback'
 
 
 @dataclass
@@ -429,7 +457,8 @@ class KoopmanMPC:
         return self.n_pressure > 0
 
     def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None, fresh=True):
-        """One control step -> (u_kpa (n_u,), StepReport).
+        """One control step -> (u_kpa (n_u,), StepReport): the estimator (measure, estimate), the
+        target calculation (lifted_targets) and the QP (solve), composed.
 
         x_tip: measured tip (n_tip,) m.  ref_points: the references for z_1..z_H, (H, n_tip) m, or one
         point (a set-point).  ref_now: the reference at the measurement's time (for the tracking
@@ -440,7 +469,6 @@ class KoopmanMPC:
         frame): it is not appended to the tip history again.
         """
         t0 = time.perf_counter()
-        cfg, s, buf = self.cfg, self.state, self.buffer
         R = self._refs(ref_points)
         x = np.asarray(x_tip, dtype=float).reshape(-1)
         if x.shape != (self.n_tip,):
@@ -450,8 +478,8 @@ class KoopmanMPC:
                                   dtype=float).reshape(-1)
             if pressure.shape != (self.n_pressure,):
                 raise ValueError(f'pressure: expected ({self.n_pressure},) kPa, got {pressure.shape}')
-        delay = cfg.delay_steps if delay is None else int(delay)
-        delay = min(max(delay, 0), len(buf.inputs) - 1)
+        delay = self.cfg.delay_steps if delay is None else int(delay)
+        delay = min(max(delay, 0), len(self.buffer.inputs) - 1)
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
         err = float(np.linalg.norm(x - r_now)) if np.all(np.isfinite(x)) else float('nan')
         reach = bool(np.all(self.reachable(R)))
@@ -460,61 +488,91 @@ class KoopmanMPC:
         info = StepReport(Status('solved'), tracking_error_m=err, reference_reachable=reach)
 
         if not np.all(np.isfinite(x)):
-            plan, status = warm, Status('fallback', 'non-finite tip')
+            plan = self._held(warm, 'non-finite tip')
         elif self.n_pressure and not np.all(np.isfinite(pressure)):
-            plan, status = warm, Status('fallback', 'no finite pressure state')
+            plan = self._held(warm, 'no finite pressure state')
         else:
-            buf.push_tip(x, fresh)
-            xs = buf.state(delay, pressure)
-            z_m = np.asarray(self.model.encode(xs), dtype=float)
-            if self.T is not None:
-                z_m = self.T @ z_m
+            z_m, y_m = self.measure(x, pressure, delay, fresh)
             t1 = time.perf_counter()
-            y_m = (x - self.tip_mid) / self.tip_scale - self.cy if self.tip_cost else None
-            n_new = self._stale + 1       # samples since the previous fresh one (dropped frames between)
-            self._stale = 0 if fresh else self._stale + 1
-            before = self._norm_u(buf.inputs_before(delay, n_new)[::-1])
-            after = self._norm_u(buf.inputs_after(delay))
-            est = self.estimator.update(z_m, y_m, before, after, fresh, reach, r_now - x)
+            est = self.estimate(z_m, y_m, delay, fresh, reach, r_now - x)
             t2 = time.perf_counter()
-            if est.ref_shift_m is not None:
-                R = R + est.ref_shift_m
-            u_ref = None
-            if self.tip_cost:
-                Zr = np.zeros((self.horizon, self.n_z))
-                Zr[:, :self.n_tip] = (R - self.tip_mid) / self.tip_scale - self.cy
-                if self.targets is not None:
-                    u_ref, target_ok = self.targets.inputs(Zr[:, :self.n_tip], est.d, est.z, u_prev)
-                    info.target_reachable = target_ok
-                    Zr[:, :self.n_tip] -= est.tip_offset
-            else:
-                past = self._norm_u(buf.inputs_before(delay, self.input_history + 1))
-                Xr = self._ref_states(R, r_now + (est.ref_shift_m if est.ref_shift_m is not None else 0.0),
-                                      warm, past, pressure)
-                Zr = np.asarray(self.model.encode(Xr), dtype=float)
-            z0, d = est.z0, est.d_latent
+            targets = self.lifted_targets(R, r_now, est, warm, delay, pressure, u_prev)
+            info.target_reachable = targets.reachable
             t3 = time.perf_counter()
-            res = self.solver.solve(z0, Zr, u_prev, d, warm if cfg.warm_start else None, u_ref)
-            info.iterations, info.solve_time_s = res.iterations, res.solve_time_s
-            if res.ok:
-                plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')
-                info.cost = self.condensed.cost(plan, z0, Zr, u_prev, d, u_ref)
-            else:
-                plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
+            plan = self.solve(est.z0, targets, est.d_latent, u_prev, warm)
+            info.iterations, info.solve_time_s, info.cost = plan.iterations, plan.solve_time_s, plan.cost
             info.encode_time_s, info.estimate_time_s, info.target_time_s = t1 - t0, t2 - t1, t3 - t2
             info.qp_time_s = time.perf_counter() - t3
-        if status.word == 'fallback':
+        status = plan.status
+        if plan.fallback:
             info.fallback = True
-            s.fallbacks += 1
+            self.state.fallbacks += 1
         if info.target_reachable is False:
             status = status.with_note('target unreachable: its steady-state inputs are clipped to the bounds')
-        s.plan = plan
-        u_kpa = self._to_kpa(plan[0])
-        buf.push_input(u_kpa)
-        s.steps += 1
+        self.state.plan = plan.U
+        self.buffer.push_input(plan.u_kpa)
+        self.state.steps += 1
         info.status = status
         info.step_time_s = time.perf_counter() - t0
-        return u_kpa, info
+        return plan.u_kpa, info
+
+    # -- the estimator: the state buffer, encode, the disturbance observer and the latency roll-out ---
+    def measure(self, x, pressure, delay, fresh):
+        """The tip into the state buffer and the model state encoded: (z_m (n_z,) in the QP's
+        coordinates, y_m (n_tip,) the tip in the cost's units, or None for cost latent)."""
+        self.buffer.push_tip(x, fresh)
+        z_m = np.asarray(self.model.encode(self.buffer.state(delay, pressure)), dtype=float)
+        if self.T is not None:
+            z_m = self.T @ z_m
+        y_m = (x - self.tip_mid) / self.tip_scale - self.cy if self.tip_cost else None
+        return z_m, y_m
+
+    def estimate(self, z_m, y_m, delay, fresh, reach, tip_err_m):
+        """The measurement through the estimator (offset_free): an Estimate with the lifted state the
+        plan starts from (predicted over the inputs sent after the measurement) and the disturbance."""
+        n_new = self._stale + 1       # samples since the previous fresh one (dropped frames between)
+        self._stale = 0 if fresh else self._stale + 1
+        before = self._norm_u(self.buffer.inputs_before(delay, n_new)[::-1])
+        after = self._norm_u(self.buffer.inputs_after(delay))
+        return self.estimator.update(z_m, y_m, before, after, fresh, reach, tip_err_m)
+
+    # -- the target calculation -------------------------------------------------------------------
+    def lifted_targets(self, R, r_now, est, warm, delay, pressure, u_prev):
+        """The reference tips R (H, n_tip) m -> LiftedTargets: the lifted references of the horizon in
+        the QP's coordinates and, with a target calculator (kalman), the steady-state inputs."""
+        if est.ref_shift_m is not None:
+            R = R + est.ref_shift_m
+        if not self.tip_cost:
+            past = self._norm_u(self.buffer.inputs_before(delay, self.input_history + 1))
+            Xr = self._ref_states(R, r_now + (est.ref_shift_m if est.ref_shift_m is not None else 0.0),
+                                  warm, past, pressure)
+            return LiftedTargets(np.asarray(self.model.encode(Xr), dtype=float))
+        Zr = np.zeros((self.horizon, self.n_z))
+        Zr[:, :self.n_tip] = (R - self.tip_mid) / self.tip_scale - self.cy
+        if self.targets is None:
+            return LiftedTargets(Zr)
+        u_ref, target_ok = self.targets.inputs(Zr[:, :self.n_tip], est.d, est.z, u_prev)
+        Zr[:, :self.n_tip] -= est.tip_offset
+        return LiftedTargets(Zr, u_ref, target_ok)
+
+    # -- the QP -------------------------------------------------------------------------------------
+    def solve(self, z0, targets, d_latent, u_prev, warm):
+        """One solve of the condensed QP built at start (only its vectors change: z0, the targets,
+        u_prev, d), warm-started with the shifted previous plan -> Plan.  A failed or late solve
+        gives the shifted previous plan, clipped, with a 'fallback' status."""
+        Zr, u_ref = targets.Zr, targets.u_ref
+        res = self.solver.solve(z0, Zr, u_prev, d_latent, warm if self.cfg.warm_start else None, u_ref)
+        cost = float('nan')
+        if res.ok:
+            plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')
+            cost = self.condensed.cost(plan, z0, Zr, u_prev, d_latent, u_ref)
+        else:
+            plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
+        return Plan(plan, self._to_kpa(plan[0]), status, res.iterations, res.solve_time_s, cost)
+
+    def _held(self, warm, why):
+        """The plan without a solve (no usable measurement): the shifted previous plan, a fallback."""
+        return Plan(warm, self._to_kpa(warm[0]), Status('fallback', why))
 
     def initial_command_kpa(self):
         """The input assumed applied before the first step, kPa, within the bounds."""

@@ -286,3 +286,79 @@ def test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback(monkey
     u, info = mpc.step(x, refs)
     assert info.status.text() == 'fallback: timeout 21.00 ms'
     np.testing.assert_allclose(u, plan[1])
+
+
+def test_step_is_the_estimator_the_target_and_the_solve_composed():
+    """The parts called by hand give the step's command and plan; solve() itself leaves the controller
+    as it was (the step stores the plan and the input applied), so it can be asked again."""
+    from dkmpc_controller.mpc import Plan
+    m = FakeKoopmanModel(seed=7)
+    cfg = MPCConfig(horizon=6, r=1e-4, time_limit_s=0.0, **LATENT)
+    by_step, by_parts = KoopmanMPC(m, cfg), KoopmanMPC(m, cfg)
+    x, refs = m.denormalize_x(np.full(3, 0.1)), ref_line(m, 6, seed=3)
+    for _ in range(3):
+        u, info = by_step.step(x, refs)
+        mpc = by_parts
+        R, u_prev, warm = mpc._refs(refs), mpc.last_input_n, mpc._shifted_plan()
+        z_m, y_m = mpc.measure(x, None, 0, True)
+        est = mpc.estimate(z_m, y_m, 0, True, True, R[0] - x)
+        targets = mpc.lifted_targets(R, R[0], est, warm, 0, None, u_prev)
+        plan = mpc.solve(est.z0, targets, est.d_latent, u_prev, warm)
+        again = mpc.solve(est.z0, targets, est.d_latent, u_prev, warm)
+        assert isinstance(plan, Plan) and plan.status.text() == 'solved' and not plan.fallback
+        np.testing.assert_allclose(again.U, plan.U, atol=1e-9)
+        np.testing.assert_array_equal(plan.u_kpa, u)
+        assert plan.cost == pytest.approx(info.cost) and plan.iterations > 0
+        mpc.state.plan = plan.U                       # what step() does after the solve
+        mpc.buffer.push_input(plan.u_kpa)
+        np.testing.assert_allclose(mpc.plan_kpa(), by_step.plan_kpa())
+    assert by_parts.state.steps == 0 and by_step.state.steps == 3
+
+
+def test_a_failed_solve_is_a_fallback_plan_of_the_shifted_plan_clipped():
+    m = FakeKoopmanModel(seed=3)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=4, r=1e-4, max_iter=1))   # DAQP stops at its first iteration
+    warm = np.full((4, 9), 5.0)                                      # far outside the bounds (normalised)
+    targets = mpc.lifted_targets(mpc._refs(ref_line(m, 4)), ref_line(m, 1)[0], mpc.estimate(
+        *mpc.measure(m.denormalize_x(np.zeros(3)), None, 0, True), 0, True, True, np.zeros(3)),
+        warm, 0, None, mpc.last_input_n)
+    plan = mpc.solve(np.zeros(m.n_z), targets, None, mpc.last_input_n, warm)
+    assert plan.fallback and plan.status.text() == 'fallback: daqp exitflag -4 (iteration limit)'
+    np.testing.assert_array_equal(plan.U, np.clip(warm, mpc.lo, mpc.hi))
+    np.testing.assert_allclose(plan.u_kpa, 40.0)
+    assert np.isnan(plan.cost) and mpc.state.plan is None     # solve() stores nothing
+
+
+def test_the_kalman_target_says_when_its_inputs_are_clipped():
+    m = FakeKoopmanModel(seed=5)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=5, offset_free='kalman'))
+    x = m.denormalize_x(np.zeros(3))
+    est = mpc.estimate(*mpc.measure(x, None, 0, True), 0, True, True, np.zeros(3))
+    warm, u_prev = mpc._shifted_plan(), mpc.last_input_n
+    near = mpc.lifted_targets(mpc._refs(x), x, est, warm, 0, None, u_prev)
+    far = mpc.lifted_targets(mpc._refs(x + 5.0), x + 5.0, est, warm, 0, None, u_prev)
+    assert near.reachable is True and far.reachable is False
+    assert np.all((far.u_ref >= mpc.lo) & (far.u_ref <= mpc.hi)) and far.Zr.shape == (5, m.n_z)
+    _, info = mpc.step(x, x + 5.0)
+    assert info.target_reachable is False and 'target unreachable' in info.status.text()
+
+
+def test_a_plan_the_solver_leaves_outside_the_bounds_is_clipped_before_it_is_kept():
+    """Within its tolerance a solver may end just outside a bound: the plan kept (the next warm start,
+    plan_kpa) and the command are clipped to the bounds exactly."""
+    from dataclasses import replace
+    m = FakeKoopmanModel(seed=2)
+    mpc = KoopmanMPC(m, MPCConfig(horizon=4, r=1e-4, time_limit_s=0.0))
+    solver = mpc.solver
+
+    class Outside:
+        def solve(self, *args):
+            res = solver.solve(*args)
+            return replace(res, U=np.where(odd, mpc.hi + 1e-3, mpc.lo - 1e-3) * np.ones_like(res.U))
+
+    odd = np.arange(m.n_u) % 2 == 1
+    mpc.solver = Outside()
+    u, info = mpc.step(m.denormalize_x(np.zeros(3)), ref_line(m, 4))
+    assert info.status.text() == 'solved'
+    np.testing.assert_array_equal(mpc.state.plan, np.broadcast_to(np.where(odd, mpc.hi, mpc.lo), (4, m.n_u)))
+    np.testing.assert_array_equal(u, np.where(odd, 40.0, 0.0))
