@@ -12,3 +12,5 @@
     r: [0.1]
     r_rate: [300.0]
     offset_free: none
+    # the latency setting these weights were chosen with
+    delay_source: fixed

@@ -45,11 +45,11 @@
     delay_steps: 0
     # the inputs the measured state is predicted over: stamps (those sent at or after the pose's
     # stamp: the tracker's latency measured each step) | fixed (the delay_steps newest)
-    delay_source: fixed
+    delay_source: stamps
     # none | integral (reference shift by a bounded integral of the tip error) | latent (a filtered
     # one-step latent residual) | kalman (a Kalman filter on the model augmented with a disturbance,
     # and a steady-state target; estimator.py)
-    offset_free: integral
+    offset_free: kalman
     # kalman: the disturbance estimated: output (a tip offset) | input (an input offset) | both |
     # latent (every latent coordinate and the tip)
     observer_disturbance: latent
@@ -61,10 +61,10 @@
     observer_input_rate_kpa: 0.2
     # kalman: the encoded state's measurement noise, times the tracker's noise through the encoder
     # (large: the latent follows the model, corrected by the tip)
-    observer_encoder_noise_scale: 1.0
+    observer_encoder_noise_scale: 1000000.0
     # kalman, latent: the latent disturbance's random walk as a fraction of the model's one-step
     # residual covariance
-    observer_latent_ratio: 0.3
+    observer_latent_ratio: 0.05
     # integral mode: gain per step
     integral_gain: 0.03
     # integral mode: bound of the reference shift per axis [m]

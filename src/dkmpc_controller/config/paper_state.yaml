@@ -9,4 +9,8 @@
     cost: latent
     q: [1.0]
     r_rate: [3.0]
+    # the observer (offset_free: kalman, the default) weighs the tip through the readout, which the
+    # latent cost does not use: the reference integral, on the latency setting it was tuned with
+    offset_free: integral
+    delay_source: fixed
     integral_gain: 0.1

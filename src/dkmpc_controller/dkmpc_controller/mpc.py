@@ -82,10 +82,10 @@ class MPCConfig:
     warm_start: bool = param(True, 'warm-start the solver with the shifted previous plan')
     delay_steps: int = param(0, 'measurement latency predicted over (delay_source fixed)', lo=0, hi=50,
                              unit='control steps')
-    delay_source: str = param('fixed', 'the inputs the measured state is predicted over: stamps (those sent '
+    delay_source: str = param('stamps', 'the inputs the measured state is predicted over: stamps (those sent '
                               "at or after the pose's stamp: the tracker's latency measured each step) | fixed "
                               '(the delay_steps newest)', choices=DELAY_SOURCES)
-    offset_free: str = param('integral', 'none | integral (reference shift by a bounded integral of the tip '
+    offset_free: str = param('kalman', 'none | integral (reference shift by a bounded integral of the tip '
                              'error) | latent (a filtered one-step latent residual) | kalman (a Kalman filter on '
                              'the model augmented with a disturbance, and a steady-state target; estimator.py)',
                              choices=OFFSET_FREE, fixed="it chooses the estimator's structure, made at start")
@@ -99,10 +99,10 @@ class MPCConfig:
                                           'step)', lo=0.0, hi=0.1, unit='m', read_only=False)
     observer_input_rate_kpa: float = param(0.2, 'kalman: how fast the input offset may drift (its random walk '
                                            'per step)', lo=0.0, hi=100.0, unit='kPa', read_only=False)
-    observer_encoder_noise_scale: float = param(1.0, "kalman: the encoded state's measurement noise, times the "
+    observer_encoder_noise_scale: float = param(1e6, "kalman: the encoded state's measurement noise, times the "
                                                 "tracker's noise through the encoder (large: the latent follows "
                                                 'the model, corrected by the tip)', lo=1e-3, hi=1e9, read_only=False)
-    observer_latent_ratio: float = param(0.3, "kalman, latent: the latent disturbance's random walk as a "
+    observer_latent_ratio: float = param(0.05, "kalman, latent: the latent disturbance's random walk as a "
                                          "fraction of the model's one-step residual covariance", lo=0.0, hi=100.0,
                                          read_only=False)
     integral_gain: float = param(0.03, 'integral mode: gain per step', lo=0.0, hi=1.0, read_only=False)

@@ -33,7 +33,7 @@ def test_dkmpc_tracks_O_on_the_simulator(small_deep_model):
     assert met['fallbacks'] == 0
     assert np.all((res.u >= 0.0) & (res.u <= 40.0))
     assert met['mean_error_mm'] < 2.0, met
-    plain = run_closed_loop(m, traj, MPCConfig(offset_free='none'), seed=0).metrics()
+    plain = run_closed_loop(m, traj, MPCConfig(offset_free='none', delay_source='fixed'), seed=0).metrics()
     assert plain['mean_error_mm'] < 3.5, plain
     # the same seed gives the same run (the simulator and the controller are deterministic)
     again = run_closed_loop(m, traj, MPCConfig(), seed=0).metrics()

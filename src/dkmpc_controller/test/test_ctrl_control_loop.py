@@ -5,13 +5,13 @@ import pytest
 from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
-from dkmpc_controller.testing.fake_model import FakeKoopmanModel
+from dkmpc_controller.testing.fake_model import MECHANICS, FakeKoopmanModel
 from dkmpc_ros import topics
 
 
 def make_loop(**kw):
     m = FakeKoopmanModel(seed=0)
-    return ControlLoop(KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=3.0)), dt=0.05, **kw), m
+    return ControlLoop(KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=3.0, **MECHANICS)), dt=0.05, **kw), m
 
 
 def test_no_pose_yet_holds_the_initial_command():

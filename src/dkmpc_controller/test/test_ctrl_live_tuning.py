@@ -9,12 +9,12 @@ from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import LIVE, KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.settings import MpcNodeSettings
-from dkmpc_controller.testing.fake_model import FakeKoopmanModel
+from dkmpc_controller.testing.fake_model import MECHANICS, FakeKoopmanModel
 
 
 def make_loop(**cfg):
     m = FakeKoopmanModel(seed=0)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=3.0, **cfg))
+    mpc = KoopmanMPC(m, MPCConfig(**{**MECHANICS, 'horizon': 5, 'u_init_kpa': 3.0, **cfg}))
     loop = ControlLoop(mpc, dt=0.05)
     x = m.denormalize_x(np.zeros(3))
     # a circle: the error never settles, so every tick plans on something new

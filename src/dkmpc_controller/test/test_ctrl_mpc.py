@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.solvers import BACKENDS
-from dkmpc_controller.testing.fake_model import FakeKoopmanModel
+from dkmpc_controller.testing.fake_model import MECHANICS, FakeKoopmanModel
 
 LATENT = dict(cost='latent', q=[1.0], r_rate=[3.0])     # the paper's cost, as these cases were set for
 
@@ -21,7 +21,7 @@ def ref_line(model, H, seed=0):
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_step_returns_bounded_kpa_and_status(backend):
     m = FakeKoopmanModel(seed=1)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=10, solver=backend, r=1e-4, time_limit_s=0.0))   # no timing here
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=10, solver=backend, r=1e-4, time_limit_s=0.0))   # no timing here
     u, info = mpc.step(m.denormalize_x(np.zeros(3)), ref_line(m, 10))
     assert u.shape == (9,)
     assert np.all(u >= 0.0) and np.all(u <= 40.0)
@@ -53,7 +53,7 @@ def test_bounds_are_never_violated(seed, scale, backend):
     keeps its plan in the bounds (to its tolerance; the clip only absorbs that), the command is in
     them exactly, and what the controller remembers as applied is what it sent."""
     m = FakeKoopmanModel(seed=seed % 7)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0,
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0,
                                   time_limit_s=0.0))
     mpc.solver = raw = RawPlans(mpc.solver)
     rng = np.random.default_rng(seed)
@@ -71,7 +71,7 @@ def test_bounds_are_never_violated(seed, scale, backend):
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_far_references_saturate_the_inputs_at_the_bounds(backend):
     m = FakeKoopmanModel(seed=1)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0,
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=5, solver=backend, r=1e-6, u_min_kpa=2.0, u_max_kpa=35.0,
                                   time_limit_s=0.0))
     u, _ = mpc.step(m.denormalize_x(np.zeros(3)), m.denormalize_x(np.tile([30.0, -30.0, 30.0], (5, 1))))
     assert np.isclose(u, 2.0, atol=0.05).any() and np.isclose(u, 35.0, atol=0.05).any(), u
@@ -79,7 +79,7 @@ def test_far_references_saturate_the_inputs_at_the_bounds(backend):
 
 def test_set_point_broadcast_and_bad_inputs_are_named():
     m = FakeKoopmanModel()
-    mpc = KoopmanMPC(m, MPCConfig(horizon=4))
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=4))
     u1, _ = mpc.step(np.array([0, 0, 0.4]), np.array([0.02, 0, 0.4]))
     mpc.reset()
     u2, _ = mpc.step(np.array([0, 0, 0.4]), np.tile([0.02, 0, 0.4], (4, 1)))
@@ -89,7 +89,7 @@ def test_set_point_broadcast_and_bad_inputs_are_named():
     with pytest.raises(ValueError, match='x_tip'):
         mpc.step(np.zeros(2), np.zeros(3))
     with pytest.raises(ValueError, match='MPCConfig.solver'):
-        KoopmanMPC(m, MPCConfig(solver='nope'))
+        KoopmanMPC(m, MPCConfig(**MECHANICS, solver='nope'))
     with pytest.raises(ValueError, match=r"unknown parameter 'hoirzon' \(did you mean horizon\?\)"):
         MPCConfig.from_dict({'horizon': 3, 'hoirzon': 4})
 
@@ -112,14 +112,14 @@ def receding(mpc, m, steps=25, seed=0):
 @pytest.mark.parametrize('backend', ['daqp', 'osqp'])
 def test_shifted_warm_start_saves_iterations(backend):
     m = FakeKoopmanModel(seed=2)
-    warm = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=True, r=1e-4, time_limit_s=0.0, **LATENT)), m)
-    cold = receding(KoopmanMPC(m, MPCConfig(horizon=15, solver=backend, warm_start=False, r=1e-4, time_limit_s=0.0, **LATENT)), m)
+    warm = receding(KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=15, solver=backend, warm_start=True, r=1e-4, time_limit_s=0.0, **LATENT)), m)
+    cold = receding(KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=15, solver=backend, warm_start=False, r=1e-4, time_limit_s=0.0, **LATENT)), m)
     assert warm[5:].sum() < cold[5:].sum(), (warm, cold)
 
 
 def test_a_late_solve_falls_back_to_the_shifted_plan():
     m = FakeKoopmanModel(seed=3)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=6, solver='osqp', r=1e-4, time_limit_s=0.0))
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=6, solver='osqp', r=1e-4, time_limit_s=0.0))
     x = m.denormalize_x(np.zeros(3))
     refs = ref_line(m, 6)
     mpc.step(x, refs)
@@ -134,7 +134,7 @@ def test_a_late_solve_falls_back_to_the_shifted_plan():
 
 def test_non_finite_tip_falls_back_and_first_step_holds_the_initial_input():
     m = FakeKoopmanModel(seed=4)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=5, u_init_kpa=12.0))
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=5, u_init_kpa=12.0))
     u, info = mpc.step(np.array([np.nan, 0, 0.4]), ref_line(m, 5))
     assert info.status.text() == 'fallback: non-finite tip'
     np.testing.assert_allclose(u, 12.0)
@@ -175,7 +175,7 @@ def test_offset_free_modes_remove_a_steady_state_offset():
 
 def test_delay_compensation_predicts_over_the_sent_inputs():
     m = FakeKoopmanModel(n_z=3, seed=7)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=4, delay_steps=2))
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=4, delay_steps=2))
     x = m.denormalize_x(np.zeros(3))
     for _ in range(3):
         mpc.step(x, x)
@@ -207,11 +207,11 @@ def test_latent_q_scaling_makes_the_plan_independent_of_the_latent_scale():
     big = ScaledLatent(m, 30.0)
     x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, 6)
     cfg = dict(horizon=6, q=2.0, r=0.01, r_rate=0.5, time_limit_s=0.0, cost='latent')
-    a, _ = KoopmanMPC(m, MPCConfig(**cfg)).step(x, refs)
-    b, _ = KoopmanMPC(big, MPCConfig(**cfg)).step(x, refs)
+    a, _ = KoopmanMPC(m, MPCConfig(**MECHANICS, **cfg)).step(x, refs)
+    b, _ = KoopmanMPC(big, MPCConfig(**MECHANICS, **cfg)).step(x, refs)
     np.testing.assert_allclose(a, b, atol=1e-6)
-    np.testing.assert_allclose(KoopmanMPC(m, MPCConfig(**cfg)).problem.q, 2.0 / latent_variance(m))
-    c, _ = KoopmanMPC(big, MPCConfig(**cfg, q_scaling='none')).step(x, refs)
+    np.testing.assert_allclose(KoopmanMPC(m, MPCConfig(**MECHANICS, **cfg)).problem.q, 2.0 / latent_variance(m))
+    c, _ = KoopmanMPC(big, MPCConfig(**MECHANICS, **cfg, q_scaling='none')).step(x, refs)
     assert np.max(np.abs(a - c)) > 1e-3          # without scaling the latent's size matters
 
 
@@ -238,18 +238,18 @@ def test_bounds_outside_the_models_training_inputs_are_refused():
     m = FakeKoopmanModel(seed=1)                                   # trained on 0-40 kPa
     with pytest.raises(ValueError, match=r"u_min_kpa / u_max_kpa = 0 / 1000 kPa are outside model .* training "
                                          r"input range \[0, 40\] kPa"):
-        KoopmanMPC(m, MPCConfig(u_max_kpa=1000.0))
-    KoopmanMPC(m, MPCConfig(u_max_kpa=41.0))                      # the data's extremes: within 5 %
+        KoopmanMPC(m, MPCConfig(**MECHANICS, u_max_kpa=1000.0))
+    KoopmanMPC(m, MPCConfig(**MECHANICS, u_max_kpa=41.0))                      # the data's extremes: within 5 %
 
 
 def test_daqp_failures_say_what_they_mean():
     m = FakeKoopmanModel(seed=3)
     x = m.denormalize_x(np.zeros(3))
-    mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, time_limit_s=1e-9))
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=6, r=1e-4, time_limit_s=1e-9))
     u, info = mpc.step(x, ref_line(m, 6))
     assert info.status.text() == 'fallback: daqp exitflag -7 (time limit)'      # DAQP's own limit
     np.testing.assert_allclose(u, 0.0)               # no plan yet: the input assumed applied (u_init_kpa)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1, time_limit_s=0.0))
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=6, r=1e-4, max_iter=1, time_limit_s=0.0))
     _, info = mpc.step(x, ref_line(m, 6))
     assert info.status.text() == 'fallback: daqp exitflag -4 (iteration limit)', info.status
 
@@ -257,10 +257,10 @@ def test_daqp_failures_say_what_they_mean():
 def test_a_daqp_failure_after_a_solved_step_sends_the_shifted_plan():
     m = FakeKoopmanModel(seed=3)
     x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, 6)
-    ok = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, time_limit_s=0.0))
+    ok = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=6, r=1e-4, time_limit_s=0.0))
     ok.step(x, refs)
     plan = ok.plan_kpa()
-    failing = KoopmanMPC(m, MPCConfig(horizon=6, r=1e-4, max_iter=1))
+    failing = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=6, r=1e-4, max_iter=1))
     failing.state = ok.state                          # the same controller state, a solver that fails
     u, info = failing.step(x, refs)
     assert info.fallback and info.status.text() == 'fallback: daqp exitflag -4 (iteration limit)'
@@ -272,7 +272,7 @@ def test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback(monkey
     """A solve DAQP finishes but that took longer than the node's time_limit_s (20 ms by default)."""
     from dkmpc_controller import solvers
     from dkmpc_controller.settings import MpcNodeSettings
-    cfg = MpcNodeSettings(model='m.npz').mpc_config()
+    cfg = MpcNodeSettings(model='m.npz', **MECHANICS).mpc_config()
     assert cfg.time_limit_s == 0.02
     m = FakeKoopmanModel(seed=3)
     x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, cfg.horizon)
@@ -293,7 +293,7 @@ def test_step_is_the_estimator_the_target_and_the_solve_composed():
     as it was (the step stores the plan and the input applied), so it can be asked again."""
     from dkmpc_controller.mpc import Plan
     m = FakeKoopmanModel(seed=7)
-    cfg = MPCConfig(horizon=6, r=1e-4, time_limit_s=0.0, **LATENT)
+    cfg = MPCConfig(**MECHANICS, horizon=6, r=1e-4, time_limit_s=0.0, **LATENT)
     by_step, by_parts = KoopmanMPC(m, cfg), KoopmanMPC(m, cfg)
     x, refs = m.denormalize_x(np.full(3, 0.1)), ref_line(m, 6, seed=3)
     for _ in range(3):
@@ -317,7 +317,7 @@ def test_step_is_the_estimator_the_target_and_the_solve_composed():
 
 def test_a_failed_solve_is_a_fallback_plan_of_the_shifted_plan_clipped():
     m = FakeKoopmanModel(seed=3)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=4, r=1e-4, max_iter=1))   # DAQP stops at its first iteration
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=4, r=1e-4, max_iter=1))   # DAQP stops at its first iteration
     warm = np.full((4, 9), 5.0)                                      # far outside the bounds (normalised)
     targets = mpc.lifted_targets(mpc._refs(ref_line(m, 4)), ref_line(m, 1)[0], mpc.estimate(
         *mpc.measure(m.denormalize_x(np.zeros(3)), None, 0, True), 0, True, True, np.zeros(3)),
@@ -348,7 +348,7 @@ def test_a_plan_the_solver_leaves_outside_the_bounds_is_clipped_before_it_is_kep
     plan_kpa) and the command are clipped to the bounds exactly."""
     from dataclasses import replace
     m = FakeKoopmanModel(seed=2)
-    mpc = KoopmanMPC(m, MPCConfig(horizon=4, r=1e-4, time_limit_s=0.0))
+    mpc = KoopmanMPC(m, MPCConfig(**MECHANICS, horizon=4, r=1e-4, time_limit_s=0.0))
     solver = mpc.solver
 
     class Outside:

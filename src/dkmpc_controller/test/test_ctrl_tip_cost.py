@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
-from dkmpc_controller.testing.fake_model import FakeKoopmanModel, pressure_model
+from dkmpc_controller.testing.fake_model import MECHANICS, FakeKoopmanModel, pressure_model
 from dkmpc_model.artifact import KoopmanModel
 
 TIP_COST = dict(cost='tip', horizon=6, q=[2.0], r=[0.05], r_rate=[0.5], terminal_weight=3.0,
@@ -92,14 +92,14 @@ def test_a_deep_model_without_a_readout_is_refused_by_name():
                           (np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.1, 0.45])), (np.zeros(9), np.full(9, 40.0)))
     with pytest.raises(ValueError, match=f'model {m.model_id} has no tip readout.*cost: latent'):
         KoopmanMPC(m, MPCConfig(cost='tip'))
-    KoopmanMPC(m, MPCConfig(cost='latent'))          # the paper's cost needs none
+    KoopmanMPC(m, MPCConfig(cost='latent', **MECHANICS))          # the paper's cost needs none
 
 
 def test_a_model_of_the_papers_state_with_the_tip_cost_is_warned_about():
     m = FakeKoopmanModel(seed=1)                    # the tip alone
     assert "the paper's state" in KoopmanMPC(m, MPCConfig(cost='tip')).warnings[0]
-    assert KoopmanMPC(m, MPCConfig(cost='latent')).warnings == []
-    assert KoopmanMPC(pressure_model(), MPCConfig(cost='tip')).warnings == []
+    assert KoopmanMPC(m, MPCConfig(cost='latent', **MECHANICS)).warnings == []
+    assert KoopmanMPC(pressure_model(), MPCConfig(cost='tip', **MECHANICS)).warnings == []
 
 
 def test_q_has_one_value_or_one_per_tip_axis_with_cost_tip():

@@ -6,6 +6,12 @@ the simulator or a trained artifact.
 """
 import numpy as np
 
+# The estimator the QP-mechanics tests run with: the reference integral on the fixed latency, the
+# defaults before the observer.  A fake model has no training residuals, and the steady state of its
+# random dynamics lies outside the bounds, so the default observer (offset_free: kalman) would warn
+# and note an unreachable target in every status these tests compare (test_ctrl_estimator.py tests it).
+MECHANICS = dict(offset_free='integral', delay_source='fixed')
+
 
 class FakeKoopmanModel:
     kind = 'rbf'
