@@ -313,9 +313,16 @@ def run_plan(plan, sim_config, ctx, **extra):
             rows.append(row_for(m, path, label, traj_name, res, ctx['cfg'], ctx['lead'], ctx['seed'],
                                 'graph' if ctx['graph'] else 'in-process', plant=plant, **fields))
             runs.setdefault(traj_name, []).append((label, res))
-            print(f'{label} on {traj_name}: mean {rows[-1]["mean_error_mm"]:.2f} mm '
+            print(f'{label} on {traj_name}: mean {mean_text(rows[-1]["mean_error_mm"])} '
                   f'({time.perf_counter() - t0:.1f} s)', file=sys.stderr)
     return rows, runs
+
+
+def mean_text(mean_mm):
+    """A row's mean error for the log; None where it was not finite (row_for: the tip went NaN)."""
+    if mean_mm is None:
+        return 'not finite: the simulated arm diverged (the loop went unstable)'
+    return f'{mean_mm:.2f} mm'
 
 
 def write_outputs(out, rows, runs, no_plots):

@@ -171,3 +171,9 @@ def test_plant_changes_run_each_changed_plant_and_compare_to_nominal(tmp_path, c
     assert evaluate_cli.main(['--model', a, '--plant-changes', '--graph']) == 2
     assert evaluate_cli.main(['--model', a, '--real-time-factor', '4']) == 2          # in-process has no clock
     assert evaluate_cli.main(['--model', a, '--plant-changes', '--speed', '0.1']) == 2
+
+
+def test_a_run_whose_tip_went_non_finite_is_logged_as_diverged_not_a_traceback():
+    from dkmpc_controller.evaluate_cli import mean_text
+    assert mean_text(1.234) == '1.23 mm'
+    assert 'diverged' in mean_text(None)       # row_for turns a NaN mean into None
