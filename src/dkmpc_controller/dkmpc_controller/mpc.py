@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass, field, fields
 import numpy as np
 
 from dkmpc_model.history import StateBuffer, StateSpec
+from dkmpc_ros.arm_geometry import PlausibleVolume, read_as_millimetres
 from dkmpc_ros.settings import from_flat, param
 
 from .condense import Condensed, MPCProblem, as_diag
@@ -367,7 +368,8 @@ class KoopmanMPC:
         x = np.asarray(x, dtype=float)
         text = '[' + ', '.join(f'{v:.4g}' for v in x) + '] m'
         if float(np.linalg.norm(x)) > self.cfg.pose_limit_m:
-            return f'{text} is more than pose_limit_m = {self.cfg.pose_limit_m:g} m from the base (millimetres?)'
+            hint = ' (millimetres read as metres?)' if read_as_millimetres(x, PlausibleVolume()) else ''
+            return f'{text} is more than pose_limit_m = {self.cfg.pose_limit_m:g} m from the base{hint}'
         m = self.cfg.pose_margin_m
         if np.any(x < self.tip_lo - m) or np.any(x > self.tip_hi + m):
             rng = ', '.join(f'{a:.3f}..{b:.3f}' for a, b in zip(self.tip_lo, self.tip_hi))

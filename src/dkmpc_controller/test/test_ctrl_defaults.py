@@ -254,6 +254,9 @@ def test_poses_further_than_the_documented_distance_from_the_base_are_no_pose(tm
     assert loop.on_pose(0.0, [0.0, 0.0, 1.95], 0.0)
     assert not loop.on_pose(0.0, [0.0, 0.0, 2.05], 0.0)
     assert 'pose_limit_m = 2 m' in loop.last_implausible
+    assert 'millimetres' not in loop.last_implausible            # 2.05 m is no tip in mm: 2 mm high
+    assert not loop.on_pose(0.0, [10.0, 5.0, 450.0], 0.0)          # the tip in mm read as metres
+    assert 'millimetres read as metres?' in loop.last_implausible   # arm_geometry's rule says so
 
 
 def test_commands_stay_within_the_documented_pressure_bounds(tmp_path):
