@@ -44,6 +44,9 @@ from .targets import TargetCalculator
 OFFSET_FREE = ('none', 'integral', 'latent', 'kalman')
 COSTS = ('latent', 'tip')
 DELAY_SOURCES = ('stamps', 'fixed')
+# a steady-state target whose clipped inputs miss the reference tip by more than this is reported
+# unreachable (the tracker's noise is 0.25 mm per axis)
+TARGET_TOLERANCE_M = 1e-3
 MAX_DELAY = 20        # inputs kept for the latency prediction beyond the state's own
 # why the limits that protect the arm stay read-only while it runs (the refusal of a change says it)
 PRESSURE_BOUND = 'a pressure bound protects the arm: change it with a restart, deliberately'
@@ -321,7 +324,8 @@ class KoopmanMPC:
                                 cfg.observer_output_rate_m / self.tip_scale, cfg.observer_input_rate_kpa / half_u,
                                 cfg.observer_latent_ratio)
         est = KalmanEstimator(A, B, self.n_tip, W, cfg.observer_encoder_noise_scale * Vz, tuning)
-        return est, TargetCalculator(A, B, self.n_tip, self.lo, self.hi, est.Bd, est.Cd)
+        return est, TargetCalculator(A, B, self.n_tip, self.lo, self.hi, est.Bd, est.Cd,
+                                     tolerance=TARGET_TOLERANCE_M / self.tip_scale)
 
     def _tip_coordinates(self, model, A, B):
         """cost tip: the latent in coordinates whose first n_tip are the tip readout, (A', B').

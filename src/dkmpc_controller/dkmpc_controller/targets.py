@@ -8,8 +8,11 @@ readout's constant removed), the steady state w = (z_s, u_s) of the augmented mo
 The arm has more inputs than the tip has axes, and a learned A may hold an eigenvalue at 1 (a
 latent the inputs do not move at steady state), so K has many solutions: the one nearest
 w_nom = (the current latent, the last input applied) is taken, w = w_nom + K^+ (rhs - K w_nom)
-(closed form, precomputed in parts).  A u_s outside the input bounds is clipped to them, and the
-step's report says the target is unreachable.
+(closed form, precomputed in parts).  A u_s outside the input bounds is clipped to them.  The
+clipped input may still hold the reference (nine bellows reach a tip in many ways, and the nearest
+solution often asks a channel below 0 kPa): the step's report says the target is unreachable only
+when the steady state of the clipped input misses the reference tip by more than `tolerance` (in
+the MPC's tip units), measured as the least-squares residual of the equations above with u_s fixed.
 
 The MPC penalises (u_k - u_s,k)' R (u_k - u_s,k) instead of u_k' R u_k: at the target every term of
 the cost vanishes, so a constant disturbance leaves no offset (Pannocchia & Rawlings 2003).  The
@@ -24,7 +27,7 @@ from numpy.typing import ArrayLike
 
 class TargetCalculator:
     def __init__(self, A: np.ndarray, B: np.ndarray, n_tip: int, lo: np.ndarray, hi: np.ndarray,
-                 Bd: np.ndarray | None = None, Cd: np.ndarray | None = None) -> None:
+                 Bd: np.ndarray | None = None, Cd: np.ndarray | None = None, tolerance: float = 1e-9) -> None:
         n_z, n_u = B.shape
         self.n_z, self.n_u, self.n_tip = n_z, n_u, n_tip
         E = np.eye(n_tip, n_z)
@@ -41,6 +44,10 @@ class TargetCalculator:
         self.MyT = np.ascontiguousarray(Kp[n_z:, n_z:].T)               # (n_tip, n_u)
         self.Md = np.ascontiguousarray(Kp[n_z:, :n_z] @ Bd - Kp[n_z:, n_z:] @ Cd)
         self.lo, self.hi = lo, hi
+        # the residual of K w = rhs with u fixed, least squares over z: (I - Kz Kz^+)(rhs - Ku u)
+        Kz, self.Ku = self.K[:, :n_z], np.ascontiguousarray(self.K[:, n_z:])
+        self.P = np.eye(n_z + n_tip) - Kz @ np.linalg.pinv(Kz, rcond=1e-10)
+        self.Bd, self.Cd, self.tolerance = Bd, Cd, float(tolerance)
 
     def inputs(self, Y: ArrayLike, d: np.ndarray | None, z: np.ndarray,
                u_nom: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -49,7 +56,15 @@ class TargetCalculator:
         c = self.Nz @ z + self.Nuu @ u_nom
         if self.n_d and d is not None:
             c = c + self.Md @ d
-        U = c + np.asarray(Y, dtype=float) @ self.MyT
-        last = U[-1]
-        ok = self.exact and bool(np.all(last >= self.lo - 1e-9) and np.all(last <= self.hi + 1e-9))
-        return np.clip(U, self.lo, self.hi), ok
+        Y = np.asarray(Y, dtype=float)
+        U = np.clip(c + Y @ self.MyT, self.lo, self.hi)
+        return U, self.exact and self.residual(U[-1], Y[-1], d) <= self.tolerance
+
+    def residual(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None) -> float:
+        """How far the input u (n_u,) held constant is from a steady state at the tip y: the norm of
+        the least-squares residual of K w = rhs over z_s (0: some steady state of u has tip y)."""
+        rhs = np.concatenate([np.zeros(self.n_z), y])
+        if self.n_d and d is not None:
+            rhs[:self.n_z] += self.Bd @ d
+            rhs[self.n_z:] -= self.Cd @ d
+        return float(np.linalg.norm(self.P @ (rhs - self.Ku @ u)))

@@ -99,6 +99,22 @@ def test_targets_reach_a_reachable_tip_and_say_when_one_is_not():
     assert info.target_reachable is False and 'target unreachable' in info.status.text()
 
 
+
+def test_a_clipped_target_is_unreachable_only_when_its_steady_state_misses_the_tip():
+    m = FakeKoopmanModel(n_z=5, seed=4, rho=0.7)
+    lo, hi = -np.ones(9), np.ones(9)
+    G = np.eye(3, 5) @ np.linalg.solve(np.eye(5) - m.A, m.B)
+    u = np.full(9, 0.3)
+    tight, loose = (TargetCalculator(m.A, m.B, 3, lo, hi, tolerance=tol) for tol in (1e-6, 1e6))
+    assert tight.residual(u, G @ u, None) < 1e-9                      # u holds its own tip
+    off = G @ u + np.array([0.01, 0.0, 0.0])
+    assert tight.residual(u, off, None) > 1e-3                          # ... and misses another
+    # a tip beyond every input in the bounds: the clipped target misses it, and says so unless
+    # the tolerance is wider than the miss
+    y = np.vstack([50 * G @ u])
+    assert not tight.inputs(y, None, np.zeros(5), u)[1]
+    assert loose.inputs(y, None, np.zeros(5), u)[1]
+
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_the_qp_weighs_inputs_against_their_targets(backend):
     """With u_ref the input term is (u - u_ref)' R (u - u_ref): the cost matches it by hand, and a plan

@@ -52,7 +52,7 @@ def test_a_weight_set_while_running_is_in_use_at_the_next_tick_and_no_command_is
     t_swap = stamp(retuned[0])
     # within one tick of the answer (the stamps are the same machine's clock)
     assert sent <= t_swap <= answered + DT + 0.01, (sent, t_swap, answered)
-    before = [m.cost for m in status if t_swap - 1.0 <= stamp(m) < t_swap and m.qp_status == 'solved']
+    before = [m.cost for m in status if t_swap - 1.0 <= stamp(m) < t_swap and m.qp_status.startswith('solved')]
     after = [m.cost for m in status if t_swap <= stamp(m) < t_swap + 1.0 and m.qp_status.startswith('solved')]
     ratio = np.median(after) / np.median(before)
     print(f'\ncost median over 1 s: {np.median(before):.4g} before, {np.median(after):.4g} after q 100 -> 300 '

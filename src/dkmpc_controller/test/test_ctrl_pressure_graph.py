@@ -24,6 +24,11 @@ ANY = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def planned(text):
+    """A status of a tick that solved its QP; notes after ';' (a target clipped to the bounds) do not change that."""
+    return text.split(';')[0] == 'solved'
+
+
 @pytest.fixture(scope='module')
 def pressure_model(small_bag, tmp_path_factory):
     """An RBF model whose state has the measured pressures, by the installed `train` (about 3 s)."""
@@ -109,9 +114,9 @@ def test_mpc_with_a_pressure_state_model_tracks_a_set_point_on_the_sim(ros_node,
     assert d_rest > 0.02, rest                                     # the set-point is a real move away
     ref_pub = publish_setpoint(ros_node, SETPOINT)                 # noqa: F841 - kept alive (latched)
     mpc = start_mpc(launch, pressure_model)
-    assert w.spin_until(lambda: w.first(lambda s: s == 'solved') is not None, 90), \
+    assert w.spin_until(lambda: w.first(planned) is not None, 90), \
         (w.texts()[-5:], mpc.output(), sim.output())
-    t_solved = w.first(lambda s: s == 'solved')
+    t_solved = w.first(planned)
     # the tip a little after planning started, then after 6 s of control
     assert w.spin_until(lambda: w.tips[-1][0] > t_solved + 6.0, 30), mpc.output()
     dist = lambda t0, t1: [np.linalg.norm(p - SETPOINT) for t, p in w.tips if t0 <= t < t1]
@@ -120,7 +125,7 @@ def test_mpc_with_a_pressure_state_model_tracks_a_set_point_on_the_sim(ros_node,
 
     planning = [s for t, _, s in w.status if t_solved <= t < t_solved + 6.0]
     words = [s.qp_status.split(':')[0].split(';')[0] for s in planning]
-    solved = [s for s in planning if s.qp_status == 'solved']
+    solved = [s for s in planning if planned(s.qp_status)]
     print(f'\npressure-state model {model.model_id}: tip {d_rest * 1e3:.1f} mm from the set-point at rest, '
           f'{d_start * 1e3:.1f} mm when planning started, {d_end * 1e3:.1f} mm (median) 4-6 s later; '
           f'statuses in those 6 s: ' + ', '.join(f'{k} {words.count(k)}' for k in sorted(set(words))))
@@ -185,8 +190,8 @@ def test_mpc_with_a_pressure_state_model_holds_then_vents_without_the_pressure_s
     # 2. the pressure state arrives: the mpc plans and pressurises the arm
     relay['on'] = True
     t_on = time.monotonic()
-    assert w.spin_until(lambda: sum(s == 'solved' for s in w.texts(t_on)) >= 40, 30), (w.texts(t_on)[-5:], relay)
-    solved = [(st, m) for t, st, m in w.status if t >= t_on and m.qp_status == 'solved']
+    assert w.spin_until(lambda: sum(planned(s) for s in w.texts(t_on)) >= 40, 30), (w.texts(t_on)[-5:], relay)
+    solved = [(st, m) for t, st, m in w.status if t >= t_on and planned(m.qp_status)]
     assert all(m.pose_fresh and m.reference_fresh for _, m in solved)
     assert max(float(np.max(w.cmd_of(st))) for st, _ in solved if w.cmd_of(st) is not None) > 1.0
 
@@ -196,10 +201,10 @@ def test_mpc_with_a_pressure_state_model_holds_then_vents_without_the_pressure_s
     assert w.spin_until(lambda: w.first(is_vent, t_off) is not None, 15), (w.texts(t_off)[-5:], mpc.output())
     dkmpc_testing.spin_for(ros_node, 0.5)
     after = [(st, m.qp_status) for t, st, m in w.status if t >= t_off]
-    n_solved = next(i for i, (_, s) in enumerate(after) if s != 'solved')   # a pose pairs with the last state
+    n_solved = next(i for i, (_, s) in enumerate(after) if not planned(s))   # a pose pairs with the last state
     last_plan = w.cmd_of(after[n_solved - 1][0] if n_solved else solved[-1][0])
     stopped = after[n_solved:]
-    assert 'solved' not in [s for _, s in stopped], stopped
+    assert not any(planned(s) for _, s in stopped), stopped
     k_vent = next(i for i, (_, s) in enumerate(stopped) if s.startswith('vent'))
     held, vented = stopped[:k_vent], stopped[k_vent:]
     print(f'pressure state stopped mid-run: {n_solved} solved ticks (a pose pairs with the last '
@@ -216,5 +221,5 @@ def test_mpc_with_a_pressure_state_model_holds_then_vents_without_the_pressure_s
     # 4. the pressure state returns: planning resumes
     relay['on'] = True
     t_back = time.monotonic()
-    assert w.spin_until(lambda: any(s == 'solved' for s in w.texts(t_back)), 20), w.texts(t_back)[-5:]
+    assert w.spin_until(lambda: any(planned(s) for s in w.texts(t_back)), 20), w.texts(t_back)[-5:]
     assert sim.alive() and mpc.alive()
