@@ -123,8 +123,10 @@ class Condensed:
         """J of the module docstring for a plan U (H, n_u) (the paper's cost, not halved)."""
         U = np.asarray(U, dtype=float).reshape(-1)
         e = self.Phi @ z0 + self.Gamma @ U - self.effective_reference(Zr, d)
-        du = self.D @ U
-        du[:self.p.n_u] -= u_prev
+        nu = self.p.n_u
+        du = U.copy()              # D U without the product: u_k - u_(k-1), u_(-1) = u_prev (bitwise)
+        du[nu:] -= U[:-nu]
+        du[:nu] -= u_prev
         eu = U if u_ref is None else U - np.asarray(u_ref, dtype=float).reshape(-1)
         return float(e @ (self.Qb * e) + eu @ (self.Rb * eu) + du @ (self.Sb * du))
 

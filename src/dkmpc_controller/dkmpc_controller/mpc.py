@@ -245,6 +245,11 @@ class KoopmanMPC:
         self.u_init_n = np.clip(np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_init_kpa)), float),
                                 self.lo, self.hi)
         self.spec = StateSpec(self.n_tip, self.history, self.n_pressure, self.input_history, self.n_u)
+        # the hot path's constants, made once: the one-state encoder (buffers, no per-call checks) and
+        # the reach test's span
+        self._encode = model.state_encoder() if hasattr(model, 'state_encoder') else model.encode
+        self._tip_span = np.maximum(self.tip_hi - self.tip_lo, 1e-12)
+        self._last_u = (None, None)          # (the input kPa object last normalised, it normalised)
         t = self._build(cfg, None)
         self.warnings += t.warnings
         self.problem, self.condensed, self.solver = t.problem, t.condensed, t.solver
@@ -410,14 +415,17 @@ class KoopmanMPC:
         s = self.state
         if s.plan is None:
             return np.repeat(self.last_input_n[None, :], self.horizon, axis=0)
-        return np.vstack([s.plan[1:], s.plan[-1:]])
+        warm = np.empty_like(s.plan)
+        warm[:-1] = s.plan[1:]
+        warm[-1] = s.plan[-1]
+        return warm
 
     def reachable(self, points):
         """True where tip points (m, (..., n_tip)) lie within the training data's range (+ margin)."""
         pts = np.asarray(points, dtype=float)
         if self.n_pressure or self.input_history or self.tip_cost:   # the tip's own range
-            xn = 2.0 * (pts - self.tip_lo) / np.maximum(self.tip_hi - self.tip_lo, 1e-12) - 1.0
-            return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
+            xn = 2.0 * (pts - self.tip_lo) / self._tip_span - 1.0
+            return (np.abs(xn) <= 1.0 + self.cfg.reach_margin).all(axis=-1)
         xn = np.asarray(self.model.normalize_x(np.concatenate([pts] * (self.history + 1), axis=-1)))
         return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
 
@@ -483,15 +491,16 @@ class KoopmanMPC:
         delay = self.cfg.delay_steps if delay is None else int(delay)
         delay = min(max(delay, 0), len(self.buffer.inputs) - 1)
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
-        err = float(np.linalg.norm(x - r_now)) if np.all(np.isfinite(x)) else float('nan')
-        reach = bool(np.all(self.reachable(R)))
+        finite = bool(np.isfinite(x).all())
+        err = float(np.linalg.norm(x - r_now)) if finite else float('nan')
+        reach = bool(self.reachable(R).all())
         u_prev = self.last_input_n
         warm = self._shifted_plan()
         info = StepReport(Status('solved'), tracking_error_m=err, reference_reachable=reach)
 
-        if not np.all(np.isfinite(x)):
+        if not finite:
             plan = self._held(warm, 'non-finite tip')
-        elif self.n_pressure and not np.all(np.isfinite(pressure)):
+        elif self.n_pressure and not np.isfinite(pressure).all():
             plan = self._held(warm, 'no finite pressure state')
         else:
             z_m, y_m = self.measure(x, pressure, delay, fresh)
@@ -523,7 +532,7 @@ class KoopmanMPC:
         """The tip into the state buffer and the model state encoded: (z_m (n_z,) in the QP's
         coordinates, y_m (n_tip,) the tip in the cost's units, or None for cost latent)."""
         self.buffer.push_tip(x, fresh)
-        z_m = np.asarray(self.model.encode(self.buffer.state(delay, pressure)), dtype=float)
+        z_m = np.asarray(self._encode(self.buffer.state(delay, pressure)), dtype=float)
         if self.T is not None:
             z_m = self.T @ z_m
         y_m = (x - self.tip_mid) / self.tip_scale - self.cy if self.tip_cost else None
@@ -583,7 +592,10 @@ class KoopmanMPC:
     @property
     def last_input_n(self):
         """The input applied last, normalised (clipped to the bounds)."""
-        return np.clip(np.asarray(self.model.normalize_u(self.buffer.inputs[-1]), float), self.lo, self.hi)
+        u = self.buffer.inputs[-1]
+        if u is not self._last_u[0]:      # each push is a new array: normalise it once, not per use
+            self._last_u = (u, np.clip(np.asarray(self.model.normalize_u(u), float), self.lo, self.hi))
+        return self._last_u[1].copy()
 
     def plan_kpa(self):
         """The last plan (H, n_u) in kPa, or None before the first step."""

@@ -86,13 +86,15 @@ class DAQPSolver(QPSolver):
         if settings.time_limit_s > 0:
             st['time_limit'] = float(settings.time_limit_s)
         self.model.settings = st
+        # a warm input this close to a bound starts with that bound active (made once: the bounds are fixed)
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(self.c.ub))))
+        self._ub_near, self._lb_near = self.c.ub - tol, self.c.lb + tol
 
     def _sense(self, warm_U):
         u = np.asarray(warm_U, dtype=float).reshape(-1)
-        tol = 1e-9 * max(1.0, float(np.max(np.abs(self.c.ub))))
         sense = np.zeros(u.size, dtype=np.intc)
-        sense[u >= self.c.ub - tol] = self._ACTIVE
-        sense[u <= self.c.lb + tol] = self._ACTIVE | self._LOWER
+        sense[u >= self._ub_near] = self._ACTIVE
+        sense[u <= self._lb_near] = self._ACTIVE | self._LOWER
         return sense
 
     def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None):

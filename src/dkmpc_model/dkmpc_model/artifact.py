@@ -129,6 +129,28 @@ class DeepLifting:
     def decode(self, z):
         return _mlp(z, self._dec_t)
 
+    def state_encoder(self, scaler):
+        """x (n_x,) float64, m -> z (n_z,): encode for one state on buffers made here, the same
+        arithmetic as ``encode`` (bitwise); see KoopmanModel.state_encoder."""
+        lo, scale, layers = scaler.lo, scaler._scale, self._enc_t
+        xn = np.empty(lo.shape)
+        hidden = [(Wt, b, np.empty(Wt.shape[1])) for Wt, b in layers[:-1]]
+        W_last, b_last = layers[-1]
+
+        def encode_one(x):
+            h = np.subtract(x, lo, out=xn)      # the scaler's (x - lo) * scale - 1, in place
+            h *= scale
+            h -= 1.0
+            for Wt, b, out in hidden:
+                np.matmul(h, Wt, out=out)
+                out += b
+                np.maximum(out, 0.0, out=out)
+                h = out
+            z = h @ W_last           # a fresh array: the caller may keep it
+            z += b_last
+            return z
+        return encode_one
+
 
 class RbfLifting:
     """The RBF model's lift: z = [x_n; exp(-|x_n - c_i|^2 / (2 w^2))], x_n = C z."""
@@ -351,6 +373,13 @@ class KoopmanModel:
         """x in metres (..., n_x) -> z (..., n_z) (normalisation included)."""
         x = self._check_last(x, self.n_x, 'x')
         return self.encode_normalized(self.normalize_x(x))
+
+    def state_encoder(self):
+        """A callable x (n_x,) -> z (n_z,) for one state at a time: the control step's encoder.  It gives
+        what ``encode`` gives, to the bit, without its per-call checks and with its buffers made once
+        (a deep model): the caller passes a float64 array of shape (n_x,)."""
+        lifting = getattr(self.lifting, 'state_encoder', None)
+        return lifting(self.x_scaler) if lifting is not None else self.encode
 
     def decode(self, z):
         """z (..., n_z) -> x in metres (..., n_x)."""

@@ -87,6 +87,16 @@ def test_a_model_lifts_through_the_lifting_of_its_kind(make):
     assert (m.C is None) == (m.kind == 'deep')
 
 
+@pytest.mark.parametrize('make', [random_deep, random_rbf])
+def test_the_state_encoder_gives_encode_to_the_bit_and_fresh_arrays(make):
+    m = make()
+    one = m.state_encoder()
+    X = np.random.default_rng(2).uniform(X_RANGE[0], X_RANGE[1], size=(20, 3))
+    Z = [one(x) for x in X]                     # kept: a later call must not overwrite an earlier result
+    for x, z in zip(X, Z):
+        assert np.array_equal(z, m.encode(x))
+
+
 def test_unknown_kinds_and_incomplete_rbf_models_are_refused():
     arrays = random_rbf().arrays()
     with pytest.raises(ArtifactError, match=r"unknown model kind 'linear' \(known: deep, rbf\)"):
