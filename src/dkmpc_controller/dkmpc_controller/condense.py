@@ -16,6 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def clip(a, lo, hi):
+    """np.clip(a, lo, hi) (the same values) as two ufunc calls: np.clip's Python wrapper costs a few
+    microseconds a call, and the control step clips five times."""
+    out = np.maximum(a, lo)
+    return np.minimum(out, hi, out=out)
+
+
 def as_diag(value, n, what):
     """A scalar or a length-n sequence -> (n,) non-negative float array; ValueError naming `what`."""
     arr = np.asarray(value, dtype=float)

@@ -27,7 +27,7 @@ from dkmpc_model.history import StateBuffer, StateSpec
 from dkmpc_ros.arm_geometry import PlausibleVolume, read_as_millimetres
 from dkmpc_ros.settings import from_flat, param
 
-from .condense import Condensed, MPCProblem, as_diag
+from .condense import Condensed, MPCProblem, as_diag, clip
 from .estimator import (
     DISTURBANCES,
     IntegralEstimator,
@@ -403,13 +403,13 @@ class KoopmanMPC:
                              f'got {np.shape(ref_points)}')
         if R.shape[0] == 1:
             R = np.repeat(R, self.horizon, axis=0)
-        if not np.all(np.isfinite(R)):
+        if not np.isfinite(R).all():
             raise ValueError('ref_points contain NaN or inf')
         return R
 
     def _to_kpa(self, u_n):
-        u = np.asarray(self.model.denormalize_u(np.clip(u_n, self.lo, self.hi)), dtype=float)
-        return np.clip(u, self.cfg.u_min_kpa, self.cfg.u_max_kpa)
+        u = np.asarray(self.model.denormalize_u(clip(u_n, self.lo, self.hi)), dtype=float)
+        return clip(u, self.cfg.u_min_kpa, self.cfg.u_max_kpa)
 
     def _shifted_plan(self):
         s = self.state
@@ -575,10 +575,10 @@ class KoopmanMPC:
         res = self.solver.solve(z0, Zr, u_prev, d_latent, warm if self.cfg.warm_start else None, u_ref)
         cost = float('nan')
         if res.ok:
-            plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')
+            plan, status = clip(res.U, self.lo, self.hi), Status('solved')
             cost = self.condensed.cost(plan, z0, Zr, u_prev, d_latent, u_ref)
         else:
-            plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
+            plan, status = clip(warm, self.lo, self.hi), Status('fallback', res.status)
         return Plan(plan, self._to_kpa(plan[0]), status, res.iterations, res.solve_time_s, cost)
 
     def _held(self, warm, why):
@@ -594,7 +594,7 @@ class KoopmanMPC:
         """The input applied last, normalised (clipped to the bounds)."""
         u = self.buffer.inputs[-1]
         if u is not self._last_u[0]:      # each push is a new array: normalise it once, not per use
-            self._last_u = (u, np.clip(np.asarray(self.model.normalize_u(u), float), self.lo, self.hi))
+            self._last_u = (u, clip(np.asarray(self.model.normalize_u(u), float), self.lo, self.hi))
         return self._last_u[1].copy()
 
     def plan_kpa(self):

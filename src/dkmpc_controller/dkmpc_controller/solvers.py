@@ -106,7 +106,7 @@ class DAQPSolver(QPSolver):
             self.model.update(f=f)
         x, _fval, flag, info = self.model.solve()
         dt = time.perf_counter() - t0
-        ok = flag > 0 and x is not None and np.all(np.isfinite(x))
+        ok = flag > 0 and x is not None and bool(np.isfinite(x).all())
         status = 'solved' if ok else f'daqp exitflag {flag} ({self.EXIT_FLAGS.get(flag, "unknown")})'
         if ok and self._timed_out(dt):
             ok, status = False, f'timeout {dt * 1e3:.2f} ms'

@@ -21,6 +21,8 @@ target's cost, and was dropped.)
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .condense import clip
+
 
 class TargetCalculator:
     def __init__(self, A: np.ndarray, B: np.ndarray, n_tip: int, lo: np.ndarray, hi: np.ndarray,
@@ -41,6 +43,7 @@ class TargetCalculator:
         self.MyT = np.ascontiguousarray(Kp[n_z:, n_z:].T)               # (n_tip, n_u)
         self.Md = np.ascontiguousarray(Kp[n_z:, :n_z] @ Bd - Kp[n_z:, n_z:] @ Cd)
         self.lo, self.hi = lo, hi
+        self._lo_ok, self._hi_ok = lo - 1e-9, hi + 1e-9          # "inside the bounds", made once
 
     def inputs(self, Y: ArrayLike, d: np.ndarray | None, z: np.ndarray,
                u_nom: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -51,5 +54,5 @@ class TargetCalculator:
             c = c + self.Md @ d
         U = c + np.asarray(Y, dtype=float) @ self.MyT
         last = U[-1]
-        ok = self.exact and bool(np.all(last >= self.lo - 1e-9) and np.all(last <= self.hi + 1e-9))
-        return np.clip(U, self.lo, self.hi), ok
+        ok = self.exact and bool((last >= self._lo_ok).all() and (last <= self._hi_ok).all())
+        return clip(U, self.lo, self.hi), ok
