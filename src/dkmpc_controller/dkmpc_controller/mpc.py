@@ -27,7 +27,7 @@ from dkmpc_model.history import StateBuffer, StateSpec
 from dkmpc_ros.arm_geometry import PlausibleVolume, read_as_millimetres
 from dkmpc_ros.settings import from_flat, param
 
-from .condense import Condensed, MPCProblem, as_diag
+from .condense import Condensed, MPCProblem, as_diag, clip
 from .estimator import (
     DISTURBANCES,
     IntegralEstimator,
@@ -248,6 +248,11 @@ class KoopmanMPC:
         self.u_init_n = np.clip(np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_init_kpa)), float),
                                 self.lo, self.hi)
         self.spec = StateSpec(self.n_tip, self.history, self.n_pressure, self.input_history, self.n_u)
+        # the hot path's constants, made once: the one-state encoder (buffers, no per-call checks) and
+        # the reach test's span
+        self._encode = model.state_encoder() if hasattr(model, 'state_encoder') else model.encode
+        self._tip_span = np.maximum(self.tip_hi - self.tip_lo, 1e-12)
+        self._last_u = (None, None)          # (the input kPa object last normalised, it normalised)
         t = self._build(cfg, None)
         self.warnings += t.warnings
         self.problem, self.condensed, self.solver = t.problem, t.condensed, t.solver
@@ -402,26 +407,29 @@ class KoopmanMPC:
                              f'got {np.shape(ref_points)}')
         if R.shape[0] == 1:
             R = np.repeat(R, self.horizon, axis=0)
-        if not np.all(np.isfinite(R)):
+        if not np.isfinite(R).all():
             raise ValueError('ref_points contain NaN or inf')
         return R
 
     def _to_kpa(self, u_n):
-        u = np.asarray(self.model.denormalize_u(np.clip(u_n, self.lo, self.hi)), dtype=float)
-        return np.clip(u, self.cfg.u_min_kpa, self.cfg.u_max_kpa)
+        u = np.asarray(self.model.denormalize_u(clip(u_n, self.lo, self.hi)), dtype=float)
+        return clip(u, self.cfg.u_min_kpa, self.cfg.u_max_kpa)
 
     def _shifted_plan(self):
         s = self.state
         if s.plan is None:
             return np.repeat(self.last_input_n[None, :], self.horizon, axis=0)
-        return np.vstack([s.plan[1:], s.plan[-1:]])
+        warm = np.empty_like(s.plan)
+        warm[:-1] = s.plan[1:]
+        warm[-1] = s.plan[-1]
+        return warm
 
     def reachable(self, points):
         """True where tip points (m, (..., n_tip)) lie within the training data's range (+ margin)."""
         pts = np.asarray(points, dtype=float)
         if self.n_pressure or self.input_history or self.tip_cost:   # the tip's own range
-            xn = 2.0 * (pts - self.tip_lo) / np.maximum(self.tip_hi - self.tip_lo, 1e-12) - 1.0
-            return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
+            xn = 2.0 * (pts - self.tip_lo) / self._tip_span - 1.0
+            return (np.abs(xn) <= 1.0 + self.cfg.reach_margin).all(axis=-1)
         xn = np.asarray(self.model.normalize_x(np.concatenate([pts] * (self.history + 1), axis=-1)))
         return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
 
@@ -487,15 +495,16 @@ class KoopmanMPC:
         delay = self.cfg.delay_steps if delay is None else int(delay)
         delay = min(max(delay, 0), len(self.buffer.inputs) - 1)
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
-        err = float(np.linalg.norm(x - r_now)) if np.all(np.isfinite(x)) else float('nan')
-        reach = bool(np.all(self.reachable(R)))
+        finite = bool(np.isfinite(x).all())
+        err = float(np.linalg.norm(x - r_now)) if finite else float('nan')
+        reach = bool(self.reachable(R).all())
         u_prev = self.last_input_n
         warm = self._shifted_plan()
         info = StepReport(Status('solved'), tracking_error_m=err, reference_reachable=reach)
 
-        if not np.all(np.isfinite(x)):
+        if not finite:
             plan = self._held(warm, 'non-finite tip')
-        elif self.n_pressure and not np.all(np.isfinite(pressure)):
+        elif self.n_pressure and not np.isfinite(pressure).all():
             plan = self._held(warm, 'no finite pressure state')
         else:
             z_m, y_m = self.measure(x, pressure, delay, fresh)
@@ -527,7 +536,7 @@ class KoopmanMPC:
         """The tip into the state buffer and the model state encoded: (z_m (n_z,) in the QP's
         coordinates, y_m (n_tip,) the tip in the cost's units, or None for cost latent)."""
         self.buffer.push_tip(x, fresh)
-        z_m = np.asarray(self.model.encode(self.buffer.state(delay, pressure)), dtype=float)
+        z_m = np.asarray(self._encode(self.buffer.state(delay, pressure)), dtype=float)
         if self.T is not None:
             z_m = self.T @ z_m
         y_m = (x - self.tip_mid) / self.tip_scale - self.cy if self.tip_cost else None
@@ -570,10 +579,10 @@ class KoopmanMPC:
         res = self.solver.solve(z0, Zr, u_prev, d_latent, warm if self.cfg.warm_start else None, u_ref)
         cost = float('nan')
         if res.ok:
-            plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')
+            plan, status = clip(res.U, self.lo, self.hi), Status('solved')
             cost = self.condensed.cost(plan, z0, Zr, u_prev, d_latent, u_ref)
         else:
-            plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)
+            plan, status = clip(warm, self.lo, self.hi), Status('fallback', res.status)
         return Plan(plan, self._to_kpa(plan[0]), status, res.iterations, res.solve_time_s, cost)
 
     def _held(self, warm, why):
@@ -587,7 +596,10 @@ class KoopmanMPC:
     @property
     def last_input_n(self):
         """The input applied last, normalised (clipped to the bounds)."""
-        return np.clip(np.asarray(self.model.normalize_u(self.buffer.inputs[-1]), float), self.lo, self.hi)
+        u = self.buffer.inputs[-1]
+        if u is not self._last_u[0]:      # each push is a new array: normalise it once, not per use
+            self._last_u = (u, clip(np.asarray(self.model.normalize_u(u), float), self.lo, self.hi))
+        return self._last_u[1].copy()
 
     def plan_kpa(self):
         """The last plan (H, n_u) in kPa, or None before the first step."""

@@ -24,6 +24,8 @@ target's cost, and was dropped.)
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .condense import clip
+
 
 class TargetCalculator:
     def __init__(self, A: np.ndarray, B: np.ndarray, n_tip: int, lo: np.ndarray, hi: np.ndarray,
@@ -48,17 +50,22 @@ class TargetCalculator:
         Kz, self.Ku = self.K[:, :n_z], np.ascontiguousarray(self.K[:, n_z:])
         self.P = np.eye(n_z + n_tip) - Kz @ np.linalg.pinv(Kz, rcond=1e-10)
         self.Bd, self.Cd, self.tolerance = Bd, Cd, float(tolerance)
+        self._lo_ok, self._hi_ok = lo - 1e-9, hi + 1e-9          # "inside the bounds", made once
 
     def inputs(self, Y: ArrayLike, d: np.ndarray | None, z: np.ndarray,
                u_nom: np.ndarray) -> tuple[np.ndarray, bool]:
         """Targets u_s (H, n_u) for reference tips Y (H, n_tip), the disturbance d, the current latent z
-        and input u_nom, clipped to the bounds; and whether the last one was inside them."""
+        and input u_nom, clipped to the bounds; and whether the last one holds its tip (within tolerance)."""
         c = self.Nz @ z + self.Nuu @ u_nom
         if self.n_d and d is not None:
             c = c + self.Md @ d
         Y = np.asarray(Y, dtype=float)
-        U = np.clip(c + Y @ self.MyT, self.lo, self.hi)
-        return U, self.exact and self.residual(U[-1], Y[-1], d) <= self.tolerance
+        U = c + Y @ self.MyT
+        last = U[-1]
+        inside = bool((last >= self._lo_ok).all() and (last <= self._hi_ok).all())
+        U = clip(U, self.lo, self.hi)
+        # a clipped target may still hold the tip: only then is the residual worth its cost
+        return U, self.exact and (inside or self.residual(U[-1], Y[-1], d) <= self.tolerance)
 
     def residual(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None) -> float:
         """How far the input u (n_u,) held constant is from a steady state at the tip y: the norm of
