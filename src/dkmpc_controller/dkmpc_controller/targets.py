@@ -64,7 +64,7 @@ class TargetCalculator:
         last = U[-1]
         inside = bool((last >= self._lo_ok).all() and (last <= self._hi_ok).all())
         U = clip(U, self.lo, self.hi)
-        # a clipped target may still hold the tip: only then is the residual worth its cost
+        # a target inside the bounds holds its tip; a clipped one may still: its residual decides
         return U, self.exact and (inside or self.residual(U[-1], Y[-1], d) <= self.tolerance)
 
     def residual(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None) -> float:
