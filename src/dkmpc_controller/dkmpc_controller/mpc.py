@@ -133,6 +133,26 @@ class MPCConfig:
     def to_dict(self):
         return asdict(self)
 
+    def __post_init__(self):
+        self.check()
+
+    def check(self):
+        """ValueError naming the field where a choice is unknown or the fields contradict each other (the
+        ranges of single fields are the parameters' own, checked by dkmpc_ros.settings).  Run when the
+        config is made and again by KoopmanMPC, for a config changed after it was made."""
+        for name, choices in (('solver', BACKENDS), ('offset_free', OFFSET_FREE), ('delay_source', DELAY_SOURCES),
+                              ('cost', COSTS), ('q_scaling', ('latent', 'none'))):
+            if getattr(self, name) not in choices:
+                raise ValueError(f'MPCConfig.{name}={getattr(self, name)!r}: choose one of {", ".join(choices)}')
+        if not self.u_min_kpa < self.u_max_kpa:
+            raise ValueError(f'MPCConfig: u_min_kpa ({self.u_min_kpa}) must be < u_max_kpa ({self.u_max_kpa})')
+        if self.delay_steps < 0:
+            raise ValueError(f'MPCConfig.delay_steps must be >= 0, got {self.delay_steps}')
+        if self.offset_free == 'kalman' and self.cost != 'tip':
+            raise ValueError('MPCConfig: offset_free: kalman needs cost: tip (the observer and the target weigh '
+                             'the tip through the readout); with cost: latent choose offset_free integral, '
+                             'latent or none (config/paper_state.yaml)')
+
 
 def latent_variance(model, n=512, seed=0):
     """Mean over latent coordinates of the variance of phi(x), x uniform over the training box."""
@@ -198,14 +218,7 @@ class KoopmanMPC:
     def __init__(self, model, config: MPCConfig | None = None):
         self.model = model
         self.cfg = cfg = config or MPCConfig()
-        if cfg.solver not in BACKENDS:
-            raise ValueError(f'MPCConfig.solver={cfg.solver!r}: choose one of {", ".join(BACKENDS)}')
-        if cfg.offset_free not in OFFSET_FREE:
-            raise ValueError(f'MPCConfig.offset_free={cfg.offset_free!r}: choose one of {OFFSET_FREE}')
-        if not cfg.u_min_kpa < cfg.u_max_kpa:
-            raise ValueError(f'MPCConfig: u_min_kpa ({cfg.u_min_kpa}) must be < u_max_kpa ({cfg.u_max_kpa})')
-        if cfg.delay_steps < 0:
-            raise ValueError(f'MPCConfig.delay_steps must be >= 0, got {cfg.delay_steps}')
+        cfg.check()
         self.n_x, self.n_u, self.n_z = int(model.n_x), int(model.n_u), int(model.n_z)
         # a model whose state is the tip now and `history` earlier samples (newest first)
         self.history = int(getattr(model, 'history', 0) or 0)
@@ -217,8 +230,6 @@ class KoopmanMPC:
             raise ValueError(f'model {model.model_id}: n_x={self.n_x} is not n_tip={self.n_tip} times '
                              f'history+1={self.history + 1} plus {self.n_pressure} pressures and '
                              f'{self.input_history} inputs')
-        if cfg.delay_source not in DELAY_SOURCES:
-            raise ValueError(f'MPCConfig.delay_source={cfg.delay_source!r}: choose one of {DELAY_SOURCES}')
         A, B = np.asarray(model.A, dtype=float), np.asarray(model.B, dtype=float)
         if A.shape != (self.n_z, self.n_z) or B.shape != (self.n_z, self.n_u):
             raise ValueError(f'model {model.model_id}: A {A.shape} / B {B.shape} do not match '
@@ -228,10 +239,6 @@ class KoopmanMPC:
         a = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_min_kpa)), dtype=float)
         b = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_max_kpa)), dtype=float)
         self.lo, self.hi = np.minimum(a, b), np.maximum(a, b)
-        if cfg.q_scaling not in ('latent', 'none'):
-            raise ValueError(f"MPCConfig.q_scaling={cfg.q_scaling!r}: choose 'latent' or 'none'")
-        if cfg.cost not in COSTS:
-            raise ValueError(f'MPCConfig.cost={cfg.cost!r}: choose one of {", ".join(COSTS)}')
         self.tip_cost = cfg.cost == 'tip'
         self.warnings = []
         if self.tip_cost and not (self.history or self.n_pressure or self.input_history):
@@ -312,9 +319,6 @@ class KoopmanMPC:
                                      cfg.integral_window_m), None
         if cfg.offset_free == 'latent':
             return LatentFilterEstimator(A, B, cfg.disturbance_gain), None
-        if not self.tip_cost:
-            raise ValueError('offset_free: kalman needs cost: tip (the observer and the target weigh the tip '
-                             'through the readout)')
         W = model.residual_cov() if hasattr(model, 'residual_cov') else None
         Vz = encoder_noise_cov(model, self.T, cfg.observer_tip_noise_m)
         if W is None:

@@ -89,7 +89,13 @@ def test_set_point_broadcast_and_bad_inputs_are_named():
     with pytest.raises(ValueError, match='x_tip'):
         mpc.step(np.zeros(2), np.zeros(3))
     with pytest.raises(ValueError, match='MPCConfig.solver'):
-        KoopmanMPC(m, MPCConfig(**MECHANICS, solver='nope'))
+        MPCConfig(**MECHANICS, solver='nope')                       # the config checks itself when made
+    changed = MPCConfig(**MECHANICS)
+    changed.solver = 'nope'
+    with pytest.raises(ValueError, match='MPCConfig.solver'):       # ... and when the MPC is built from it
+        KoopmanMPC(m, changed)
+    with pytest.raises(ValueError, match='kalman needs cost: tip'):
+        MPCConfig(cost='latent')                                    # the default observer needs the readout
     with pytest.raises(ValueError, match=r"unknown parameter 'hoirzon' \(did you mean horizon\?\)"):
         MPCConfig.from_dict({'horizon': 3, 'hoirzon': 4})
 
