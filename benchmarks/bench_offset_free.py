@@ -14,8 +14,10 @@ in-process with evaluate's own code (evaluate_cli.main, --no-plots; time_limit_s
 one result), for each variant, model and seed:
 
   - 60 mm set-point steps (`--trajectory steps --step-size 0.06`): the mean overshoot over the steps,
-    goal <= 3 mm, and the worst step's settling time into 1 mm, goal <= 1.0 s ('never': some step
-    never stays within 1 mm up to the next one);
+    goal <= 3 mm, and the worst step's settling time into 1 mm of the true tip, goal <= 1.0 s
+    ('never': some step never stays within 1 mm until the controller sees the next one, a horizon
+    before it); the same for the measured tip beside it (the tracker's noise, 0.25 mm per axis,
+    pushes it out of a 1 mm band now and then, whatever the arm does);
   - circle and figure-8 (+-35 mm) at 0.1 m/s: mean error, goal <= 1.5 mm each;
   - O, T, H, U at the default speed: the average of the four mean errors, goal <= 0.8 mm;
   - every plant change of `evaluate --plant-changes` on "O": goal <= 1.5 mm and <= 1.5x the nominal O;
@@ -94,7 +96,8 @@ def goals_for(plant_rows=(), setpoints=SETPOINTS):
     changes come from the rows of evaluate --plant-changes ((name, label) pairs, nominal first);
     setpoints: {name: (x, y, z) m} held."""
     g = [('steps_overshoot_mm', '60 mm steps: overshoot, mean over the steps (mm)', 3.0),
-         ('steps_settle_max_s', '60 mm steps: worst settle into 1 mm (s)', 1.0),
+         ('steps_settle_true_max_s', '60 mm steps: worst settle into 1 mm, true tip (s)', 1.0),
+         ('steps_settle_max_s', '60 mm steps: worst settle into 1 mm, measured tip (s)', None),
          ('circle_0.1_mm', 'circle at 0.1 m/s (mm)', 1.5),
          ('figure8_0.1_mm', 'figure-8 at 0.1 m/s (mm)', 1.5),
          ('letters_avg_mm', 'O/T/H/U average (mm)', 0.8)]
@@ -121,7 +124,8 @@ def cells_of(results, label, hold=None):
     rows = {exp: [r for r in rr if r['label'] == label] for exp, rr in results.items()}
     for r in rows.get('steps', []):
         c['steps_overshoot_mm'] = r.get('overshoot_mm')
-        c['steps_settle_max_s'] = NEVER if r.get('settle_max_s') is None else r['settle_max_s']
+        for k in ('settle_max_s', 'settle_true_max_s'):
+            c[f'steps_{k}'] = NEVER if r.get(k) is None else r[k]
     for r in rows.get('fast', []):
         c[f'{r["trajectory"]}_{r["speed_mps"]:g}_mm'] = r['mean_error_mm']
     letters = {r['trajectory']: r['mean_error_mm'] for r in rows.get('letters', [])}

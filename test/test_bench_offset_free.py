@@ -29,8 +29,8 @@ def row(label, traj, mean, **kw):
 
 def test_cells_goals_and_verdicts(bo):
     results = {
-        'steps': [row('DK-MPC', 'steps', 2.0, overshoot_mm=2.5, settle_max_s=None),
-                  row('K-MPC', 'steps', 3.0, overshoot_mm=4.0, settle_max_s=0.8)],
+        'steps': [row('DK-MPC', 'steps', 2.0, overshoot_mm=2.5, settle_max_s=1.4, settle_true_max_s=None),
+                  row('K-MPC', 'steps', 3.0, overshoot_mm=4.0, settle_max_s=0.8, settle_true_max_s=0.7)],
         'fast': [row('DK-MPC', 'circle', 1.2, speed_mps=0.1), row('DK-MPC', 'figure8', 1.7, speed_mps=0.1)],
         'letters': [row('DK-MPC', t, v) for t, v in zip('OTHU', (0.5, 0.7, 0.9, 1.3))],
         'plants': [row('DK-MPC', 'O', 1.0, plant_change='nominal', plant_label='nominal', ratio_mean_error=1.0),
@@ -40,7 +40,8 @@ def test_cells_goals_and_verdicts(bo):
     hold = {'mid': {'tip_offset': {'offset_measured_mm': 0.2, 'offset_true_mm': 2.9, 'distance_measured_mm': 0.45},
                     'nominal': {'offset_measured_mm': 0.1}}}
     c = bo.cells_of(results, 'DK-MPC', bo.hold_cells(hold))
-    assert c['steps_overshoot_mm'] == 2.5 and c['steps_settle_max_s'] == bo.NEVER
+    assert c['steps_overshoot_mm'] == 2.5 and c['steps_settle_true_max_s'] == bo.NEVER
+    assert c['steps_settle_max_s'] == 1.4
     assert c['circle_0.1_mm'] == 1.2 and c['figure8_0.1_mm'] == 1.7
     assert c['letters_avg_mm'] == pytest.approx(0.85)
     assert c['plant_payload_O_mm'] == 1.6 and c['plant_payload_ratio'] == 1.6 and 'plant_nominal_ratio' not in c
@@ -48,11 +49,13 @@ def test_cells_goals_and_verdicts(bo):
     goals = bo.goals_for(bo.plant_changes_of([results]), {'mid': (0.01, 0.01, 0.4485)})
     keys = [k for k, _, _ in goals]
     assert set(c) <= set(keys) and 'plant_payload_ratio' in keys
-    c2 = dict(c, steps_overshoot_mm=3.5, steps_settle_max_s=0.9)
+    c2 = dict(c, steps_overshoot_mm=3.5, steps_settle_true_max_s=0.9)
     rows = bo.table_rows({0: c, 1: c2}, [0, 1], goals)
     by = {r[0]: r for r in rows}
     assert by['60 mm steps: overshoot, mean over the steps (mm)'][1:] == ['2.50', '3.50', '3.00', '<= 3', '1/2 seeds']
-    assert by['60 mm steps: worst settle into 1 mm (s)'][1:] == ['never', '0.90', 'never', '<= 1', '1/2 seeds']
+    assert by['60 mm steps: worst settle into 1 mm, true tip (s)'][1:] == ['never', '0.90', 'never', '<= 1',
+                                                                           '1/2 seeds']
+    assert by['60 mm steps: worst settle into 1 mm, measured tip (s)'][-2:] == ['', '']   # reported, no goal
     assert by['O/T/H/U average (mm)'][-1] == 'not met'
     assert by['circle at 0.1 m/s (mm)'][-1] == 'met'
     assert by['plant payload 0.2 kg: O / nominal O'][-1] == 'not met'

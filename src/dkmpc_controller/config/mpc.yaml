@@ -21,8 +21,11 @@
     r: [0.01]
     # input-rate weight S on u_k - u_(k-1): one value or n_u values
     r_rate: [10.0]
-    # Q_H = terminal_weight * Q
+    # Q_H = terminal_weight * Q (with a tail: times the tail cost)
     terminal_weight: 1.0
+    # kalman: the terminal cost is that of this many more steps to the steady-state target, inputs
+    # unconstrained (condense.py; 0: Q_H alone) [control steps]
+    terminal_tail_steps: 20
     # QP backend
     solver: daqp
     # OSQP absolute tolerance

@@ -17,6 +17,9 @@ class ClosedLoopResult:
     solve_s: np.ndarray = field(default_factory=lambda: np.zeros(0))   # QP solve wall time per MPC step, s
     iterations: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     stages: dict = field(default_factory=dict)    # stage (timing.STAGES) -> wall time per MPC step, s
+    # how far ahead the controller saw the reference (horizon x period + lead), s: it may leave a
+    # set-point this long before the next step, which is no failure to settle
+    preview_s: float = 0.0
 
     @property
     def error(self):
@@ -24,10 +27,13 @@ class ClosedLoopResult:
 
     def steps(self, jump_m=0.005, band_m=0.001):
         """Per set-point step of the reference (a jump of more than jump_m between two samples):
-        [{'t_s', 'size_mm', 'overshoot_mm', 'rise_s', 'settle_s'}].  overshoot: the largest excursion
-        past the new set-point along the step direction; rise: until 90 % of the step is covered;
-        settle: until the tip stays within band_m of the set-point up to the next step (NaN: it
-        never does).  Times from the first sample of the new set-point (one sample's resolution)."""
+        [{'t_s', 'size_mm', 'overshoot_mm', 'rise_s', 'settle_s', 'settle_true_s'}].  overshoot: the
+        largest excursion past the new set-point along the step direction; rise: until 90 % of the
+        step is covered; settle: until the measured tip stays within band_m of the set-point up to
+        preview_s before the next step (the run's end after the last), NaN: it never does;
+        settle_true: the same for the true tip (the simulator's; NaN where unknown), which the
+        tracker's noise does not push out of the band.  Times from the first sample of the new
+        set-point (one sample's resolution)."""
         jumps = np.flatnonzero(np.linalg.norm(np.diff(self.ref, axis=0), axis=1) > jump_m) + 1
         ends = list(jumps[1:]) + [len(self.t)]
         out = []
@@ -37,17 +43,24 @@ class ClosedLoopResult:
             seg_t, seg_x = self.t[j:end] - self.t[j], self.tip[j:end]
             progress = (seg_x - p0) @ ((p1 - p0) / length)
             risen = np.flatnonzero(progress >= 0.9 * length)
-            outside = np.flatnonzero(np.linalg.norm(seg_x - p1, axis=1) > band_m)
-            if outside.size == 0:
-                settle = 0.0
-            elif outside[-1] + 1 < len(seg_t):
-                settle = float(seg_t[outside[-1] + 1])
-            else:
-                settle = float('nan')
+            held = slice(j, end if end == len(self.t) else
+                         j + int(np.sum(self.t[j:end] < self.t[end] - self.preview_s)))
             out.append(dict(t_s=float(self.t[j]), size_mm=length * 1e3,
                             overshoot_mm=max(0.0, float(progress.max()) - length) * 1e3,
-                            rise_s=float(seg_t[risen[0]]) if risen.size else float('nan'), settle_s=settle))
+                            rise_s=float(seg_t[risen[0]]) if risen.size else float('nan'),
+                            settle_s=self._settle(self.tip[held], p1, self.t[held] - self.t[j], band_m),
+                            settle_true_s=self._settle(self.true_tip[held], p1, self.t[held] - self.t[j], band_m)))
         return out
+
+    @staticmethod
+    def _settle(x, p, t, band_m):
+        """From when x stays within band_m of p to its end (NaN: never, or x unknown)."""
+        if len(t) == 0 or not np.all(np.isfinite(x)):
+            return float('nan')
+        outside = np.flatnonzero(np.linalg.norm(x - p, axis=1) > band_m)
+        if outside.size == 0:
+            return 0.0
+        return float(t[outside[-1] + 1]) if outside[-1] + 1 < len(t) else float('nan')
 
     def step_metrics(self):
         """Means and maxima over the steps (empty without steps); NaN settle counts as not settled."""
@@ -55,12 +68,15 @@ class ClosedLoopResult:
         if not st:
             return {}
         get = lambda k: np.array([s[k] for s in st])
-        settle = get('settle_s')
+        settle, settle_true = get('settle_s'), get('settle_true_s')
+        every = lambda f, v: float(f(v)) if np.all(np.isfinite(v)) else float('nan')
+        rise = get('rise_s')
         return {'steps': len(st), 'overshoot_mm': float(np.mean(get('overshoot_mm'))),
-                'overshoot_max_mm': float(np.max(get('overshoot_mm'))), 'rise_s': float(np.nanmean(get('rise_s'))) if np.any(np.isfinite(get('rise_s'))) else float('nan'),
-                'settle_s': float(np.mean(settle)) if np.all(np.isfinite(settle)) else float('nan'),
-                'settle_max_s': float(np.max(settle)) if np.all(np.isfinite(settle)) else float('nan'),
-                'settled_steps': int(np.sum(np.isfinite(settle)))}
+                'overshoot_max_mm': float(np.max(get('overshoot_mm'))),
+                'rise_s': float(np.nanmean(rise)) if np.any(np.isfinite(rise)) else float('nan'),
+                'settle_s': every(np.mean, settle), 'settle_max_s': every(np.max, settle),
+                'settled_steps': int(np.sum(np.isfinite(settle))),
+                'settle_true_s': every(np.mean, settle_true), 'settle_true_max_s': every(np.max, settle_true)}
 
     def metrics(self):
         e = self.error * 1e3

@@ -113,15 +113,16 @@ def print_tables(rows, trajs, out=None):
               + (f'{rate:>7.1f}' if rate is not None else f'{"-":>7}'), file=out)
     stepped = [r for r in rows if r.get('steps')]
     if stepped:
-        print('\nSteps (overshoot past each new set-point along the step, mm; rise to 90 %, settle into 1 mm, s)',
-              file=out)
+        print('\nSteps (overshoot past each new set-point along the step, mm; rise to 90 %, settle into 1 mm of '
+              'the measured / true tip until the controller sees the next step, s)', file=out)
         print('Controller'.ljust(w) + f'{"traj":>10}{"steps":>7}{"overshoot":>11}{"max":>8}{"rise":>8}'
-              f'{"settle":>8}{"max":>8}', file=out)
+              f'{"settle":>8}{"max":>8}{"true":>8}{"max":>8}', file=out)
         f = lambda v, p=2: f'{v:.{p}f}' if v is not None else 'never'
         for r in stepped:
             print(r['label'].ljust(w) + f'{r["trajectory"]:>10}{r["steps"]:>7}{f(r["overshoot_mm"]):>11}'
-                  f'{f(r["overshoot_max_mm"]):>8}{f(r["rise_s"]):>8}{f(r["settle_s"]):>8}{f(r["settle_max_s"]):>8}',
-                  file=out)
+                  f'{f(r["overshoot_max_mm"]):>8}{f(r["rise_s"]):>8}{f(r["settle_s"]):>8}{f(r["settle_max_s"]):>8}'
+                  + (f'{"-":>8}{"-":>8}' if r.get('mode') == 'graph' else     # no true tip over DDS
+                     f'{f(r.get("settle_true_s")):>8}{f(r.get("settle_true_max_s")):>8}'), file=out)
 
 
 def plot_trajectory(path, traj_name, runs, plane='xy'):
@@ -178,6 +179,12 @@ def sim_config_for(sim_sets):
 
     from chordata_sim.config import SimConfig
     return SimConfig().with_overrides({k: yaml.safe_load(v) for k, v in sim_sets.items()})
+
+
+def sim_period(sim_config):
+    """The tracker's period of the simulator (the control period), s."""
+    from chordata_sim.config import SimConfig
+    return 1.0 / (sim_config or SimConfig()).tracker.rate_hz
 
 
 def write_series(path, res):
@@ -304,7 +311,9 @@ def run_plan(plan, sim_config, ctx, **extra):
                 from .graph_run import run_graph
                 res = run_graph(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
                                 reference_params=shape, sim_params=dict(ctx['sim_sets'], plant=plant),
-                                real_time_factor=ctx.get('real_time_factor', 1.0))
+                                real_time_factor=ctx.get('real_time_factor', 1.0),
+                                # the node's horizon over the tracker's period, as in-process
+                                preview_s=ctx['cfg'].horizon * sim_period(sim_config) + ctx['lead'])
             else:
                 res = run_closed_loop(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
                                       reference_lead_s=ctx['lead'], sim_config=sim_config, plant=plant)

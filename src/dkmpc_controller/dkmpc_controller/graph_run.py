@@ -35,7 +35,7 @@ def mpc_args(model_path, param_files, sets):
 
 
 def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, log_dir=None, timeout_s=600,
-              reference_params=None, sim_params=None, real_time_factor=1.0):
+              reference_params=None, sim_params=None, real_time_factor=1.0, preview_s=0.0):
     env = loopback_env()
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
     import rclpy
@@ -107,4 +107,4 @@ def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, l
     u = np.array([c for _, c in cmds]).reshape(-1, model.n_u)
     return ClosedLoopResult(t=stamps[keep] - track.start, tip=xyz[keep], ref=track.sample(stamps[keep]),
                             true_tip=np.full((int(keep.sum()), 3), np.nan), u=u[in_cmd],
-                            t_u=t_u[in_cmd] - track.start, step_s=steps, statuses=words)
+                            t_u=t_u[in_cmd] - track.start, step_s=steps, statuses=words, preview_s=preview_s)

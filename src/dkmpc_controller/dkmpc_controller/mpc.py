@@ -69,7 +69,11 @@ class MPCConfig:
     r: list = param([0.01], 'input weight R (normalised units): one value or n_u values', lo=0.0, read_only=False)
     r_rate: list = param([10.0], 'input-rate weight S on u_k - u_(k-1): one value or n_u values', lo=0.0,
                          read_only=False)
-    terminal_weight: float = param(1.0, 'Q_H = terminal_weight * Q', lo=0.0, hi=1e6, read_only=False)
+    terminal_weight: float = param(1.0, 'Q_H = terminal_weight * Q (with a tail: times the tail cost)', lo=0.0,
+                                   hi=1e6, read_only=False)
+    terminal_tail_steps: int = param(20, 'kalman: the terminal cost is that of this many more steps to the '
+                                     'steady-state target, inputs unconstrained (condense.py; 0: Q_H alone)',
+                                     lo=0, hi=10000, unit='control steps', read_only=False)
     solver: str = param('daqp', 'QP backend', choices=BACKENDS, fixed='the solver is made at start')
     eps_abs: float = param(1e-4, 'OSQP absolute tolerance', lo=1e-10, hi=1.0)
     eps_rel: float = param(1e-4, 'OSQP relative tolerance', lo=1e-10, hi=1.0)
@@ -279,7 +283,9 @@ class KoopmanMPC:
             q = as_diag(cfg.q, self.n_z, 'q')
         problem = MPCProblem(self._A, self._B, q / self.latent_scale, as_diag(cfg.r, self.n_u, 'r'),
                              as_diag(cfg.r_rate, self.n_u, 'r_rate'), cfg.horizon, self.lo, self.hi,
-                             cfg.terminal_weight)
+                             cfg.terminal_weight,
+                             # the tail ends at the steady-state target: kalman's alone
+                             cfg.terminal_tail_steps if cfg.offset_free == 'kalman' else 0)
         condensed = Condensed(problem)
         solver = make_solver(cfg.solver, problem, SolverSettings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                                                                   max_iter=cfg.max_iter, time_limit_s=cfg.time_limit_s),
@@ -571,7 +577,11 @@ class KoopmanMPC:
         if self.targets is None:
             return LiftedTargets(Zr)
         u_ref, target_ok = self.targets.inputs(Zr[:, :self.n_tip], est.d, est.z, u_prev)
-        Zr[:, :self.n_tip] -= est.tip_offset
+        if self.problem.tail_steps:     # the tail ends at the whole steady-state latent, not its tip alone
+            Zr[-1] = self.targets.latent(u_ref[-1], Zr[-1, :self.n_tip], est.d, est.z)
+            Zr[:-1, :self.n_tip] -= est.tip_offset      # (the target's latent has the offset removed)
+        else:
+            Zr[:, :self.n_tip] -= est.tip_offset
         return LiftedTargets(Zr, u_ref, target_ok)
 
     # -- the QP -------------------------------------------------------------------------------------

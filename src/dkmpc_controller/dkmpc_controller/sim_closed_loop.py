@@ -68,4 +68,5 @@ def run_closed_loop(model, trajectory, config: MPCConfig | None = None, seed=0, 
     return ClosedLoopResult(t=t_s[keep] - track.start, tip=tip_xyz[keep], ref=ref, true_tip=true_tip,
                             u=np.array(us), t_u=np.array(tus) - track.start, step_s=np.array(steps),
                             statuses=statuses, solve_s=np.array(solves), iterations=np.array(iters),
-                            stages={k: np.array(v) for k, v in stages.items()})
+                            stages={k: np.array(v) for k, v in stages.items()},
+                            preview_s=cfg.horizon * dt + reference_lead_s)

@@ -150,6 +150,11 @@ class OSQPSparseSolver(_OSQPBase):
         Pz = sp.diags(2.0 * c.Qb)
         Pu = sp.csc_matrix(2.0 * (np.diag(c.Rb) + (c.D.T * c.Sb) @ c.D))
         P = sp.block_diag([Pz, Pu], format='csc')
+        # the tail's terminal cost on (z_H, u_{H-1}): the last nz of the z's, the last nu of the u's
+        self.tail_idx = np.r_[self.nZ - nz:self.nZ, self.nZ + self.nU - nu:self.nZ + self.nU]
+        if c.P is not None:
+            i, j = np.meshgrid(self.tail_idx, self.tail_idx, indexing='ij')
+            P = (P + sp.csc_matrix((2.0 * c.P.ravel(), (i.ravel(), j.ravel())), shape=P.shape)).tocsc()
         Ax = sp.eye(self.nZ) - sp.kron(sp.eye(H, k=-1), problem.A)
         Au = -sp.kron(sp.eye(H), problem.B)
         Aeq = sp.hstack([Ax, Au])
@@ -173,6 +178,9 @@ class OSQPSparseSolver(_OSQPBase):
         if u_ref is not None:
             qu = qu - 2.0 * self.c.Rb * np.asarray(u_ref, dtype=float).reshape(-1)
         q = np.concatenate([-2.0 * self.c.Qb * zr, qu])
+        if self.c.P is not None:
+            us = np.zeros(self.p.n_u) if u_ref is None else np.asarray(u_ref, dtype=float)[-1]
+            q[self.tail_idx] -= 2.0 * self.c.P @ np.concatenate([zr[-nz:], us])
         t0 = time.perf_counter()
         self.prob.update(q=q, l=self.l, u=self.u)
         if warm_U is not None:

@@ -47,8 +47,9 @@ class TargetCalculator:
         self.Md = np.ascontiguousarray(Kp[n_z:, :n_z] @ Bd - Kp[n_z:, n_z:] @ Cd)
         self.lo, self.hi = lo, hi
         # the residual of K w = rhs with u fixed, least squares over z: (I - Kz Kz^+)(rhs - Ku u)
-        Kz, self.Ku = self.K[:, :n_z], np.ascontiguousarray(self.K[:, n_z:])
-        self.P = np.eye(n_z + n_tip) - Kz @ np.linalg.pinv(Kz, rcond=1e-10)
+        self.Kz, self.Ku = np.ascontiguousarray(self.K[:, :n_z]), np.ascontiguousarray(self.K[:, n_z:])
+        self.Kzp = np.linalg.pinv(self.Kz, rcond=1e-10)
+        self.P = np.eye(n_z + n_tip) - self.Kz @ self.Kzp
         self.Bd, self.Cd, self.tolerance = Bd, Cd, float(tolerance)
         self._lo_ok, self._hi_ok = lo - 1e-9, hi + 1e-9          # "inside the bounds", made once
 
@@ -67,11 +68,20 @@ class TargetCalculator:
         # a target inside the bounds holds its tip; a clipped one may still: its residual decides
         return U, self.exact and (inside or self.residual(U[-1], Y[-1], d) <= self.tolerance)
 
-    def residual(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None) -> float:
-        """How far the input u (n_u,) held constant is from a steady state at the tip y: the norm of
-        the least-squares residual of K w = rhs over z_s (0: some steady state of u has tip y)."""
+    def _rhs(self, y: np.ndarray, d: np.ndarray | None) -> np.ndarray:
         rhs = np.concatenate([np.zeros(self.n_z), y])
         if self.n_d and d is not None:
             rhs[:self.n_z] += self.Bd @ d
             rhs[self.n_z:] -= self.Cd @ d
-        return float(np.linalg.norm(self.P @ (rhs - self.Ku @ u)))
+        return rhs
+
+    def latent(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
+        """The steady-state latent z_s (n_z,) of the input u held constant, with the tip y: the least-squares
+        solution of K w = rhs over z_s with u fixed, nearest the current latent z (along a latent no input
+        moves, z_s stays where z is)."""
+        return z + self.Kzp @ (self._rhs(y, d) - self.Ku @ u - self.Kz @ z)
+
+    def residual(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None) -> float:
+        """How far the input u (n_u,) held constant is from a steady state at the tip y: the norm of
+        the least-squares residual of K w = rhs over z_s (0: some steady state of u has tip y)."""
+        return float(np.linalg.norm(self.P @ (self._rhs(y, d) - self.Ku @ u)))

@@ -60,8 +60,30 @@ def test_step_metrics_of_a_known_response():
     assert st['settle_s'] == pytest.approx(t[k][last_out + 1] - 1.0, abs=1e-9)
     m = res.metrics()
     assert m['steps'] == 1 and m['settled_steps'] == 1 and m['overshoot_max_mm'] == pytest.approx(st['overshoot_mm'])
-    res.tip[-1] += [0.01, 0.0, 0.0]                                            # out of the band at the end
+    assert st['settle_true_s'] == st['settle_s'] and m['settle_true_max_s'] == m['settle_max_s']
+    res.tip = res.tip.copy()
+    res.tip[-1] += [0.01, 0.0, 0.0]                 # measured out of the band at the end, the true tip not
     assert np.isnan(res.steps()[0]['settle_s']) and np.isnan(res.metrics()['settle_s'])
+    assert res.steps()[0]['settle_true_s'] == st['settle_s']
+    res.true_tip = np.full_like(tip, np.nan)        # unknown (a run over DDS): not settled, not 0
+    assert np.isnan(res.steps()[0]['settle_true_s'])
+
+
+def test_settling_ends_where_the_controller_sees_the_next_step():
+    """A tip that leaves its set-point within preview_s of the next step (a controller that sees the
+    step coming) has settled; one that leaves it earlier has not."""
+    from dkmpc_controller.closed_loop_result import ClosedLoopResult
+    t = np.arange(0, 4, 0.05)
+    p0, p1, p2 = (np.array([x, 0.0, 0.45]) for x in (0.0, 0.06, 0.0))
+    ref = np.where((t < 1.0)[:, None], p0, np.where((t < 3.0)[:, None], p1, p2))
+    tip = ref.copy()
+    tip[(t >= 1.0) & (t < 1.3)] = p0                 # reaches the set-point 0.3 s after the step
+    tip[(t >= 2.7) & (t < 3.0)] = p1 + [-0.003, 0, 0]  # leaves it 0.3 s before the next one
+    res = lambda preview: ClosedLoopResult(t=t, tip=tip, ref=ref, true_tip=tip, u=np.zeros((0, 9)),
+                                           t_u=np.zeros(0), step_s=np.zeros(0), preview_s=preview)
+    assert np.isnan(res(0.0).steps()[0]['settle_s'])
+    assert res(0.5).steps()[0]['settle_s'] == pytest.approx(0.3, abs=1e-9)
+    assert np.isnan(res(0.2).steps()[0]['settle_s'])
 
 
 @pytest.mark.graph

@@ -115,6 +115,27 @@ def test_a_clipped_target_is_unreachable_only_when_its_steady_state_misses_the_t
     assert not tight.inputs(y, None, np.zeros(5), u)[1]
     assert loose.inputs(y, None, np.zeros(5), u)[1]
 
+def test_the_targets_latent_is_the_steady_state_of_its_input_nearest_the_current_latent():
+    """TargetCalculator.latent (the tail's end): z_s = A z_s + B u + Bd d with the tip y - Cd d where u
+    holds y; along a latent that no input moves (an eigenvalue 1) z_s stays where z is."""
+    m = FakeKoopmanModel(n_z=5, seed=4, rho=0.7)
+    A = m.A.copy()
+    A[4, :], A[:, 4] = 0.0, 0.0
+    A[4, 4] = 1.0                                  # latent 4: constant, unmoved by inputs, unseen by the tip
+    B = m.B.copy()
+    B[4] = 0.0
+    Bd, Cd = np.vstack([np.eye(3), np.zeros((2, 3))]), 0.5 * np.eye(3)
+    tc = TargetCalculator(A, B, 3, -np.ones(9), np.ones(9), Bd, Cd)
+    d, u = np.array([0.02, -0.01, 0.03]), np.full(9, 0.3)
+    z = np.array([0.1, 0.2, -0.1, 0.4, 0.7])
+    zs0 = np.linalg.lstsq(np.eye(4) - A[:4, :4], B[:4] @ u + Bd[:4] @ d, rcond=None)[0]
+    y = zs0[:3] + Cd @ d                           # the tip that u holds under the disturbance
+    zs = tc.latent(u, y, d, z)
+    np.testing.assert_allclose(zs, A @ zs + B @ u + Bd @ d, atol=1e-10)
+    np.testing.assert_allclose(zs[:3] + Cd @ d, y, atol=1e-10)
+    assert zs[4] == pytest.approx(z[4], abs=1e-12)
+
+
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_the_qp_weighs_inputs_against_their_targets(backend):
     """With u_ref the input term is (u - u_ref)' R (u - u_ref): the cost matches it by hand, and a plan
