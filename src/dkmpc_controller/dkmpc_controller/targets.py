@@ -48,9 +48,13 @@ class TargetCalculator:
         self.lo, self.hi = lo, hi
         # the residual of K w = rhs with u fixed, least squares over z: (I - Kz Kz^+)(rhs - Ku u)
         self.Kz, self.Ku = np.ascontiguousarray(self.K[:, :n_z]), np.ascontiguousarray(self.K[:, n_z:])
-        self.Kzp = np.linalg.pinv(self.Kz, rcond=1e-10)
-        self.P = np.eye(n_z + n_tip) - self.Kz @ self.Kzp
+        Kzp = np.linalg.pinv(self.Kz, rcond=1e-10)
+        self.P = np.eye(n_z + n_tip) - self.Kz @ Kzp
+        # latent(): z_s = z + Kz^+ (rhs - Ku u - Kz z) in parts, made once (no rhs built per step)
+        self.Lz = np.ascontiguousarray(np.eye(n_z) - Kzp @ self.Kz)
+        self.Ly, self.Lu = np.ascontiguousarray(Kzp[:, n_z:]), np.ascontiguousarray(-Kzp @ self.Ku)
         self.Bd, self.Cd, self.tolerance = Bd, Cd, float(tolerance)
+        self.Ld = np.ascontiguousarray(Kzp[:, :n_z] @ Bd - Kzp[:, n_z:] @ Cd)
         self._lo_ok, self._hi_ok = lo - 1e-9, hi + 1e-9          # "inside the bounds", made once
 
     def inputs(self, Y: ArrayLike, d: np.ndarray | None, z: np.ndarray,
@@ -79,7 +83,10 @@ class TargetCalculator:
         """The steady-state latent z_s (n_z,) of the input u held constant, with the tip y: the least-squares
         solution of K w = rhs over z_s with u fixed, nearest the current latent z (along a latent no input
         moves, z_s stays where z is)."""
-        return z + self.Kzp @ (self._rhs(y, d) - self.Ku @ u - self.Kz @ z)
+        zs = self.Lz @ z + self.Ly @ y + self.Lu @ u
+        if self.n_d and d is not None:
+            zs += self.Ld @ d
+        return zs
 
     def residual(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None) -> float:
         """How far the input u (n_u,) held constant is from a steady state at the tip y: the norm of
