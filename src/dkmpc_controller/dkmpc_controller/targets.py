@@ -47,11 +47,11 @@ class TargetCalculator:
         self.Md = np.ascontiguousarray(Kp[n_z:, :n_z] @ Bd - Kp[n_z:, n_z:] @ Cd)
         self.lo, self.hi = lo, hi
         # the residual of K w = rhs with u fixed, least squares over z: (I - Kz Kz^+)(rhs - Ku u)
-        self.Kz, self.Ku = np.ascontiguousarray(self.K[:, :n_z]), np.ascontiguousarray(self.K[:, n_z:])
-        Kzp = np.linalg.pinv(self.Kz, rcond=1e-10)
-        self.P = np.eye(n_z + n_tip) - self.Kz @ Kzp
+        Kz, self.Ku = self.K[:, :n_z], np.ascontiguousarray(self.K[:, n_z:])
+        Kzp = np.linalg.pinv(Kz, rcond=1e-10)
+        self.P = np.eye(n_z + n_tip) - Kz @ Kzp
         # latent(): z_s = z + Kz^+ (rhs - Ku u - Kz z) in parts, made once (no rhs built per step)
-        self.Lz = np.ascontiguousarray(np.eye(n_z) - Kzp @ self.Kz)
+        self.Lz = np.ascontiguousarray(np.eye(n_z) - Kzp @ Kz)
         self.Ly, self.Lu = np.ascontiguousarray(Kzp[:, n_z:]), np.ascontiguousarray(-Kzp @ self.Ku)
         self.Bd, self.Cd, self.tolerance = Bd, Cd, float(tolerance)
         self.Ld = np.ascontiguousarray(Kzp[:, :n_z] @ Bd - Kzp[:, n_z:] @ Cd)
@@ -72,13 +72,6 @@ class TargetCalculator:
         # a target inside the bounds holds its tip; a clipped one may still: its residual decides
         return U, self.exact and (inside or self.residual(U[-1], Y[-1], d) <= self.tolerance)
 
-    def _rhs(self, y: np.ndarray, d: np.ndarray | None) -> np.ndarray:
-        rhs = np.concatenate([np.zeros(self.n_z), y])
-        if self.n_d and d is not None:
-            rhs[:self.n_z] += self.Bd @ d
-            rhs[self.n_z:] -= self.Cd @ d
-        return rhs
-
     def latent(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None, z: np.ndarray) -> np.ndarray:
         """The steady-state latent z_s (n_z,) of the input u held constant, with the tip y: the least-squares
         solution of K w = rhs over z_s with u fixed, nearest the current latent z (along a latent no input
@@ -91,4 +84,8 @@ class TargetCalculator:
     def residual(self, u: np.ndarray, y: np.ndarray, d: np.ndarray | None) -> float:
         """How far the input u (n_u,) held constant is from a steady state at the tip y: the norm of
         the least-squares residual of K w = rhs over z_s (0: some steady state of u has tip y)."""
-        return float(np.linalg.norm(self.P @ (self._rhs(y, d) - self.Ku @ u)))
+        rhs = np.concatenate([np.zeros(self.n_z), y])
+        if self.n_d and d is not None:
+            rhs[:self.n_z] += self.Bd @ d
+            rhs[self.n_z:] -= self.Cd @ d
+        return float(np.linalg.norm(self.P @ (rhs - self.Ku @ u)))
