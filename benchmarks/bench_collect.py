@@ -11,8 +11,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from dkmpc_model.collect_sim import collect
-from dkmpc_model.dataset import load_bags
+from dkmpc_model.data.collect_sim import collect
+from dkmpc_model.data.loading import load_bags
 
 
 def main():

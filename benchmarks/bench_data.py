@@ -121,7 +121,7 @@ def ensure_model(d, bag, seed, epochs, fresh):
     cmd = [bd.exe('dkmpc_model', 'train'), str(bag), '--kind', 'deep', '--out', str(model), '--seed', str(seed),
            '--no-progress', '--json', str(d / 'dkmpc.report.json')] + (['--epochs', str(epochs)] if epochs else [])
     # the command and train's defaults: a changed default (the schedule, the rate) trains again
-    from dkmpc_model.train_deep import TrainConfig
+    from dkmpc_model.training.deep import TrainConfig
     key = [Path(cmd[0]).name] + cmd[1:] + [json.dumps(TrainConfig().to_dict(), sort_keys=True)]
     if not fresh and model.exists() and side.exists() and json.loads(side.read_text()).get('command') == key:
         return model, json.loads(side.read_text())['report']

@@ -14,15 +14,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from dkmpc_model.artifact import load_model
-from dkmpc_model.dataset import load_bags
-from dkmpc_model.scoring import score
+from dkmpc_model.data.loading import load_bags
+from dkmpc_model.models.koopman_model import load_model
 from dkmpc_model.train_cli import build_parser, run
+from dkmpc_model.training.scoring import score
 
 
 def collect(out, tuples, seed):
     t0 = time.monotonic()
-    subprocess.run([sys.executable, '-m', 'dkmpc_model.collect_sim', '--tuples', str(tuples),
+    subprocess.run([sys.executable, '-m', 'dkmpc_model.collect_sim_cli', '--tuples', str(tuples),
                     '--out', str(out), '--seed', str(seed), '--no-progress'], check=True,
                    stdout=subprocess.DEVNULL)
     return time.monotonic() - t0

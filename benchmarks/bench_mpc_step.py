@@ -39,7 +39,7 @@ def main(argv=None):
     from dkmpc_controller.evaluate_cli import default_config_path, load_settings, parse_sets
     from dkmpc_controller.references import make_trajectory
     from dkmpc_controller.sim_closed_loop import run_closed_loop
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     paths = args.model or [str(p) for p in (CACHE / 'dkmpc.npz', CACHE / 'kmpc.npz') if p.exists()]
     if not paths:
         print(f'bench mpc_step: no model given and none cached in {CACHE}; run ./dkmpc bench table1 '

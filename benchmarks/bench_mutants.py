@@ -46,7 +46,7 @@ class Mutant:
 
 
 SIM, PHYS = 'src/chordata_sim/chordata_sim/', 'src/chordata_sim/test/test_sim_physics.py'
-AL = 'src/dkmpc_model/dkmpc_model/alignment.py'
+AL = 'src/dkmpc_model/dkmpc_model/data/alignment.py'
 DS_T = 'src/dkmpc_model/test/test_data_dataset.py'
 AL_T = 'src/dkmpc_model/test/test_model_alignment.py'
 MPC, COND, SOLV = ('src/dkmpc_controller/dkmpc_controller/' + f for f in ('mpc.py', 'condense.py', 'solvers.py'))
@@ -72,11 +72,11 @@ MUTANTS = [
     Mutant('alignment: at t_k, not before t_{k+1}', AL, [("when = t_next if align == 'before_next' else t_k", 'when = t_k')], [DS_T, AL_T]),
     Mutant('alignment: online latency counts only the commands after the stamp', AL, [('if t >= stamp_s - STAMP_TOLERANCE_S)', 'if t > stamp_s + STAMP_TOLERANCE_S)')], [AL_T]),
     # -- models and training ---------------------------------------------------------------------
-    Mutant('rbf: the ridge does not grow on a retry', 'src/dkmpc_model/dkmpc_model/rbf.py', [('ridge = max(ridge * 10.0, 1e-9)', 'ridge = max(ridge * 1.0, 1e-9)')], ['src/dkmpc_model/test/test_model_rbf.py']),
-    Mutant('rbf: stability test inverted', 'src/dkmpc_model/dkmpc_model/rbf.py', [('if radius <= cfg.max_radius or attempt', 'if radius > cfg.max_radius or attempt')], ['src/dkmpc_model/test/test_model_rbf.py']),
-    Mutant('train: learning rate not halved', 'src/dkmpc_model/dkmpc_model/train_deep.py', [("g['lr'] *= 0.5", "g['lr'] *= 1.0")], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
-    Mutant('train: the last epoch returned, not the best', 'src/dkmpc_model/dkmpc_model/train_deep.py', [('    net.load_state_dict(best_state)\n', '')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
-    Mutant('train: unseeded', 'src/dkmpc_model/dkmpc_model/train_deep.py', [('torch.manual_seed(cfg.seed)', 'torch.seed()')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'deterministic']),
+    Mutant('rbf: the ridge does not grow on a retry', 'src/dkmpc_model/dkmpc_model/training/rbf.py', [('ridge = max(ridge * 10.0, 1e-9)', 'ridge = max(ridge * 1.0, 1e-9)')], ['src/dkmpc_model/test/test_model_rbf.py']),
+    Mutant('rbf: stability test inverted', 'src/dkmpc_model/dkmpc_model/training/rbf.py', [('if radius <= cfg.max_radius or attempt', 'if radius > cfg.max_radius or attempt')], ['src/dkmpc_model/test/test_model_rbf.py']),
+    Mutant('train: learning rate not halved', 'src/dkmpc_model/dkmpc_model/training/deep.py', [("g['lr'] *= 0.5", "g['lr'] *= 1.0")], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
+    Mutant('train: the last epoch returned, not the best', 'src/dkmpc_model/dkmpc_model/training/deep.py', [('    net.load_state_dict(best_state)\n', '')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
+    Mutant('train: unseeded', 'src/dkmpc_model/dkmpc_model/training/deep.py', [('torch.manual_seed(cfg.seed)', 'torch.seed()')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'deterministic']),
     # -- the controller --------------------------------------------------------------------------
     Mutant('mpc: the clip of the QP plan removed', MPC, [("plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')", "plan, status = res.U, Status('solved')")], [MPC_T]),
     Mutant('mpc: the upper bound of the condensed QP wrong', COND, [('self.ub = np.tile(p.hi, H)', 'self.ub = np.tile(p.hi, H) + 0.2')], [MPC_T]),

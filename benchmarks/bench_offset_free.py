@@ -259,7 +259,7 @@ def measure(variant, sets, models, seed, ctx):
     """{'results': {experiment: rows}, 'hold': {label: {set-point: {'tip_offset', 'nominal'}}},
     'failed': {what: error}} for one seed."""
     from dkmpc_controller.plant_changes import TIP_OFFSET_M
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     d = ctx['out'] / variant / f'seed{seed}'
     got = {'results': {}, 'hold': {}, 'failed': {}}
     common = [a for p, _ in models for a in ('--model', str(p))] + [a for s in sets for a in ('--set', s)] \
@@ -307,7 +307,7 @@ def hold_cells(h):
 def model_labels(paths):
     """[(path, label)] with evaluate's labels (DK-MPC, K-MPC; the model id when two share a kind)."""
     from dkmpc_controller.evaluate_cli import CONTROLLER
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     kinds = [(p, load_model(str(p))) for p in paths]
     out = []
     for p, m in kinds:

@@ -71,11 +71,11 @@ def test_ratio_is_kmpc_over_dkmpc_per_variant(bd):
 
 def test_variants_are_train_options_and_controller_settings(bd):
     from dkmpc_controller.settings import MpcNodeSettings
-    from dkmpc_model.train_cli import build_parser, resolve_state
+    from dkmpc_model.train_cli import build_parser, state_choice
     fields = set(MpcNodeSettings.__dataclass_fields__)
     for name, v in bd.VARIANTS.items():
         args = build_parser().parse_args(['BAG', '--out', 'M.npz', *v['train']])
-        resolve_state(args)                                    # refuses contradictory state options
+        state_choice(args)                                     # refuses contradictory state options
         for kind in bd.KINDS:
             assert isinstance(v[kind]['sets'], list), (name, kind)
             assert {s.split('=', 1)[0] for s in v[kind]['sets']} <= fields, (name, kind)

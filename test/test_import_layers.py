@@ -1,6 +1,8 @@
-"""What each layer may import: the cores no rclpy; the model and controller no simulator (only the
-modules named sim_* / collect_sim drive it); the driver neither the simulator nor the model; no
+"""What each layer may import: the cores no rclpy (every module of dkmpc_model's subpackages data, models
+and training is a core; its executables are the top-level modules); the model and controller no simulator
+(only the modules named sim_* / collect_sim drive it); the driver neither the simulator nor the model; no
 production module the test doubles (the testing subpackages)."""
+import pkgutil
 import subprocess
 import sys
 
@@ -20,19 +22,32 @@ print('\\n'.join(failed))
 sys.exit(1 if failed else 0)
 '''
 
+
+
+def subpackage_modules(package, subpackages):
+    """Every module of the package's subpackages, found on disk (a module added there is a core at once)."""
+    import importlib
+    found = []
+    for sub in subpackages:
+        pkg = importlib.import_module(f'{package}.{sub}')
+        found += [f'{pkg.__name__}.{m.name}' for m in pkgutil.iter_modules(pkg.__path__)]
+    return found
+
+
+MODEL_CORES = subpackage_modules('dkmpc_model', ('data', 'models', 'training'))
+assert len(MODEL_CORES) > 20, MODEL_CORES                   # the layout is found, not an empty list
 CORES = ['chordata_sim.config', 'chordata_sim.simulator', 'chordata_driver.valve_core', 'chordata_driver.valve_modbus',
          'chordata_driver.serial_protocol', 'chordata_driver.tracker_core', 'chordata_driver.settings',
          'chordata_driver.arm_protocol', 'chordata_driver.calibration', 'chordata_driver.bringup_check',
-         'dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.scaling', 'dkmpc_model.excitation',
-         'dkmpc_model.scoring', 'dkmpc_model.rbf', 'dkmpc_model.readout', 'dkmpc_model.residuals', 'dkmpc_model.history', 'dkmpc_controller.mpc', 'dkmpc_controller.estimator', 'dkmpc_controller.targets', 'dkmpc_controller.control_loop',
+         *MODEL_CORES, 'dkmpc_controller.mpc', 'dkmpc_controller.estimator', 'dkmpc_controller.targets', 'dkmpc_controller.control_loop',
          'dkmpc_controller.settings', 'dkmpc_controller.status', 'dkmpc_ros.settings', 'dkmpc_ros.params_files', 'dkmpc_ros.settings_help', 'dkmpc_ros.conversions',
          'dkmpc_ros.processes', 'chordata_driver.testing.fake_valve_mcu', 'chordata_driver.testing.host_firmware',
          'dkmpc_controller.testing.fake_model']
 LAYERS = {
     'cores without rclpy': (['rclpy'], CORES),
     'model and controller without the simulator': (
-        ['chordata_sim'], ['dkmpc_model.artifact', 'dkmpc_model.dataset', 'dkmpc_model.train_cli',
-                           'dkmpc_model.encoder_node', 'dkmpc_model.collect_sim', 'dkmpc_controller.mpc',
+        ['chordata_sim'], [*MODEL_CORES, 'dkmpc_model.train_cli', 'dkmpc_model.score_cli',
+                           'dkmpc_model.encoder_node', 'dkmpc_model.collect_sim_cli', 'dkmpc_controller.mpc',
                            'dkmpc_controller.evaluate_cli', 'dkmpc_controller.plant_changes', 'dkmpc_controller.mpc_node',
                            'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop']),
     'driver without the simulator or the model': (

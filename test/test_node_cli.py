@@ -9,8 +9,8 @@ from chordata_driver.settings import TrackerSettings, ValveSettings
 from chordata_sim.config import SimConfig
 from chordata_sim.sim_node import SimNodeSettings
 from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings, VizSettings
+from dkmpc_model.data.excitation import ExciteSettings
 from dkmpc_model.encoder_node import EncoderSettings
-from dkmpc_model.excitation import ExciteSettings
 from dkmpc_ros import topics
 from dkmpc_ros.settings import names
 

@@ -52,7 +52,7 @@ print('loaded:', sorted(m for m in {NOT_THERE!r} if m in sys.modules))
 
 
 def test_the_blocker_would_catch_an_import_of_torch():
-    code = BLOCKER + 'import dkmpc_model.train_deep\n'
+    code = BLOCKER + 'import dkmpc_model.training.deep\n'
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "No module named 'torch' (not in the robot install)" in r.stderr
 

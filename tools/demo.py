@@ -48,14 +48,16 @@ def run(title, cmd, log=None):
 def training_recipe(kind, seed):
     """What decides a cached model besides the bag: train's defaults for the kind (a changed default,
     such as the deep schedule, trains the demo's models again) and the seed."""
-    from dkmpc_model.train_cli import DEFAULT_STATE
+    from dkmpc_model.training.pipeline import DEFAULT_STATE
     if kind == 'deep':
-        from dkmpc_model.train_deep import TrainConfig
+        from dkmpc_model.training.deep import TrainConfig
         defaults = TrainConfig().to_dict()
     else:
-        from dkmpc_model.rbf import RBFConfig
+        from dkmpc_model.training.rbf import RBFConfig
         defaults = RBFConfig().to_dict()
-    return json.loads(json.dumps({'kind': kind, 'seed': seed, 'state': DEFAULT_STATE, 'defaults': defaults}))
+    state = {'history': DEFAULT_STATE.history, 'input_history': DEFAULT_STATE.input_history,
+             'pressure': DEFAULT_STATE.pressure_topic is not None}
+    return json.loads(json.dumps({'kind': kind, 'seed': seed, 'state': state, 'defaults': defaults}))
 
 
 def main():
@@ -79,8 +81,8 @@ def main():
         shutil.rmtree(cache)
     cache.mkdir(parents=True, exist_ok=True)
     bag = cache / 'sim_dataset'
-    from dkmpc_model.train_cli import DEFAULT_STATE
-    tag = f"h{DEFAULT_STATE['history']}i{DEFAULT_STATE['input_history']}" + ('p' if DEFAULT_STATE['pressure'] else '')
+    from dkmpc_model.training.pipeline import DEFAULT_STATE
+    tag = f"h{DEFAULT_STATE.history}i{DEFAULT_STATE.input_history}" + ('p' if DEFAULT_STATE.pressure_topic else '')
     models = {'dkmpc': cache / f'dkmpc-{tag}.npz', 'kmpc': cache / f'kmpc-{tag}.npz'}   # the default state
     timings = {}
 

@@ -29,8 +29,8 @@ def defaults_files():
     from chordata_sim.config import SimConfig
     from chordata_sim.sim_node import SimNodeSettings
     from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
+    from dkmpc_model.data.excitation import ExciteSettings
     from dkmpc_model.encoder_node import EncoderSettings
-    from dkmpc_model.excitation import ExciteSettings
     return {
         'chordata_sim/config/sim.yaml': ('chordata_sim', [SimNodeSettings, SimConfig], '''
 Parameters of the Chordata simulator node (ros2 run chordata_sim sim --ros-args --params-file ...).

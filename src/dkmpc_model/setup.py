@@ -26,7 +26,7 @@ setup(
             'excite = dkmpc_model.excite_node:main',
             'record = dkmpc_model.record_cli:main',
             'play = dkmpc_model.play_cli:main',
-            'collect_sim = dkmpc_model.collect_sim:main',
+            'collect_sim = dkmpc_model.collect_sim_cli:main',
             'train = dkmpc_model.train_cli:main',
             'score = dkmpc_model.score_cli:main',
             'encoder = dkmpc_model.encoder_node:main',

@@ -33,7 +33,7 @@ def write_rbf_artifact(path, n_c=5, seed=0):
     a real artifact for graph tests of the mpc that do not need it to track well (seconds, no training)."""
     import numpy as np
 
-    from dkmpc_model.artifact import KoopmanModel
+    from dkmpc_model.models.koopman_model import KoopmanModel
     rng = np.random.default_rng(seed)
     nz = 3 + n_c
     A = rng.standard_normal((nz, nz))

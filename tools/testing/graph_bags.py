@@ -15,7 +15,7 @@ def read_bag(path):
     """{topic: [Heard, ...]} in log-time order."""
     from rosbags.highlevel import AnyReader
 
-    from dkmpc_model import bag_io
+    from dkmpc_model.data import bag_io
     out = {}
     with AnyReader([path], default_typestore=bag_io.typestore()) as reader:
         for conn, log_ns, raw in reader.messages():

@@ -21,7 +21,7 @@ Rules:
 - Latency: every command sent is remembered with its time; with delay_source 'stamps' the MPC
   predicts the measured state over the commands sent at or after the pose's stamp (the tracker's
   latency, measured each step); 'fixed': over delay_steps of them.
-- Both pairings (latency, pressures) are the training's alignment rule: dkmpc_model.alignment.
+- Both pairings (latency, pressures) are the training's alignment rule: dkmpc_model.data.alignment.
 - A run-time change (stage) is put in use at the start of the next tick, never inside one: what it
   needs was built before (KoopmanMPC.retune), the swap only assigns; that tick's status notes
   'retuned: NAMES'.
@@ -36,7 +36,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from dkmpc_model import alignment
+from dkmpc_model.data import alignment
 
 from .status import Status, StepReport
 

@@ -222,7 +222,8 @@ def main(argv=None):
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)
 
-    from dkmpc_model.artifact import ArtifactError, load_model
+    from dkmpc_model.models.koopman_model import load_model
+    from dkmpc_model.models.model_file import ModelFileError
 
     if args.real_time_factor != 1.0 and (not args.graph or not 1.0 <= args.real_time_factor <= 100.0):
         print('evaluate: --real-time-factor N needs --graph and 1 <= N <= 100', file=sys.stderr)
@@ -258,7 +259,7 @@ def main(argv=None):
     for path in args.model:
         try:
             models.append((path, load_model(path)))
-        except ArtifactError as e:
+        except ModelFileError as e:
             print(f'evaluate: --model {path}: {e}', file=sys.stderr)
             return 2
     labels = {}

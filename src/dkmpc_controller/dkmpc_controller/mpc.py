@@ -1,6 +1,6 @@
 """Koopman MPC (the paper's Eq. 11) over a model artifact: encode, QP, clip.  No ROS imports.
 
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     mpc = KoopmanMPC(load_model('runs/dk.npz'), MPCConfig(horizon=20))
     u_kpa, report = mpc.step(x_tip, ref_points)   # x_tip (n_tip,) m, ref_points (H, n_tip) m; a StepReport
 
@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from dkmpc_model.history import StateBuffer, StateSpec
+from dkmpc_model.models.state import StateBuffer, StateSpec
 from dkmpc_ros.arm_geometry import PlausibleVolume, read_as_millimetres
 from dkmpc_ros.settings import from_flat, param
 

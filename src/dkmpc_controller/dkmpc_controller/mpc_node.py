@@ -55,7 +55,7 @@ class MPCNode(Node):
     def __init__(self):
         super().__init__('mpc')
         s = self.s = declare_settings(self, MpcNodeSettings, on_change=self.on_change)
-        from dkmpc_model.artifact import load_model
+        from dkmpc_model.models.koopman_model import load_model
         self.model = load_model(s.model)
         self.mpc = KoopmanMPC(self.model, s.mpc_config())
         for text in self.mpc.warnings:

@@ -19,7 +19,7 @@ from dkmpc_controller.sim_closed_loop import run_closed_loop
 @pytest.fixture(scope='module')
 def small_deep_model(small_models):
     """The session's small deep model (conftest.py: 8,000 tuples, seed 3, 20 epochs)."""
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     return load_model(str(small_models['deep']))
 
 

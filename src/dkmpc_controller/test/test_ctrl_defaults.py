@@ -37,7 +37,7 @@ def shipped(name):
 
 def write_model(path, lo=TRAIN_LO, hi=TRAIN_HI, seed=0):
     """A real model artifact (RBF, tip-only state, 9 inputs trained on 0-40 kPa) written as train writes it."""
-    from dkmpc_model.artifact import KoopmanModel
+    from dkmpc_model.models.koopman_model import KoopmanModel
     rng = np.random.default_rng(seed)
     n_c = 5
     nz = 3 + n_c
@@ -57,7 +57,7 @@ def shipped_settings(**overrides):
 
 def control_loop(model_path, s):
     """The node's loop: the model as the node loads it, the settings passed on as the node passes them."""
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     mpc = KoopmanMPC(load_model(str(model_path)), s.mpc_config())
     return ControlLoop(mpc, 1.0 / s.control_rate_hz, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s,
                        s.hold_timeout_s, s.delay_source, s.delay_steps)

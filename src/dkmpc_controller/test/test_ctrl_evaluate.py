@@ -11,7 +11,7 @@ FIELDS = ('model', 'kind', 'trajectory', 'mean_error_mm', 'rmse_mm', 'p95_error_
 
 
 def rbf_artifact(path, seed):
-    from dkmpc_model.artifact import KoopmanModel
+    from dkmpc_model.models.koopman_model import KoopmanModel
     rng = np.random.default_rng(seed)
     n_c = 4
     nz = 3 + n_c
@@ -92,7 +92,7 @@ def test_the_error_is_each_samples_distance_to_the_reference_at_its_stamp(tmp_pa
     from chordata_sim.simulator import Simulator
     from dkmpc_controller.mpc import MPCConfig
     from dkmpc_controller.sim_closed_loop import run_closed_loop
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     model = load_model(rbf_artifact(tmp_path / 'a.npz', 0))
     t_path = np.array([0.0, 1.0, 2.0])
     xyz = np.array([[0.0, 0.01, 0.4485], [0.01, 0.0, 0.4485], [0.0, -0.01, 0.448]])

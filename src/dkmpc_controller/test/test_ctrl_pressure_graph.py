@@ -102,7 +102,7 @@ def valid_command(u):
 def test_mpc_with_a_pressure_state_model_tracks_a_set_point_on_the_sim(ros_node, launch, pressure_model):
     """The model's state holds the nine measured pressures; the mpc pairs the sim's pressure state
     with each pose, solves, and pulls the tip from rest to a set-point 30 mm away."""
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     model = load_model(str(pressure_model))
     assert (model.kind, model.n_pressure, model.history, model.input_history, model.n_u) == ('rbf', 9, 1, 1, 9)
     assert model.n_x == 2 * 3 + 9 + 9 and model.metadata['pressure_topic'] == PT

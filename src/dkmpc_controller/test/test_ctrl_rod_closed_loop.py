@@ -16,7 +16,7 @@ from dkmpc_controller.sim_closed_loop import run_closed_loop
 
 def test_a_pcc_trained_dkmpc_tracks_O_on_the_rod(small_models):
     pytest.importorskip('elastica')
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     m = load_model(str(small_models['deep']))
     traj = make_trajectory('O')
     met = run_closed_loop(m, traj, MPCConfig(), seed=0, plant='rod').metrics()

@@ -129,8 +129,8 @@ def _closed_loop_record(delay_source, seconds=12.0, seed=4):
 
 def _trained_states(spec, samples, commands):
     """What training builds from the same recording: the alignment rule, then stack_state."""
-    from dkmpc_model.dataset import align_samples
-    from dkmpc_model.history import stack_state
+    from dkmpc_model.data.loading import align_samples
+    from dkmpc_model.models.state import stack_state
     ns = lambda t: np.array([int(round(v * 1e9)) for v in t], dtype=np.int64)
     segs, _ = align_samples(ns([s[0] for s in samples]), np.array([s[1] for s in samples]),
                             ns([c[0] for c in commands]), np.array([c[1] for c in commands]))

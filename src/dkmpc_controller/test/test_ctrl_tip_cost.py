@@ -4,7 +4,7 @@ import pytest
 
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.testing.fake_model import MECHANICS, FakeKoopmanModel, pressure_model
-from dkmpc_model.artifact import KoopmanModel
+from dkmpc_model.models.koopman_model import KoopmanModel
 
 TIP_COST = dict(cost='tip', horizon=6, q=[2.0], r=[0.05], r_rate=[0.5], terminal_weight=3.0,
                 offset_free='none', time_limit_s=0.0)

@@ -2,7 +2,7 @@
 
 Serves /dkmpc/encode (dkmpc_msgs/srv/Encode: tip points -> latent states) and /dkmpc/decode
 (dkmpc_msgs/srv/Decode: latent states -> tip points) for batches, with the numpy model
-(dkmpc_model.artifact). Publishes the model's identity latched (transient-local, reliable,
+(dkmpc_model.models.koopman_model). Publishes the model's identity latched (transient-local, reliable,
 depth 1) on /dkmpc/model_info as a std_msgs/String holding JSON:
     {"model_id", "kind", "n_x", "n_u", "n_z", "history", "n_tip", "path", "format_version", "dt",
      "metrics": {"steps", "one_step_rmse_mm", "n_step_rmse_mm"},
@@ -28,15 +28,15 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from dkmpc_model.models.koopman_model import load_model
+from dkmpc_model.models.model_file import ModelFileError
+from dkmpc_model.models.state import StateSpec
 from dkmpc_msgs.srv import Decode, Encode
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos, topics
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import SettingsError, param
-
-from .artifact import ArtifactError, load_model
-from .history import StateSpec
 
 
 @dataclass
@@ -52,12 +52,12 @@ class EncoderSettings:
 
 
 def open_model(path):
-    """The model at ``path``, or ArtifactError (also for an empty path or a tip the services cannot carry)."""
+    """The model at ``path``, or ModelFileError (also for an empty path or a tip the services cannot carry)."""
     if not path:
-        raise ArtifactError('an empty model path')
+        raise ModelFileError('an empty model path')
     model = load_model(path)
     if model.n_tip not in (2, 3):
-        raise ArtifactError(f'model {model.model_id} has a {model.n_tip}-D tip; the services carry 2-D '
+        raise ModelFileError(f'model {model.model_id} has a {model.n_tip}-D tip; the services carry 2-D '
                             'or 3-D points')
     return model
 
@@ -79,7 +79,7 @@ class EncoderNode(Node):
         s = self.s = declare_settings(self, EncoderSettings)     # no model given: exit 2
         try:
             self.use(open_model(s.model), s.model)
-        except ArtifactError as e:        # nor one that does not load: never serve without a model
+        except ModelFileError as e:        # nor one that does not load: never serve without a model
             raise SettingsError(f'encoder: model {s.model} does not load: {e}') from None
         self.info_pub = self.create_publisher(String, s.info_topic, qos.LATCHED)
         self.create_service(Encode, s.encode_service, self.on_encode)
@@ -98,7 +98,7 @@ class EncoderNode(Node):
             if prm.name == 'model':
                 try:
                     model = open_model(prm.value)
-                except ArtifactError as e:              # the old model stays
+                except ModelFileError as e:              # the old model stays
                     self.get_logger().error(f'model {prm.value!r} refused: {e}')
                     return SetParametersResult(successful=False, reason=str(e))
                 self.use(model, prm.value)

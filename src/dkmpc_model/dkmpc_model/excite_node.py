@@ -1,6 +1,6 @@
 """`ros2 run dkmpc_model excite`: publish randomised PressureCommands, then leave the final pressure.
 
-ROS glue only; the schedule is dkmpc_model.excitation, the parameters ExciteSettings there
+ROS glue only; the schedule is dkmpc_model.data.excitation, the parameters ExciteSettings there
 (config/excite.yaml holds the defaults).  Waits for a subscriber (wait_for_subscriber_s), excites
 for duration_s or count commands, then sends final_kpa final_repeats times.  SIGINT / SIGTERM end
 it early with the final pressure; stopped before it began, it sends nothing at all.  It exits once
@@ -16,7 +16,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from dkmpc_model.excitation import Excitation, ExciteSettings
+from dkmpc_model.data.excitation import Excitation, ExciteSettings
 from dkmpc_msgs.msg import PressureCommand
 from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos

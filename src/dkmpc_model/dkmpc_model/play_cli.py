@@ -5,14 +5,14 @@ published as recorded (raw CDR bytes) at its recorded time, scaled by --rate, wi
 publishers offered when it was recorded (playback.playback_qos), optionally with /clock carrying
 the bag's time (run the other nodes with use_sim_time:=true).  Ctrl-C or SIGTERM stops it
 (exit 0).  A missing or unreadable bag, a topic it does not hold, or a type that is not
-installed is one line and exit 2.  The timing is dkmpc_model.playback; this is the ROS glue.
+installed is one line and exit 2.  The timing is dkmpc_model.data.playback; this is the ROS glue.
 """
 import argparse
 import signal
 import sys
 import time
 
-from dkmpc_model import playback
+from dkmpc_model.data import playback
 from dkmpc_ros import topics
 
 CLOCK_HZ = 40.0     # ros2 bag play's default --clock rate

@@ -9,11 +9,11 @@ import json
 import sys
 from pathlib import Path
 
+from dkmpc_model.bag_options import add_topic_options
+from dkmpc_model.models.koopman_model import load_model
+from dkmpc_model.models.model_file import ModelFileError
+from dkmpc_model.training.scoring import ScoringError, format_table, score
 from dkmpc_ros import topics
-
-from .artifact import ArtifactError, load_model
-from .dataset import add_topic_options
-from .scoring import ScoringError, format_table, score
 
 
 def build_parser():
@@ -33,7 +33,8 @@ def build_parser():
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    from .dataset import DatasetError, load_from_args
+    from dkmpc_model.bag_options import load_from_args
+    from dkmpc_model.data.dataset import DatasetError
     try:
         model = load_model(args.model)
         if model.n_pressure and not args.pressure_topic:
@@ -42,7 +43,7 @@ def main(argv=None):
             args.pressure_topic = None
         trajs = load_from_args(args)
         result = score(model, trajs, steps=args.steps)
-    except (ArtifactError, DatasetError, ScoringError) as e:
+    except (ModelFileError, DatasetError, ScoringError) as e:
         print(f'score: error: {e}', file=sys.stderr)
         return 2
     result['bags'] = [str(b) for b in args.bags]

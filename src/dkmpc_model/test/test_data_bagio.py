@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import yaml
 
-from dkmpc_model import bag_io
-from dkmpc_model import message_fields as mf
-from dkmpc_model.bag_io import typestore
+from dkmpc_model.data import bag_io
+from dkmpc_model.data import message_fields as mf
+from dkmpc_model.data.bag_io import typestore
 from dkmpc_ros import conversions as rc
 from dkmpc_ros import topics
 

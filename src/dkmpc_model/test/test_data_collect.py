@@ -5,9 +5,10 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from chordata_sim.config import SimConfig
-from dkmpc_model.collect_sim import collect, load_excite_config, main
-from dkmpc_model.dataset import load_bags
-from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError
+from dkmpc_model.collect_sim_cli import main
+from dkmpc_model.data.collect_sim import collect, load_excite_config
+from dkmpc_model.data.excitation import Excitation, ExcitationConfig, ExcitationError
+from dkmpc_model.data.loading import load_bags
 from dkmpc_ros import conversions as rc
 from dkmpc_ros import topics
 

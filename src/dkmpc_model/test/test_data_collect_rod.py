@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import yaml
 
-from dkmpc_model.collect_sim import main
-from dkmpc_model.dataset import load_bags
+from dkmpc_model.collect_sim_cli import main
+from dkmpc_model.data.loading import load_bags
 
 
 def test_collect_on_the_rod(tmp_path, capsys):

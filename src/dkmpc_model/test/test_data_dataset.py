@@ -3,18 +3,12 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from dkmpc_model import message_fields as mf
-from dkmpc_model.bag_io import BagWriter, register_package, typestore
-from dkmpc_model.dataset import (
-    STANDARD_TYPES,
-    DatasetError,
-    Segment,
-    Trajectories,
-    align_samples,
-    load_bags,
-    split_blocks,
-)
-from dkmpc_model.scaling import ScalingWarning
+from dkmpc_model.data import message_fields as mf
+from dkmpc_model.data.bag_io import BagWriter, register_package, typestore
+from dkmpc_model.data.dataset import DatasetError, Segment, Trajectories
+from dkmpc_model.data.loading import STANDARD_TYPES, align_samples, load_bags
+from dkmpc_model.data.splits import split_blocks
+from dkmpc_model.models.scaling import ScalingWarning
 from dkmpc_ros import conversions as rc
 from dkmpc_ros import topics
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from dkmpc_model.excitation import Excitation, ExcitationConfig, ExcitationError
+from dkmpc_model.data.excitation import Excitation, ExcitationConfig, ExcitationError
 
 
 def sample(exc, t_end=60.0, dt=0.01):

@@ -10,7 +10,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from rosbags.highlevel import AnyReader
 
 import dkmpc_testing
-from dkmpc_model.excitation import Excitation, ExcitationConfig
+from dkmpc_model.data.excitation import Excitation, ExcitationConfig
 from dkmpc_ros import conversions as rc
 from dkmpc_ros import topics
 
@@ -179,7 +179,7 @@ def test_excite_rejects_bad_parameters(launch):
 
 
 def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_path):
-    from dkmpc_model.dataset import load_bags
+    from dkmpc_model.data.loading import load_bags
     bag = tmp_path / 'live'
     sim = launch('chordata_sim', 'sim', '--ros-args', '-p', 'seed:=3')
     rec = launch('dkmpc_model', 'record', '-o', str(bag))           # the default three topics

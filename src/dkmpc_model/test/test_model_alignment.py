@@ -1,10 +1,10 @@
-"""The time-alignment rule (dkmpc_model.alignment): its offline form (ns arrays, training) and its online
+"""The time-alignment rule (dkmpc_model.data.alignment): its offline form (ns arrays, training) and its online
 form (float seconds, the controller) pair the same command and the same pressure state."""
 import numpy as np
 import pytest
 
-from dkmpc_model import alignment as al
-from dkmpc_model.dataset import align_samples
+from dkmpc_model.data import alignment as al
+from dkmpc_model.data.loading import align_samples
 
 MS = 1_000_000
 

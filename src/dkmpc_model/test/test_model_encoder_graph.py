@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dkmpc_testing
-from dkmpc_model.artifact import KoopmanModel
+from dkmpc_model.models.koopman_model import KoopmanModel
 from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph

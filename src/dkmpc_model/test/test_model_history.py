@@ -2,11 +2,13 @@
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import ArtifactError, KoopmanModel, load_model
-from dkmpc_model.dataset import Segment, Trajectories, split_blocks
-from dkmpc_model.history import stack_segment, with_history
-from dkmpc_model.rbf import RBFConfig, fit_rbf
-from dkmpc_model.scoring import score
+from dkmpc_model.data.dataset import Segment, Trajectories
+from dkmpc_model.data.splits import split_blocks
+from dkmpc_model.models.koopman_model import KoopmanModel, load_model
+from dkmpc_model.models.model_file import ModelFileError
+from dkmpc_model.models.state import stack_segment, with_history
+from dkmpc_model.training.rbf import RBFConfig, fit_rbf
+from dkmpc_model.training.scoring import score
 
 
 def ramp_segment(T=6):
@@ -45,7 +47,7 @@ def test_artifact_records_history_and_stacks_states(tmp_path):
                              (np.zeros(3), np.ones(3)), (np.zeros(2), np.ones(2)))
     assert plain.history == 0 and plain.n_tip == 3
     assert np.array_equal(plain.stack_history(recent[:1]), recent[0])
-    with pytest.raises(ArtifactError, match='history'):
+    with pytest.raises(ModelFileError, match='history'):
         KoopmanModel.rbf(np.zeros((0, 3)), 1.0, np.eye(3), np.zeros((3, 2)), np.eye(3),
                          (np.zeros(3), np.ones(3)), (np.zeros(2), np.ones(2)), meta={'history': 1})
 
@@ -77,7 +79,7 @@ def sim_trajs():
         until[due] = sim.t + rng.uniform(0.3, 1.5, size=due.sum())
         cmds.append((sim.t, sim.command(level)))
         samples += sim.advance(sim.tracker_period)
-    from dkmpc_model.dataset import align_samples
+    from dkmpc_model.data.loading import align_samples
     segs, _ = align_samples([int(round(s.stamp * 1e9)) for s in samples], [s.position for s in samples],
                             [int(round(t * 1e9)) for t, _ in cmds], [u for _, u in cmds], bag='sim')
     return Trajectories(segs, 3, 9, 0.05)

@@ -3,10 +3,18 @@ import numpy as np
 import pytest
 import torch
 
-from dkmpc_model.artifact import load_model
-from dkmpc_model.koopman_net import DeepKoopman, NetConfig
-from dkmpc_model.losses import LossWeights, koopman_losses, l2_penalty, linear_loss, mean_sq_norm, pred_loss, recon_loss
-from dkmpc_model.scaling import MinMaxScaler
+from dkmpc_model.models.koopman_model import load_model
+from dkmpc_model.models.losses import (
+    LossWeights,
+    koopman_losses,
+    l2_penalty,
+    linear_loss,
+    mean_sq_norm,
+    pred_loss,
+    recon_loss,
+)
+from dkmpc_model.models.network import DeepKoopman, NetConfig
+from dkmpc_model.models.scaling import MinMaxScaler
 
 
 def test_paper_architecture_and_shapes():
@@ -99,7 +107,7 @@ def test_numpy_artifact_matches_torch(tmp_path, dtype, tol):
         net.A.weight.mul_(0.9).add_(0.05 * torch.randn(12, 12, dtype=dtype))
     lo, hi = np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.1, 0.45])
     ulo, uhi = np.zeros(9), np.full(9, 40.0)
-    model = load_model(net.to_artifact(MinMaxScaler(lo, hi), MinMaxScaler(ulo, uhi))
+    model = load_model(net.to_model(MinMaxScaler(lo, hi), MinMaxScaler(ulo, uhi))
                        .save(tmp_path / 'm.npz'))
     rng = np.random.default_rng(0)
     x = rng.uniform(lo, hi, size=(64, 3))
@@ -116,7 +124,7 @@ def test_numpy_artifact_matches_torch(tmp_path, dtype, tol):
 
 
 def test_physical_decoded_weights_follow_the_axis_ranges():
-    from dkmpc_model.train_deep import decoded_weights
+    from dkmpc_model.training.deep import decoded_weights
     scaling = MinMaxScaler(np.zeros(3), np.array([0.2, 0.2, 0.02]))
     assert decoded_weights('normalised', scaling) is None
     w = decoded_weights('physical', scaling).numpy()

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import FORMAT, FORMAT_VERSION, load_model
+from dkmpc_model.models.koopman_model import load_model
+from dkmpc_model.models.model_file import FORMAT, FORMAT_VERSION
 
 # Exact binary fractions, so the arrays (and their hash) are the same on every machine.
 # The z range is degenerate (hi == lo): the old files read it with a span of 1.

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import KoopmanModel, load_model
-from dkmpc_model.rbf import RBFConfig, RBFFitError, choose_centers, fit_edmdc, fit_rbf, lift
-from dkmpc_model.scaling import MinMaxScaler
+from dkmpc_model.models.koopman_model import KoopmanModel, load_model
+from dkmpc_model.models.scaling import MinMaxScaler
+from dkmpc_model.training.rbf import RBFConfig, RBFFitError, choose_centers, fit_edmdc, fit_rbf, lift
 
 
 def linear_data(n=2000, seed=0):

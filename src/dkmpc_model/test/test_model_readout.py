@@ -2,8 +2,9 @@
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import ArtifactError, KoopmanModel, load_model
-from dkmpc_model.readout import fit_readout, with_readout
+from dkmpc_model.models.koopman_model import KoopmanModel, load_model
+from dkmpc_model.models.model_file import ModelFileError
+from dkmpc_model.models.readout import fit_readout, with_readout
 
 X_RANGE = (np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.12, 0.45]))
 U_RANGE = (np.zeros(9), np.full(9, 40.0))
@@ -60,5 +61,5 @@ def test_an_rbf_models_readout_is_its_exact_output_map():
 
 def test_a_readout_of_the_wrong_shape_is_refused():
     m = random_deep(n_z=12)
-    with pytest.raises(ArtifactError, match=r'readout is \(3, 12\), expected \(3, 13\)'):
+    with pytest.raises(ModelFileError, match=r'readout is \(3, 12\), expected \(3, 13\)'):
         KoopmanModel('deep', dict(m.arrays(), readout=np.zeros((3, 12))), m.metadata)

@@ -1,10 +1,10 @@
-"""The one scaler (dkmpc_model.scaling): to [-1, 1] and back, constant features, padding, errors,
+"""The one scaler (dkmpc_model.models.scaling): to [-1, 1] and back, constant features, padding, errors,
 and that training, the dataset and the model file all scale with it."""
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import KoopmanModel, load_model
-from dkmpc_model.scaling import MinMaxScaler, ScalingError, ScalingWarning
+from dkmpc_model.models.koopman_model import KoopmanModel, load_model
+from dkmpc_model.models.scaling import MinMaxScaler, ScalingError, ScalingWarning
 
 
 def test_fit_maps_the_data_onto_the_unit_box_and_back():

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import torch
 
-from dkmpc_model import train_deep as td
-from dkmpc_model.dataset import Segment, Trajectories
-from dkmpc_model.koopman_net import DeepKoopman, NetConfig
-from dkmpc_model.stability import project_stable, spectral_radius
-from dkmpc_model.train_cli import build_parser, fit
+from dkmpc_model.data.dataset import Segment, Trajectories
+from dkmpc_model.models.network import DeepKoopman, NetConfig
+from dkmpc_model.models.stability import project_stable, spectral_radius
+from dkmpc_model.training import deep as td
+from dkmpc_model.training.pipeline import fit
 
 
 def test_projection_moves_only_the_unstable_eigenvalues():
@@ -40,7 +40,7 @@ def _tiny_trajectories():
 
 
 def test_training_stores_a_stable_A_even_when_the_net_learnt_an_unstable_one(monkeypatch):
-    """Fails if the projection in train_cli.fit is removed: the trained net's A is made unstable."""
+    """Fails if the projection in pipeline.fit is removed: the trained net's A is made unstable."""
     trajs = _tiny_trajectories()
 
     def unstable_train(train, val, scalers, cfg, progress, log, **kw):
@@ -50,9 +50,8 @@ def test_training_stores_a_stable_A_even_when_the_net_learnt_an_unstable_one(mon
         return td.TrainResult(net, [], 1, 'test', 0.0)
 
     monkeypatch.setattr(td, 'train_deep', unstable_train)
-    args = build_parser().parse_args(['bag', '--out', 'x.npz'])
     lines = []
-    model, info, _ = fit('deep', trajs, trajs, args, progress=False, log=lines.append)
+    model, info, _ = fit('deep', trajs, trajs, progress=False, log=lines.append)
     assert spectral_radius(model.A) <= 1.0
     st = model.metadata['stability']
     assert st['projected'] and abs(st['spectral_radius_trained'] - 1.0005) < 1e-6
@@ -63,7 +62,7 @@ def test_training_stores_a_stable_A_even_when_the_net_learnt_an_unstable_one(mon
 def test_spectral_radius_is_the_largest_eigenvalue_modulus_and_has_one_home():
     """A rotation by 90 degrees scaled by 2 has eigenvalues +-2i: radius 2 (not its real parts, 0);
     the RBF fit's stability check uses this same function."""
-    from dkmpc_model import rbf
+    from dkmpc_model.training import rbf
     assert spectral_radius([[0.0, -2.0], [2.0, 0.0]]) == pytest.approx(2.0)
     assert spectral_radius(np.zeros((0, 0))) == 0.0
     assert rbf.spectral_radius is spectral_radius

@@ -3,9 +3,10 @@ bag through training to the model file and the controller's state."""
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import load_model
-from dkmpc_model.dataset import DatasetError, Segment, Trajectories, align_samples, load_bags
-from dkmpc_model.history import StateSpec, stack_state, with_state
+from dkmpc_model.data.dataset import DatasetError, Segment, Trajectories
+from dkmpc_model.data.loading import align_samples, load_bags
+from dkmpc_model.models.koopman_model import load_model
+from dkmpc_model.models.state import StateSpec, stack_state, with_state
 from dkmpc_ros import topics
 
 PT = topics.resolved(topics.PRESSURE_STATE)
@@ -14,7 +15,7 @@ PT = topics.resolved(topics.PRESSURE_STATE)
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
     """A collect_sim bag with pressure states, and one whose state topic has another name."""
-    from dkmpc_model.collect_sim import collect
+    from dkmpc_model.data.collect_sim import collect
     d = tmp_path_factory.mktemp('state_bags')
     collect(d / 'with', 400, seed=5, progress=False)
     collect(d / 'without', 400, seed=6, progress=False,
@@ -85,21 +86,6 @@ def test_train_with_inputs_and_pressures_end_to_end(bags, tmp_path, capsys):
     assert (m.n_x, m.history, m.input_history, m.n_pressure) == (3, 0, 0, 0)
 
 
-def test_the_default_state_without_pressures_in_the_bags_says_so_and_trains(bags, tmp_path, capsys, monkeypatch):
-    from dkmpc_model import train_cli
-    _, without = bags
-    monkeypatch.setitem(train_cli.DEFAULT_STATE, 'pressure', True)
-    out = tmp_path / 'd.npz'
-    assert train_cli.main([str(without), '--out', str(out), '--kind', 'rbf', '--centers', '20',
-                           '--no-progress']) == 0
-    said = [line for line in capsys.readouterr().out.splitlines() if 'no /chordata/pressure_state' in line]
-    assert len(said) == 1 and 'without measured pressures' in said[0]
-    m = load_model(out)
-    assert m.n_pressure == 0
-    assert (m.history, m.input_history) == tuple(train_cli.DEFAULT_STATE_NO_PRESSURE[k]
-                                                 for k in ('history', 'input_history'))
-
-
 @pytest.mark.parametrize('spec', [StateSpec(3, 2, 0, 2, 9), StateSpec(3, 1, 9, 2, 9), StateSpec(3, 0, 0, 0, 9),
                                   StateSpec(3, 2, 0, 0, 9)])
 def test_the_online_state_buffer_builds_what_training_stacked_to_the_bit(bags, spec):
@@ -107,7 +93,7 @@ def test_the_online_state_buffer_builds_what_training_stacked_to_the_bit(bags, s
     StateBuffer (push the tip, read the state, push the command sent) gives every row that training's
     stack_state built for the same sample, bit for bit; dropped frames (a tip seen again) are not new
     samples."""
-    from dkmpc_model.history import StateBuffer
+    from dkmpc_model.models.state import StateBuffer
     with_p, _ = bags
     trajs = load_bags([with_p], pressure_topic=PT if spec.n_pressure else None)
     seg = trajs.segments[0]

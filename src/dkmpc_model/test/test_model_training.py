@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 
 from chordata_sim.simulator import Simulator
-from dkmpc_model.artifact import KoopmanModel, load_model
-from dkmpc_model.dataset import Segment, Trajectories, split_blocks
-from dkmpc_model.koopman_net import NetConfig
-from dkmpc_model.losses import LossWeights
-from dkmpc_model.scoring import ScoringError, score, windows
-from dkmpc_model.train_cli import build_parser, fit
-from dkmpc_model.train_deep import TrainConfig, train_deep
+from dkmpc_model.data.dataset import Segment, Trajectories
+from dkmpc_model.data.splits import split_blocks
+from dkmpc_model.models.koopman_model import KoopmanModel, load_model
+from dkmpc_model.models.losses import LossWeights
+from dkmpc_model.models.network import NetConfig
+from dkmpc_model.training.deep import TrainConfig, train_deep
+from dkmpc_model.training.pipeline import fit
+from dkmpc_model.training.rbf import RBFConfig
+from dkmpc_model.training.scoring import ScoringError, score, windows
 from dkmpc_ros import topics
 
 
@@ -92,7 +94,7 @@ def test_short_training_lowers_the_loss_and_beats_persistence(sim_splits, tmp_pa
     assert hist[-1]['train_total'] < 0.5 * hist[0]['train_total']
     assert min(h['val_score'] for h in hist) < hist[0]['val_score']
     assert res.best_epoch == min(hist, key=lambda h: h['val_score'])['epoch']
-    model = res.net.to_artifact(*scalers)
+    model = res.net.to_model(*scalers)
     r = score(model, test, steps=10)
     assert r['one_step_rmse_mm'] < r['persistence_one_step_rmse_mm']
     assert r['n_step_rmse_mm'] < 0.6 * r['persistence_n_step_rmse_mm']
@@ -101,16 +103,15 @@ def test_short_training_lowers_the_loss_and_beats_persistence(sim_splits, tmp_pa
 
 def test_rbf_fit_on_simulator_data_beats_persistence(sim_splits):
     train, val, test = sim_splits
-    args = build_parser().parse_args(['bag', '--out', 'x', '--kind', 'rbf', '--centers', '50'])
-    model, info, _ = fit('rbf', train, val, args, log=lambda s: None)
+    model, info, _ = fit('rbf', train, val, RBFConfig(n_centers=50), log=lambda s: None)
     assert info['stable']
     r = score(model, test, steps=10)
     assert r['n_step_rmse_mm'] < 0.6 * r['persistence_n_step_rmse_mm']
 
 
 def write_sim_bag(path, n, seed):
-    from dkmpc_model import message_fields as mf
-    from dkmpc_model.bag_io import BagWriter, typestore
+    from dkmpc_model.data import message_fields as mf
+    from dkmpc_model.data.bag_io import BagWriter, typestore
     from dkmpc_ros import conversions as rc
     BAG = typestore().types
     cmds, samples = sim_run(n, seed)
@@ -231,7 +232,7 @@ def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim
     epoch 8 (6 epochs), and the weights returned are epoch 3's, not the last."""
     import torch
 
-    from dkmpc_model import train_deep as td
+    from dkmpc_model.training import deep as td
     scores = iter([5.0, 3.0, 2.9985] + [3.5] * 20)
     snapshots = []
 
@@ -269,7 +270,7 @@ def test_training_is_deterministic_for_a_seed(sim_splits):
 @pytest.fixture(scope='module')
 def collected_bag(tmp_path_factory):
     """A small collect_sim bag: tip, pressure commands and pressure states, as a live recording."""
-    from dkmpc_model.collect_sim import collect
+    from dkmpc_model.data.collect_sim import collect
     bag = tmp_path_factory.mktemp('collected') / 'bag'
     collect(bag, 300, seed=4, progress=False)
     return bag

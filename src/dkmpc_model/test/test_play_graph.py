@@ -9,7 +9,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
 
 import dkmpc_testing
-from dkmpc_model import bag_io
+from dkmpc_model.data import bag_io
 from dkmpc_ros import conversions as rc
 from dkmpc_ros import qos, topics
 

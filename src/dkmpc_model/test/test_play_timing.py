@@ -2,8 +2,8 @@
 import pytest
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
-from dkmpc_model import bag_io
-from dkmpc_model.playback import NS, PlaybackError, Timeline, Topic, TopicQos, playback_qos, select
+from dkmpc_model.data import bag_io
+from dkmpc_model.data.playback import NS, PlaybackError, Timeline, Topic, TopicQos, playback_qos, select
 
 INF = QosTime(9223372036, 854775807)
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from dkmpc_model.bag_io import typestore
+from dkmpc_model.data.bag_io import typestore
 from dkmpc_ros import conversions as cv
 
 BAG = typestore()

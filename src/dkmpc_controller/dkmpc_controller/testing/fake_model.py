@@ -65,7 +65,7 @@ class FakeKoopmanModel:
 
 def pressure_model(seed=0):
     """A real KoopmanModel (rbf, exact readout) whose state is the tip, 9 pressures and 1 past input."""
-    from dkmpc_model.artifact import KoopmanModel
+    from dkmpc_model.models.koopman_model import KoopmanModel
     rng = np.random.default_rng(seed)
     n_x, n_c = 3 + 9 + 9, 5
     n_z = n_x + n_c

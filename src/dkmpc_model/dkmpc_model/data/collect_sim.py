@@ -1,4 +1,4 @@
-"""`ros2 run dkmpc_model collect_sim --tuples N --out BAG`: a training bag from the simulator, in-process.
+"""A training bag from the simulator, in-process: what `ros2 run dkmpc_model collect_sim` writes.
 
 Steps the chordata_sim core (no ROS graph) with the same excitation as `excite`, and writes the
 bag a live recording (`sim` + `excite` + `record`) would give: the same topics and types, header
@@ -11,24 +11,24 @@ stamps and log times:
   * /chordata/pressure_state (PressureState): measured pressures and setpoints once per tracker
     period (or --state-rate-hz), vented and status as the `sim` node reports them.
 Stamps are the wall-clock time at the start plus the simulation time.  It stops as soon as the
-bag holds N tuples usable by dkmpc_model.dataset.load_bags (alignment.TupleCounter: the same rule).
+bag holds N tuples usable by loading.load_bags (alignment.TupleCounter: the same rule).  The
+command line is collect_sim_cli.py.
 """
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from dkmpc_model import bag_io
-from dkmpc_model import message_fields as mf
-from dkmpc_model.alignment import TupleCounter
-from dkmpc_model.excitation import SIGNALS, Excitation, ExcitationConfig, ExcitationError, ExciteSettings
-from dkmpc_ros import conversions as rc
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
+
+from . import bag_io
+from . import message_fields as mf
+from .alignment import TupleCounter
+from .excitation import Excitation, ExcitationConfig, ExcitationError, ExciteSettings
 
 # the names a live recording in the root namespace gives them
 TIP, CMD, STATE = (topics.resolved(t) for t in (topics.TIP, topics.PRESSURE_CMD, topics.PRESSURE_STATE))
@@ -71,8 +71,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
             topics=(TIP, CMD, STATE), plant='pcc'):
     """Write the bag; returns a dict of counts (tuples, messages, sim seconds, wall seconds)."""
     from chordata_sim.simulator import Simulator
-
-    from .progress import bar as progress_bar
+    from dkmpc_model.progress import bar as progress_bar
 
     if tuples < 1:
         raise ValueError(f'--tuples must be >= 1, got {tuples}')
@@ -116,7 +115,7 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
                     samples = sim.advance((target - now) / NS)
                     for s in samples:                           # delivered in (now, target]
                         st = int(round(s.stamp * NS))
-                        w.write(tip_topic, mf.TIP_TYPE, rc.point_stamped(s.position, t0 + st, 'chordata_base', types=ts.types),
+                        w.write(tip_topic, mf.TIP_TYPE, cv.point_stamped(s.position, t0 + st, 'chordata_base', types=ts.types),
                                 t0 + int(round(s.available * NS)))
                         before = counter.n
                         counter.sample(st)
@@ -132,71 +131,20 @@ def collect(out, tuples, seed=0, storage='mcap', excitation: ExcitationConfig | 
                     applied = sim.command(want)
                     n_clamped = int(np.sum(applied != want))
                     status = f'ok (clamped {n_clamped} channels)' if n_clamped else 'ok'
-                    w.write(cmd_topic, mf.COMMAND_TYPE, rc.pressure_command(applied, t0 + now, types=ts.types), t0 + now)
+                    w.write(cmd_topic, mf.COMMAND_TYPE, cv.pressure_command(applied, t0 + now, types=ts.types), t0 + now)
                     counter.command(now)
                     k += 1
                     next_cmd += cmd_dt
                 if next_state == now:
                     w.write(state_topic, mf.STATE_TYPE,
-                            rc.pressure_state(sim.pressures_kpa(), sim.setpoints_kpa(), t0 + now, k == 0, status, types=ts.types),
+                            cv.pressure_state(sim.pressures_kpa(), sim.setpoints_kpa(), t0 + now, k == 0, status, types=ts.types),
                             t0 + now)
                     next_state += state_dt
             # the end of a run: the final pressure, as the excite node leaves it
             applied = sim.command(exc.final())
-            w.write(cmd_topic, mf.COMMAND_TYPE, rc.pressure_command(applied, t0 + now, types=ts.types), t0 + now)
+            w.write(cmd_topic, mf.COMMAND_TYPE, cv.pressure_command(applied, t0 + now, types=ts.types), t0 + now)
         finally:
             bar.close()
         counts = dict(w.counts)
     return dict(tuples=counter.n, messages=counts, commands=k + 1, sim_s=now / NS,
                 wall_s=time.perf_counter() - wall, dropouts=int(sim.stats['dropouts']))
-
-
-def main(argv=None):
-    ap = argparse.ArgumentParser(
-        prog='collect_sim', description='Collect a training bag from the chordata_sim simulator in-process: '
-        'the same excitation, topics, types, stamps and log times as a live sim + excite + record run, '
-        'much faster than real time.')
-    ap.add_argument('--tuples', type=int, required=True, help='stop when the bag holds this many usable '
-                    '(x_k, u_k, x_k+1) tuples (the paper: 45607)')
-    ap.add_argument('--out', '-o', required=True, help='output bag folder (must not exist)')
-    ap.add_argument('--seed', type=int, default=0, help='seed of the excitation and of the simulator noise '
-                    '(default 0)')
-    ap.add_argument('--storage', '-s', default='mcap', choices=bag_io.STORAGES, help='default mcap')
-    ap.add_argument('--excite-config', default=None, help='excite parameter file (default: the installed '
-                    'config/excite.yaml); duration_s and count are ignored: the run stops at --tuples')
-    ap.add_argument('--signal', choices=SIGNALS, default=None,
-                    help='kind of excitation, over the file\'s `signal`: random (the paper\'s: levels held 0.3-2 s), '
-                    'multiscale (levels held 0.1-5 s, log-uniform), multisine, mix (multiscale and multisine '
-                    'alternating every 20 s); see the dkmpc_model README')
-    ap.add_argument('--sim-config', default=None, help='chordata_sim parameter file (default: its defaults)')
-    ap.add_argument('--plant', default='pcc', choices=('pcc', 'rod'), help='the simulator\'s mechanics: pcc '
-                    '(its PCC model, default) or rod (a Cosserat rod in PyElastica, same pneumatics and tracker)')
-    ap.add_argument('--state-rate-hz', type=float, default=None,
-                    help='pressure state rate (default: the tracker rate, as the sim node)')
-    ap.add_argument('--no-progress', action='store_true', help='no progress bar')
-    args = ap.parse_args(argv)
-    try:
-        exc_path = args.excite_config if args.excite_config is not None else default_excite_yaml()
-        excitation = load_excite_config(exc_path)
-        if args.signal:
-            excitation = ExcitationConfig.from_dict({**excitation.to_dict(), 'signal': args.signal})
-        sim_config = None
-        if args.sim_config:
-            from chordata_sim.config import SimConfig
-            sim_config = SimConfig.from_yaml(args.sim_config)
-        if Path(args.out).exists():
-            raise ValueError(f'{args.out} exists already: choose a new output folder')
-        res = collect(args.out, args.tuples, args.seed, args.storage, excitation, sim_config,
-                      args.state_rate_hz, progress=not args.no_progress, plant=args.plant)
-    except (ValueError, ExcitationError, bag_io.BagIOError) as err:
-        print(f'collect_sim: {err}', file=sys.stderr)
-        return 2
-    msgs = ', '.join(f'{t}: {n}' for t, n in res['messages'].items())
-    print(f"collect_sim: {res['tuples']} tuples in {res['sim_s']:.1f} s of simulated time "
-          f"({res['dropouts']} dropped frames) in {res['wall_s']:.1f} s; wrote {args.out} ({msgs})",
-          file=sys.stderr)
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -11,7 +11,7 @@ class DeviceError(ValueError):
     """A device that cannot be used; the message is one line for the user."""
 
 
-def resolve(choice: str, cuda_available=None) -> str:
+def resolve_device(choice: str, cuda_available=None) -> str:
     """'auto' | 'cpu' | 'cuda' -> 'cpu' or 'cuda'.  cuda_available: injected by tests; default torch's."""
     if choice not in CHOICES:
         raise DeviceError(f"--device {choice!r}: choose one of {', '.join(CHOICES)}")

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 if TYPE_CHECKING:
-    from .dataset import Segment, Trajectories
+    from dkmpc_model.data.dataset import Segment, Trajectories
 
 
 class ScoringError(ValueError):
@@ -72,7 +72,7 @@ def score(model: Predictor, segments: Trajectories | Iterable[Segment], steps: i
     if steps < 1:
         raise ScoringError(f'steps must be >= 1, got {steps}')
     segs: list[Segment] = list(segments.segments if hasattr(segments, 'segments') else segments)
-    from .history import StateSpec, stack_state
+    from dkmpc_model.models.state import StateSpec, stack_state
     spec = StateSpec.of(model)
     n_tip = spec.n_tip
     if not spec.plain and segs and np.shape(segs[0].x)[1] == spec.raw_width:

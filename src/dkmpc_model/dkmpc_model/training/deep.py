@@ -1,6 +1,6 @@
 """Training the deep Koopman model: Adam, mini-batches of m-step windows, early stopping.
 
-``train_deep(train, val, scalers, config)`` takes Trajectories (dkmpc_model.dataset) or any
+``train_deep(train, val, scalers, config)`` takes Trajectories (dkmpc_model.data.dataset) or any
 objects with ``windows(m)``, normalises with the (x, u) scalers it is given (fitted on the
 training split: ``train.fit_scalers()``; the model file keeps them),
 trains seeded with Adam, evaluates the validation loss after every epoch and returns the network
@@ -28,8 +28,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
-from .koopman_net import DeepKoopman, NetConfig
-from .losses import LossWeights, koopman_losses
+from dkmpc_model.models.losses import LossWeights, koopman_losses
+from dkmpc_model.models.network import DeepKoopman, NetConfig
 
 TERMS = ('total', 'recon', 'linear', 'pred', 'decoded', 'l2')
 SCHEDULES = ('cosine', 'plateau')
@@ -117,13 +117,13 @@ def evaluate(net, Xw, Uw, weights, batch=4096, fw=None):
 
 def _progress(iterable, enabled, **kw):
     """A bar per epoch on a terminal only: in a log file the epoch line below says it all."""
-    from .progress import iterate
+    from dkmpc_model.progress import iterate
     return iterate(iterable, enabled, **kw)
 
 
 def train_deep(train, val, scalers, config=None, progress=True, log=print, device='cpu'):
     """Train on `train`, early-stop on `val`. scalers: (x, u) scaling.MinMaxScaler fitted on the
-    training split (train.fit_scalers()). device: 'cpu' or 'cuda' (device.resolve); the returned
+    training split (train.fit_scalers()). device: 'cpu' or 'cuda' (device.resolve_device); the returned
     network is on the CPU either way. Returns TrainResult."""
     cfg = copy.deepcopy(config or TrainConfig())
     torch.manual_seed(cfg.seed)

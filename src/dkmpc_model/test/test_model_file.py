@@ -1,11 +1,13 @@
-"""The model artifact: round trips, numpy inference, and every loading error."""
+"""The model file and KoopmanModel: round trips, numpy inference, and every loading error."""
 import json
 import zipfile
 
 import numpy as np
 import pytest
 
-from dkmpc_model.artifact import FORMAT_VERSION, LIFTINGS, ArtifactError, KoopmanModel, load_model
+from dkmpc_model.models.koopman_model import KoopmanModel, load_model
+from dkmpc_model.models.liftings import LIFTINGS
+from dkmpc_model.models.model_file import FORMAT_VERSION, ModelFileError
 
 X_RANGE = (np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.12, 0.45]))
 U_RANGE = (np.zeros(9), np.full(9, 40.0))
@@ -99,13 +101,13 @@ def test_the_state_encoder_gives_encode_to_the_bit_and_fresh_arrays(make):
 
 def test_unknown_kinds_and_incomplete_rbf_models_are_refused():
     arrays = random_rbf().arrays()
-    with pytest.raises(ArtifactError, match=r"unknown model kind 'linear' \(known: deep, rbf\)"):
+    with pytest.raises(ModelFileError, match=r"unknown model kind 'linear' \(known: deep, rbf\)"):
         KoopmanModel('linear', arrays)
-    with pytest.raises(ArtifactError, match='positive rbf_width in its metadata, got None'):
+    with pytest.raises(ModelFileError, match='positive rbf_width in its metadata, got None'):
         KoopmanModel('rbf', arrays)
-    with pytest.raises(ArtifactError, match='needs centers and C arrays'):
+    with pytest.raises(ModelFileError, match='needs centers and C arrays'):
         KoopmanModel('rbf', {k: v for k, v in arrays.items() if k != 'C'}, {'rbf_width': 0.5})
-    with pytest.raises(ArtifactError, match='no enc_W0 layer'):
+    with pytest.raises(ModelFileError, match='no enc_W0 layer'):
         KoopmanModel('deep', arrays)
 
 
@@ -181,7 +183,7 @@ def saved(tmp_path):
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(ArtifactError, match='missing'):
+    with pytest.raises(ModelFileError, match='missing'):
         load_model(tmp_path / 'nope.npz')
 
 
@@ -190,29 +192,29 @@ def test_truncated_file(tmp_path, saved):
     for n in (len(data) // 2, len(data) - 10, 100):
         bad = tmp_path / f'cut{n}.npz'
         bad.write_bytes(data[:n])
-        with pytest.raises(ArtifactError, match='truncated'):
+        with pytest.raises(ModelFileError, match='truncated'):
             load_model(bad)
     empty = tmp_path / 'empty.npz'
     empty.write_bytes(b'')
-    with pytest.raises(ArtifactError, match='truncated'):
+    with pytest.raises(ModelFileError, match='truncated'):
         load_model(empty)
 
 
 def test_not_a_model_file(tmp_path):
     bad = tmp_path / 'text.npz'
     bad.write_text('hello')
-    with pytest.raises(ArtifactError, match='not a dkmpc model'):
+    with pytest.raises(ModelFileError, match='not a dkmpc model'):
         load_model(bad)
     other = tmp_path / 'other.npz'
     np.savez(other, a=np.zeros(3))
-    with pytest.raises(ArtifactError, match='not a dkmpc model'):
+    with pytest.raises(ModelFileError, match='not a dkmpc model'):
         load_model(other)
 
 
 def test_other_version(tmp_path, saved):
     bad = _rewrite(saved, tmp_path / 'v2.npz',
                    edit_meta=lambda m: m.update(format_version=FORMAT_VERSION + 1))
-    with pytest.raises(ArtifactError, match=f'format version {FORMAT_VERSION + 1}'):
+    with pytest.raises(ModelFileError, match=f'format version {FORMAT_VERSION + 1}'):
         load_model(bad)
 
 
@@ -226,14 +228,14 @@ def test_mismatched_dimensions(tmp_path, saved):
     }
     for name, edit in cases.items():
         bad = _rewrite(saved, tmp_path / name, edit_meta=lambda m: m.pop('model_id'), edit_arrays=edit)
-        with pytest.raises(ArtifactError, match='mismatched dimensions'):
+        with pytest.raises(ModelFileError, match='mismatched dimensions'):
             load_model(bad)
     bad = _rewrite(saved, tmp_path / 'meta.npz', edit_meta=lambda m: m.update(n_u=6))
-    with pytest.raises(ArtifactError, match='mismatched dimensions: metadata says n_u = 6'):
+    with pytest.raises(ModelFileError, match='mismatched dimensions: metadata says n_u = 6'):
         load_model(bad)
-    with pytest.raises(ArtifactError, match='mismatched dimensions: n_x = 3, expected 2'):
+    with pytest.raises(ModelFileError, match='mismatched dimensions: n_x = 3, expected 2'):
         load_model(saved, n_x=2)
-    with pytest.raises(ArtifactError, match='n_u = 9, expected 6'):
+    with pytest.raises(ModelFileError, match='n_u = 9, expected 6'):
         load_model(saved, n_u=6)
     assert load_model(saved, n_x=3, n_u=9).n_z == 12
 
@@ -241,7 +243,7 @@ def test_mismatched_dimensions(tmp_path, saved):
 def test_altered_weights_are_detected(tmp_path, saved):
     bad = _rewrite(saved, tmp_path / 'tampered.npz',
                    edit_arrays=lambda a: a.update(A=a['A'] * 1.01))
-    with pytest.raises(ArtifactError, match='corrupt'):
+    with pytest.raises(ModelFileError, match='corrupt'):
         load_model(bad)
 
 
@@ -254,5 +256,5 @@ def test_corrupt_member_is_reported(tmp_path, saved):
     data[start:start + 8] = b'\xff' * 8
     bad = tmp_path / 'flipped.npz'
     bad.write_bytes(bytes(data))
-    with pytest.raises(ArtifactError, match='corrupt'):
+    with pytest.raises(ModelFileError, match='corrupt'):
         load_model(bad)

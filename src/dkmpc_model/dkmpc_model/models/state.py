@@ -1,4 +1,5 @@
-"""The model's state: the tip alone (the paper), or with tip history, past inputs and pressures.
+"""The model's state, the one definition that training, scoring and the controller use: the tip alone
+(the paper), or with tip history, past inputs and pressures.
 
     x_k = [tip_k, tip_{k-1}, ..., tip_{k-D},  p_k,  u_{k-1}, ..., u_{k-K}]
 
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dataset import Segment
+from dkmpc_model.data.dataset import Segment
 
 
 @dataclass(frozen=True)
@@ -110,14 +111,6 @@ class StateSpec:
     def tips_of(self, states):
         """The tips of states (N, n_x) -> (N (history + 1), n_tip), each state's newest first."""
         return np.asarray(states)[:, :self.tip_width].reshape(-1, self.n_tip)
-
-    def describe(self):
-        parts = [f'tip{" + " + str(self.history) + " past tips" if self.history else ""}']
-        if self.n_pressure:
-            parts.append(f'{self.n_pressure} pressures')
-        if self.input_history:
-            parts.append(f'{self.input_history} past inputs')
-        return ' + '.join(parts) + f' (n_x = {self.n_x})'
 
 
 def stack_state(seg, spec):

@@ -16,8 +16,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy.cluster.vq import kmeans2
 
-from .artifact import KoopmanModel, RbfLifting
-from .stability import spectral_radius
+from dkmpc_model.models.koopman_model import KoopmanModel, model_entries
+from dkmpc_model.models.liftings import RbfLifting
+from dkmpc_model.models.stability import spectral_radius
 
 
 @dataclass
@@ -56,7 +57,7 @@ def choose_centers(Xn, n, method='kmeans', seed=0):
 
 def lift(Xn, centers, width):
     """Normalised states (..., n_x) -> lifted states (..., n_x + n_c), by the model file's own
-    encoding (artifact.RbfLifting): training lifts exactly as inference will."""
+    encoding (liftings.RbfLifting): training lifts exactly as inference will."""
     centers = np.asarray(centers, dtype=np.float64)
     n_x = centers.shape[1]
     C = np.eye(n_x, n_x + len(centers))
@@ -74,8 +75,8 @@ def fit_edmdc(Z, Un, Z_next, ridge):
     return K[:, :n_z], K[:, n_z:]
 
 
-def fit_rbf(X, U, X_next, x_scaler, u_scaler, config=None, meta=None):
-    """Fit the RBF Koopman model on tuples in physical units; returns a KoopmanModel.
+def fit_rbf_entries(X, U, X_next, x_scaler, u_scaler, config=None, meta=None):
+    """Fit the RBF Koopman model on tuples in physical units; returns the model file's (arrays, meta).
 
     X, X_next: (N, n_x) m; U: (N, n_u) kPa; x_scaler, u_scaler: scaling.MinMaxScaler (fitted on
     the training data, e.g. Trajectories.fit_scalers()); the model file keeps their ranges.
@@ -100,5 +101,10 @@ def fit_rbf(X, U, X_next, x_scaler, u_scaler, config=None, meta=None):
     C = np.hstack([np.eye(n_x), np.zeros((n_x, n_z - n_x))])
     info = {'spectral_radius': radius, 'ridge_used': ridge, 'stable': radius <= cfg.max_radius,
             'rbf': cfg.to_dict()}
-    return KoopmanModel.rbf(centers, cfg.width, A, B, C, x_scaler.range, u_scaler.range,
-                            meta=dict(meta or {}, fit=info))
+    return model_entries(A, B, x_scaler.range, u_scaler.range, RbfLifting.file_entries(centers, cfg.width, C),
+                         dict(meta or {}, fit=info))
+
+
+def fit_rbf(X, U, X_next, x_scaler, u_scaler, config=None, meta=None):
+    """fit_rbf_entries as a KoopmanModel."""
+    return KoopmanModel('rbf', *fit_rbf_entries(X, U, X_next, x_scaler, u_scaler, config, meta))

@@ -23,13 +23,19 @@ def fit_readout(Z, tip_n):
     return np.ascontiguousarray(coef.T), rmse
 
 
+def tip_readout(encode_normalized, x_scaler, X, n_tip):
+    """The readout fitted on states X (N, n_x) m: ((n_tip, n_z + 1) array, info); encode_normalized: the
+    lifting's x_n -> z, x_scaler: the model's (training fits the readout before the model is built)."""
+    Xn = np.asarray(x_scaler.transform(X), dtype=np.float64)
+    coef, rmse = fit_readout(encode_normalized(Xn), Xn[:, :n_tip])
+    half = x_scaler.half_range[:n_tip]
+    return coef, {'fit_states': int(len(X)), 'rmse_m': (rmse * half).tolist()}
+
+
 def with_readout(model, X):
     """The model with a `readout` array fitted on states X (N, n_x) m; (model, info)."""
-    from .artifact import KoopmanModel
-    Xn = np.asarray(model.normalize_x(X), dtype=np.float64)
-    coef, rmse = fit_readout(model.encode_normalized(Xn), Xn[:, :model.n_tip])
-    half = model.x_scaler.half_range[:model.n_tip]
-    info = {'fit_states': int(len(X)), 'rmse_m': (rmse * half).tolist()}
+    from .koopman_model import KoopmanModel
+    coef, info = tip_readout(model.encode_normalized, model.x_scaler, X, model.n_tip)
     meta = dict(model.metadata, readout=info)
     meta.pop('model_id', None)
     return KoopmanModel(model.kind, dict(model.arrays(), readout=coef), meta), info

@@ -14,7 +14,8 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
-from .artifact import KoopmanModel
+from .koopman_model import KoopmanModel, model_entries
+from .liftings import DeepLifting
 
 
 @dataclass
@@ -85,11 +86,14 @@ class DeepKoopman(nn.Module):
                  m.bias.detach().cpu().double().numpy().copy())
                 for m in seq if isinstance(m, nn.Linear)]
 
-    def to_artifact(self, x_scaler, u_scaler, meta=None):
+    def file_entries(self, x_scaler, u_scaler, meta=None):
+        """(arrays, meta) of the model file with these weights and the scalers (MinMaxScaler) of training."""
+        return model_entries(self.A.weight.detach().cpu().double().numpy().copy(),
+                             self.B.weight.detach().cpu().double().numpy().copy(),
+                             x_scaler.range, u_scaler.range,
+                             DeepLifting.file_entries(self._layers(self.encoder), self._layers(self.decoder)),
+                             dict(meta or {}, net=self.config.to_dict()))
+
+    def to_model(self, x_scaler, u_scaler, meta=None):
         """A numpy KoopmanModel with these weights and the scalers (MinMaxScaler) of training."""
-        return KoopmanModel.deep(
-            self._layers(self.encoder), self._layers(self.decoder),
-            self.A.weight.detach().cpu().double().numpy().copy(),
-            self.B.weight.detach().cpu().double().numpy().copy(),
-            x_scaler.range, u_scaler.range,
-            meta=dict(meta or {}, net=self.config.to_dict()))
+        return KoopmanModel('deep', *self.file_entries(x_scaler, u_scaler, meta))
