@@ -36,9 +36,9 @@ def main(argv=None):
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE', help='controller setting')
     args = ap.parse_args(argv)
 
+    from dkmpc_controller.closed_loop_in_process import run_in_process
     from dkmpc_controller.evaluate_cli import default_config_path, load_settings, parse_sets
-    from dkmpc_controller.references import make_trajectory
-    from dkmpc_controller.sim_closed_loop import run_closed_loop
+    from dkmpc_controller.trajectories import make_trajectory
     from dkmpc_model.models.koopman_model import load_model
     paths = args.model or [str(p) for p in (CACHE / 'dkmpc.npz', CACHE / 'kmpc.npz') if p.exists()]
     if not paths:
@@ -58,7 +58,7 @@ def main(argv=None):
         for H in (int(h) for h in args.horizons.split(',')):
             for solver in args.solvers.split(','):
                 cfg = type(base)(**{**base.to_dict(), 'horizon': H, 'solver': solver})
-                r = run_closed_loop(m, traj, cfg, seed=args.seed, reference_lead_s=lead)
+                r = run_in_process(m, traj, cfg, seed=args.seed, reference_lead_s=lead)
                 mt = r.metrics()
                 q = np.percentile(r.solve_s * 1e6, [50, 99])
                 print(f'{m.kind + " " + m.model_id:<24}{H:>4}{solver:>16}{mt["step_p50_us"]:>10.0f}'

@@ -242,11 +242,11 @@ def hold_figures(model, model_path, sets, config, seed, sim_overrides, setpoint,
 
     from chordata_sim.config import SimConfig
     from dkmpc_controller import evaluate_cli
-    from dkmpc_controller.sim_closed_loop import run_closed_loop
+    from dkmpc_controller.closed_loop_in_process import run_in_process
     cfg, lead, _, _ = evaluate_cli.controller_config(config, evaluate_cli.parse_sets(sets), model_path)
     p = np.array(setpoint, dtype=float)
-    res = run_closed_loop(model, (np.array([0.0, hold_s]), np.stack([p, p])), cfg, seed=seed, settle_s=0.0,
-                          reference_lead_s=lead, sim_config=SimConfig().with_overrides(sim_overrides))
+    res = run_in_process(model, (np.array([0.0, hold_s]), np.stack([p, p])), cfg, seed=seed, settle_s=0.0,
+                         reference_lead_s=lead, sim_config=SimConfig().with_overrides(sim_overrides))
     w = res.t >= hold_s - WINDOW_S
     return {'offset_measured_mm': float(np.linalg.norm(res.tip[w].mean(axis=0) - p) * 1e3),
             'offset_true_mm': float(np.linalg.norm(res.true_tip[w].mean(axis=0) - p) * 1e3),

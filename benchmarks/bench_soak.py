@@ -32,7 +32,7 @@ TRACKER_PERIOD_S = 0.05
 
 def reference_csv(path):
     """O, T, H, U and the targets (steps), one after the other, 2 s apart: one CSV lap."""
-    from dkmpc_controller.references import make_trajectory
+    from dkmpc_controller.trajectories import make_trajectory
     rows, t_off = [], 0.0
     for name in ('O', 'T', 'H', 'U', 'targets'):
         t, xyz = make_trajectory(name)

@@ -1,6 +1,6 @@
 """What each layer may import: the cores no rclpy (every module of dkmpc_model's subpackages data, models
 and training is a core; its executables are the top-level modules); the model and controller no simulator
-(only the modules named sim_* / collect_sim drive it); the driver neither the simulator nor the model; no
+(only the in-process runners, data.collect_sim and closed_loop_in_process, drive it); the driver neither the simulator nor the model; no
 production module the test doubles (the testing subpackages)."""
 import pkgutil
 import subprocess
@@ -49,7 +49,7 @@ LAYERS = {
         ['chordata_sim'], [*MODEL_CORES, 'dkmpc_model.train_cli', 'dkmpc_model.score_cli',
                            'dkmpc_model.encoder_node', 'dkmpc_model.collect_sim_cli', 'dkmpc_controller.mpc',
                            'dkmpc_controller.evaluate_cli', 'dkmpc_controller.plant_changes', 'dkmpc_controller.mpc_node',
-                           'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop']),
+                           'dkmpc_controller.closed_loop_over_dds', 'dkmpc_controller.closed_loop_in_process']),
     'driver without the simulator or the model': (
         ['chordata_sim', 'dkmpc_model', 'dkmpc_controller'],
         ['chordata_driver.tracker_node', 'chordata_driver.valves_node', 'chordata_driver.settings',
@@ -61,7 +61,7 @@ LAYERS = {
         ['chordata_driver.tracker_node', 'chordata_driver.valves_node', 'chordata_driver.calibrate_node',
          'chordata_driver.check_node', 'chordata_driver.ros_arm', 'dkmpc_controller.mpc_node',
          'dkmpc_controller.reference_node', 'dkmpc_controller.evaluate_cli', 'dkmpc_controller.viz_node',
-         'dkmpc_controller.graph_run', 'dkmpc_controller.sim_closed_loop', 'dkmpc_model.train_cli',
+         'dkmpc_controller.closed_loop_over_dds', 'dkmpc_controller.closed_loop_in_process', 'dkmpc_model.train_cli',
          'dkmpc_model.encoder_node', 'chordata_sim.sim_node']),
 }
 

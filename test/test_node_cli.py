@@ -93,7 +93,7 @@ def test_reference_help_lists_every_trajectory(launch):
     proc = launch('dkmpc_controller', 'reference', '--help')
     assert proc.wait(timeout=30) == 0
     line = next(ln for ln in proc.output().splitlines() if ln.strip().startswith('trajectory ('))
-    from dkmpc_controller.references import NAMES
+    from dkmpc_controller.trajectories import NAMES
     for name in NAMES:
         assert f' {name} ' in line.replace(',', ' ').replace('|', ' ').replace('(', ' '), (name, line)
 

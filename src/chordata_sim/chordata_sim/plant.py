@@ -24,8 +24,8 @@ from collections import OrderedDict
 import numpy as np
 
 from .config import N_CHANNELS, SimConfig
+from .kinematics import ArmKinematics
 from .linalg import plant_eigh, plant_expm
-from .model import ArmModel
 from .pneumatics import NS, PneumaticPlant, Pneumatics, check_pressures, to_ns
 
 __all__ = ['ChordataPlant', 'NS', 'check_pressures', 'to_ns']
@@ -37,14 +37,14 @@ class ChordataPlant(PneumaticPlant):
     def __init__(self, config: SimConfig | None = None, seed: int | None = 0):
         self.config = config if config is not None else SimConfig()
         self.config.validate()
-        self.model = ArmModel(self.config)
+        self.kinematics = ArmKinematics(self.config)
         self.pn = Pneumatics(self.config.pneumatics, seed)
         self.p_lo, self.p_hi = self.pn.p_lo, self.pn.p_hi
         self.h_ns = to_ns(self.config.integrator.substep_s)
         # linearisation at the zero-pressure rest pose
-        self.q_rest = self.model.equilibrium(np.zeros(N_CHANNELS))
-        self.M = self.model.mass_matrix(self.q_rest)
-        K0 = self.model.stiffness(self.q_rest, np.zeros(N_CHANNELS))
+        self.q_rest = self.kinematics.equilibrium(np.zeros(N_CHANNELS))
+        self.M = self.kinematics.mass_matrix(self.q_rest)
+        K0 = self.kinematics.stiffness(self.q_rest, np.zeros(N_CHANNELS))
         self.K0 = 0.5 * (K0 + K0.T)
         w2, V = plant_eigh(self.K0, self.M)          # V^T M V = I
         if np.any(w2 <= 0):
@@ -57,7 +57,7 @@ class ChordataPlant(PneumaticPlant):
         self._A = np.block([[np.zeros((6, 6)), np.eye(6)], [-Minv @ self.K0, -Minv @ self.C]])
         self._B = np.vstack([np.zeros((6, 6)), Minv])
         self._disc: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()   # step_ns -> (G, G1)
-        self._B_act_pa = self.model.B_act * 1e3            # N m per kPa
+        self._B_act_pa = self.kinematics.B_act * 1e3            # N m per kPa
         self.reset(seed)
 
     # -- state --------------------------------------------------------------------------------
@@ -81,11 +81,11 @@ class ChordataPlant(PneumaticPlant):
 
     def tip(self):
         """(3,) m, the true tip position."""
-        return self.model.tip(self.q)
+        return self.kinematics.tip(self.q)
 
     def backbone(self, n_per_segment=8):
         """(3 n + 1, 3) m: points along the backbone now, base first."""
-        return self.model.backbone(self.q, n_per_segment)
+        return self.kinematics.backbone(self.q, n_per_segment)
 
     # -- commands and stepping ----------------------------------------------------------------
     def advance_to(self, t_end_ns):
@@ -128,7 +128,7 @@ class ChordataPlant(PneumaticPlant):
     def _remainder(self, x, peff):
         """The nonlinear part of the statics, beyond the rest-pose linearisation (6,)."""
         q = x[:6] + self.q_rest
-        return self.model.gravity_force(q) - self.model.elastic_force(q, peff) + self.K0 @ x[:6]
+        return self.kinematics.gravity_force(q) - self.kinematics.elastic_force(q, peff) + self.K0 @ x[:6]
 
     def _integrate(self, step_ns):
         G, G1 = self._discretisation(step_ns)
@@ -150,7 +150,7 @@ class ChordataPlant(PneumaticPlant):
     def static_q(self, pressures_kpa):
         """Steady-state configuration for constant pressures (..., 9), hysteresis-free."""
         p = np.clip(np.asarray(pressures_kpa, float), self.p_lo, self.p_hi)
-        return self.model.equilibrium(p, q0=np.broadcast_to(self.q_rest, p.shape[:-1] + (6,)))
+        return self.kinematics.equilibrium(p, q0=np.broadcast_to(self.q_rest, p.shape[:-1] + (6,)))
 
     def static_tip(self, pressures_kpa):
-        return self.model.tip(self.static_q(pressures_kpa))
+        return self.kinematics.tip(self.static_q(pressures_kpa))

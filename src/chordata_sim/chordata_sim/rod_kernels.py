@@ -11,7 +11,7 @@ and ``AnalyticalLinearDamper`` (uniform constant), in the same order and with th
   limit): after the mass-proportional decay the free nodes' velocities v solve
   (M + dt beta K_b) v' = M v, per axis, with the banded Cholesky factor ``chol`` (upper, in
   scipy's ``cholesky_banded`` layout, two off-diagonals) of that pentadiagonal matrix and the
-  free nodes' masses ``m_free`` (rod_model.py).
+  free nodes' masses ``m_free`` (rod_arm.py).
 
 One loop of many steps avoids PyElastica's Python dispatch per step (about 4x faster: 9 against
 38 us a step with 30 elements on this machine).  Compiled once; numba caches it on disk.

@@ -58,7 +58,7 @@ def _perturbed(ref, k, eps):
 
 def linear_modes(arm, n_pairs=3):
     """(frequencies Hz (2 n_pairs,), damping ratios (2 n_pairs,)) of a RodArm at rest."""
-    from .rod_model import RodArm
+    from .rod_arm import RodArm
     relax = RodArm(arm.config, damping_scale=1.0 / max(arm.config.arm.damping_ratio, 1e-3))
     zero = np.zeros((3, arm.n_elems - 1))
     relax.run(int(round(4.0 / relax.dt)), zero)

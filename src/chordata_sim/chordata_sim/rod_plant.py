@@ -2,7 +2,7 @@
 
 The pneumatics are chordata_sim's own (pneumatics.py: saturation, dead time, lag, hysteresis,
 sensor noise) and the Simulator adds the same tracker, so only the mechanics differ from plant
-'pcc' (rod_model.py says what the rod is).  Time: the pneumatics run exactly in integer ns; the
+'pcc' (rod_arm.py says what the rod is).  Time: the pneumatics run exactly in integer ns; the
 rod steps ``rod.time_step_s`` on a global grid, in chunks of at most CHUNK_S, with the bellows'
 rest curvature linear within a chunk between its values from the effective pressures at the
 chunk's ends.  A time asked for off that grid leaves the rod at the last grid point before it
@@ -16,7 +16,7 @@ import numpy as np
 
 from .config import N_CHANNELS, SimConfig
 from .pneumatics import NS, PneumaticPlant, Pneumatics, check_pressures, to_ns
-from .rod_model import RodArm
+from .rod_arm import RodArm
 
 CHUNK_S = 0.005        # s: the most rod time between two evaluations of the pneumatics
 STATIC_TOL_M = 1e-8    # statics: the tip moves less than this over STATIC_WINDOW_S
@@ -33,7 +33,7 @@ class RodPlant(PneumaticPlant):
         self.config = config if config is not None else SimConfig()
         self.config.validate()
         self.arm = RodArm(self.config)
-        self.model = self.arm.arm_model
+        self.kinematics = self.arm.kinematics
         self.pn = Pneumatics(self.config.pneumatics, seed)
         self.p_lo, self.p_hi = self.pn.p_lo, self.pn.p_hi
         self.dt_ns = self.arm.dt_ns

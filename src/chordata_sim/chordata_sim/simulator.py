@@ -50,8 +50,8 @@ class Simulator:
         self.reset(seed)
 
     @property
-    def model(self):
-        return self.plant.model
+    def kinematics(self):
+        return self.plant.kinematics
 
     @property
     def tracker_period(self):

@@ -44,7 +44,7 @@ def test_the_fused_step_is_pyelasticas_position_verlet():
     + AnalyticalLinearDamper, to the bit (the implicit bending damping off: PyElastica has none)."""
     import elastica as ea
 
-    from chordata_sim.rod_model import RodArm
+    from chordata_sim.rod_arm import RodArm
     cfg = SimConfig()
     ours, theirs = RodArm(cfg), RodArm(cfg)
     ours.chol, ours.m_free = np.zeros((3, 0)), np.zeros(0)

@@ -259,6 +259,6 @@ def test_fast_gravity_matches_the_potential_gradient():
     rng = np.random.default_rng(5)
     for _ in range(5):
         q = rng.normal(0, 0.3, 6)
-        ref = s.model.gravity_force_reference(q)
-        assert np.abs(s.model.gravity_force_single(q) - ref).max() < 1e-8
+        ref = s.kinematics.gravity_force_reference(q)
+        assert np.abs(s.kinematics.gravity_force_single(q) - ref).max() < 1e-8
         assert np.abs(ref).max() > 0.05

@@ -289,8 +289,8 @@ def run_plan(plan, sim_config, ctx, **extra):
     """Every (trajectory, options) of plan with every model on one plant -> (rows, {trajectory: [(label,
     result)]}).  Rows carry extra's fields; without speed_mps there, each trajectory's own speed_mps and
     step_size_m (from its options).  ValueError ('--trajectory NAME: ...') for one make_trajectory refuses."""
-    from .references import make_trajectory
-    from .sim_closed_loop import run_closed_loop
+    from .closed_loop_in_process import run_in_process
+    from .trajectories import make_trajectory
     rows, runs = [], {}
     plant = ctx.get('plant', 'pcc')
     for traj_name, shape in plan:
@@ -302,13 +302,13 @@ def run_plan(plan, sim_config, ctx, **extra):
             label = ctx['labels'][path]
             t0 = time.perf_counter()
             if ctx['graph']:
-                from .graph_run import run_graph
-                res = run_graph(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
-                                reference_params=shape, sim_params=dict(ctx['sim_sets'], plant=plant),
-                                real_time_factor=ctx.get('real_time_factor', 1.0))
+                from .closed_loop_over_dds import run_over_dds
+                res = run_over_dds(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
+                                   reference_params=shape, sim_params=dict(ctx['sim_sets'], plant=plant),
+                                   real_time_factor=ctx.get('real_time_factor', 1.0))
             else:
-                res = run_closed_loop(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
-                                      reference_lead_s=ctx['lead'], sim_config=sim_config, plant=plant)
+                res = run_in_process(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
+                                     reference_lead_s=ctx['lead'], sim_config=sim_config, plant=plant)
             fields = extra if 'speed_mps' in extra else dict(extra, speed_mps=shape.get('speed'),
                                                               step_size_m=shape.get('size'))
             rows.append(row_for(m, path, label, traj_name, res, ctx['cfg'], ctx['lead'], ctx['seed'],

@@ -19,8 +19,8 @@ from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 
-from .references import check_plausible, excursion, make_trajectory
 from .settings import ReferenceSettings
+from .trajectories import check_plausible, excursion, make_trajectory
 
 
 class ReferenceNode(Node):

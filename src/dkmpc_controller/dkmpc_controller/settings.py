@@ -11,7 +11,7 @@ from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M
 from dkmpc_ros.settings import param, section
 
 from .mpc import MPCConfig
-from .references import DEFAULTS
+from .trajectories import DEFAULTS
 
 # why what guards a lost tracker stays read-only while the arm runs (the refusal says it)
 SAFETY = 'it guards the arm when the tracker is lost: change it with a restart, deliberately'

@@ -11,9 +11,9 @@ an unstable or badly tuned controller gives tens of mm here.
 import numpy as np
 import pytest
 
+from dkmpc_controller.closed_loop_in_process import run_in_process
 from dkmpc_controller.mpc import MPCConfig
-from dkmpc_controller.references import make_trajectory
-from dkmpc_controller.sim_closed_loop import run_closed_loop
+from dkmpc_controller.trajectories import make_trajectory
 
 
 @pytest.fixture(scope='module')
@@ -27,16 +27,16 @@ def test_dkmpc_tracks_O_on_the_simulator(small_deep_model):
     m = small_deep_model
     assert m.kind == 'deep'
     traj = make_trajectory('O')
-    res = run_closed_loop(m, traj, MPCConfig(), seed=0)
+    res = run_in_process(m, traj, MPCConfig(), seed=0)
     met = res.metrics()
     assert met['samples'] > 0.9 * len(traj[0])            # the tracker's samples over the whole path
     assert met['fallbacks'] == 0
     assert np.all((res.u >= 0.0) & (res.u <= 40.0))
     assert met['mean_error_mm'] < 2.0, met
-    plain = run_closed_loop(m, traj, MPCConfig(offset_free='none', delay_source='fixed'), seed=0).metrics()
+    plain = run_in_process(m, traj, MPCConfig(offset_free='none', delay_source='fixed'), seed=0).metrics()
     assert plain['mean_error_mm'] < 3.5, plain
     # the same seed gives the same run (the simulator and the controller are deterministic)
-    again = run_closed_loop(m, traj, MPCConfig(), seed=0).metrics()
+    again = run_in_process(m, traj, MPCConfig(), seed=0).metrics()
     assert again['mean_error_mm'] == pytest.approx(met['mean_error_mm'], rel=1e-9)
 
 

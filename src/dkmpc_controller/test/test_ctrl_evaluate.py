@@ -90,14 +90,14 @@ def test_the_error_is_each_samples_distance_to_the_reference_at_its_stamp(tmp_pa
     """Checked against an independent calculation: the same simulator replayed with the run's
     commands, its tracker samples over the path, the reference interpolated at each stamp."""
     from chordata_sim.simulator import Simulator
+    from dkmpc_controller.closed_loop_in_process import run_in_process
     from dkmpc_controller.mpc import MPCConfig
-    from dkmpc_controller.sim_closed_loop import run_closed_loop
     from dkmpc_model.models.koopman_model import load_model
     model = load_model(rbf_artifact(tmp_path / 'a.npz', 0))
     t_path = np.array([0.0, 1.0, 2.0])
     xyz = np.array([[0.0, 0.01, 0.4485], [0.01, 0.0, 0.4485], [0.0, -0.01, 0.448]])
     settle = 0.5
-    res = run_closed_loop(model, (t_path, xyz), MPCConfig(horizon=5), seed=2, settle_s=settle)
+    res = run_in_process(model, (t_path, xyz), MPCConfig(horizon=5), seed=2, settle_s=settle)
     sim = Simulator(seed=2)
     samples = []
     for u in res.u:                                   # a command per tracker period, at once

@@ -96,7 +96,7 @@ def test_the_reference_publishes_the_new_path_when_its_trajectory_changes(ros_no
     from rclpy.qos import DurabilityPolicy
 
     from dkmpc_controller.reference_node import ReferenceNode
-    from dkmpc_controller.references import make_trajectory
+    from dkmpc_controller.trajectories import make_trajectory
     from dkmpc_ros.conversions import path_to_arrays
     paths = []
     ros_node.create_subscription(Path, topics.REFERENCE, paths.append, QoSProfile(

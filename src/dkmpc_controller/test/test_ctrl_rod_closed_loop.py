@@ -9,9 +9,9 @@ import json
 
 import pytest
 
+from dkmpc_controller.closed_loop_in_process import run_in_process
 from dkmpc_controller.mpc import MPCConfig
-from dkmpc_controller.references import make_trajectory
-from dkmpc_controller.sim_closed_loop import run_closed_loop
+from dkmpc_controller.trajectories import make_trajectory
 
 
 def test_a_pcc_trained_dkmpc_tracks_O_on_the_rod(small_models):
@@ -19,7 +19,7 @@ def test_a_pcc_trained_dkmpc_tracks_O_on_the_rod(small_models):
     from dkmpc_model.models.koopman_model import load_model
     m = load_model(str(small_models['deep']))
     traj = make_trajectory('O')
-    met = run_closed_loop(m, traj, MPCConfig(), seed=0, plant='rod').metrics()
+    met = run_in_process(m, traj, MPCConfig(), seed=0, plant='rod').metrics()
     assert met['samples'] > 0.9 * len(traj[0])
     assert met['fallbacks'] == 0
     assert met['mean_error_mm'] < 3.0, met

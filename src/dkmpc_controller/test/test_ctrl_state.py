@@ -95,7 +95,7 @@ def test_a_dropped_frame_is_not_a_new_history_sample_and_is_predicted_over():
 
 
 def _closed_loop_record(delay_source, seconds=12.0, seed=4):
-    """The in-process closed loop (sim_closed_loop's order of events) with a model of the default state
+    """The in-process closed loop (closed_loop_in_process's order of events) with a model of the default state
     (tip + 2 earlier tips + 2 previous inputs): every state the MPC encoded for a fresh pose, with the
     pose's stamp; every tip sample and every command sent, with their stamps, as a recorder has them."""
     from chordata_sim.simulator import Simulator

@@ -40,8 +40,8 @@ def test_the_bowl_is_450_mm_minus_r2_over_600_mm():
 def test_the_tracker_the_reference_and_the_simulator_use_this_geometry():
     from chordata_driver.settings import TrackerSettings
     from chordata_sim import workspace
-    from dkmpc_controller.references import on_bowl
     from dkmpc_controller.settings import ReferenceSettings
+    from dkmpc_controller.trajectories import on_bowl
     for s in (TrackerSettings(backend='udp'), ReferenceSettings()):
         assert (tuple(s.plausible.min_m), tuple(s.plausible.max_m)) == (PLAUSIBLE_MIN_M, PLAUSIBLE_MAX_M)
     np.testing.assert_allclose(on_bowl([[0.03, 0.04]])[0], [0.03, 0.04, bowl_z(0.05)])

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from dkmpc_controller.reference_track import ReferenceTrack
-from dkmpc_controller.references import DEFAULTS, NAMES, load_csv, make_trajectory
+from dkmpc_controller.trajectories import DEFAULTS, NAMES, load_csv, make_trajectory
 from dkmpc_ros.arm_geometry import bowl_z
 
 
@@ -96,7 +96,7 @@ def test_defaults_lie_inside_the_simulators_static_workspace(name):
 
 
 def test_a_path_in_millimetres_is_refused_with_a_hint():
-    from dkmpc_controller.references import check_plausible
+    from dkmpc_controller.trajectories import check_plausible
     check_plausible([[0.0, 0.0, 0.4485], [0.02, 0.0, 0.449]])
     with pytest.raises(ValueError, match=r"^line.csv: point 1 at \[20, 0, 449\] m is outside the plausible volume "
                                          r"\[-0.6, -0.6, -0.3\]..\[0.6, 0.6, 0.8\] m \(millimetres read as metres\?\); "
@@ -107,7 +107,7 @@ def test_a_path_in_millimetres_is_refused_with_a_hint():
 
 
 def test_excursion_outside_a_range():
-    from dkmpc_controller.references import excursion
+    from dkmpc_controller.trajectories import excursion
     out = excursion([[0.0, 0.0, 0.44], [0.12, -0.01, 0.46]], [-0.1, -0.1, 0.42], [0.1, 0.1, 0.45])
     np.testing.assert_allclose(out, [0.02, 0.0, 0.01], atol=1e-12)
     np.testing.assert_allclose(excursion([[0.0, 0.0]], [-1, -1], [1, 1]), [0.0, 0.0])

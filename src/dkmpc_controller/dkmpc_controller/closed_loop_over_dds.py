@@ -34,8 +34,8 @@ def mpc_args(model_path, param_files, sets):
     return args
 
 
-def run_graph(model_path, model, traj_name, param_files, sets, seed, settle_s, log_dir=None, timeout_s=600,
-              reference_params=None, sim_params=None, real_time_factor=1.0):
+def run_over_dds(model_path, model, traj_name, param_files, sets, seed, settle_s, log_dir=None, timeout_s=600,
+                 reference_params=None, sim_params=None, real_time_factor=1.0):
     env = loopback_env()
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
     import rclpy

@@ -1,6 +1,6 @@
 """Closed-loop tracking on the simulator core, in-process, seeded: what `evaluate` runs.
 
-    res = run_closed_loop(model, make_trajectory('O'), MPCConfig(), seed=0)
+    res = run_in_process(model, make_trajectory('O'), MPCConfig(), seed=0)
     res.metrics()   # {'mean_error_mm', 'rmse_mm', 'p95_error_mm', 'max_error_mm', 'step_p50_us', ...}
 
 It reproduces what the mpc node does over DDS, step for step: every tracker period (the control
@@ -19,8 +19,8 @@ from .mpc import KoopmanMPC, MPCConfig
 from .reference_track import ReferenceTrack
 
 
-def run_closed_loop(model, trajectory, config: MPCConfig | None = None, seed=0, sim_config=None,
-                    settle_s=3.0, reference_lead_s=0.0, tail_s=0.0, pose_timeout_s=0.5, plant='pcc'):
+def run_in_process(model, trajectory, config: MPCConfig | None = None, seed=0, sim_config=None,
+                   settle_s=3.0, reference_lead_s=0.0, tail_s=0.0, pose_timeout_s=0.5, plant='pcc'):
     """Track (t, xyz) with KoopmanMPC(model, config) on a fresh Simulator(sim_config, seed, plant)."""
     from chordata_sim.simulator import Simulator
 

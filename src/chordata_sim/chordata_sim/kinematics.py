@@ -65,7 +65,7 @@ def segment_transform(w, length):
     return R, p
 
 
-class ArmModel:
+class ArmKinematics:
     """Geometry, masses and static forces of the arm for one SimConfig (immutable)."""
 
     def __init__(self, config: SimConfig):

@@ -1,6 +1,6 @@
 """Chordata as one PyElastica Cosserat rod: built from SimConfig, stepped by rod_kernels.advance.
 
-Frame ``chordata_base`` as in model.py: the rod starts at the origin, clamped (node 0 and element
+Frame ``chordata_base`` as in kinematics.py: the rod starts at the origin, clamped (node 0 and element
 0 fixed), along +z (down), with its first director along +x.  Per segment s (``arm`` section):
 
 * ``rod.elements_per_segment[s]`` elements of equal rest length; the segment's distributed mass
@@ -11,7 +11,7 @@ Frame ``chordata_base`` as in model.py: the rod starts at the origin, clamped (n
   in the PCC model); a joint's Voronoi region takes the series (harmonic) mean of its halves, and
   the first one also the clamped first element's half (else the base segment would be 1 / 22 too
   stiff).  GJ = rod.torsion_ratio EI; EA, GA from the rod section.
-* The bellows of segment s act as a uniform internal moment M_s (model.ArmModel.actuation_force:
+* The bellows of segment s act as a uniform internal moment M_s (model.ArmKinematics.actuation_force:
   r A p, the PCC model's own moment): a rest curvature M_s / EI over the segment, weighted by the
   span of each Voronoi region inside it.
 * Gravity on every node mass.  Rest lengths are shortened by the stretch under the arm's own
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import N_SEGMENTS, SimConfig
-from .model import ArmModel
+from .kinematics import ArmKinematics
 from .pneumatics import NS, to_ns
 
 
@@ -115,7 +115,7 @@ class RodArm:
         np.add.at(C, (np.arange(N - 1), seg[:-1]), span[:, 0] / EI[:-1] / lv)
         np.add.at(C, (np.arange(N - 1), seg[1:]), span[:, 1] / EI[1:] / lv)
         self._curv_per_moment = C
-        self.arm_model = ArmModel(config)
+        self.kinematics = ArmKinematics(config)
         self.rod = rod
         self.mass = mass
         self.weight = np.ascontiguousarray(np.outer(self.gravity, mass))
@@ -178,7 +178,7 @@ class RodArm:
     # -- actuation and stepping ----------------------------------------------------------------
     def rest_curvature(self, peff_kpa):
         """(3, N-1) rest curvature of the bellows at effective pressures (9,) kPa."""
-        M = self.arm_model.actuation_force(peff_kpa).reshape(N_SEGMENTS, 2)
+        M = self.kinematics.actuation_force(peff_kpa).reshape(N_SEGMENTS, 2)
         k = np.zeros((3, self.n_elems - 1))
         k[:2] = (self._curv_per_moment @ M).T
         return k
