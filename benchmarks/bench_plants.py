@@ -35,7 +35,7 @@ import bench_dynamics as bd
 ROOT = Path(__file__).resolve().parents[1]
 PLANTS = ('pcc', 'rod')
 PLANT_NAME = {'pcc': 'PCC (chordata_sim)', 'rod': 'rod (PyElastica)'}
-KINDS = {'deep': 'dkmpc', 'rbf': 'kmpc'}       # kind -> the demo's model file prefix
+FILE_PREFIX_OF_KIND = {'deep': 'dkmpc', 'rbf': 'kmpc'}       # kind -> the demo's model file prefix
 EXPERIMENTS = {
     'letters': ['--trajectory', 'O,T,H,U'],
     'fast_0.10': ['--trajectory', 'circle', '--speed', '0.10'],
@@ -62,14 +62,14 @@ def ensure_bag(bag, plant, tuples, seed):
 
 def ensure_model(cache, bag, kind, seed, epochs, fresh, tag='h2i2'):
     """The demo's model file in the cache, or trained now with the demo's command (--quick: 2 epochs)."""
-    model = cache / f'{KINDS[kind]}-{tag}.npz'
+    model = cache / f'{FILE_PREFIX_OF_KIND[kind]}-{tag}.npz'
     if model.exists() and not fresh:
         return model, None
     print(f'=== training {model}', flush=True)
     t0 = time.monotonic()
     cmd = [bd.exe('dkmpc_model', 'train'), str(bag), '--kind', kind, '--out', str(model), '--seed', str(seed),
            '--no-progress'] + (['--epochs', str(epochs)] if epochs and kind == 'deep' else [])
-    bd.run_logged(cmd, cache / f'train-{KINDS[kind]}.log')
+    bd.run_logged(cmd, cache / f'train-{FILE_PREFIX_OF_KIND[kind]}.log')
     secs = time.monotonic() - t0
     print(f'    {secs:.0f} s', flush=True)
     return model, secs
@@ -134,10 +134,10 @@ def main(argv=None):
         bag = ensure_bag(cache_dir(plant, args.seed, tuples) / 'sim_dataset', plant, tuples, args.seed)
         ctx['test_bags'][plant] = ensure_bag(cache_dir(plant, args.test_seed, test_tuples) / 'sim_dataset', plant,
                                              test_tuples, args.test_seed)
-        for kind in KINDS:
+        for kind in bd.KINDS:
             models[plant, kind], train_s[plant, kind] = ensure_model(cache, bag, kind, args.seed,
                                                                      2 if args.quick else None, args.fresh)
-    rows = [judge(models[tp, kind], tp, kind, plant, ctx) for tp in PLANTS for kind in KINDS for plant in PLANTS]
+    rows = [judge(models[tp, kind], tp, kind, plant, ctx) for tp in PLANTS for kind in bd.KINDS for plant in PLANTS]
     rows.sort(key=lambda r: (r['trained_on'] != r['plant'], r['plant'], r['trained_on'], r['kind']))
     rat = ratios(rows)
     expected = bd.expected_cells(ctx['experiments'])

@@ -19,7 +19,7 @@ from chordata_driver import serial_protocol as sp
 from chordata_driver.testing.fake_valve_mcu import FakeValveMCU, RandomFaults
 from chordata_driver.udp_backend import format_datagram
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as conv
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
 
 CONFIG = os.path.join(get_package_share_directory('chordata_driver'), 'config')
@@ -67,7 +67,7 @@ def test_valves_and_tracker_processes(ros_node, launch):
         try:
             for k in range(30):
                 cmd = [math.nan] * 9 if k == 10 else target
-                pub.publish(conv.pressure_command(cmd, time.time_ns()))
+                pub.publish(cv.pressure_command(cmd, time.time_ns()))
                 t = round(time.time(), 6)
                 if k in (5, 6):
                     tx.sendto(format_datagram(t), ('127.0.0.1', port))
@@ -85,7 +85,7 @@ def test_valves_and_tracker_processes(ros_node, launch):
                                         and 'watchdog' in states[-1].status, 20), valves.output()
 
         def tracker_diag_final():
-            v = conv.diagnostic_values(diags.get('chordata_driver: tracker', DiagnosticArray()),
+            v = cv.diagnostic_values(diags.get('chordata_driver: tracker', DiagnosticArray()),
                                        'chordata_driver: tracker')
             return v.get('frames') == '29' and v
         assert dkmpc_testing.spin_until(ros_node, tracker_diag_final, 20), tracker.output()
@@ -108,10 +108,10 @@ def test_valves_and_tracker_processes(ros_node, launch):
     assert tv['dropouts'] == '2' and tv['malformed'] == '1' and tv['published'] == '27'
     assert len(tips) >= 20
     for m in tips:
-        t = round(conv.stamp_s(m), 6)
+        t = round(cv.stamp_s(m), 6)
         assert t in sent, t
         x, y, z = sent[t]
-        assert conv.point_to_array(m.point) == pytest.approx([x, 0.02, 0.1 - 0.3], abs=1e-9)
+        assert cv.point_to_array(m.point) == pytest.approx([x, 0.02, 0.1 - 0.3], abs=1e-9)
         assert m.header.frame_id == 'chordata_base'
 
 
@@ -148,7 +148,7 @@ def test_valves_lifecycle_through_its_services(ros_node, launch):
         assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30)
 
         def commanded():
-            pub.publish(conv.pressure_command([12.0] * 9, time.time_ns()))
+            pub.publish(cv.pressure_command([12.0] * 9, time.time_ns()))
             dkmpc_testing.spin_for(ros_node, 0.05)
             rec = dev.snapshot()[0]
             return rec[-1].kpa == pytest.approx((12.0,) * 9)
@@ -189,7 +189,7 @@ def test_valves_vent_on_sigterm_under_pressure(ros_node, launch):
         assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=30), valves.output()
 
         def pressurised():
-            pub.publish(conv.pressure_command([12.0] * 9, time.time_ns()))
+            pub.publish(cv.pressure_command([12.0] * 9, time.time_ns()))
             dkmpc_testing.spin_for(ros_node, 0.05)
             rec = dev.snapshot()[0]
             return rec and rec[-1].kpa == pytest.approx((12.0,) * 9)

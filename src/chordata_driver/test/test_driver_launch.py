@@ -16,7 +16,7 @@ import dkmpc_testing
 from chordata_driver import serial_protocol as sp
 from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as conv
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos, topics
 
 ROS2 = Path(__file__).resolve().parents[3] / 'tools' / 'bin' / 'ros2'
@@ -44,10 +44,10 @@ def test_robot_launch_drives_the_valves_publishes_tips_and_vents_first_on_ctrl_c
         try:
             assert dkmpc_testing.wait_for_subscribers(ros_node, pub, 1, timeout=60), out()
             assert dkmpc_testing.spin_until(ros_node, lambda: len(tips) >= 10, 60), out()
-            z = conv.point_to_array(tips[-1].point)[2]
+            z = cv.point_to_array(tips[-1].point)[2]
             assert z == pytest.approx(0.4, abs=1e-6)                      # the calibration file was loaded
             for _ in range(20):                                           # 1 s of commands at 20 Hz
-                pub.publish(conv.pressure_command([10.0] * 9, time.time_ns()))
+                pub.publish(cv.pressure_command([10.0] * 9, time.time_ns()))
                 dkmpc_testing.spin_for(ros_node, 0.05)
             assert any(not s.vented and max(s.setpoints_kpa) > 0 for s in states), out()
             received = dev.snapshot()[0]

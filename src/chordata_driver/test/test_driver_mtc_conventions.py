@@ -16,7 +16,7 @@ from chordata_driver.mtc_backend import MTCError, MtcTrackerBackend
 from chordata_driver.settings import TrackerSettings, build_tracker
 from chordata_driver.tracker_core import WARN, ClockMapper, RigidTransform, TrackerCore, quat_to_matrix
 from chordata_driver.udp_backend import UdpTrackerBackend, format_datagram
-from dkmpc_ros import conversions as conv
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
 from dkmpc_ros.settings import from_flat
 from dkmpc_testing import node_params as params
@@ -189,7 +189,7 @@ def test_tracker_lifecycle_configure_reads_activate_publishes(ros_node):
         tx.sendto(format_datagram(time.time(), [0.0, 0.0, 0.3 + 0.001 * k]), ('127.0.0.1', node.backend.port))
 
     def diag():
-        return diags and conv.diagnostic_values(diags[-1], name)
+        return diags and cv.diagnostic_values(diags[-1], name)
     try:
         assert not node.opened and node.backend._sock is None                 # nothing bound yet
         assert spin_both(ros_node, node, lambda: diag() and diags[-1].status[0].message.startswith('unconfigured'), 5)
@@ -199,8 +199,8 @@ def test_tracker_lifecycle_configure_reads_activate_publishes(ros_node):
         for k in range(3):
             send(k)
         assert spin_both(ros_node, node, lambda: diag() and diag().get('frames') == '3', 5)
-        st = conv.diagnostic_status(diags[-1], name)
-        assert conv.diagnostic_level(st) == WARN and 'inactive' in st.message and diag()['active'] == 'False'
+        st = cv.diagnostic_status(diags[-1], name)
+        assert cv.diagnostic_level(st) == WARN and 'inactive' in st.message and diag()['active'] == 'False'
         assert tips == []                                                      # inactive: nothing
         node.trigger_activate()
         send(3)

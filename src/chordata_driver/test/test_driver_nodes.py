@@ -16,7 +16,7 @@ from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as conv
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
 from dkmpc_ros.settings import SettingsError, from_flat, validate
 from dkmpc_testing import node_params as params
@@ -56,7 +56,7 @@ def test_valves_lifecycle_on_the_device(ros_node, valve_device):
         assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
 
         def sent_target():
-            pub.publish(conv.pressure_command([50.0] * 8 + [10.0], time.time_ns()))
+            pub.publish(cv.pressure_command([50.0] * 8 + [10.0], time.time_ns()))
             rec = dev.snapshot()[0]
             return (rec and rec[-1].kpa[0] == pytest.approx(30.0)
                     and any(not s.vented and s.setpoints_kpa[0] == 30.0 for s in states))
@@ -72,7 +72,7 @@ def test_valves_lifecycle_on_the_device(ros_node, valve_device):
         node.trigger_deactivate()
         n = len(dev.snapshot()[0])
         assert dev.snapshot()[0][-1].type == sp.VENT
-        pub.publish(conv.pressure_command([5.0] * 9, time.time_ns()))
+        pub.publish(cv.pressure_command([5.0] * 9, time.time_ns()))
         spin_both(ros_node, node, lambda: False, 0.3)
         assert len(dev.snapshot()[0]) == n                           # inactive: nothing written
         assert node.driver.core.counters['rejected'] >= 1
@@ -98,7 +98,7 @@ def test_valves_vent_on_lifecycle_shutdown_under_pressure(ros_node):
             assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
 
             def pressurised():
-                pub.publish(conv.pressure_command([12.0] * 9, time.time_ns()))
+                pub.publish(cv.pressure_command([12.0] * 9, time.time_ns()))
                 rec = dev.snapshot()[0]
                 return rec and rec[-1].kpa == pytest.approx((12.0,) * 9)
             assert spin_both(ros_node, node, pressurised, 10.0)
@@ -140,18 +140,18 @@ def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
         tx.sendto(b'not a frame', ('127.0.0.1', node.backend.port))
 
         def done():
-            v = diags and conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')
+            v = diags and cv.diagnostic_values(diags[-1], 'chordata_driver: tracker')
             return len(tips) >= 5 and v and v['dropouts'] == '1' and v['malformed'] == '1'
         assert spin_both(ros_node, node, done, 10.0)
     finally:
         tx.close()
         node.on_exit()
         node.destroy_node()
-    assert conv.point_to_array(tips[0].point) == pytest.approx([0.0, 0.1, 0.7])       # rotated +90 about z, shifted
-    assert conv.stamp_s(tips[0]) == pytest.approx(t0, abs=1e-6)
+    assert cv.point_to_array(tips[0].point) == pytest.approx([0.0, 0.1, 0.7])       # rotated +90 about z, shifted
+    assert cv.stamp_s(tips[0]) == pytest.approx(t0, abs=1e-6)
     assert tips[0].header.frame_id == 'chordata_base'
     assert len(poses) >= 5 and poses[0].pose.orientation.z == pytest.approx(math.sin(math.pi / 4))
-    assert np.isfinite(float(conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
+    assert np.isfinite(float(cv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
 
 
 def test_tracker_does_not_publish_millimetres_as_metres(ros_node):
@@ -172,16 +172,16 @@ def test_tracker_does_not_publish_millimetres_as_metres(ros_node):
             tx.sendto(f'{t0 + 0.01 * k} 0 0 450'.encode(), ('127.0.0.1', node.backend.port))
 
         def warned():
-            return diags and conv.diagnostic_values(diags[-1], name).get('implausible') == '5'
+            return diags and cv.diagnostic_values(diags[-1], name).get('implausible') == '5'
         assert spin_both(ros_node, node, warned, 10.0)
-        st = conv.diagnostic_status(diags[-1], name)
-        assert conv.diagnostic_level(st) == conv.WARN, st.message
+        st = cv.diagnostic_status(diags[-1], name)
+        assert cv.diagnostic_level(st) == cv.WARN, st.message
         assert '[0, 0, 450] m not published' in st.message and 'millimetres sent as metres?' in st.message
-        assert conv.diagnostic_values(diags[-1], name)['last_implausible_m'] == '[0, 0, 450]'
+        assert cv.diagnostic_values(diags[-1], name)['last_implausible_m'] == '[0, 0, 450]'
 
         def silent():
-            v = diags and conv.diagnostic_values(diags[-1], name)
-            return v and conv.diagnostic_status(diags[-1], name).message == 'no frames' and v
+            v = diags and cv.diagnostic_values(diags[-1], name)
+            return v and cv.diagnostic_status(diags[-1], name).message == 'no frames' and v
         v = spin_both(ros_node, node, silent, 10.0) and silent()
         assert v and v['frame_rate_hz'] == '0.0', v
     finally:
@@ -208,7 +208,7 @@ def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path, libmtc):
     ros_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     try:
         def done():
-            v = diags and conv.diagnostic_values(diags[-1], 'chordata_driver: tracker')
+            v = diags and cv.diagnostic_values(diags[-1], 'chordata_driver: tracker')
             return len(tips) >= 12 and v and int(v['dropouts']) >= 1
         assert spin_both(ros_node, node, done, 20.0)
         epoch = node.backend.epoch_s
@@ -217,10 +217,10 @@ def test_tracker_node_on_the_fake_libmtc(ros_node, tmp_path, libmtc):
         node.destroy_node()
     by_time = {round(r[0], 6): r for r in rows}
     for m in tips:
-        t = conv.stamp_s(m) - epoch
+        t = cv.stamp_s(m) - epoch
         r = by_time.get(round(t % 0.5, 6)) or by_time.get(round(t % 0.5 - 0.5, 6))
         assert r is not None and r[8] == 1, t                              # never an unseen frame
-        assert conv.point_to_array(m.point) == pytest.approx([r[1] / 1000, 0.0, 0.5])
+        assert cv.point_to_array(m.point) == pytest.approx([r[1] / 1000, 0.0, 0.5])
 
 
 def test_the_plausible_box_changes_while_the_tracker_runs(ros_node):

@@ -87,7 +87,7 @@ class Client(threading.Thread):
 @pytest.mark.graph
 def test_viz_advertises_its_channels_and_streams_while_the_sim_runs(ros_node, launch):
     from dkmpc_msgs.msg import ControllerStatus, PressureCommand
-    from dkmpc_ros import conversions as rc
+    from dkmpc_ros import conversions as cv
     from dkmpc_ros import qos
     launch('chordata_sim', 'sim', '--ros-args', '-p', 'publish_markers:=true')
     launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O')
@@ -104,9 +104,9 @@ def test_viz_advertises_its_channels_and_streams_while_the_sim_runs(ros_node, la
     client.start()
     while client.is_alive():
         now = ros_node.get_clock().now().nanoseconds
-        cmd.publish(rc.pressure_command([5.0] * 9, now))
+        cmd.publish(cv.pressure_command([5.0] * 9, now))
         st = ControllerStatus(controller='dkmpc', qp_status='solved', tracking_error_m=0.001)
-        st.header.stamp = rc.time_msg(now)
+        st.header.stamp = cv.time_msg(now)
         status.publish(st)
         dkmpc_testing.spin_for(ros_node, 0.1)
     client.join()

@@ -9,7 +9,7 @@ import yaml
 from dkmpc_model.data import bag_io
 from dkmpc_model.data import message_fields as mf
 from dkmpc_model.data.bag_io import typestore
-from dkmpc_ros import conversions as rc
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
 
 BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
@@ -27,11 +27,11 @@ def rosidl_hash(pkg, name):
 def test_metadata_and_type_hashes_match_rosidl(tmp_path, storage):
     bag = tmp_path / 'bag'
     with bag_io.BagWriter(bag, storage, qos={topics.resolved(topics.TIP): [bag_io.qos_profile(reliable=False)]}) as w:
-        w.write(topics.resolved(topics.TIP), mf.TIP_TYPE, rc.point_stamped([0.0, 0.1, 0.4], 10**18, 'chordata_base', types=BAG), 10**18 + 5)
-        w.write(topics.resolved(topics.PRESSURE_CMD), mf.COMMAND_TYPE, rc.pressure_command(np.arange(9.0), 10**18 + 7, types=BAG),
+        w.write(topics.resolved(topics.TIP), mf.TIP_TYPE, cv.point_stamped([0.0, 0.1, 0.4], 10**18, 'chordata_base', types=BAG), 10**18 + 5)
+        w.write(topics.resolved(topics.PRESSURE_CMD), mf.COMMAND_TYPE, cv.pressure_command(np.arange(9.0), 10**18 + 7, types=BAG),
                 10**18 + 7)
         w.write(topics.resolved(topics.PRESSURE_STATE), mf.STATE_TYPE,
-                rc.pressure_state(np.ones(9), np.zeros(9), 10**18 + 9, True, 'vented', types=BAG), 10**18 + 9)
+                cv.pressure_state(np.ones(9), np.zeros(9), 10**18 + 9, True, 'vented', types=BAG), 10**18 + 9)
         w.set_custom_data('dkmpc.test', 'ok 1')
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9 and meta['storage_identifier'] == storage
@@ -55,13 +55,13 @@ def test_rclpy_reads_what_rosbags_writes_and_back():
     from rclpy.serialization import deserialize_message, serialize_message
 
     from dkmpc_msgs.msg import PressureState
-    data = bag_io.serialize(rc.pressure_state([1.5] * 9, [2.0] * 9, 1_500_000_123, True, 'vented', types=BAG),
+    data = bag_io.serialize(cv.pressure_state([1.5] * 9, [2.0] * 9, 1_500_000_123, True, 'vented', types=BAG),
                             mf.STATE_TYPE)
     msg = deserialize_message(data, PressureState)
     assert list(msg.pressures_kpa) == [1.5] * 9 and msg.vented and msg.status == 'vented'
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1, 500_000_123)
     back = bag_io.deserialize(serialize_message(msg), mf.STATE_TYPE)
-    assert rc.stamp_ns(back) == 1_500_000_123 and back.setpoints_kpa.tolist() == [2.0] * 9
+    assert cv.stamp_ns(back) == 1_500_000_123 and back.setpoints_kpa.tolist() == [2.0] * 9
 
 
 def test_writer_errors_are_clear(tmp_path):
@@ -73,15 +73,15 @@ def test_writer_errors_are_clear(tmp_path):
     with bag_io.BagWriter(tmp_path / 'b') as w:
         with pytest.raises(bag_io.BagIOError, match="'nope_msgs/msg/X' of topic '/x' is unknown"):
             w.write_raw('/x', 'nope_msgs/msg/X', b'', 0)
-        w.write('/tip', 'geometry_msgs/PointStamped', rc.point_stamped([0, 0, 0], 0, 'chordata_base', types=BAG), 0)
+        w.write('/tip', 'geometry_msgs/PointStamped', cv.point_stamped([0, 0, 0], 0, 'chordata_base', types=BAG), 0)
         with pytest.raises(bag_io.BagIOError, match="'/tip' is geometry_msgs/msg/PointStamped in this bag"):
-            w.write('/tip', mf.COMMAND_TYPE, rc.pressure_command([0.0], 0, types=BAG), 0)
+            w.write('/tip', mf.COMMAND_TYPE, cv.pressure_command([0.0], 0, types=BAG), 0)
 
 
 def test_float_fields_of_messages():
-    assert mf.float_field_paths(rc.point_stamped([1, 2, 3], 0, 'chordata_base', types=BAG)) == [('point.x', None), ('point.y', None),
+    assert mf.float_field_paths(cv.point_stamped([1, 2, 3], 0, 'chordata_base', types=BAG)) == [('point.x', None), ('point.y', None),
                                                                     ('point.z', None)]
-    st = rc.pressure_state(np.ones(9), np.zeros(9), 0, False, 'ok', types=BAG)
+    st = cv.pressure_state(np.ones(9), np.zeros(9), 0, False, 'ok', types=BAG)
     assert mf.float_field_paths(st) == [('pressures_kpa', 9), ('setpoints_kpa', 9)]
     v = mf.extract(st, [('setpoints_kpa', 9), ('pressures_kpa', 9)])
     assert v.tolist() == [0.0] * 9 + [1.0] * 9

@@ -9,7 +9,7 @@ from dkmpc_model.collect_sim_cli import main
 from dkmpc_model.data.collect_sim import collect, load_excite_config
 from dkmpc_model.data.excitation import Excitation, ExcitationConfig, ExcitationError
 from dkmpc_model.data.loading import load_bags
-from dkmpc_ros import conversions as rc
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
 
 T0 = 1_800_000_000_000_000_000
@@ -43,7 +43,7 @@ def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):
     sim = SimConfig()
     period, lat = 1.0 / sim.tracker.rate_hz, sim.tracker.latency_s
     tips = msgs[topics.resolved(topics.TIP)]
-    st = np.array([rc.stamp_ns(m) for _, m in tips])
+    st = np.array([cv.stamp_ns(m) for _, m in tips])
     logs = np.array([log for log, _ in tips])
     np.testing.assert_allclose((logs - st) / 1e9, lat, atol=1e-9)       # delivered after the latency
     grid = (st - T0) / 1e9 / period
@@ -52,7 +52,7 @@ def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):
     z = np.array([m.point.z for _, m in tips])
     assert 0.3 < z.mean() < 0.5                                          # an arm hanging down, in m
     cmds = msgs[topics.resolved(topics.PRESSURE_CMD)]
-    cst = np.array([rc.stamp_ns(m) for _, m in cmds])
+    cst = np.array([cv.stamp_ns(m) for _, m in cmds])
     np.testing.assert_array_equal(cst, [log for log, _ in cmds])
     np.testing.assert_allclose(np.diff(cst[:-1]) / 1e9, 0.05, atol=1e-9)
     phase = ((cst[0] - T0) / 1e9) % period
@@ -68,7 +68,7 @@ def test_stamps_log_times_and_contents_look_like_a_live_recording(tmp_path):
     assert p.shape[1] == 9 and np.abs(p - sp)[50:].mean() < 8.0          # pressures follow setpoints
     assert states[0][1].vented and states[0][1].status == 'vented: no command yet'
     assert not states[-1][1].vented and states[-1][1].status == 'ok'
-    sst = np.array([rc.stamp_ns(m) for _, m in states])
+    sst = np.array([cv.stamp_ns(m) for _, m in states])
     np.testing.assert_allclose(np.diff(sst) / 1e9, period, atol=1e-9)    # one per tracker period
     all_logs = [log for topic in msgs.values() for log, _ in topic]
     assert max(all_logs) - min(all_logs) < 15e9

@@ -9,7 +9,7 @@ from dkmpc_model.data.dataset import DatasetError, Segment, Trajectories
 from dkmpc_model.data.loading import STANDARD_TYPES, align_samples, load_bags
 from dkmpc_model.data.splits import split_blocks
 from dkmpc_model.models.scaling import ScalingWarning
-from dkmpc_ros import conversions as rc
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
 
 BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
@@ -30,9 +30,9 @@ def write_bag(path, tips, cmds, storage='mcap', late=None, extra=()):
     late = late or {}
     with BagWriter(path, storage) as w:
         for i, (st, xyz) in enumerate(tips):
-            w.write(TIP, mf.TIP_TYPE, rc.point_stamped(xyz, st, 'chordata_base', types=BAG), st + LAT + late.get(i, 0))
+            w.write(TIP, mf.TIP_TYPE, cv.point_stamped(xyz, st, 'chordata_base', types=BAG), st + LAT + late.get(i, 0))
         for st, p in cmds:
-            w.write(CMD, mf.COMMAND_TYPE, rc.pressure_command(p, st, types=BAG), st)
+            w.write(CMD, mf.COMMAND_TYPE, cv.pressure_command(p, st, types=BAG), st)
         for topic, msgtype, msg, log in extra:
             w.write(topic, msgtype, msg, log)
     return path
@@ -178,9 +178,9 @@ def test_dimensions_come_from_the_data(tmp_path):
     with BagWriter(tmp_path / 'planar', 'mcap', ts=ts) as w:
         for k in range(12):
             st = T0 + k * P
-            w.write('/arm/tip2d', 'test_msgs/msg/PlanarPoint', typ(header=rc.header(st, 'b', types=ts.types), x=k * 1.0, y=-k * 1.0),
+            w.write('/arm/tip2d', 'test_msgs/msg/PlanarPoint', typ(header=cv.header(st, 'b', types=ts.types), x=k * 1.0, y=-k * 1.0),
                     st)
-            w.write('/arm/cmd', mf.COMMAND_TYPE, rc.pressure_command([k, 2 * k, 3 * k], st + ms(10), types=ts.types), st + ms(10))
+            w.write('/arm/cmd', mf.COMMAND_TYPE, cv.pressure_command([k, 2 * k, 3 * k], st + ms(10), types=ts.types), st + ms(10))
     tr = load_bags(tmp_path / 'planar', tip_topic='/arm/tip2d', command_topic='/arm/cmd')
     assert (tr.n_x, tr.n_u, tr.n_tuples) == (2, 3, 11)
     X, U, Xn = tr.tuples()
@@ -200,7 +200,7 @@ def test_a_tip_without_header_uses_the_log_time(tmp_path):
     with BagWriter(tmp_path / 'b', 'mcap') as w:
         for k in range(8):
             w.write('/tip2d', 'geometry_msgs/msg/Pose2D', pose(x=k * 0.01, y=0.0, theta=0.0), T0 + k * P)
-            w.write(CMD, mf.COMMAND_TYPE, rc.pressure_command([float(k)], T0 + k * P + ms(5), types=BAG), T0 + k * P + ms(5))
+            w.write(CMD, mf.COMMAND_TYPE, cv.pressure_command([float(k)], T0 + k * P + ms(5), types=BAG), T0 + k * P + ms(5))
     tr = load_bags(tmp_path / 'b', tip_topic='/tip2d', tip_fields=['x', 'y'])
     assert (tr.n_x, tr.n_u, tr.n_tuples) == (2, 1, 7) and tr.dt == pytest.approx(0.05)
     assert tr.sources[0]['stamps_from_log_time'] == ['/tip2d']
@@ -349,8 +349,8 @@ def test_a_tip_of_another_type_needs_its_fields_named_where_types_are_expected(t
         for k in range(12):
             st = T0 + k * P
             w.write('/arm/tip2d', 'test_msgs/msg/PlanarPoint',
-                    typ(header=rc.header(st, 'b', types=ts.types), x=k * 1.0, y=0.0), st)
-            w.write(CMD, mf.COMMAND_TYPE, rc.pressure_command([1.0] * 9, st + ms(10), types=ts.types), st + ms(10))
+                    typ(header=cv.header(st, 'b', types=ts.types), x=k * 1.0, y=0.0), st)
+            w.write(CMD, mf.COMMAND_TYPE, cv.pressure_command([1.0] * 9, st + ms(10), types=ts.types), st + ms(10))
     with pytest.raises(DatasetError, match=r"tip topic '/arm/tip2d' is test_msgs/msg/PlanarPoint, not "
                                            r'geometry_msgs/msg/PointStamped.*--tip-fields'):
         load_bags(tmp_path / 'planar', tip_topic='/arm/tip2d', expect_types=STANDARD_TYPES)

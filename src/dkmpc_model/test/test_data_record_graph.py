@@ -11,7 +11,7 @@ from rosbags.highlevel import AnyReader
 
 import dkmpc_testing
 from dkmpc_model.data.excitation import Excitation, ExcitationConfig
-from dkmpc_ros import conversions as rc
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
@@ -87,7 +87,7 @@ def test_recorder_loses_no_message_at_100_hz_per_topic(ros_node, launch, tmp_pat
     assert [m.point.x for _, m in msgs['/t1/tip']] == [float(k) for k in range(n)]
     assert [m.pressures_kpa[0] for _, m in msgs['/t1/cmd']] == [float(k) for k in range(n)]
     logs = np.array([log for log, _ in msgs['/t1/cmd']])
-    stamps = np.array([rc.stamp_ns(m) for _, m in msgs['/t1/cmd']])
+    stamps = np.array([cv.stamp_ns(m) for _, m in msgs['/t1/cmd']])
     assert np.all(logs >= stamps) and np.median(logs - stamps) < 0.1e9     # log time = receive time
     md = {t['topic_metadata']['name']: t['topic_metadata'] for t in meta['topics_with_message_count']}
     assert md['/t1/tip']['offered_qos_profiles'][0]['reliability'] == 'best_effort'
@@ -168,7 +168,7 @@ def test_excite_publishes_its_schedule_then_the_final_pressure(launch, tmp_path)
         np.testing.assert_allclose(m.pressures_kpa, sched.command(k))
     for _, m in cmds[30:]:
         np.testing.assert_allclose(m.pressures_kpa, [2.5] * 3)
-    st = np.array([rc.stamp_ns(m) for _, m in cmds])
+    st = np.array([cv.stamp_ns(m) for _, m in cmds])
     assert np.all(np.diff(st) > 0)                         # stamped in order (the rate: a timing, not tested)
 
 
@@ -197,8 +197,8 @@ def test_live_sim_excite_record_gives_the_expected_tuples(ros_node, launch, tmp_
     assert sim.alive(), sim.output()
     msgs = read_bag(bag)
     assert set(msgs) == {topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD), topics.resolved(topics.PRESSURE_STATE)}, rec.output()
-    tips = sorted(rc.stamp_ns(m) for _, m in msgs[topics.resolved(topics.TIP)])
-    first_cmd = min(rc.stamp_ns(m) for _, m in msgs[topics.resolved(topics.PRESSURE_CMD)])
+    tips = sorted(cv.stamp_ns(m) for _, m in msgs[topics.resolved(topics.TIP)])
+    first_cmd = min(cv.stamp_ns(m) for _, m in msgs[topics.resolved(topics.PRESSURE_CMD)])
     # expected: consecutive samples one tracker period apart, the later one after the first command
     expected = sum(1 for a, b in zip(tips, tips[1:]) if abs((b - a) - 50_000_000) < 1_000_000 and b > first_cmd)
     tr = load_bags(bag)

@@ -7,7 +7,7 @@ import torch
 from dkmpc_model.data.dataset import Segment, Trajectories
 from dkmpc_model.models.network import DeepKoopman, NetConfig
 from dkmpc_model.models.stability import project_stable, spectral_radius
-from dkmpc_model.training import deep as td
+from dkmpc_model.training import deep
 from dkmpc_model.training.pipeline import fit
 
 
@@ -47,9 +47,9 @@ def test_training_stores_a_stable_A_even_when_the_net_learnt_an_unstable_one(mon
         net = DeepKoopman(NetConfig(n_x=3, n_u=9, n_z=4, encoder_widths=(8,), decoder_widths=(8,)))
         with torch.no_grad():
             net.A.weight.copy_(torch.eye(4) * 1.0005)
-        return td.TrainResult(net, [], 1, 'test', 0.0)
+        return deep.TrainResult(net, [], 1, 'test', 0.0)
 
-    monkeypatch.setattr(td, 'train_deep', unstable_train)
+    monkeypatch.setattr(deep, 'train_deep', unstable_train)
     lines = []
     model, info, _ = fit('deep', trajs, trajs, progress=False, log=lines.append)
     assert spectral_radius(model.A) <= 1.0

@@ -112,16 +112,16 @@ def test_rbf_fit_on_simulator_data_beats_persistence(sim_splits):
 def write_sim_bag(path, n, seed):
     from dkmpc_model.data import message_fields as mf
     from dkmpc_model.data.bag_io import BagWriter, typestore
-    from dkmpc_ros import conversions as rc
+    from dkmpc_ros import conversions as cv
     BAG = typestore().types
     cmds, samples = sim_run(n, seed)
     with BagWriter(path, 'mcap') as w:
         for t, u in cmds:
             ns = int(round(t * 1e9))
-            w.write(topics.resolved(topics.PRESSURE_CMD), mf.COMMAND_TYPE, rc.pressure_command(u, ns, types=BAG), ns)
+            w.write(topics.resolved(topics.PRESSURE_CMD), mf.COMMAND_TYPE, cv.pressure_command(u, ns, types=BAG), ns)
         for s in samples:
             ns = int(round(s.stamp * 1e9))
-            w.write(topics.resolved(topics.TIP), mf.TIP_TYPE, rc.point_stamped(s.position, ns, 'chordata_base', types=BAG),
+            w.write(topics.resolved(topics.TIP), mf.TIP_TYPE, cv.point_stamped(s.position, ns, 'chordata_base', types=BAG),
                     int(round(s.available * 1e9)))
     return path
 
@@ -232,14 +232,14 @@ def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim
     epoch 8 (6 epochs), and the weights returned are epoch 3's, not the last."""
     import torch
 
-    from dkmpc_model.training import deep as td
+    from dkmpc_model.training import deep
     scores = iter([5.0, 3.0, 2.9985] + [3.5] * 20)
     snapshots = []
 
     def scripted(net, *args, **kw):
         snapshots.append({k: v.clone() for k, v in net.state_dict().items()})
-        return dict.fromkeys(td.TERMS, 0.0) | {'total': next(scores)}
-    monkeypatch.setattr(td, 'evaluate', scripted)
+        return dict.fromkeys(deep.TERMS, 0.0) | {'total': next(scores)}
+    monkeypatch.setattr(deep, 'evaluate', scripted)
     train, val, _ = sim_splits
     small = NetConfig(encoder_widths=(8,), decoder_widths=(8,))
     res = train_deep(train, val, train.fit_scalers(),

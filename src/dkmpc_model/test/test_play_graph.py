@@ -10,7 +10,7 @@ from rosbags.rosbag2 import Reader
 
 import dkmpc_testing
 from dkmpc_model.data import bag_io
-from dkmpc_ros import conversions as rc
+from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos, topics
 
 pytestmark = pytest.mark.graph
@@ -46,7 +46,7 @@ def sim_bag(tmp_path_factory):
         assert dkmpc_testing.wait_for_subscribers(node, pub, 2, timeout=30.0), rec.output()   # sim + record
         assert dkmpc_testing.spin_until(node, lambda: rec.output().count('recording /') == 3, 30.0), rec.output()
         for k in range(30):
-            pub.publish(rc.pressure_command([float(k % 10)] * 9, node.get_clock().now().nanoseconds))
+            pub.publish(cv.pressure_command([float(k % 10)] * 9, node.get_clock().now().nanoseconds))
             dkmpc_testing.spin_for(node, 0.1)
         rec.signal(signal.SIGINT)
         assert rec.wait(20) == 0, rec.output()

@@ -1,7 +1,7 @@
 """The one `main()` of every dkmpc node (Jazzy style).
 
     def main(args=None):
-        return run_node('ros2 run dkmpc_controller mpc', MPCNode, [MpcSettings], __doc__, args)
+        return run_node('ros2 run dkmpc_controller mpc', MPCNode, [MPCSettings], __doc__, args)
 
 - ``-h`` / ``--help`` prints the node's description and every parameter (type, default, range,
   meaning) and exits 0 before rclpy starts: no node, no publisher, no device is touched.

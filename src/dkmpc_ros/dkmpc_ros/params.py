@@ -1,6 +1,6 @@
 """Declare a settings dataclass as a node's parameters and read it back, validated (ROS glue).
 
-    self.settings = declare_settings(self, MpcSettings)      # -p horizon:=20, --params-file ...
+    self.settings = declare_settings(self, MPCSettings)      # -p horizon:=20, --params-file ...
 
 Every field becomes one parameter with its description, unit, range or choices, and read-only
 unless its metadata says read_only=False.  Values are typed by the settings (an integer where a

@@ -33,7 +33,8 @@ import dataclasses
 import difflib
 import math
 
-KINDS = ('bool', 'integer', 'double', 'string', 'double_array', 'integer_array', 'string_array')
+# the ROS parameter types a setting can have (its field's metadata 'type')
+PARAMETER_TYPES = ('bool', 'integer', 'double', 'string', 'double_array', 'integer_array', 'string_array')
 
 
 class SettingsError(ValueError):
@@ -44,10 +45,12 @@ def param(default, desc, *, lo=None, hi=None, unit='', choices=None, length=None
           required=None, required_by='backend', read_only=True, fixed=None, **extra):
     """A dataclass field with its documentation (see the module docstring)."""
     meta = dict(desc=desc, lo=lo, hi=hi, unit=unit, choices=tuple(choices) if choices else None,
-                length=length, type=type or kind_of(default), required=required,
+                length=length, type=type or parameter_type_of(default), required=required,
                 required_by=required_by, read_only=read_only, fixed=fixed, **extra)
     if meta['type'] is None:
         raise TypeError(f'param({default!r}, {desc!r}): a field without a default needs type=')
+    if meta['type'] not in PARAMETER_TYPES:
+        raise TypeError(f'param({default!r}, {desc!r}): type={meta["type"]!r} is none of {", ".join(PARAMETER_TYPES)}')
     if isinstance(default, list):
         return dataclasses.field(default_factory=lambda d=tuple(default): list(d), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -58,8 +61,8 @@ def section(cls, desc=''):
     return dataclasses.field(default_factory=cls, metadata=dict(section=True, desc=desc))
 
 
-def kind_of(value):
-    """The parameter kind of a default value (None for None)."""
+def parameter_type_of(value):
+    """The parameter type of a default value (None for None)."""
     if value is None:
         return None
     if isinstance(value, bool):
@@ -76,7 +79,7 @@ def kind_of(value):
         if value and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
             return 'integer_array'
         return 'double_array'
-    raise TypeError(f'no parameter kind for {value!r}')
+    raise TypeError(f'no parameter type for {value!r}')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +94,7 @@ class Leaf:
         return self.field.metadata
 
     @property
-    def kind(self):
+    def type(self):
         return self.field.metadata['type']
 
     def get(self, obj):
@@ -157,41 +160,41 @@ def _num(x):
 
 def coerce(name, meta, value):
     """The value in its field's type (an int where a float goes is fine), or SettingsError."""
-    kind = meta['type']
+    ptype = meta['type']
     if value is None:
         return None
     if hasattr(value, 'tolist'):              # numpy arrays / array.array from rclpy
         value = value.tolist()
-    if kind == 'bool':
+    if ptype == 'bool':
         if not isinstance(value, bool):
             raise SettingsError(f'{name} must be true or false, got {value!r}')
         return value
-    if kind == 'integer':
+    if ptype == 'integer':
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         if not (isinstance(value, int) and not isinstance(value, bool)):
             raise SettingsError(f'{name} must be an integer, got {value!r}')
         return value
-    if kind == 'double':
+    if ptype == 'double':
         if not _num(value):
             raise SettingsError(f'{name} must be a number, got {value!r}')
         return float(value)
-    if kind == 'string':
+    if ptype == 'string':
         if not isinstance(value, str):
             raise SettingsError(f'{name} must be a string, got {value!r}')
         return value
-    if _num(value) and kind in ('double_array', 'integer_array'):
+    if _num(value) and ptype in ('double_array', 'integer_array'):
         value = [value]                       # one number: one value for every channel / axis
     if not isinstance(value, (list, tuple)):
         raise SettingsError(f'{name} must be a list, e.g. [{value!r}], got {value!r}')
     value = list(value)
-    if kind == 'string_array':
+    if ptype == 'string_array':
         if not all(isinstance(v, str) for v in value):
             raise SettingsError(f'{name} must be a list of strings, got {value!r}')
         return value
     if not all(_num(v) for v in value):
         raise SettingsError(f'{name} must be a list of numbers, got {value!r}')
-    if kind == 'integer_array':
+    if ptype == 'integer_array':
         if not all(float(v).is_integer() for v in value):
             raise SettingsError(f'{name} must be a list of integers, got {value!r}')
         return [int(v) for v in value]

@@ -29,10 +29,15 @@ class Demo:
 def test_leaves_flatten_sections_in_field_order():
     assert names(Demo) == ['backend', 'rate_hz', 'horizon', 'vent', 'max_kpa', 'xyz', 'gain', 'serial.port',
                            'serial.baudrate']
-    kinds = {leaf.name: leaf.kind for leaf in leaves(Demo)}
+    kinds = {leaf.name: leaf.type for leaf in leaves(Demo)}
     assert kinds == {'backend': 'string', 'rate_hz': 'double', 'horizon': 'integer', 'vent': 'bool',
                      'max_kpa': 'double_array', 'xyz': 'double_array', 'gain': 'double',
                      'serial.port': 'string', 'serial.baudrate': 'integer'}
+
+
+def test_a_parameter_type_that_ros_does_not_have_is_refused_where_the_field_is_written():
+    with pytest.raises(TypeError, match="type='float' is none of bool, integer, double"):
+        param(None, 'a typo of double', type='float')
 
 
 def test_values_are_coerced_to_their_type():
