@@ -33,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 

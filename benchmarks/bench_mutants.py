@@ -93,8 +93,8 @@ MUTANTS = [
     Mutant('qos: latched topics volatile', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('                     durability=DurabilityPolicy.TRANSIENT_LOCAL)', '                     durability=DurabilityPolicy.VOLATILE)')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
     Mutant('record: latched when any publisher is', 'src/dkmpc_model/dkmpc_model/record_cli.py', [('latched = bool(endpoints) and all(', 'latched = bool(endpoints) and any(')], ['src/dkmpc_model/test/test_data_record_graph.py', '-k', 'subscription_qos']),
     Mutant('encoder: max_batch off by one', 'src/dkmpc_model/dkmpc_model/encoder_node.py', [('if n > limit:', 'if n > limit + 1:')], ['src/dkmpc_model/test/test_model_encoder_graph.py', '-k', 'round_trip']),
-    Mutant('arm geometry: the bowl flatter', 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py', [('BOWL_CURVATURE_M = 0.6 ', 'BOWL_CURVATURE_M = 0.7 ')], ['src/dkmpc_ros/test/test_arm_geometry.py']),
-    Mutant('arm geometry: the millimetre rule without the distance', 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py', [('if not float(np.linalg.norm(p)) > MM_AS_M_MIN_M:', 'if False:')], ['src/dkmpc_ros/test/test_arm_geometry.py']),
+    Mutant('arm geometry: the bowl flatter', 'src/dkmpc_common/dkmpc_common/arm_geometry.py', [('BOWL_CURVATURE_M = 0.6 ', 'BOWL_CURVATURE_M = 0.7 ')], ['src/dkmpc_common/test/test_arm_geometry.py']),
+    Mutant('arm geometry: the millimetre rule without the distance', 'src/dkmpc_common/dkmpc_common/arm_geometry.py', [('if not float(np.linalg.norm(p)) > MM_AS_M_MIN_M:', 'if False:')], ['src/dkmpc_common/test/test_arm_geometry.py']),
     Mutant('tracker: never stale', 'src/chordata_driver/chordata_driver/tracker_core.py', [('return self.last_arrival is None or now - self.last_arrival > self.stale_after_s', 'return self.last_arrival is None')], ['src/chordata_driver/test/test_driver_tracker.py', '-k', 'frame_rate']),
     # -- the valve driver and its serial protocol ------------------------------------------------
     Mutant('valves: watchdog comparison inverted', 'src/chordata_driver/chordata_driver/valve_core.py', [('if age > self.limits.watchdog_timeout_s:', 'if age < self.limits.watchdog_timeout_s:')], [VALVE_T]),
@@ -129,7 +129,7 @@ def default(name, code, edit, yaml=None, yaml_edit=None, tests=()):
                   also=[(yaml, [yaml_edit])] if yaml else [])
 
 
-ARM_GEO = 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py'
+ARM_GEO = 'src/dkmpc_common/dkmpc_common/arm_geometry.py'
 BOX_TESTS = [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published',
              CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']
 
@@ -176,7 +176,7 @@ DEFAULT_MUTANTS = [
             ('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,'),
             tests=[SIM_TIME + 'test_the_command_stream_qos']),
     # -- the tracker (tracker.yaml) ---------------------------------------------------------------------
-    # the plausibility box has one home (dkmpc_ros/arm_geometry.py): the tracker and the reference node change together
+    # the plausibility box has one home (dkmpc_common/arm_geometry.py): the tracker and the reference node change together
     box_default('plausible.max_m z 0.8 -> 1.0 m', ('PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)', 'PLAUSIBLE_MAX_M = (0.6, 0.6, 1.0)'),
                 ('max_m: [0.6, 0.6, 0.8]', 'max_m: [0.6, 0.6, 1.0]')),
     box_default('plausible.min_m x, y -0.6 -> -0.7 m', ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.7, -0.7, -0.3)'),

@@ -11,8 +11,8 @@ import time
 import rclpy
 from rosgraph_msgs.msg import Clock
 
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_ros.processes import Process
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tools' / 'testing'))

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_share_directory
 
+from dkmpc_common.params_files import read_params_file
+from dkmpc_common.settings import check_value, leaves, unknown_error
 from dkmpc_controller.settings import MpcNodeSettings
-from dkmpc_ros.params_files import read_params_file
-from dkmpc_ros.settings import check_value, leaves, unknown_error
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location('gen_config', ROOT / 'tools' / 'gen_config.py')

@@ -14,9 +14,9 @@ from ament_index_python.packages import get_package_share_directory
 
 import dkmpc_testing
 from chordata_driver.settings import TrackerSettings, ValveSettings
+from dkmpc_common.params_files import read_params_file
+from dkmpc_common.settings import check_value, leaves
 from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
-from dkmpc_ros.params_files import read_params_file
-from dkmpc_ros.settings import check_value, leaves
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = '| default | value | unit | protects | pinned by |'

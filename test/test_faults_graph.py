@@ -13,7 +13,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,7 +8,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 

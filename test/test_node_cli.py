@@ -8,11 +8,11 @@ from chordata_driver.check_node import CheckSettings
 from chordata_driver.settings import TrackerSettings, ValveSettings
 from chordata_sim.config import SimConfig
 from chordata_sim.sim_node import SimNodeSettings
+from dkmpc_common import topics
+from dkmpc_common.settings import names
 from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings, VizSettings
 from dkmpc_model.data.excitation import ExciteSettings
 from dkmpc_model.encoder_node import EncoderSettings
-from dkmpc_ros import topics
-from dkmpc_ros.settings import names
 
 NODES = {
     ('chordata_sim', 'sim'): [SimNodeSettings, SimConfig],

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import two_hosts
 
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 

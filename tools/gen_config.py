@@ -74,7 +74,7 @@ COMMENTED: dict = {}
 
 def generated():
     """{path under src/: the file's text} from the dataclasses' defaults."""
-    from dkmpc_ros.params_files import render_params_file
+    from dkmpc_common.params_files import render_params_file
     return {rel: render_params_file([cls() for cls in classes], _header(header), commented=COMMENTED.get(rel, ()))
             for rel, (_node, classes, header) in defaults_files().items()}
 

@@ -13,6 +13,7 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>dkmpc_msgs</exec_depend>
+  <exec_depend>dkmpc_common</exec_depend>
   <exec_depend>dkmpc_ros</exec_depend>
   <exec_depend>dkmpc_model</exec_depend>
   <exec_depend>chordata_sim</exec_depend>

@@ -11,6 +11,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>dkmpc_msgs</exec_depend>
+  <exec_depend>dkmpc_common</exec_depend>
   <exec_depend>dkmpc_ros</exec_depend>
   <exec_depend>chordata_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

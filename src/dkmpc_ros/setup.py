@@ -15,8 +15,8 @@ setup(
     zip_safe=True,
     maintainer='dkmpc developers',
     maintainer_email='dkmpc@example.org',
-    description='The ROS glue every dkmpc node uses: settings as parameters, message <-> numpy, QoS by role, '
-                'the node main, the process harness.',
+    description='The rclpy glue every dkmpc node uses: settings declared as parameters, QoS by role, the node main, '
+                'the process harness.',
     license='Apache-2.0',
     entry_points={'console_scripts': []},
 )

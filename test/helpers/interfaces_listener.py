@@ -8,9 +8,9 @@ import rclpy
 from geometry_msgs.msg import Point
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from dkmpc_common import topics
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_msgs.srv import Decode, Encode
-from dkmpc_ros import topics
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 TIMEOUT = 30.0

@@ -4,9 +4,9 @@ from geometry_msgs.msg import PointStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
 
 NAME = 'chordata_sim: simulator'
 

@@ -20,10 +20,10 @@ from chordata_driver import calibration as cal
 from chordata_driver.arm_protocol import HARD_MAX_KPA, run_plan
 from chordata_driver.ros_arm import RosArm, read_bag
 from chordata_driver.settings import ArmToolSettings
-from dkmpc_ros import topics
+from dkmpc_common import topics
+from dkmpc_common.settings import param
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
-from dkmpc_ros.settings import param
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Quaternions and the rigid transform camera -> chordata_base (no rclpy): the tracker's geometry."""
 import numpy as np
 
-from dkmpc_ros.arm_geometry import fmt_vector
+from dkmpc_common.arm_geometry import fmt_vector
 
 
 def quat_normalized(q, what='quaternion'):

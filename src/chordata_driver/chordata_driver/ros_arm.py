@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from chordata_driver.arm_protocol import Recording
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 
 class RosArm:
@@ -30,7 +30,7 @@ class RosArm:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def _on_tip(self, msg):
-        from dkmpc_ros import conversions as cv
+        from dkmpc_common import conversions as cv
         if msg.header.frame_id != self.frame_id:
             self.wrong_frame += 1
             self.last_wrong_frame = msg.header.frame_id
@@ -38,7 +38,7 @@ class RosArm:
         self.recording.tips.append((cv.stamp_s(msg), cv.point_to_array(msg.point)))
 
     def command(self, p):
-        from dkmpc_ros import conversions as cv
+        from dkmpc_common import conversions as cv
         p = np.asarray(p, dtype=float)
         t = self.now()
         self.recording.commands.append((t, p.copy()))

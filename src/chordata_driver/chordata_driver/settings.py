@@ -16,9 +16,9 @@ from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_modbus import ModbusTransport
 from chordata_driver.valve_transports import NullTransport, SerialTransport, ValveTransport
-from dkmpc_ros import topics
-from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume
-from dkmpc_ros.settings import param, section
+from dkmpc_common import topics
+from dkmpc_common.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume
+from dkmpc_common.settings import param, section
 
 CAMERAS = ('mtc', 'udp')
 
@@ -53,7 +53,7 @@ class TrackerClock:
 
 @dataclass
 class Plausible:
-    # the box of dkmpc_ros.arm_geometry (a tip outside it is a unit or calibration mistake, never the arm);
+    # the box of dkmpc_common.arm_geometry (a tip outside it is a unit or calibration mistake, never the arm);
     # changeable while the tracker runs (ros2 param set /tracker plausible.max_m ...): the next frame is judged by it
     min_m: list = param(list(PLAUSIBLE_MIN_M), 'lowest plausible tip in chordata_base [x, y, z]; a tip outside '
                         'min_m..max_m is not published (diagnostics warn)', length=3, unit='m', read_only=False)

@@ -20,8 +20,8 @@ from chordata_driver.rigid_transform import (  # noqa: F401
     unit_quaternion,
 )
 from chordata_driver.tracker_clock import ClockMapper
-from dkmpc_ros.arm_geometry import PlausibleVolume, fmt_vector, read_as_millimetres
-from dkmpc_ros.conversions import ERROR, OK, WARN
+from dkmpc_common.arm_geometry import PlausibleVolume, fmt_vector, read_as_millimetres
+from dkmpc_common.conversions import ERROR, OK, WARN
 
 
 @dataclass

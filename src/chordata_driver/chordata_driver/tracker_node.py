@@ -20,9 +20,10 @@ from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import TransitionCallbackReturn
 
 from chordata_driver.settings import TrackerSettings, build_tracker
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos, topics
-from dkmpc_ros.arm_geometry import PlausibleVolume
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
+from dkmpc_common.arm_geometry import PlausibleVolume
+from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 

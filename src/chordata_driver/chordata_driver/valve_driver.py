@@ -13,7 +13,7 @@ import numpy as np
 
 from chordata_driver.valve_core import ValveSafetyCore, Verdict
 from chordata_driver.valve_transports import LinkLost
-from dkmpc_ros.conversions import ERROR, OK, WARN
+from dkmpc_common.conversions import ERROR, OK, WARN
 
 LINK_DOWN_AFTER = 5        # writes in a row without an answer: the link is down (ERROR)
 

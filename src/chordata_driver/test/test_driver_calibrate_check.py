@@ -10,7 +10,7 @@ from chordata_driver import bringup_check as bc
 from chordata_driver import calibration as cal
 from chordata_driver.arm_protocol import Recording, SimArm, Step, run_plan
 from chordata_driver.tracker_core import RigidTransform, quat_to_matrix
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 sim_mod = pytest.importorskip('chordata_sim.simulator')
 
@@ -69,9 +69,9 @@ def test_calibration_needs_a_segment_and_refuses_a_mirrored_one():
 def test_calibration_from_a_bag_and_the_calibrate_cli(tmp_path, launch):
     """The same recording written as a rosbag2 bag (as `ros2 bag record` would) and read back by
     `ros2 run chordata_driver calibrate -p bag:=...`: the params file it writes is the tracker's."""
+    from dkmpc_common import conversions as cv
+    from dkmpc_common.params_files import read_params_file
     from dkmpc_model.data.bag_io import BagWriter, typestore
-    from dkmpc_ros import conversions as cv
-    from dkmpc_ros.params_files import read_params_file
     rec, _ = calibration_recording(2)
     t0 = 1.7e9
     ts = typestore()

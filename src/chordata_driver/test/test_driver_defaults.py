@@ -25,9 +25,9 @@ from chordata_driver.tracker_core import Frame
 from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
 from dkmpc_testing import spin_both
 
 RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)

@@ -18,9 +18,9 @@ import dkmpc_testing
 from chordata_driver import serial_protocol as sp
 from chordata_driver.testing.fake_valve_mcu import FakeValveMCU, RandomFaults
 from chordata_driver.udp_backend import format_datagram
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
 
 CONFIG = os.path.join(get_package_share_directory('chordata_driver'), 'config')
 MAX_KPA, RATE, STEP_DT = 30.0, 100.0, 0.02     # STEP_DT = 1 / rate_hz: at most 2 kPa per frame

@@ -15,9 +15,10 @@ from rclpy.qos import qos_profile_sensor_data
 import dkmpc_testing
 from chordata_driver import serial_protocol as sp
 from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos, topics
+from dkmpc_ros import qos
 
 ROS2 = Path(__file__).resolve().parents[3] / 'tools' / 'bin' / 'ros2'
 

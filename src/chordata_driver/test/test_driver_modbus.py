@@ -13,7 +13,7 @@ from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_modbus import ModbusTransport
 from chordata_driver.valve_transports import TransportError
-from dkmpc_ros.conversions import ERROR, WARN
+from dkmpc_common.conversions import ERROR, WARN
 
 DEVICE_ID = 3
 SETPOINTS_AT, MEASURED_AT = 10, 40

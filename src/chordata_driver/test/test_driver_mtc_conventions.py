@@ -16,9 +16,9 @@ from chordata_driver.mtc_backend import MTCError, MtcTrackerBackend
 from chordata_driver.settings import TrackerSettings, build_tracker
 from chordata_driver.tracker_core import WARN, ClockMapper, RigidTransform, TrackerCore, quat_to_matrix
 from chordata_driver.udp_backend import UdpTrackerBackend, format_datagram
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
-from dkmpc_ros.settings import from_flat
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
+from dkmpc_common.settings import from_flat
 from dkmpc_testing import node_params as params
 from dkmpc_testing import spin_both
 

@@ -15,10 +15,10 @@ from chordata_driver.testing.fake_valve_mcu import FakeValveMCU
 from chordata_driver.tracker_node import TrackerNode
 from chordata_driver.udp_backend import format_datagram
 from chordata_driver.valves_node import ValvesNode
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
+from dkmpc_common.settings import SettingsError, from_flat, validate
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
-from dkmpc_ros.settings import SettingsError, from_flat, validate
 from dkmpc_testing import node_params as params
 from dkmpc_testing import spin_both
 

@@ -9,7 +9,7 @@ from chordata_driver import serial_protocol as sp
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_transports import SerialTransport
-from dkmpc_ros.conversions import ERROR, WARN
+from dkmpc_common.conversions import ERROR, WARN
 
 
 def test_serial_device_unplugged_and_back(valve_device, tmp_path):

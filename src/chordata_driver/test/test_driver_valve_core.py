@@ -8,7 +8,7 @@ from chordata_driver import serial_protocol as sp
 from chordata_driver.valve_core import ValveLimits, ValveSafetyCore
 from chordata_driver.valve_driver import ValveDriver
 from chordata_driver.valve_transports import NullTransport, SerialTransport, TransportError
-from dkmpc_ros.conversions import ERROR, OK, WARN
+from dkmpc_common.conversions import ERROR, OK, WARN
 
 
 def core(**kw):

@@ -14,7 +14,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from dkmpc_ros.settings import SettingsError, param, section, validate
+from dkmpc_common.settings import SettingsError, param, section, validate
 
 from .rod_config import RodConfig
 
@@ -27,7 +27,7 @@ class ConfigError(SettingsError):
 
 
 def _p(default, desc, lo=None, hi=None, unit='', estimate=True, length=None):
-    """A documented field (dkmpc_ros.settings.param) that also says whether its value is an estimate."""
+    """A documented field (dkmpc_common.settings.param) that also says whether its value is an estimate."""
     return param(default, desc, lo=lo, hi=hi, unit=unit, length=length, estimate=estimate)
 
 

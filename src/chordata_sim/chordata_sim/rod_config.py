@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dkmpc_ros.settings import param
+from dkmpc_common.settings import param
 
 N_SEGMENTS = 3
 

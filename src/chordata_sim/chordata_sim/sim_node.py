@@ -4,7 +4,7 @@ Subscribes the pressure commands, publishes the tracked tip at the tracker rate 
 dropped frame), the pressure state, /diagnostics, optionally /clock (real_time_factor > 1: the
 others run with use_sim_time:=true) and a MarkerArray of the backbone.  The physics is
 chordata_sim.simulator.Simulator; the parameters are SimNodeSettings below and the physical ones
-SimConfig's documented fields, declared through dkmpc_ros; config/sim.yaml holds the defaults.
+SimConfig's documented fields, declared through dkmpc_ros (dkmpc_ros.params); config/sim.yaml holds the defaults.
 """
 import math
 import sys
@@ -17,12 +17,13 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
+from dkmpc_common.settings import param
 from dkmpc_msgs.msg import PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos, topics
+from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
-from dkmpc_ros.settings import param
 
 from .config import SimConfig
 from .simulator import PLANTS, Simulator

@@ -3,13 +3,13 @@
 Static (steady state for constant pressures in 0-40 kPa): a thin bowl below the base.  Lateral
 reach r = hypot(x, y) up to 120.5 mm opposite a bellows (the reachable set of a segment's
 bending moments is a hexagon), at least 102.7 mm in every direction; z between 427 and 450 mm
-and, at a given r, within a few mm of the bowl z(r) = 450 mm - r^2 / 600 mm (dkmpc_ros.arm_geometry.bowl_z).
+and, at a given r, within a few mm of the bowl z(r) = 450 mm - r^2 / 600 mm (dkmpc_common.arm_geometry.bowl_z).
 Dynamic (transients: the lightly damped arm overshoots): within 220 mm laterally and never
 further than the backbone length (450 mm) from the base.
 """
 import numpy as np
 
-from dkmpc_ros.arm_geometry import LENGTH_M, bowl_z
+from dkmpc_common.arm_geometry import LENGTH_M, bowl_z
 
 STATIC_LATERAL_MAX_M = 0.1205
 STATIC_LATERAL_INSCRIBED_M = 0.1027

@@ -12,8 +12,8 @@ from visualization_msgs.msg import MarkerArray
 import dkmpc_testing
 from chordata_sim.config import SimConfig
 from chordata_sim.simulator import Simulator
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 PARAMS = os.path.join(get_package_share_directory('chordata_sim'), 'config', 'sim.yaml')

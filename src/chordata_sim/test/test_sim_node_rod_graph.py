@@ -7,8 +7,8 @@ from visualization_msgs.msg import MarkerArray
 
 import dkmpc_testing
 from chordata_sim.simulator import Simulator
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 

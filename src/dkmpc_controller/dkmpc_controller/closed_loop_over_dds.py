@@ -14,8 +14,9 @@ import time
 
 import numpy as np
 
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos, topics
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
+from dkmpc_ros import qos
 from dkmpc_ros.processes import ExecutableNotFound, Process, loopback_env
 
 from .closed_loop_result import ClosedLoopResult

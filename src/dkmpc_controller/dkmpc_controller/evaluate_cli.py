@@ -60,8 +60,8 @@ def load_settings(config, sets, model_path):
     Returns (MpcNodeSettings, the parameter files in order)."""
     import yaml
 
-    from dkmpc_ros.params_files import from_params_files
-    from dkmpc_ros.settings import SettingsError
+    from dkmpc_common.params_files import from_params_files
+    from dkmpc_common.settings import SettingsError
 
     from .settings import MpcNodeSettings
     files = [f for f in (default_config_path(), config) if f is not None]

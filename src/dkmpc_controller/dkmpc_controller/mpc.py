@@ -23,9 +23,9 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from dkmpc_common.arm_geometry import PlausibleVolume, read_as_millimetres
+from dkmpc_common.settings import from_flat, param
 from dkmpc_model.models.state import StateBuffer, StateSpec
-from dkmpc_ros.arm_geometry import PlausibleVolume, read_as_millimetres
-from dkmpc_ros.settings import from_flat, param
 
 from .condense import Condensed, MPCProblem, as_diag, clip
 from .estimator import (
@@ -138,7 +138,7 @@ class MPCConfig:
 
     def check(self):
         """ValueError naming the field where a choice is unknown or the fields contradict each other (the
-        ranges of single fields are the parameters' own, checked by dkmpc_ros.settings).  Run when the
+        ranges of single fields are the parameters' own, checked by dkmpc_common.settings).  Run when the
         config is made and again by KoopmanMPC, for a config changed after it was made."""
         for name, choices in (('solver', BACKENDS), ('offset_free', OFFSET_FREE), ('delay_source', DELAY_SOURCES),
                               ('cost', COSTS), ('q_scaling', ('latent', 'none'))):

@@ -28,9 +28,10 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos, topics
+from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 

@@ -6,9 +6,9 @@ checked against it in the tests.  ReferenceSettings are the reference node's.
 """
 from dataclasses import dataclass, fields
 
-from dkmpc_ros import topics
-from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M
-from dkmpc_ros.settings import param, section
+from dkmpc_common import topics
+from dkmpc_common.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M
+from dkmpc_common.settings import param, section
 
 from .mpc import MPCConfig
 from .trajectories import DEFAULTS

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume, bowl_z, read_as_millimetres
+from dkmpc_common.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume, bowl_z, read_as_millimetres
 
 NAMES = ('O', 'T', 'H', 'U', 'targets', 'circle', 'figure8', 'steps')
 CURVES = ('circle', 'figure8')

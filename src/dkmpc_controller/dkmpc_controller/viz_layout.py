@@ -10,7 +10,7 @@ import json
 
 import foxglove.layouts as fl
 
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 CHANNELS = 9      # Chordata's; more channels show in the raw message panels
 PALETTE = ['#1f77b4', '#ff7f0e', '#2ca02c', '#d62728', '#9467bd', '#8c564b', '#e377c2', '#7f7f7f', '#bcbd22']

@@ -21,8 +21,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import Marker, MarkerArray
 
+from dkmpc_common import conversions as cv
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
-from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
+from dkmpc_common import topics
 from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.testing.fake_model import MECHANICS, FakeKoopmanModel
-from dkmpc_ros import topics
 
 
 def make_loop(**kw):

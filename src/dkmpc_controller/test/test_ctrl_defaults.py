@@ -17,12 +17,12 @@ import pytest
 from ament_index_python.packages import get_package_share_directory
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from dkmpc_common import topics
+from dkmpc_common.params_files import from_params_files
 from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import KoopmanMPC
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.settings import MpcNodeSettings
-from dkmpc_ros import topics
-from dkmpc_ros.params_files import from_params_files
 
 TRAIN_LO, TRAIN_HI = np.array([-0.05, -0.05, 0.38]), np.array([0.05, 0.05, 0.45])   # the model's tip range, m
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -97,9 +97,9 @@ def sim_time_run(tmp_path_factory):
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
 
+    from dkmpc_common import conversions as cv
     from dkmpc_controller.mpc_node import MPCNode
     from dkmpc_msgs.msg import ControllerStatus, PressureCommand
-    from dkmpc_ros import conversions as cv
     from dkmpc_ros import qos
 
     class Watched(MPCNode):

@@ -10,7 +10,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 from dkmpc_testing import write_rbf_artifact
 
 RELIABLE = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -95,9 +95,9 @@ def test_the_reference_publishes_the_new_path_when_its_trajectory_changes(ros_no
     from nav_msgs.msg import Path
     from rclpy.qos import DurabilityPolicy
 
+    from dkmpc_common.conversions import path_to_arrays
     from dkmpc_controller.reference_node import ReferenceNode
     from dkmpc_controller.trajectories import make_trajectory
-    from dkmpc_ros.conversions import path_to_arrays
     paths = []
     ros_node.create_subscription(Path, topics.REFERENCE, paths.append, QoSProfile(
         depth=5, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))

@@ -7,7 +7,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -31,7 +31,7 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
     from nav_msgs.msg import Path
     from std_msgs.msg import String
 
-    from dkmpc_ros import conversions as cv
+    from dkmpc_common import conversions as cv
     model = write_rbf_artifact(tmp_path / 'm.npz')
     # a fake encoder identity naming ANOTHER model id (latched, as the encoder node): the node must warn
     info_pub = ros_node.create_publisher(String, topics.resolved(topics.MODEL_INFO), LATCHED)
@@ -108,8 +108,8 @@ def test_mpc_node_plans_vents_on_pose_timeout_counts_nans_and_checks_the_model_i
 def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
     from nav_msgs.msg import Path
 
+    from dkmpc_common.conversions import path_to_arrays
     from dkmpc_controller.reference_track import ReferenceTrack
-    from dkmpc_ros.conversions import path_to_arrays
     path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     t_start = ros_node.get_clock().now().nanoseconds * 1e-9
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=T',
@@ -132,8 +132,8 @@ def test_reference_node_publishes_a_latched_stamped_path(ros_node, launch):
 def test_reference_node_repeats_laps_back_to_back(ros_node, launch):
     from nav_msgs.msg import Path
 
+    from dkmpc_common.conversions import path_to_arrays
     from dkmpc_controller.reference_track import ReferenceTrack
-    from dkmpc_ros.conversions import path_to_arrays
     path_to_track = lambda msg: ReferenceTrack(*path_to_arrays(msg))
     got = []
     ros_node.create_subscription(Path, topics.resolved(topics.REFERENCE), got.append, LATCHED)
@@ -175,7 +175,7 @@ def test_mpc_node_over_its_time_limit_falls_back_and_says_so(ros_node, launch, t
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Path
 
-    from dkmpc_ros import conversions as cv
+    from dkmpc_common import conversions as cv
     write_rbf_artifact(tmp_path / 'm.npz')
     rec = Recorder(ros_node)
     path_pub = ros_node.create_publisher(Path, topics.resolved(topics.REFERENCE), LATCHED)
@@ -205,7 +205,7 @@ def test_mpc_with_sim_time_waits_for_the_clock(ros_node, launch, tmp_path):
     from geometry_msgs.msg import PointStamped
     from rosgraph_msgs.msg import Clock
 
-    from dkmpc_ros import conversions as cv
+    from dkmpc_common import conversions as cv
     write_rbf_artifact(tmp_path / 'm.npz')
     rec = Recorder(ros_node)
     tip_pub = ros_node.create_publisher(PointStamped, topics.resolved(topics.TIP), qos_profile_sensor_data)
@@ -234,8 +234,8 @@ def test_reference_node_on_sim_time_stamps_its_laps_from_the_first_clock(ros_nod
     from nav_msgs.msg import Path
     from rosgraph_msgs.msg import Clock
 
-    from dkmpc_ros import conversions as cv
-    from dkmpc_ros.conversions import path_to_arrays
+    from dkmpc_common import conversions as cv
+    from dkmpc_common.conversions import path_to_arrays
     got = []
     ros_node.create_subscription(Path, topics.resolved(topics.REFERENCE), got.append, LATCHED)
     clock_pub = ros_node.create_publisher(Clock, '/clock', 10)

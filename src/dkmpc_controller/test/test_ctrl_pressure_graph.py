@@ -12,7 +12,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 
@@ -47,8 +47,8 @@ class Watch:
     def __init__(self, node):
         from geometry_msgs.msg import PointStamped
 
+        from dkmpc_common import conversions as cv
         from dkmpc_msgs.msg import ControllerStatus, PressureCommand
-        from dkmpc_ros import conversions as cv
         self.node = node
         self.cmds, self.status, self.tips = {}, [], []   # cmds: stamp ns -> kPa; status: (t, stamp ns, msg)
         stamp = lambda m: cv.time_to_ns(m.header.stamp)
@@ -88,7 +88,7 @@ def start_mpc(launch, model, *extra):
 def publish_setpoint(node, xyz):
     from nav_msgs.msg import Path
 
-    from dkmpc_ros import conversions as cv
+    from dkmpc_common import conversions as cv
     pub = node.create_publisher(Path, topics.resolved(topics.REFERENCE), LATCHED)
     t_ns = node.get_clock().now().nanoseconds
     pub.publish(cv.path([t_ns * 1e-9], [list(map(float, xyz))], t_ns, 'chordata_base'))

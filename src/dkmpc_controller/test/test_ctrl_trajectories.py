@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
+from dkmpc_common.arm_geometry import bowl_z
 from dkmpc_controller.reference_track import ReferenceTrack
 from dkmpc_controller.trajectories import DEFAULTS, NAMES, load_csv, make_trajectory
-from dkmpc_ros.arm_geometry import bowl_z
 
 
 def test_interpolates_holds_before_and_after():

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import dkmpc_testing
+from dkmpc_common import topics
 from dkmpc_controller import viz_scene as vs
 from dkmpc_controller.viz_layout import layout_json
-from dkmpc_ros import topics
 
 LAYOUT = Path(__file__).resolve().parents[1] / 'config' / 'foxglove_layout.json'
 SERVED = {'/viz/tip', '/viz/reference', '/viz/backbone', '/viz/tf', '/viz/tracking', topics.resolved(topics.PRESSURE_CMD),
@@ -86,8 +86,8 @@ class Client(threading.Thread):
 
 @pytest.mark.graph
 def test_viz_advertises_its_channels_and_streams_while_the_sim_runs(ros_node, launch):
+    from dkmpc_common import conversions as cv
     from dkmpc_msgs.msg import ControllerStatus, PressureCommand
-    from dkmpc_ros import conversions as cv
     from dkmpc_ros import qos
     launch('chordata_sim', 'sim', '--ros-args', '-p', 'publish_markers:=true')
     launch('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O')

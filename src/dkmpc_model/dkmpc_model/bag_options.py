@@ -1,7 +1,7 @@
 """The bag options `train` and `score` share: the topics and, for other message types, the fields."""
+from dkmpc_common import topics
 from dkmpc_model.data import message_fields as mf
 from dkmpc_model.data.loading import STANDARD_TYPES, load_bags
-from dkmpc_ros import topics
 
 
 def field_list(text: str) -> list:

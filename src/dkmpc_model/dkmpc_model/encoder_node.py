@@ -28,15 +28,16 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import String
 
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
+from dkmpc_common.settings import SettingsError, param
 from dkmpc_model.models.koopman_model import load_model
 from dkmpc_model.models.model_file import ModelFileError
 from dkmpc_model.models.state import StateSpec
 from dkmpc_msgs.srv import Decode, Encode
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos, topics
+from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
-from dkmpc_ros.settings import SettingsError, param
 
 
 @dataclass

@@ -16,9 +16,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+from dkmpc_common import conversions as cv
 from dkmpc_model.data.excitation import Excitation, ExciteSettings
 from dkmpc_msgs.msg import PressureCommand
-from dkmpc_ros import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings

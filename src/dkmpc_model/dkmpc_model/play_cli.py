@@ -12,8 +12,8 @@ import signal
 import sys
 import time
 
+from dkmpc_common import topics
 from dkmpc_model.data import playback
-from dkmpc_ros import topics
 
 CLOCK_HZ = 40.0     # ros2 bag play's default --clock rate
 

@@ -19,8 +19,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+from dkmpc_common import topics
 from dkmpc_model.data import bag_io
-from dkmpc_ros import topics
 
 DEFAULT_TOPICS = (topics.TIP, topics.PRESSURE_CMD, topics.PRESSURE_STATE)
 

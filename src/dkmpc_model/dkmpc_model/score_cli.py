@@ -9,11 +9,11 @@ import json
 import sys
 from pathlib import Path
 
+from dkmpc_common import topics
 from dkmpc_model.bag_options import add_topic_options
 from dkmpc_model.models.koopman_model import load_model
 from dkmpc_model.models.model_file import ModelFileError
 from dkmpc_model.training.scoring import ScoringError, format_table, score
-from dkmpc_ros import topics
 
 
 def build_parser():

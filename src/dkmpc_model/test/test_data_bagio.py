@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import yaml
 
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_model.data import bag_io
 from dkmpc_model.data import message_fields as mf
 from dkmpc_model.data.bag_io import typestore
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
 
-BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
+BAG = typestore().types   # rosbags message classes (dkmpc_common.conversions types=)
 
 
 def rosidl_hash(pkg, name):

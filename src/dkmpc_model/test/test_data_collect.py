@@ -5,12 +5,12 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from chordata_sim.config import SimConfig
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_model.collect_sim_cli import main
 from dkmpc_model.data.collect_sim import collect, load_excite_config
 from dkmpc_model.data.excitation import Excitation, ExcitationConfig, ExcitationError
 from dkmpc_model.data.loading import load_bags
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
 
 T0 = 1_800_000_000_000_000_000
 

@@ -3,16 +3,16 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_model.data import message_fields as mf
 from dkmpc_model.data.bag_io import BagWriter, register_package, typestore
 from dkmpc_model.data.dataset import DatasetError, Segment, Trajectories
 from dkmpc_model.data.loading import STANDARD_TYPES, align_samples, load_bags
 from dkmpc_model.data.splits import split_blocks
 from dkmpc_model.models.scaling import ScalingWarning
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
 
-BAG = typestore().types   # rosbags message classes (dkmpc_ros.conversions types=)
+BAG = typestore().types   # rosbags message classes (dkmpc_common.conversions types=)
 
 TIP, CMD = topics.resolved(topics.TIP), topics.resolved(topics.PRESSURE_CMD)
 T0 = 1_700_000_000_000_000_000      # an epoch-like start, ns

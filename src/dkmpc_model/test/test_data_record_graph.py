@@ -10,9 +10,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from rosbags.highlevel import AnyReader
 
 import dkmpc_testing
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_model.data.excitation import Excitation, ExcitationConfig
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import dkmpc_testing
+from dkmpc_common import topics
 from dkmpc_model.models.koopman_model import KoopmanModel
-from dkmpc_ros import topics
 
 pytestmark = pytest.mark.graph
 

@@ -3,11 +3,11 @@ bag through training to the model file and the controller's state."""
 import numpy as np
 import pytest
 
+from dkmpc_common import topics
 from dkmpc_model.data.dataset import DatasetError, Segment, Trajectories
 from dkmpc_model.data.loading import align_samples, load_bags
 from dkmpc_model.models.koopman_model import load_model
 from dkmpc_model.models.state import StateSpec, stack_state, with_state
-from dkmpc_ros import topics
 
 PT = topics.resolved(topics.PRESSURE_STATE)
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from chordata_sim.simulator import Simulator
+from dkmpc_common import topics
 from dkmpc_model.data.dataset import Segment, Trajectories
 from dkmpc_model.data.splits import split_blocks
 from dkmpc_model.models.koopman_model import KoopmanModel, load_model
@@ -16,7 +17,6 @@ from dkmpc_model.training.deep import TrainConfig, train_deep
 from dkmpc_model.training.pipeline import fit
 from dkmpc_model.training.rbf import RBFConfig
 from dkmpc_model.training.scoring import ScoringError, score, windows
-from dkmpc_ros import topics
 
 
 def sim_run(n, seed=0, hold=(0.3, 1.5)):
@@ -110,9 +110,9 @@ def test_rbf_fit_on_simulator_data_beats_persistence(sim_splits):
 
 
 def write_sim_bag(path, n, seed):
+    from dkmpc_common import conversions as cv
     from dkmpc_model.data import message_fields as mf
     from dkmpc_model.data.bag_io import BagWriter, typestore
-    from dkmpc_ros import conversions as cv
     BAG = typestore().types
     cmds, samples = sim_run(n, seed)
     with BagWriter(path, 'mcap') as w:

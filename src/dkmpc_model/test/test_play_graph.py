@@ -9,9 +9,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.rosbag2 import Reader
 
 import dkmpc_testing
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 from dkmpc_model.data import bag_io
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import qos, topics
+from dkmpc_ros import qos
 
 pytestmark = pytest.mark.graph
 # best effort as the nodes subscribe, but deep: a test process slowed by a busy CPU drops nothing

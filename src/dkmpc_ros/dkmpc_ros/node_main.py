@@ -19,8 +19,8 @@
 import os
 import sys
 
-from .settings import SettingsError
-from .settings_help import help_lines
+from dkmpc_common.settings import SettingsError
+from dkmpc_common.settings_help import help_lines
 
 
 def help_text(prog, description, settings):

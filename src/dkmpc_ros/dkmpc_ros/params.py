@@ -19,7 +19,7 @@ node's two set_parameters entry points check first, in ours.
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 
-from .settings import SettingsError, check_value, fixed_reason, from_flat, leaves, renamed, unknown_error
+from dkmpc_common.settings import SettingsError, check_value, fixed_reason, from_flat, leaves, renamed, unknown_error
 
 # declared by rclpy itself, or by the lifecycle node
 BUILTIN = ('use_sim_time', 'start_type_description_service')

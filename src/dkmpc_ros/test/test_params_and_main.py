@@ -6,9 +6,9 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from dkmpc_common.settings import SettingsError, param, section
 from dkmpc_ros.node_main import help_text, run_node
 from dkmpc_ros.params import declare_settings
-from dkmpc_ros.settings import SettingsError, param, section
 
 
 @dataclass

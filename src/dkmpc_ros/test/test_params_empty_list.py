@@ -4,8 +4,8 @@ from dataclasses import dataclass
 
 import rclpy
 
+from dkmpc_common.settings import param
 from dkmpc_ros.params import declare_settings
-from dkmpc_ros.settings import param
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 Every float field of a message is data (message_fields.py) unless the fields are named; a topic whose
 type is not the one expected is refused then, since its every float field would silently become data.
-Stamps are the header stamps (dkmpc_ros.conversions.stamp_ns), the log time for a message without one.
+Stamps are the header stamps (dkmpc_common.conversions.stamp_ns), the log time for a message without one.
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc_ros import conversions as cv
+from dkmpc_common import conversions as cv
 
 from . import message_fields as mf
 from .dataset import DatasetError

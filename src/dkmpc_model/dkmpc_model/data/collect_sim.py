@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc_ros import conversions as cv
-from dkmpc_ros import topics
+from dkmpc_common import conversions as cv
+from dkmpc_common import topics
 
 from . import bag_io
 from . import message_fields as mf
@@ -45,8 +45,8 @@ def default_excite_yaml():
 
 def load_excite_config(path) -> ExcitationConfig:
     """ExcitationConfig from an excite parameter file (``excite: ros__parameters:``) or a plain mapping."""
-    from dkmpc_ros.params_files import read_params_file
-    from dkmpc_ros.settings import SettingsError, from_flat
+    from dkmpc_common.params_files import read_params_file
+    from dkmpc_common.settings import SettingsError, from_flat
     if path is None:
         return ExcitationConfig()
     try:

@@ -26,8 +26,8 @@ from typing import Any, NoReturn, Self
 
 import numpy as np
 
-from dkmpc_ros import topics
-from dkmpc_ros.settings import SettingsError, from_flat, param
+from dkmpc_common import topics
+from dkmpc_common.settings import SettingsError, from_flat, param
 
 MODES = ('step', 'ramp', 'smooth')
 SIGNALS = ('random', 'multiscale', 'multisine', 'mix')

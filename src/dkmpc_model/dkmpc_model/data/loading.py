@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 from . import alignment
 from . import message_fields as mf

@@ -1,7 +1,7 @@
 """The float fields of any message as one vector: what the dataset reads from a bag (no rclpy).
 
 Works on any deserialised message, rosbags or rclpy, by attribute access.  Messages are built
-and stamps read with dkmpc_ros.conversions (``types=bag_io.typestore().types`` for a bag).
+and stamps read with dkmpc_common.conversions (``types=bag_io.typestore().types`` for a bag).
 """
 from __future__ import annotations
 

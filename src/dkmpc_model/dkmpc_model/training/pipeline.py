@@ -19,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
+from dkmpc_common import topics
 from dkmpc_model.data import alignment
 from dkmpc_model.models.koopman_model import KoopmanModel
 from dkmpc_model.models.liftings import LIFTINGS
 from dkmpc_model.models.readout import tip_readout
 from dkmpc_model.models.residuals import residual_cov
 from dkmpc_model.models.stability import project_stable
-from dkmpc_ros import topics
 
 from .device import resolve_device
 from .scoring import format_table, score

@@ -4,8 +4,8 @@ from dataclasses import dataclass
 import pytest
 import yaml
 
-from dkmpc_ros.params_files import read_params_file, render_params_file, yaml_value
-from dkmpc_ros.settings import param, section, to_flat
+from dkmpc_common.params_files import read_params_file, render_params_file, yaml_value
+from dkmpc_common.settings import param, section, to_flat
 
 
 @dataclass

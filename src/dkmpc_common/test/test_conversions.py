@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
+from dkmpc_common import conversions as cv
 from dkmpc_model.data.bag_io import typestore
-from dkmpc_ros import conversions as cv
 
 BAG = typestore()
 T_NS = 1_797_292_997_123_456_789          # an epoch-like stamp that float seconds cannot hold exactly

@@ -1,9 +1,9 @@
-"""The arm's geometry (dkmpc_ros.arm_geometry): the one plausibility box, the millimetre rule and the
+"""The arm's geometry (dkmpc_common.arm_geometry): the one plausibility box, the millimetre rule and the
 bowl, and that the tracker, the reference node and the simulator take them from there."""
 import numpy as np
 import pytest
 
-from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume, bowl_z, read_as_millimetres
+from dkmpc_common.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M, PlausibleVolume, bowl_z, read_as_millimetres
 
 
 def test_the_box_holds_the_arm_and_nothing_a_unit_mistake_makes():

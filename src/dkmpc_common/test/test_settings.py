@@ -3,9 +3,9 @@ from dataclasses import dataclass
 
 import pytest
 
-from dkmpc_ros.params_files import from_params_files, read_params_file
-from dkmpc_ros.settings import SettingsError, from_flat, leaves, names, param, section, to_flat, validate
-from dkmpc_ros.settings_help import help_lines
+from dkmpc_common.params_files import from_params_files, read_params_file
+from dkmpc_common.settings import SettingsError, from_flat, leaves, names, param, section, to_flat, validate
+from dkmpc_common.settings_help import help_lines
 
 
 @dataclass
