@@ -70,9 +70,9 @@ def test_ratio_is_kmpc_over_dkmpc_per_variant(bd):
 
 
 def test_variants_are_train_options_and_controller_settings(bd):
-    from dkmpc_controller.settings import MpcNodeSettings
+    from dkmpc_controller.settings import MPCNodeSettings
     from dkmpc_model.train_cli import build_parser, state_choice
-    fields = set(MpcNodeSettings.__dataclass_fields__)
+    fields = set(MPCNodeSettings.__dataclass_fields__)
     for name, v in bd.VARIANTS.items():
         args = build_parser().parse_args(['BAG', '--out', 'M.npz', *v['train']])
         state_choice(args)                                     # refuses contradictory state options

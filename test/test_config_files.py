@@ -13,7 +13,7 @@ from ament_index_python.packages import get_package_share_directory
 
 from dkmpc_common.params_files import read_params_file
 from dkmpc_common.settings import check_value, leaves, unknown_error
-from dkmpc_controller.settings import MpcNodeSettings
+from dkmpc_controller.settings import MPCNodeSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location('gen_config', ROOT / 'tools' / 'gen_config.py')
@@ -22,8 +22,8 @@ _spec.loader.exec_module(gen_config)
 
 DEFAULTS = gen_config.defaults_files()          # file -> (node name, settings classes, header)
 OVERLAYS = {                                    # file -> (node name, settings classes)
-    'dkmpc_controller/config/kmpc.yaml': ('mpc', [MpcNodeSettings]),
-    'dkmpc_controller/config/paper_state.yaml': ('mpc', [MpcNodeSettings]),
+    'dkmpc_controller/config/kmpc.yaml': ('mpc', [MPCNodeSettings]),
+    'dkmpc_controller/config/paper_state.yaml': ('mpc', [MPCNodeSettings]),
 }
 FILES = {**{rel: (node, classes, True) for rel, (node, classes, _) in DEFAULTS.items()},
          **{rel: (node, classes, False) for rel, (node, classes) in OVERLAYS.items()}}

@@ -16,14 +16,14 @@ import dkmpc_testing
 from chordata_driver.settings import TrackerSettings, ValveSettings
 from dkmpc_common.params_files import read_params_file
 from dkmpc_common.settings import check_value, leaves
-from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
+from dkmpc_controller.settings import MPCNodeSettings, ReferenceSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = '| default | value | unit | protects | pinned by |'
 NODES = {                     # node -> (settings, package, shipped yaml)
     'valves': (ValveSettings, 'chordata_driver', 'valves.yaml'),
     'tracker': (TrackerSettings, 'chordata_driver', 'tracker.yaml'),
-    'mpc': (MpcNodeSettings, 'dkmpc_controller', 'mpc.yaml'),
+    'mpc': (MPCNodeSettings, 'dkmpc_controller', 'mpc.yaml'),
     'reference': (ReferenceSettings, 'dkmpc_controller', 'reference.yaml'),
 }
 UNITS = 'mm from libMTC, m over UDP and on `/chordata/tip`'

@@ -10,7 +10,7 @@ from chordata_sim.config import SimConfig
 from chordata_sim.sim_node import SimNodeSettings
 from dkmpc_common import topics
 from dkmpc_common.settings import names
-from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings, VizSettings
+from dkmpc_controller.settings import MPCNodeSettings, ReferenceSettings, VizSettings
 from dkmpc_model.data.excitation import ExciteSettings
 from dkmpc_model.encoder_node import EncoderSettings
 
@@ -22,7 +22,7 @@ NODES = {
     ('chordata_driver', 'check'): [CheckSettings],
     ('dkmpc_model', 'excite'): [ExciteSettings],
     ('dkmpc_model', 'encoder'): [EncoderSettings],
-    ('dkmpc_controller', 'mpc'): [MpcNodeSettings],
+    ('dkmpc_controller', 'mpc'): [MPCNodeSettings],
     ('dkmpc_controller', 'reference'): [ReferenceSettings],
     ('dkmpc_controller', 'viz'): [VizSettings],
 }
@@ -34,7 +34,7 @@ def test_help_lists_every_parameter_and_exits_0(launch, pkg, exe):
     assert proc.wait(timeout=30) == 0, proc.output()
     out = proc.output()
     assert out.startswith(f'usage: ros2 run {pkg} {exe}'), out
-    # written for users: no developer notes (issue 27 saw "ROS glue ...", "MpcNodeSettings (settings.py)")
+    # written for users: no developer notes (issue 27 saw "ROS glue ...", "MPCNodeSettings (settings.py)")
     assert not any(w in out for w in ('ROS glue', 'glue only', 'settings.py', 'Settings (')), out[:600]
     for cls in NODES[(pkg, exe)]:
         for name in names(cls):

@@ -28,7 +28,7 @@ def defaults_files():
     from chordata_driver.settings import TrackerSettings, ValveSettings
     from chordata_sim.config import SimConfig
     from chordata_sim.sim_node import SimNodeSettings
-    from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings
+    from dkmpc_controller.settings import MPCNodeSettings, ReferenceSettings
     from dkmpc_model.data.excitation import ExciteSettings
     from dkmpc_model.encoder_node import EncoderSettings
     return {
@@ -56,7 +56,7 @@ The model path has no default: it is required, given on the command line.'''),
         'dkmpc_model/config/excite.yaml': ('excite', [ExciteSettings], '''
 Parameters of `ros2 run dkmpc_model excite` (and the excitation that `collect_sim` steps in-process).
 ros2 run dkmpc_model excite --ros-args --params-file install/dkmpc_model/share/dkmpc_model/config/excite.yaml'''),
-        'dkmpc_controller/config/mpc.yaml': ('mpc', [MpcNodeSettings], '''
+        'dkmpc_controller/config/mpc.yaml': ('mpc', [MPCNodeSettings], '''
 Parameters of `ros2 run dkmpc_controller mpc --ros-args --params-file config/mpc.yaml -p model:=PATH`.
 The model path has no default: it is given on the command line.  Values chosen by measurement
 on the simulator for the default state (./dkmpc bench dynamics; the package README, "Tuning");

@@ -8,7 +8,7 @@ z_1..z_H follow z_{k+1} = A z_k + B u_k (+ d, an optional constant latent distur
     s.t. lo <= u_k <= hi
 
 Q_H = terminal_weight * Q; us_k the input targets of offset-free MPC (targets.py; 0 without).
-Condensed: J = 0.5 U' Hc U + f' U + c with f = F_z0 z0 + F_zr (Zr - Psi d) + F_up u_prev - 2 R Us.
+CondensedQP: J = 0.5 U' Hc U + f' U + c with f = F_z0 z0 + F_zr (Zr - Psi d) + F_up u_prev - 2 R Us.
 No solver and no rclpy here.
 """
 from dataclasses import dataclass
@@ -76,7 +76,7 @@ class MPCProblem:
         return qb
 
 
-class Condensed:
+class CondensedQP:
     """The condensed QP 0.5 U'Hc U + f'U + c over U = [u_0; ...; u_{H-1}] (row-major (H, n_u))."""
 
     def __init__(self, p: MPCProblem):

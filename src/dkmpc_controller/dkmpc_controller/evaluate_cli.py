@@ -39,7 +39,7 @@ def default_config_path():
         from ament_index_python.packages import get_package_share_directory
         p = Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'mpc.yaml'
         return p if p.exists() else None
-    except Exception:  # noqa: BLE001 - not installed: the MpcNodeSettings defaults
+    except Exception:  # noqa: BLE001 - not installed: the MPCNodeSettings defaults
         return None
 
 
@@ -57,24 +57,24 @@ def parse_sets(items):
 def load_settings(config, sets, model_path):
     """The mpc node's settings as it would load them: config/mpc.yaml, then --config, then --set.
 
-    Returns (MpcNodeSettings, the parameter files in order)."""
+    Returns (MPCNodeSettings, the parameter files in order)."""
     import yaml
 
     from dkmpc_common.params_files import from_params_files
     from dkmpc_common.settings import SettingsError
 
-    from .settings import MpcNodeSettings
+    from .settings import MPCNodeSettings
     files = [f for f in (default_config_path(), config) if f is not None]
     try:
         values = {k: yaml.safe_load(v) for k, v in sets.items()}
-        return from_params_files(MpcNodeSettings, files, 'mpc', dict(values, model=str(model_path)),
+        return from_params_files(MPCNodeSettings, files, 'mpc', dict(values, model=str(model_path)),
                                  where='evaluate: controller settings'), files
     except (SettingsError, yaml.YAMLError) as e:
         raise SystemExit(str(e)) from None
 
 
 def controller_config(config, sets, model_path, graph=False):
-    """(MPCConfig, reference_lead_s, MpcNodeSettings, parameter files) as evaluate runs them: in-process
+    """(MPCConfig, reference_lead_s, MPCNodeSettings, parameter files) as evaluate runs them: in-process
     without a wall-clock cut-off (time_limit_s 0, unless --set names it), so a seed gives one result."""
     settings, param_files = load_settings(config, sets, model_path)
     cfg = settings.mpc_config()

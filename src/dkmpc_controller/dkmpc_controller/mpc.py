@@ -27,7 +27,7 @@ from dkmpc_common.arm_geometry import PlausibleVolume, read_as_millimetres
 from dkmpc_common.settings import from_flat, param
 from dkmpc_model.models.state import StateBuffer, StateSpec
 
-from .condense import Condensed, MPCProblem, as_diag, clip
+from .condense import CondensedQP, MPCProblem, as_diag, clip
 from .estimator import (
     DISTURBANCES,
     IntegralEstimator,
@@ -177,7 +177,7 @@ class Tuning:
     """What a run-time change builds (KoopmanMPC.retune) and a step boundary swaps in (swap)."""
     cfg: MPCConfig
     problem: MPCProblem
-    condensed: Condensed
+    condensed: CondensedQP
     solver: object
     estimator: object = None       # None: the running estimator is kept
     targets: object = None
@@ -280,7 +280,7 @@ class KoopmanMPC:
         problem = MPCProblem(self._A, self._B, q / self.latent_scale, as_diag(cfg.r, self.n_u, 'r'),
                              as_diag(cfg.r_rate, self.n_u, 'r_rate'), cfg.horizon, self.lo, self.hi,
                              cfg.terminal_weight)
-        condensed = Condensed(problem)
+        condensed = CondensedQP(problem)
         solver = make_solver(cfg.solver, problem, SolverSettings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                                                                   max_iter=cfg.max_iter, time_limit_s=cfg.time_limit_s),
                              condensed)

@@ -5,7 +5,7 @@ channel count is checked against the model's; for a model whose state has measur
 are paired with each pose, and a missing or stale pressure state holds, then vents, as a missing
 pose does), runs ControlLoop at the control rate (hold, then
 vent, without a usable pose), publishes the pressure command and a ControllerStatus per tick.  Parameters:
-MpcNodeSettings (settings.py; config/mpc.yaml holds the defaults); the weights, the estimator
+MPCNodeSettings (settings.py; config/mpc.yaml holds the defaults); the weights, the estimator
 gains and reference_lead_s may change while it runs (ros2 param set /mpc q "[300.0]"), in use
 from the next tick.  The model artifact is loaded
 locally; the encoder's latched model identity (/dkmpc/model_info), if an encoder runs, is compared
@@ -38,7 +38,7 @@ from dkmpc_ros.params import declare_settings
 from .control_loop import ControlLoop, pressure_max_age_for
 from .mpc import KoopmanMPC
 from .reference_track import ReferenceTrack
-from .settings import MpcNodeSettings
+from .settings import MPCNodeSettings
 from .timing import StepTiming
 
 
@@ -55,7 +55,7 @@ def controller_status(t_ns, controller, report):
 class MPCNode(Node):
     def __init__(self):
         super().__init__('mpc')
-        s = self.s = declare_settings(self, MpcNodeSettings, on_change=self.on_change)
+        s = self.s = declare_settings(self, MPCNodeSettings, on_change=self.on_change)
         from dkmpc_model.models.koopman_model import load_model
         self.model = load_model(s.model)
         self.mpc = KoopmanMPC(self.model, s.mpc_config())
@@ -183,7 +183,7 @@ use from the next tick.  For a model of the paper's state use --params-file conf
 
 
 def main(args=None):
-    return run_node('ros2 run dkmpc_controller mpc', MPCNode, [MpcNodeSettings], HELP, args)
+    return run_node('ros2 run dkmpc_controller mpc', MPCNode, [MPCNodeSettings], HELP, args)
 
 
 if __name__ == '__main__':

@@ -1,6 +1,6 @@
 """The settings of the controller's nodes: one dataclass each, the source of their parameters (no rclpy).
 
-MpcNodeSettings is MPCConfig (the controller core's settings, same names) plus what only the node
+MPCNodeSettings is MPCConfig (the controller core's settings, same names) plus what only the node
 uses; config/mpc.yaml holds its defaults and config/kmpc.yaml an overlay for RBF models, both
 checked against it in the tests.  ReferenceSettings are the reference node's.
 """
@@ -18,7 +18,7 @@ SAFETY = 'it guards the arm when the tracker is lost: change it with a restart, 
 
 
 @dataclass
-class MpcNodeSettings(MPCConfig):
+class MPCNodeSettings(MPCConfig):
     # the node runs in real time: a late solve must not delay the command (in-process runs keep
     # MPCConfig's 0, no wall-clock cut-off, so that a seed gives one result)
     time_limit_s: float = param(0.02, 'a solve longer than this falls back to the shifted plan (0: none)',

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .condense import Condensed, MPCProblem
+from .condense import CondensedQP, MPCProblem
 
 BACKENDS = ('daqp', 'osqp', 'osqp_condensed')
 
@@ -48,10 +48,10 @@ class QPSolver:
 
     name = 'base'
 
-    def __init__(self, problem: MPCProblem, settings: SolverSettings, condensed: Condensed | None = None):
+    def __init__(self, problem: MPCProblem, settings: SolverSettings, condensed: CondensedQP | None = None):
         self.p = problem
         self.settings = settings
-        self.c = condensed if condensed is not None else Condensed(problem)
+        self.c = condensed if condensed is not None else CondensedQP(problem)
 
     def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None) -> QPResult:
         raise NotImplementedError
@@ -205,7 +205,7 @@ class OSQPCondensedSolver(_OSQPBase):
 
 
 def make_solver(name, problem: MPCProblem, settings: SolverSettings | None = None,
-                condensed: Condensed | None = None) -> QPSolver:
+                condensed: CondensedQP | None = None) -> QPSolver:
     settings = settings or SolverSettings()
     classes = {'daqp': DAQPSolver, 'osqp': OSQPSparseSolver, 'osqp_condensed': OSQPCondensedSolver}
     if name not in classes:

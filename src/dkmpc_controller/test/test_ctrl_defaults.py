@@ -22,7 +22,7 @@ from dkmpc_common.params_files import from_params_files
 from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import KoopmanMPC
 from dkmpc_controller.reference_track import ReferenceTrack
-from dkmpc_controller.settings import MpcNodeSettings
+from dkmpc_controller.settings import MPCNodeSettings
 
 TRAIN_LO, TRAIN_HI = np.array([-0.05, -0.05, 0.38]), np.array([0.05, 0.05, 0.45])   # the model's tip range, m
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -51,8 +51,8 @@ def write_model(path, lo=TRAIN_LO, hi=TRAIN_HI, seed=0):
 
 
 def shipped_settings(**overrides):
-    """MpcNodeSettings: the dataclass, then the shipped mpc.yaml, then overrides (as the node layers them)."""
-    return from_params_files(MpcNodeSettings, [shipped('mpc.yaml')], 'mpc', {'model': 'm.npz', **overrides})
+    """MPCNodeSettings: the dataclass, then the shipped mpc.yaml, then overrides (as the node layers them)."""
+    return from_params_files(MPCNodeSettings, [shipped('mpc.yaml')], 'mpc', {'model': 'm.npz', **overrides})
 
 
 def control_loop(model_path, s):

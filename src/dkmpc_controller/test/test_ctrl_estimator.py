@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from dkmpc_controller.condense import Condensed, MPCProblem
+from dkmpc_controller.condense import CondensedQP, MPCProblem
 from dkmpc_controller.estimator import KalmanEstimator, ObserverTuning, rollout
 from dkmpc_controller.mpc import KoopmanMPC, MPCConfig
 from dkmpc_controller.solvers import BACKENDS, SolverSettings, make_solver
@@ -121,7 +121,7 @@ def test_the_qp_weighs_inputs_against_their_targets(backend):
     with nothing else to do follows the targets."""
     m = FakeKoopmanModel(n_z=4, seed=5)
     p = MPCProblem(m.A, m.B, np.zeros(4), np.full(9, 1.0), np.zeros(9), 3, -np.ones(9), np.ones(9))
-    c = Condensed(p)
+    c = CondensedQP(p)
     u_ref = np.tile(np.linspace(-0.5, 0.5, 9), (3, 1))
     res = make_solver(backend, p, SolverSettings(eps_abs=1e-7, eps_rel=1e-7), c).solve(
         np.zeros(4), np.zeros((3, 4)), np.zeros(9), None, None, u_ref)

@@ -8,7 +8,7 @@ import pytest
 from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import LIVE, KoopmanMPC, MPCConfig
 from dkmpc_controller.reference_track import ReferenceTrack
-from dkmpc_controller.settings import MpcNodeSettings
+from dkmpc_controller.settings import MPCNodeSettings
 from dkmpc_controller.testing.fake_model import MECHANICS, FakeKoopmanModel
 
 
@@ -125,7 +125,7 @@ def test_what_may_not_change_is_refused_and_the_running_mpc_untouched():
 
 
 def test_the_writable_fields_are_the_weights_the_gains_and_the_lead():
-    writable = {f for f, leaf in MpcNodeSettings.__dataclass_fields__.items()
+    writable = {f for f, leaf in MPCNodeSettings.__dataclass_fields__.items()
                 if not leaf.metadata.get('read_only', True)}
     assert set(LIVE) <= writable and writable - set(LIVE) == {'reference_lead_s'}
     assert {'q', 'r', 'r_rate', 'terminal_weight', 'integral_gain', 'disturbance_gain',

@@ -277,8 +277,8 @@ def test_a_daqp_failure_after_a_solved_step_sends_the_shifted_plan():
 def test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback(monkeypatch):
     """A solve DAQP finishes but that took longer than the node's time_limit_s (20 ms by default)."""
     from dkmpc_controller import solvers
-    from dkmpc_controller.settings import MpcNodeSettings
-    cfg = MpcNodeSettings(model='m.npz', **MECHANICS).mpc_config()
+    from dkmpc_controller.settings import MPCNodeSettings
+    cfg = MPCNodeSettings(model='m.npz', **MECHANICS).mpc_config()
     assert cfg.time_limit_s == 0.02
     m = FakeKoopmanModel(seed=3)
     x, refs = m.denormalize_x(np.zeros(3)), ref_line(m, cfg.horizon)

@@ -4,7 +4,7 @@ import itertools
 import numpy as np
 import pytest
 
-from dkmpc_controller.condense import Condensed, MPCProblem, as_diag
+from dkmpc_controller.condense import CondensedQP, MPCProblem, as_diag
 from dkmpc_controller.solvers import BACKENDS, SolverSettings, make_solver
 
 
@@ -21,7 +21,7 @@ def small_problem(seed, nz=3, nu=2, H=3, s=0.0, box=1.0, tw=1.0):
     return p, z0, Zr, u_prev
 
 
-def enumerate_optimum(c: Condensed, f):
+def enumerate_optimum(c: CondensedQP, f):
     """Exact box-QP optimum: try every (free / at lower / at upper) pattern, keep the best feasible."""
     n = c.Hc.shape[0]
     best, best_x = np.inf, None
@@ -55,7 +55,7 @@ def rollout_cost(p, U, z0, Zr, u_prev):
 @pytest.mark.parametrize('seed', range(4))
 def test_condensed_cost_matches_the_rollout(seed):
     p, z0, Zr, u_prev = small_problem(seed, s=0.3, tw=2.0)
-    c = Condensed(p)
+    c = CondensedQP(p)
     U = np.random.default_rng(seed + 10).uniform(-1, 1, (p.horizon, p.n_u))
     assert c.cost(U, z0, Zr, u_prev) == pytest.approx(rollout_cost(p, U, z0, Zr, u_prev), rel=1e-10)
     # and 0.5 U'HU + f'U differs from J by a constant (the same for any U)
@@ -69,7 +69,7 @@ def test_condensed_cost_matches_the_rollout(seed):
 @pytest.mark.parametrize('seed', range(5))
 def test_backends_match_the_enumerated_optimum(backend, seed):
     p, z0, Zr, u_prev = small_problem(seed, s=0.05 * seed)
-    c = Condensed(p)
+    c = CondensedQP(p)
     exact = enumerate_optimum(c, c.linear_term(z0, Zr, u_prev))
     n_active = int(np.sum(np.isclose(exact, c.lb) | np.isclose(exact, c.ub)))
     solver = make_solver(backend, p, SolverSettings(eps_abs=1e-7, eps_rel=1e-7, max_iter=100000), c)
@@ -84,7 +84,7 @@ def test_backends_match_the_enumerated_optimum(backend, seed):
 def test_unconstrained_closed_form_when_no_bound_is_active(backend):
     p, z0, Zr, u_prev = small_problem(7, H=6, s=0.1, box=1e3)
     Zr = 0.1 * Zr
-    c = Condensed(p)
+    c = CondensedQP(p)
     f = c.linear_term(z0, Zr, u_prev)
     closed = np.linalg.solve(c.Hc, -f)
     assert np.all(np.abs(closed) < 1e3)
@@ -96,7 +96,7 @@ def test_unconstrained_closed_form_when_no_bound_is_active(backend):
 @pytest.mark.parametrize('backend', BACKENDS)
 def test_latent_disturbance_enters_the_prediction(backend):
     p, z0, Zr, u_prev = small_problem(3, box=1e3)
-    c = Condensed(p)
+    c = CondensedQP(p)
     d = np.array([0.2, -0.1, 0.05])
     U = np.random.default_rng(0).uniform(-1, 1, (p.horizon, p.n_u))
     z, Zs = z0, []
