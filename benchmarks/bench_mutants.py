@@ -78,15 +78,15 @@ MUTANTS = [
     Mutant('train: the last epoch returned, not the best', 'src/dkmpc_model/dkmpc_model/training/deep.py', [('    net.load_state_dict(best_state)\n', '')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
     Mutant('train: unseeded', 'src/dkmpc_model/dkmpc_model/training/deep.py', [('torch.manual_seed(cfg.seed)', 'torch.seed()')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'deterministic']),
     # -- the controller --------------------------------------------------------------------------
-    Mutant('mpc: the clip of the QP plan removed', MPC, [("plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')", "plan, status = res.U, Status('solved')")], [MPC_T]),
+    Mutant('mpc: the clip of the QP plan removed', MPC, [("plan, status = clip(res.U, self.lo, self.hi), Status('solved')", "plan, status = res.U, Status('solved')")], [MPC_T]),
     Mutant('mpc: the upper bound of the condensed QP wrong', COND, [('self.ub = np.tile(p.hi, H)', 'self.ub = np.tile(p.hi, H) + 0.2')], [MPC_T]),
     Mutant('mpc: sign flip of the reference term in the condensed cost', COND, [('self.F_zr = -2.0 * GtQ', 'self.F_zr = 2.0 * GtQ')], [QP_T]),
     Mutant('mpc: sign flip of the input-rate term in the condensed cost', COND, [('self.F_up = -2.0 *', 'self.F_up = 2.0 *')], [QP_T]),
-    Mutant('mpc: fallback sends zeros, not the shifted plan', MPC, [("plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)", "plan, status = np.clip(0 * warm, self.lo, self.hi), Status('fallback', res.status)")], [MPC_T]),
+    Mutant('mpc: fallback sends zeros, not the shifted plan', MPC, [("plan, status = clip(warm, self.lo, self.hi), Status('fallback', res.status)", "plan, status = clip(0 * warm, self.lo, self.hi), Status('fallback', res.status)")], [MPC_T]),
     Mutant('mpc: time limit doubled', SOLV, [('elapsed > self.settings.time_limit_s', 'elapsed > 2 * self.settings.time_limit_s')], [MPC_T]),
     Mutant('mpc: integral winds up towards unreachable references', 'src/dkmpc_controller/dkmpc_controller/estimator.py', [('        if reach:                        # anti-windup', '        if True:                        # anti-windup')], [MPC_T]),
     Mutant('control loop: hold timeout doubled', 'src/dkmpc_controller/dkmpc_controller/control_loop.py', [('held > self.hold_timeout_s', 'held > 2 * self.hold_timeout_s')], ['src/dkmpc_controller/test/test_ctrl_control_loop.py']),
-    Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/closed_loop_in_process.py', [('ref = track.sample(stamps[keep])', 'ref = track.sample(stamps[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
+    Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/closed_loop_in_process.py', [('ref = track.sample(t_s[keep])', 'ref = track.sample(t_s[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     Mutant('evaluate: the plant changes run on the base plant', 'src/dkmpc_controller/dkmpc_controller/plant_changes.py', [('run_plan(plan, plant, ctx', 'run_plan(plan, base, ctx')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     # -- ROS glue --------------------------------------------------------------------------------
     Mutant('qos: stream writers best effort', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
