@@ -46,7 +46,7 @@ class Mutant:
 
 
 SIM, PHYS = 'src/chordata_sim/chordata_sim/', 'src/chordata_sim/test/test_sim_physics.py'
-AL = 'src/dkmpc_model/dkmpc_model/alignment.py'
+AL = 'src/dkmpc_model/dkmpc_model/data/alignment.py'
 DS_T = 'src/dkmpc_model/test/test_data_dataset.py'
 AL_T = 'src/dkmpc_model/test/test_model_alignment.py'
 MPC, COND, SOLV = ('src/dkmpc_controller/dkmpc_controller/' + f for f in ('mpc.py', 'condense.py', 'solvers.py'))
@@ -72,29 +72,29 @@ MUTANTS = [
     Mutant('alignment: at t_k, not before t_{k+1}', AL, [("when = t_next if align == 'before_next' else t_k", 'when = t_k')], [DS_T, AL_T]),
     Mutant('alignment: online latency counts only the commands after the stamp', AL, [('if t >= stamp_s - STAMP_TOLERANCE_S)', 'if t > stamp_s + STAMP_TOLERANCE_S)')], [AL_T]),
     # -- models and training ---------------------------------------------------------------------
-    Mutant('rbf: the ridge does not grow on a retry', 'src/dkmpc_model/dkmpc_model/rbf.py', [('ridge = max(ridge * 10.0, 1e-9)', 'ridge = max(ridge * 1.0, 1e-9)')], ['src/dkmpc_model/test/test_model_rbf.py']),
-    Mutant('rbf: stability test inverted', 'src/dkmpc_model/dkmpc_model/rbf.py', [('if radius <= cfg.max_radius or attempt', 'if radius > cfg.max_radius or attempt')], ['src/dkmpc_model/test/test_model_rbf.py']),
-    Mutant('train: learning rate not halved', 'src/dkmpc_model/dkmpc_model/train_deep.py', [("g['lr'] *= 0.5", "g['lr'] *= 1.0")], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
-    Mutant('train: the last epoch returned, not the best', 'src/dkmpc_model/dkmpc_model/train_deep.py', [('    net.load_state_dict(best_state)\n', '')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
-    Mutant('train: unseeded', 'src/dkmpc_model/dkmpc_model/train_deep.py', [('torch.manual_seed(cfg.seed)', 'torch.seed()')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'deterministic']),
+    Mutant('rbf: the ridge does not grow on a retry', 'src/dkmpc_model/dkmpc_model/training/rbf.py', [('ridge = max(ridge * 10.0, 1e-9)', 'ridge = max(ridge * 1.0, 1e-9)')], ['src/dkmpc_model/test/test_model_rbf.py']),
+    Mutant('rbf: stability test inverted', 'src/dkmpc_model/dkmpc_model/training/rbf.py', [('if radius <= cfg.max_radius or attempt', 'if radius > cfg.max_radius or attempt')], ['src/dkmpc_model/test/test_model_rbf.py']),
+    Mutant('train: learning rate not halved', 'src/dkmpc_model/dkmpc_model/training/deep.py', [("g['lr'] *= 0.5", "g['lr'] *= 1.0")], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
+    Mutant('train: the last epoch returned, not the best', 'src/dkmpc_model/dkmpc_model/training/deep.py', [('    net.load_state_dict(best_state)\n', '')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
+    Mutant('train: unseeded', 'src/dkmpc_model/dkmpc_model/training/deep.py', [('torch.manual_seed(cfg.seed)', 'torch.seed()')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'deterministic']),
     # -- the controller --------------------------------------------------------------------------
-    Mutant('mpc: the clip of the QP plan removed', MPC, [("plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')", "plan, status = res.U, Status('solved')")], [MPC_T]),
+    Mutant('mpc: the clip of the QP plan removed', MPC, [("plan, status = clip(res.U, self.lo, self.hi), Status('solved')", "plan, status = res.U, Status('solved')")], [MPC_T]),
     Mutant('mpc: the upper bound of the condensed QP wrong', COND, [('self.ub = np.tile(p.hi, H)', 'self.ub = np.tile(p.hi, H) + 0.2')], [MPC_T]),
     Mutant('mpc: sign flip of the reference term in the condensed cost', COND, [('self.F_zr = -2.0 * GtQ', 'self.F_zr = 2.0 * GtQ')], [QP_T]),
     Mutant('mpc: sign flip of the input-rate term in the condensed cost', COND, [('self.F_up = -2.0 *', 'self.F_up = 2.0 *')], [QP_T]),
-    Mutant('mpc: fallback sends zeros, not the shifted plan', MPC, [("plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)", "plan, status = np.clip(0 * warm, self.lo, self.hi), Status('fallback', res.status)")], [MPC_T]),
+    Mutant('mpc: fallback sends zeros, not the shifted plan', MPC, [("plan, status = clip(warm, self.lo, self.hi), Status('fallback', res.status)", "plan, status = clip(0 * warm, self.lo, self.hi), Status('fallback', res.status)")], [MPC_T]),
     Mutant('mpc: time limit doubled', SOLV, [('elapsed > self.settings.time_limit_s', 'elapsed > 2 * self.settings.time_limit_s')], [MPC_T]),
     Mutant('mpc: integral winds up towards unreachable references', 'src/dkmpc_controller/dkmpc_controller/estimator.py', [('        if reach:                        # anti-windup', '        if True:                        # anti-windup')], [MPC_T]),
     Mutant('control loop: hold timeout doubled', 'src/dkmpc_controller/dkmpc_controller/control_loop.py', [('held > self.hold_timeout_s', 'held > 2 * self.hold_timeout_s')], ['src/dkmpc_controller/test/test_ctrl_control_loop.py']),
-    Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/sim_closed_loop.py', [('ref = track.sample(stamps[keep])', 'ref = track.sample(stamps[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
+    Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/closed_loop_in_process.py', [('ref = track.sample(t_s[keep])', 'ref = track.sample(t_s[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     Mutant('evaluate: the plant changes run on the base plant', 'src/dkmpc_controller/dkmpc_controller/plant_changes.py', [('run_plan(plan, plant, ctx', 'run_plan(plan, base, ctx')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     # -- ROS glue --------------------------------------------------------------------------------
     Mutant('qos: stream writers best effort', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
     Mutant('qos: latched topics volatile', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('                     durability=DurabilityPolicy.TRANSIENT_LOCAL)', '                     durability=DurabilityPolicy.VOLATILE)')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
     Mutant('record: latched when any publisher is', 'src/dkmpc_model/dkmpc_model/record_cli.py', [('latched = bool(endpoints) and all(', 'latched = bool(endpoints) and any(')], ['src/dkmpc_model/test/test_data_record_graph.py', '-k', 'subscription_qos']),
     Mutant('encoder: max_batch off by one', 'src/dkmpc_model/dkmpc_model/encoder_node.py', [('if n > limit:', 'if n > limit + 1:')], ['src/dkmpc_model/test/test_model_encoder_graph.py', '-k', 'round_trip']),
-    Mutant('arm geometry: the bowl flatter', 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py', [('BOWL_CURVATURE_M = 0.6 ', 'BOWL_CURVATURE_M = 0.7 ')], ['src/dkmpc_ros/test/test_arm_geometry.py']),
-    Mutant('arm geometry: the millimetre rule without the distance', 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py', [('if not float(np.linalg.norm(p)) > MM_AS_M_MIN_M:', 'if False:')], ['src/dkmpc_ros/test/test_arm_geometry.py']),
+    Mutant('arm geometry: the bowl flatter', 'src/dkmpc_common/dkmpc_common/arm_geometry.py', [('BOWL_CURVATURE_M = 0.6 ', 'BOWL_CURVATURE_M = 0.7 ')], ['src/dkmpc_common/test/test_arm_geometry.py']),
+    Mutant('arm geometry: the millimetre rule without the distance', 'src/dkmpc_common/dkmpc_common/arm_geometry.py', [('if not float(np.linalg.norm(p)) > MM_AS_M_MIN_M:', 'if False:')], ['src/dkmpc_common/test/test_arm_geometry.py']),
     Mutant('tracker: never stale', 'src/chordata_driver/chordata_driver/tracker_core.py', [('return self.last_arrival is None or now - self.last_arrival > self.stale_after_s', 'return self.last_arrival is None')], ['src/chordata_driver/test/test_driver_tracker.py', '-k', 'frame_rate']),
     # -- the valve driver and its serial protocol ------------------------------------------------
     Mutant('valves: watchdog comparison inverted', 'src/chordata_driver/chordata_driver/valve_core.py', [('if age > self.limits.watchdog_timeout_s:', 'if age < self.limits.watchdog_timeout_s:')], [VALVE_T]),
@@ -129,7 +129,7 @@ def default(name, code, edit, yaml=None, yaml_edit=None, tests=()):
                   also=[(yaml, [yaml_edit])] if yaml else [])
 
 
-ARM_GEO = 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py'
+ARM_GEO = 'src/dkmpc_common/dkmpc_common/arm_geometry.py'
 BOX_TESTS = [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published',
              CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']
 
@@ -176,7 +176,7 @@ DEFAULT_MUTANTS = [
             ('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20,', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,'),
             tests=[SIM_TIME + 'test_the_command_stream_qos']),
     # -- the tracker (tracker.yaml) ---------------------------------------------------------------------
-    # the plausibility box has one home (dkmpc_ros/arm_geometry.py): the tracker and the reference node change together
+    # the plausibility box has one home (dkmpc_common/arm_geometry.py): the tracker and the reference node change together
     box_default('plausible.max_m z 0.8 -> 1.0 m', ('PLAUSIBLE_MAX_M = (0.6, 0.6, 0.8)', 'PLAUSIBLE_MAX_M = (0.6, 0.6, 1.0)'),
                 ('max_m: [0.6, 0.6, 0.8]', 'max_m: [0.6, 0.6, 1.0]')),
     box_default('plausible.min_m x, y -0.6 -> -0.7 m', ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.7, -0.7, -0.3)'),

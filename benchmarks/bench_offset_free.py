@@ -246,11 +246,11 @@ def hold_figures(model, model_path, sets, config, seed, sim_overrides, setpoint,
 
     from chordata_sim.config import SimConfig
     from dkmpc_controller import evaluate_cli
-    from dkmpc_controller.sim_closed_loop import run_closed_loop
+    from dkmpc_controller.closed_loop_in_process import run_in_process
     cfg, lead, _, _ = evaluate_cli.controller_config(config, evaluate_cli.parse_sets(sets), model_path)
     p = np.array(setpoint, dtype=float)
-    res = run_closed_loop(model, (np.array([0.0, hold_s]), np.stack([p, p])), cfg, seed=seed, settle_s=0.0,
-                          reference_lead_s=lead, sim_config=SimConfig().with_overrides(sim_overrides))
+    res = run_in_process(model, (np.array([0.0, hold_s]), np.stack([p, p])), cfg, seed=seed, settle_s=0.0,
+                         reference_lead_s=lead, sim_config=SimConfig().with_overrides(sim_overrides))
     w = res.t >= hold_s - WINDOW_S
     return {'offset_measured_mm': float(np.linalg.norm(res.tip[w].mean(axis=0) - p) * 1e3),
             'offset_true_mm': float(np.linalg.norm(res.true_tip[w].mean(axis=0) - p) * 1e3),
@@ -263,7 +263,7 @@ def measure(variant, sets, models, seed, ctx):
     """{'results': {experiment: rows}, 'hold': {label: {set-point: {'tip_offset', 'nominal'}}},
     'failed': {what: error}} for one seed."""
     from dkmpc_controller.plant_changes import TIP_OFFSET_M
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     d = ctx['out'] / variant / f'seed{seed}'
     got = {'results': {}, 'hold': {}, 'failed': {}}
     common = [a for p, _ in models for a in ('--model', str(p))] + [a for s in sets for a in ('--set', s)] \
@@ -311,7 +311,7 @@ def hold_cells(h):
 def model_labels(paths):
     """[(path, label)] with evaluate's labels (DK-MPC, K-MPC; the model id when two share a kind)."""
     from dkmpc_controller.evaluate_cli import CONTROLLER
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     kinds = [(p, load_model(str(p))) for p in paths]
     out = []
     for p, m in kinds:

@@ -8,11 +8,11 @@ from chordata_driver.check_node import CheckSettings
 from chordata_driver.settings import TrackerSettings, ValveSettings
 from chordata_sim.config import SimConfig
 from chordata_sim.sim_node import SimNodeSettings
-from dkmpc_controller.settings import MpcNodeSettings, ReferenceSettings, VizSettings
+from dkmpc_common import topics
+from dkmpc_common.settings import names
+from dkmpc_controller.settings import MPCNodeSettings, ReferenceSettings, VizSettings
+from dkmpc_model.data.excitation import ExciteSettings
 from dkmpc_model.encoder_node import EncoderSettings
-from dkmpc_model.excitation import ExciteSettings
-from dkmpc_ros import topics
-from dkmpc_ros.settings import names
 
 NODES = {
     ('chordata_sim', 'sim'): [SimNodeSettings, SimConfig],
@@ -22,7 +22,7 @@ NODES = {
     ('chordata_driver', 'check'): [CheckSettings],
     ('dkmpc_model', 'excite'): [ExciteSettings],
     ('dkmpc_model', 'encoder'): [EncoderSettings],
-    ('dkmpc_controller', 'mpc'): [MpcNodeSettings],
+    ('dkmpc_controller', 'mpc'): [MPCNodeSettings],
     ('dkmpc_controller', 'reference'): [ReferenceSettings],
     ('dkmpc_controller', 'viz'): [VizSettings],
 }
@@ -34,7 +34,7 @@ def test_help_lists_every_parameter_and_exits_0(launch, pkg, exe):
     assert proc.wait(timeout=30) == 0, proc.output()
     out = proc.output()
     assert out.startswith(f'usage: ros2 run {pkg} {exe}'), out
-    # written for users: no developer notes (issue 27 saw "ROS glue ...", "MpcNodeSettings (settings.py)")
+    # written for users: no developer notes (issue 27 saw "ROS glue ...", "MPCNodeSettings (settings.py)")
     assert not any(w in out for w in ('ROS glue', 'glue only', 'settings.py', 'Settings (')), out[:600]
     for cls in NODES[(pkg, exe)]:
         for name in names(cls):
@@ -93,7 +93,7 @@ def test_reference_help_lists_every_trajectory(launch):
     proc = launch('dkmpc_controller', 'reference', '--help')
     assert proc.wait(timeout=30) == 0
     line = next(ln for ln in proc.output().splitlines() if ln.strip().startswith('trajectory ('))
-    from dkmpc_controller.references import NAMES
+    from dkmpc_controller.trajectories import NAMES
     for name in NAMES:
         assert f' {name} ' in line.replace(',', ' ').replace('|', ' ').replace('(', ' '), (name, line)
 

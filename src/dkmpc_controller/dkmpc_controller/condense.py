@@ -18,7 +18,7 @@ W_N from N steps of the Riccati recursion of the same stage cost (tail_cost), an
 steady-state latent, not only its tip.  A short horizon is myopic on an arm whose slow directions
 (across the thin workspace shell) pay off only after it ends; the tail makes H = 10 plan as a
 horizon of H + N would, unconstrained after H, at the cost of a QP of the same size.
-Condensed: J = 0.5 U' Hc U + f' U + c with f = F_z0 z0 + F_zr (Zr - Psi d) + F_up u_prev - 2 R Us
+CondensedQP: J = 0.5 U' Hc U + f' U + c with f = F_z0 z0 + F_zr (Zr - Psi d) + F_up u_prev - 2 R Us
 (- F_us us_{H-1} with a tail).
 No solver and no rclpy here.
 """
@@ -125,7 +125,7 @@ def tail_cost(A, B, q, r, s, steps):
     return M
 
 
-class Condensed:
+class CondensedQP:
     """The condensed QP 0.5 U'Hc U + f'U + c over U = [u_0; ...; u_{H-1}] (row-major (H, n_u))."""
 
     def __init__(self, p: MPCProblem):

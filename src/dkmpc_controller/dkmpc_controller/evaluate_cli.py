@@ -39,7 +39,7 @@ def default_config_path():
         from ament_index_python.packages import get_package_share_directory
         p = Path(get_package_share_directory('dkmpc_controller')) / 'config' / 'mpc.yaml'
         return p if p.exists() else None
-    except Exception:  # noqa: BLE001 - not installed: the MpcNodeSettings defaults
+    except Exception:  # noqa: BLE001 - not installed: the MPCNodeSettings defaults
         return None
 
 
@@ -57,24 +57,24 @@ def parse_sets(items):
 def load_settings(config, sets, model_path):
     """The mpc node's settings as it would load them: config/mpc.yaml, then --config, then --set.
 
-    Returns (MpcNodeSettings, the parameter files in order)."""
+    Returns (MPCNodeSettings, the parameter files in order)."""
     import yaml
 
-    from dkmpc_ros.params_files import from_params_files
-    from dkmpc_ros.settings import SettingsError
+    from dkmpc_common.params_files import from_params_files
+    from dkmpc_common.settings import SettingsError
 
-    from .settings import MpcNodeSettings
+    from .settings import MPCNodeSettings
     files = [f for f in (default_config_path(), config) if f is not None]
     try:
         values = {k: yaml.safe_load(v) for k, v in sets.items()}
-        return from_params_files(MpcNodeSettings, files, 'mpc', dict(values, model=str(model_path)),
+        return from_params_files(MPCNodeSettings, files, 'mpc', dict(values, model=str(model_path)),
                                  where='evaluate: controller settings'), files
     except (SettingsError, yaml.YAMLError) as e:
         raise SystemExit(str(e)) from None
 
 
 def controller_config(config, sets, model_path, graph=False):
-    """(MPCConfig, reference_lead_s, MpcNodeSettings, parameter files) as evaluate runs them: in-process
+    """(MPCConfig, reference_lead_s, MPCNodeSettings, parameter files) as evaluate runs them: in-process
     without a wall-clock cut-off (time_limit_s 0, unless --set names it), so a seed gives one result."""
     settings, param_files = load_settings(config, sets, model_path)
     cfg = settings.mpc_config()
@@ -229,7 +229,8 @@ def main(argv=None):
     ap.add_argument('--no-plots', action='store_true')
     args = ap.parse_args(argv)
 
-    from dkmpc_model.artifact import ArtifactError, load_model
+    from dkmpc_model.models.koopman_model import load_model
+    from dkmpc_model.models.model_file import ModelFileError
 
     if args.real_time_factor != 1.0 and (not args.graph or not 1.0 <= args.real_time_factor <= 100.0):
         print('evaluate: --real-time-factor N needs --graph and 1 <= N <= 100', file=sys.stderr)
@@ -265,7 +266,7 @@ def main(argv=None):
     for path in args.model:
         try:
             models.append((path, load_model(path)))
-        except ArtifactError as e:
+        except ModelFileError as e:
             print(f'evaluate: --model {path}: {e}', file=sys.stderr)
             return 2
     labels = {}
@@ -295,8 +296,8 @@ def run_plan(plan, sim_config, ctx, **extra):
     """Every (trajectory, options) of plan with every model on one plant -> (rows, {trajectory: [(label,
     result)]}).  Rows carry extra's fields; without speed_mps there, each trajectory's own speed_mps and
     step_size_m (from its options).  ValueError ('--trajectory NAME: ...') for one make_trajectory refuses."""
-    from .references import make_trajectory
-    from .sim_closed_loop import run_closed_loop
+    from .closed_loop_in_process import run_in_process
+    from .trajectories import make_trajectory
     rows, runs = [], {}
     plant = ctx.get('plant', 'pcc')
     for traj_name, shape in plan:
@@ -308,15 +309,15 @@ def run_plan(plan, sim_config, ctx, **extra):
             label = ctx['labels'][path]
             t0 = time.perf_counter()
             if ctx['graph']:
-                from .graph_run import run_graph
-                res = run_graph(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
-                                reference_params=shape, sim_params=dict(ctx['sim_sets'], plant=plant),
-                                real_time_factor=ctx.get('real_time_factor', 1.0),
-                                # the node's horizon over the tracker's period, as in-process
-                                preview_s=ctx['cfg'].horizon * sim_period(sim_config) + ctx['lead'])
+                from .closed_loop_over_dds import run_over_dds
+                res = run_over_dds(path, m, traj_name, ctx['param_files'], ctx['sets'], ctx['seed'], ctx['settle'],
+                                   reference_params=shape, sim_params=dict(ctx['sim_sets'], plant=plant),
+                                   real_time_factor=ctx.get('real_time_factor', 1.0),
+                                   # the node's horizon over the tracker's period, as in-process
+                                   preview_s=ctx['cfg'].horizon * sim_period(sim_config) + ctx['lead'])
             else:
-                res = run_closed_loop(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
-                                      reference_lead_s=ctx['lead'], sim_config=sim_config, plant=plant)
+                res = run_in_process(m, traj, ctx['cfg'], seed=ctx['seed'], settle_s=ctx['settle'],
+                                     reference_lead_s=ctx['lead'], sim_config=sim_config, plant=plant)
             fields = extra if 'speed_mps' in extra else dict(extra, speed_mps=shape.get('speed'),
                                                               step_size_m=shape.get('size'))
             rows.append(row_for(m, path, label, traj_name, res, ctx['cfg'], ctx['lead'], ctx['seed'],

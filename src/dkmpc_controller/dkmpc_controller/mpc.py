@@ -1,6 +1,6 @@
 """Koopman MPC (the paper's Eq. 11) over a model artifact: encode, QP, clip.  No ROS imports.
 
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     mpc = KoopmanMPC(load_model('runs/dk.npz'), MPCConfig(horizon=20))
     u_kpa, report = mpc.step(x_tip, ref_points)   # x_tip (n_tip,) m, ref_points (H, n_tip) m; a StepReport
 
@@ -23,11 +23,11 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from dkmpc_model.history import StateBuffer, StateSpec
-from dkmpc_ros.arm_geometry import PlausibleVolume, read_as_millimetres
-from dkmpc_ros.settings import from_flat, param
+from dkmpc_common.arm_geometry import PlausibleVolume, read_as_millimetres
+from dkmpc_common.settings import from_flat, param
+from dkmpc_model.models.state import StateBuffer, StateSpec
 
-from .condense import Condensed, MPCProblem, as_diag, clip
+from .condense import CondensedQP, MPCProblem, as_diag, clip
 from .estimator import (
     DISTURBANCES,
     IntegralEstimator,
@@ -142,7 +142,7 @@ class MPCConfig:
 
     def check(self):
         """ValueError naming the field where a choice is unknown or the fields contradict each other (the
-        ranges of single fields are the parameters' own, checked by dkmpc_ros.settings).  Run when the
+        ranges of single fields are the parameters' own, checked by dkmpc_common.settings).  Run when the
         config is made and again by KoopmanMPC, for a config changed after it was made."""
         for name, choices in (('solver', BACKENDS), ('offset_free', OFFSET_FREE), ('delay_source', DELAY_SOURCES),
                               ('cost', COSTS), ('q_scaling', ('latent', 'none'))):
@@ -181,7 +181,7 @@ class Tuning:
     """What a run-time change builds (KoopmanMPC.retune) and a step boundary swaps in (swap)."""
     cfg: MPCConfig
     problem: MPCProblem
-    condensed: Condensed
+    condensed: CondensedQP
     solver: object
     estimator: object = None       # None: the running estimator is kept
     targets: object = None
@@ -286,7 +286,7 @@ class KoopmanMPC:
                              cfg.terminal_weight,
                              # the tail ends at the steady-state target: kalman's alone
                              cfg.terminal_tail_steps if cfg.offset_free == 'kalman' else 0)
-        condensed = Condensed(problem)
+        condensed = CondensedQP(problem)
         solver = make_solver(cfg.solver, problem, SolverSettings(eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel,
                                                                   max_iter=cfg.max_iter, time_limit_s=cfg.time_limit_s),
                              condensed)

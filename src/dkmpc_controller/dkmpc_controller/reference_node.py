@@ -14,13 +14,13 @@ from nav_msgs.msg import Path
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from dkmpc_ros import conversions as cv
+from dkmpc_common import conversions as cv
 from dkmpc_ros import qos
 from dkmpc_ros.node_main import run_node
 from dkmpc_ros.params import declare_settings
 
-from .references import check_plausible, excursion, make_trajectory
 from .settings import ReferenceSettings
+from .trajectories import check_plausible, excursion, make_trajectory
 
 
 class ReferenceNode(Node):

@@ -1,24 +1,24 @@
 """The settings of the controller's nodes: one dataclass each, the source of their parameters (no rclpy).
 
-MpcNodeSettings is MPCConfig (the controller core's settings, same names) plus what only the node
+MPCNodeSettings is MPCConfig (the controller core's settings, same names) plus what only the node
 uses; config/mpc.yaml holds its defaults and config/kmpc.yaml an overlay for RBF models, both
 checked against it in the tests.  ReferenceSettings are the reference node's.
 """
 from dataclasses import dataclass, fields
 
-from dkmpc_ros import topics
-from dkmpc_ros.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M
-from dkmpc_ros.settings import param, section
+from dkmpc_common import topics
+from dkmpc_common.arm_geometry import PLAUSIBLE_MAX_M, PLAUSIBLE_MIN_M
+from dkmpc_common.settings import param, section
 
 from .mpc import MPCConfig
-from .references import DEFAULTS
+from .trajectories import DEFAULTS
 
 # why what guards a lost tracker stays read-only while the arm runs (the refusal says it)
 SAFETY = 'it guards the arm when the tracker is lost: change it with a restart, deliberately'
 
 
 @dataclass
-class MpcNodeSettings(MPCConfig):
+class MPCNodeSettings(MPCConfig):
     # the node runs in real time: a late solve must not delay the command (in-process runs keep
     # MPCConfig's 0, no wall-clock cut-off, so that a seed gives one result)
     time_limit_s: float = param(0.02, 'a solve longer than this falls back to the shifted plan (0: none)',

@@ -17,12 +17,12 @@ import pytest
 from ament_index_python.packages import get_package_share_directory
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from dkmpc_common import topics
+from dkmpc_common.params_files import from_params_files
 from dkmpc_controller.control_loop import ControlLoop
 from dkmpc_controller.mpc import KoopmanMPC
 from dkmpc_controller.reference_track import ReferenceTrack
-from dkmpc_controller.settings import MpcNodeSettings
-from dkmpc_ros import topics
-from dkmpc_ros.params_files import from_params_files
+from dkmpc_controller.settings import MPCNodeSettings
 
 TRAIN_LO, TRAIN_HI = np.array([-0.05, -0.05, 0.38]), np.array([0.05, 0.05, 0.45])   # the model's tip range, m
 RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -37,7 +37,7 @@ def shipped(name):
 
 def write_model(path, lo=TRAIN_LO, hi=TRAIN_HI, seed=0):
     """A real model artifact (RBF, tip-only state, 9 inputs trained on 0-40 kPa) written as train writes it."""
-    from dkmpc_model.artifact import KoopmanModel
+    from dkmpc_model.models.koopman_model import KoopmanModel
     rng = np.random.default_rng(seed)
     n_c = 5
     nz = 3 + n_c
@@ -51,13 +51,13 @@ def write_model(path, lo=TRAIN_LO, hi=TRAIN_HI, seed=0):
 
 
 def shipped_settings(**overrides):
-    """MpcNodeSettings: the dataclass, then the shipped mpc.yaml, then overrides (as the node layers them)."""
-    return from_params_files(MpcNodeSettings, [shipped('mpc.yaml')], 'mpc', {'model': 'm.npz', **overrides})
+    """MPCNodeSettings: the dataclass, then the shipped mpc.yaml, then overrides (as the node layers them)."""
+    return from_params_files(MPCNodeSettings, [shipped('mpc.yaml')], 'mpc', {'model': 'm.npz', **overrides})
 
 
 def control_loop(model_path, s):
     """The node's loop: the model as the node loads it, the settings passed on as the node passes them."""
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     mpc = KoopmanMPC(load_model(str(model_path)), s.mpc_config())
     return ControlLoop(mpc, 1.0 / s.control_rate_hz, s.pose_timeout_s, s.on_pose_timeout, s.reference_lead_s,
                        s.hold_timeout_s, s.delay_source, s.delay_steps)
@@ -97,9 +97,9 @@ def sim_time_run(tmp_path_factory):
     from rclpy.executors import SingleThreadedExecutor
     from rosgraph_msgs.msg import Clock
 
+    from dkmpc_common import conversions as cv
     from dkmpc_controller.mpc_node import MPCNode
     from dkmpc_msgs.msg import ControllerStatus, PressureCommand
-    from dkmpc_ros import conversions as cv
     from dkmpc_ros import qos
 
     class Watched(MPCNode):

@@ -12,7 +12,7 @@ import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 import dkmpc_testing
-from dkmpc_ros import topics
+from dkmpc_common import topics
 
 pytestmark = pytest.mark.graph
 
@@ -47,8 +47,8 @@ class Watch:
     def __init__(self, node):
         from geometry_msgs.msg import PointStamped
 
+        from dkmpc_common import conversions as cv
         from dkmpc_msgs.msg import ControllerStatus, PressureCommand
-        from dkmpc_ros import conversions as cv
         self.node = node
         self.cmds, self.status, self.tips = {}, [], []   # cmds: stamp ns -> kPa; status: (t, stamp ns, msg)
         stamp = lambda m: cv.time_to_ns(m.header.stamp)
@@ -88,7 +88,7 @@ def start_mpc(launch, model, *extra):
 def publish_setpoint(node, xyz):
     from nav_msgs.msg import Path
 
-    from dkmpc_ros import conversions as cv
+    from dkmpc_common import conversions as cv
     pub = node.create_publisher(Path, topics.resolved(topics.REFERENCE), LATCHED)
     t_ns = node.get_clock().now().nanoseconds
     pub.publish(cv.path([t_ns * 1e-9], [list(map(float, xyz))], t_ns, 'chordata_base'))
@@ -102,7 +102,7 @@ def valid_command(u):
 def test_mpc_with_a_pressure_state_model_tracks_a_set_point_on_the_sim(ros_node, launch, pressure_model):
     """The model's state holds the nine measured pressures; the mpc pairs the sim's pressure state
     with each pose, solves, and pulls the tip from rest to a set-point 30 mm away."""
-    from dkmpc_model.artifact import load_model
+    from dkmpc_model.models.koopman_model import load_model
     model = load_model(str(pressure_model))
     assert (model.kind, model.n_pressure, model.history, model.input_history, model.n_u) == ('rbf', 9, 1, 1, 9)
     assert model.n_x == 2 * 3 + 9 + 9 and model.metadata['pressure_topic'] == PT

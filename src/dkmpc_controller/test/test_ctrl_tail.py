@@ -3,7 +3,7 @@ would, with the inputs unconstrained after H; every backend solves the same QP."
 import numpy as np
 import pytest
 
-from dkmpc_controller.condense import Condensed, MPCProblem, tail_cost
+from dkmpc_controller.condense import CondensedQP, MPCProblem, tail_cost
 from dkmpc_controller.solvers import BACKENDS, SolverSettings, make_solver
 
 
@@ -33,7 +33,7 @@ def test_no_tail_is_the_plain_terminal_weight():
     P = tail_cost(A, B, q, r, s, 0)
     np.testing.assert_array_equal(P, np.diag(np.r_[q, np.zeros(B.shape[1])]))
     p = problem(A, B, q, r, s, 5, 0, tw=3.0)
-    assert p.terminal() is None and Condensed(p).F_us is None
+    assert p.terminal() is None and CondensedQP(p).F_us is None
     np.testing.assert_array_equal(p.q_blocks()[-1], 3.0 * q)
 
 
@@ -46,10 +46,10 @@ def test_the_tail_plans_as_the_longer_horizon(seed, H, N):
     z0, u_prev = rng.standard_normal(A.shape[0]), rng.uniform(-1, 1, B.shape[1])
     Zr_short = np.vstack([rng.standard_normal((H - 1, A.shape[0])), z_s])   # any path, ending at z_s
     Us_short = np.vstack([rng.uniform(-0.5, 0.5, (H - 1, B.shape[1])), u_s])
-    short = unconstrained(Condensed(problem(A, B, q, r, s, H, N)), z0, Zr_short, u_prev, Us_short)
+    short = unconstrained(CondensedQP(problem(A, B, q, r, s, H, N)), z0, Zr_short, u_prev, Us_short)
     Zr_long = np.vstack([Zr_short, np.tile(z_s, (N, 1))])
     Us_long = np.vstack([Us_short, np.tile(u_s, (N, 1))])
-    long = unconstrained(Condensed(problem(A, B, q, r, s, H + N, 0)), z0, Zr_long, u_prev, Us_long)
+    long = unconstrained(CondensedQP(problem(A, B, q, r, s, H + N, 0)), z0, Zr_long, u_prev, Us_long)
     np.testing.assert_allclose(short, long[:H], atol=1e-9)
 
 
@@ -61,9 +61,9 @@ def test_the_tail_takes_the_latent_disturbance_and_the_weight():
     d = 0.1 * rng.standard_normal(nz)
     z_s = np.linalg.solve(np.eye(nz) - A, B @ u_s + d)
     z0, u_prev = rng.standard_normal(nz), np.zeros(B.shape[1])
-    short = unconstrained(Condensed(problem(A, B, q, r, s, H, N)), z0, np.tile(z_s, (H, 1)), u_prev,
+    short = unconstrained(CondensedQP(problem(A, B, q, r, s, H, N)), z0, np.tile(z_s, (H, 1)), u_prev,
                           np.tile(u_s, (H, 1)), d)
-    long = unconstrained(Condensed(problem(A, B, q, r, s, H + N, 0)), z0, np.tile(z_s, (H + N, 1)), u_prev,
+    long = unconstrained(CondensedQP(problem(A, B, q, r, s, H + N, 0)), z0, np.tile(z_s, (H + N, 1)), u_prev,
                          np.tile(u_s, (H + N, 1)), d)
     np.testing.assert_allclose(short, long[:H], atol=1e-9)
     np.testing.assert_allclose(problem(A, B, q, r, s, H, N, tw=2.5).terminal(),
@@ -71,11 +71,11 @@ def test_the_tail_takes_the_latent_disturbance_and_the_weight():
 
 
 def test_the_cost_counts_the_tail():
-    """Condensed.cost is J with the tail's quadratic: 0.5 U'HU + f'U differs from it by a constant, and
+    """CondensedQP.cost is J with the tail's quadratic: 0.5 U'HU + f'U differs from it by a constant, and
     the tail's term is x' P x of the terminal state's error."""
     A, B, q, r, s, u_s, z_s, rng = system(2)
     H, N = 4, 6
-    c = Condensed(problem(A, B, q, r, s, H, N))
+    c = CondensedQP(problem(A, B, q, r, s, H, N))
     z0, u_prev = rng.standard_normal(A.shape[0]), rng.uniform(-1, 1, B.shape[1])
     Zr, Us = np.vstack([rng.standard_normal((H - 1, A.shape[0])), z_s]), np.tile(u_s, (H, 1))
     f = c.linear_term(z0, Zr, u_prev, None, Us)
@@ -84,7 +84,7 @@ def test_the_cost_counts_the_tail():
     J = lambda U: c.cost(U, z0, Zr, u_prev, None, Us)
     assert quad(U1) - quad(U2) == pytest.approx(J(U1) - J(U2), rel=1e-9)
     x = np.r_[c.predict(U1, z0)[-1] - z_s, U1[-1] - u_s]
-    plain = Condensed(problem(A, B, q, r, s, H, 0, tw=0.0)).cost(U1, z0, Zr, u_prev, None, Us)
+    plain = CondensedQP(problem(A, B, q, r, s, H, 0, tw=0.0)).cost(U1, z0, Zr, u_prev, None, Us)
     assert J(U1) == pytest.approx(plain + x @ tail_cost(A, B, q, r, s, N) @ x, rel=1e-10)
 
 
@@ -94,7 +94,7 @@ def test_every_backend_solves_the_tail(backend):
     A, B, q, r, s, u_s, z_s, rng = system(5)
     H, N = 4, 15
     p = problem(A, B, q, r, s, H, N, box=0.3)
-    c = Condensed(p)
+    c = CondensedQP(p)
     z0, u_prev = 3 * rng.standard_normal(A.shape[0]), np.zeros(B.shape[1])
     Zr, Us = np.tile(z_s, (H, 1)), np.tile(u_s, (H, 1))
     tight = SolverSettings(eps_abs=1e-8, eps_rel=1e-8, max_iter=200000)

@@ -1,6 +1,6 @@
 """Declare a settings dataclass as a node's parameters and read it back, validated (ROS glue).
 
-    self.settings = declare_settings(self, MpcSettings)      # -p horizon:=20, --params-file ...
+    self.settings = declare_settings(self, MPCSettings)      # -p horizon:=20, --params-file ...
 
 Every field becomes one parameter with its description, unit, range or choices, and read-only
 unless its metadata says read_only=False.  Values are typed by the settings (an integer where a
@@ -19,7 +19,7 @@ node's two set_parameters entry points check first, in ours.
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 
-from .settings import SettingsError, check_value, fixed_reason, from_flat, leaves, renamed, unknown_error
+from dkmpc_common.settings import SettingsError, check_value, fixed_reason, from_flat, leaves, renamed, unknown_error
 
 # declared by rclpy itself, or by the lifecycle node
 BUILTIN = ('use_sim_time', 'start_type_description_service')
