@@ -28,6 +28,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import yaml as yaml_lib
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -78,15 +80,15 @@ MUTANTS = [
     Mutant('train: the last epoch returned, not the best', 'src/dkmpc_model/dkmpc_model/train_deep.py', [('    net.load_state_dict(best_state)\n', '')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'lr_halves']),
     Mutant('train: unseeded', 'src/dkmpc_model/dkmpc_model/train_deep.py', [('torch.manual_seed(cfg.seed)', 'torch.seed()')], ['src/dkmpc_model/test/test_model_training.py', '-k', 'deterministic']),
     # -- the controller --------------------------------------------------------------------------
-    Mutant('mpc: the clip of the QP plan removed', MPC, [("plan, status = np.clip(res.U, self.lo, self.hi), Status('solved')", "plan, status = res.U, Status('solved')")], [MPC_T]),
+    Mutant('mpc: the clip of the QP plan removed', MPC, [("plan, status = clip(res.U, self.lo, self.hi), Status('solved')", "plan, status = res.U, Status('solved')")], [MPC_T]),
     Mutant('mpc: the upper bound of the condensed QP wrong', COND, [('self.ub = np.tile(p.hi, H)', 'self.ub = np.tile(p.hi, H) + 0.2')], [MPC_T]),
     Mutant('mpc: sign flip of the reference term in the condensed cost', COND, [('self.F_zr = -2.0 * GtQ', 'self.F_zr = 2.0 * GtQ')], [QP_T]),
     Mutant('mpc: sign flip of the input-rate term in the condensed cost', COND, [('self.F_up = -2.0 *', 'self.F_up = 2.0 *')], [QP_T]),
-    Mutant('mpc: fallback sends zeros, not the shifted plan', MPC, [("plan, status = np.clip(warm, self.lo, self.hi), Status('fallback', res.status)", "plan, status = np.clip(0 * warm, self.lo, self.hi), Status('fallback', res.status)")], [MPC_T]),
+    Mutant('mpc: fallback sends zeros, not the shifted plan', MPC, [("plan, status = clip(warm, self.lo, self.hi), Status('fallback', res.status)", "plan, status = clip(0 * warm, self.lo, self.hi), Status('fallback', res.status)")], [MPC_T]),
     Mutant('mpc: time limit doubled', SOLV, [('elapsed > self.settings.time_limit_s', 'elapsed > 2 * self.settings.time_limit_s')], [MPC_T]),
     Mutant('mpc: integral winds up towards unreachable references', 'src/dkmpc_controller/dkmpc_controller/estimator.py', [('        if reach:                        # anti-windup', '        if True:                        # anti-windup')], [MPC_T]),
     Mutant('control loop: hold timeout doubled', 'src/dkmpc_controller/dkmpc_controller/control_loop.py', [('held > self.hold_timeout_s', 'held > 2 * self.hold_timeout_s')], ['src/dkmpc_controller/test/test_ctrl_control_loop.py']),
-    Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/sim_closed_loop.py', [('ref = track.sample(stamps[keep])', 'ref = track.sample(stamps[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
+    Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/sim_closed_loop.py', [('ref = track.sample(t_s[keep])', 'ref = track.sample(t_s[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     Mutant('evaluate: the plant changes run on the base plant', 'src/dkmpc_controller/dkmpc_controller/plant_changes.py', [('run_plan(plan, plant, ctx', 'run_plan(plan, base, ctx')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     # -- ROS glue --------------------------------------------------------------------------------
     Mutant('qos: stream writers best effort', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
@@ -129,6 +131,20 @@ def default(name, code, edit, yaml=None, yaml_edit=None, tests=()):
                   also=[(yaml, [yaml_edit])] if yaml else [])
 
 
+def field_default(name, code, fld, old, new, yaml=None, tests=(), after=''):
+    """A default mutant of one settings field, OLD -> NEW in the dataclass (`fld: TYPE = param(OLD,` then
+    `after`, which makes a field name that occurs twice in the file unique) and in the shipped yaml
+    (`fld: OLD`): each value written once here, as each file writes it (repr; the yaml of ./dkmpc config)."""
+    def code_text(v):
+        return f'{fld}: {type(v).__name__} = param({v!r},{after}'
+
+    def yaml_text(v):
+        return f'{fld}: ' + yaml_lib.safe_dump([v], default_flow_style=True, width=1000).strip()[1:-1]
+    return default(name, code, (code_text(old), code_text(new)), yaml,
+                   (yaml_text(old), yaml_text(new)) if yaml else None, tests)
+
+
+VALVES_Y, TRACKER_Y, MPC_Y = DRV_CFG + 'valves.yaml', DRV_CFG + 'tracker.yaml', CTL_CFG + 'mpc.yaml'
 ARM_GEO = 'src/dkmpc_ros/dkmpc_ros/arm_geometry.py'
 BOX_TESTS = [DRV_D + 'test_tips_outside_the_plausible_box_are_not_published',
              CTL_D + 'test_the_reference_node_refuses_a_path_outside_the_documented_box']
@@ -143,28 +159,24 @@ def box_default(name, edit, yaml_edit, tests=BOX_TESTS):
 
 DEFAULT_MUTANTS = [
     # -- the valve driver (valves.yaml) ---------------------------------------------------------------
-    default('valves: watchdog_timeout_s 0.25 -> 0.5 s', DRV_SET, ('watchdog_timeout_s: float = param(0.25,', 'watchdog_timeout_s: float = param(0.5,'),
-            DRV_CFG + 'valves.yaml', ('watchdog_timeout_s: 0.25', 'watchdog_timeout_s: 0.5'),
-            [DRV_D + 'test_valves_vent_after_the_documented_silence_and_not_before']),
-    default('valves: watchdog_timeout_s 0.25 -> 0.1 s', DRV_SET, ('watchdog_timeout_s: float = param(0.25,', 'watchdog_timeout_s: float = param(0.1,'),
-            DRV_CFG + 'valves.yaml', ('watchdog_timeout_s: 0.25', 'watchdog_timeout_s: 0.1'),
-            [DRV_D + 'test_valves_vent_after_the_documented_silence_and_not_before']),
-    default('valves: limits.max_kpa 40 -> 35 kPa', DRV_SET, ('max_kpa: list = param([40.0],', 'max_kpa: list = param([35.0],'),
-            DRV_CFG + 'valves.yaml', ('max_kpa: [40.0]', 'max_kpa: [35.0]'), [DRV_D + 'test_valves_clamp_to_the_documented_range']),
-    default('valves: limits.min_kpa 0 -> 2 kPa', DRV_SET, ('min_kpa: list = param([0.0],', 'min_kpa: list = param([2.0],'),
-            DRV_CFG + 'valves.yaml', ('min_kpa: [0.0]', 'min_kpa: [2.0]'), [DRV_D + 'test_valves_clamp_to_the_documented_range']),
-    default('valves: rated_max_kpa 40 -> 50 kPa', DRV_SET, ('rated_max_kpa: float = param(40.0,', 'rated_max_kpa: float = param(50.0,'),
-            DRV_CFG + 'valves.yaml', ('rated_max_kpa: 40.0', 'rated_max_kpa: 50.0'), tests=[DRV_D + 'test_valves_refuse_limits_above_the_rated_pressure']),
-    default('valves: max_rate_kpa_s 200 -> 400 kPa/s', DRV_SET, ('max_rate_kpa_s: float = param(200.0,', 'max_rate_kpa_s: float = param(400.0,'),
-            DRV_CFG + 'valves.yaml', ('max_rate_kpa_s: 200.0', 'max_rate_kpa_s: 400.0'),
-            [DRV_D + 'test_valves_ramp_at_the_documented_rate_and_a_stall_does_not_jump']),
-    default('valves: max_step_dt_s 0.1 -> 0.5 s', DRV_SET, ('max_step_dt_s: float = param(0.1,', 'max_step_dt_s: float = param(0.5,'),
-            DRV_CFG + 'valves.yaml', ('max_step_dt_s: 0.1', 'max_step_dt_s: 0.5'),
-            [DRV_D + 'test_valves_ramp_at_the_documented_rate_and_a_stall_does_not_jump']),
-    default('valves: n_channels 9 -> 8', DRV_SET, ("n_channels: int = param(9, 'number of pressure channels'", "n_channels: int = param(8, 'number of pressure channels'"),
-            DRV_CFG + 'valves.yaml', ('n_channels: 9', 'n_channels: 8'), [DRV_D + 'test_valves_take_nine_channels']),
-    default('valves: autostart false -> true', DRV_SET, ('autostart: bool = param(False,', 'autostart: bool = param(True,'),
-            DRV_CFG + 'valves.yaml', ('autostart: false', 'autostart: true'), [DRV_D + 'test_valves_wait_unconfigured_without_autostart']),
+    field_default('valves: watchdog_timeout_s 0.25 -> 0.5 s', DRV_SET, 'watchdog_timeout_s', 0.25, 0.5, VALVES_Y,
+                  [DRV_D + 'test_valves_vent_after_the_documented_silence_and_not_before']),
+    field_default('valves: watchdog_timeout_s 0.25 -> 0.1 s', DRV_SET, 'watchdog_timeout_s', 0.25, 0.1, VALVES_Y,
+                  [DRV_D + 'test_valves_vent_after_the_documented_silence_and_not_before']),
+    field_default('valves: limits.max_kpa 40 -> 35 kPa', DRV_SET, 'max_kpa', [40.0], [35.0], VALVES_Y,
+                  [DRV_D + 'test_valves_clamp_to_the_documented_range']),
+    field_default('valves: limits.min_kpa 0 -> 2 kPa', DRV_SET, 'min_kpa', [0.0], [2.0], VALVES_Y,
+                  [DRV_D + 'test_valves_clamp_to_the_documented_range']),
+    field_default('valves: rated_max_kpa 40 -> 50 kPa', DRV_SET, 'rated_max_kpa', 40.0, 50.0, VALVES_Y,
+                  [DRV_D + 'test_valves_refuse_limits_above_the_rated_pressure']),
+    field_default('valves: max_rate_kpa_s 200 -> 400 kPa/s', DRV_SET, 'max_rate_kpa_s', 200.0, 400.0, VALVES_Y,
+                  [DRV_D + 'test_valves_ramp_at_the_documented_rate_and_a_stall_does_not_jump']),
+    field_default('valves: max_step_dt_s 0.1 -> 0.5 s', DRV_SET, 'max_step_dt_s', 0.1, 0.5, VALVES_Y,
+                  [DRV_D + 'test_valves_ramp_at_the_documented_rate_and_a_stall_does_not_jump']),
+    field_default('valves: n_channels 9 -> 8', DRV_SET, 'n_channels', 9, 8, VALVES_Y,
+                  [DRV_D + 'test_valves_take_nine_channels'], after=" 'number of pressure channels'"),
+    field_default('valves: autostart false -> true', DRV_SET, 'autostart', False, True, VALVES_Y,
+                  [DRV_D + 'test_valves_wait_unconfigured_without_autostart']),
     # -- QoS of the streams (dkmpc_ros/qos.py; no yaml) ---------------------------------------------------
     default('qos: stream readers (STREAM_IN) reliable', QOS,
             ('STREAM_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT', 'STREAM_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE'),
@@ -183,22 +195,20 @@ DEFAULT_MUTANTS = [
                 ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.7, -0.7, -0.3]'), tests=[DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
     box_default('plausible.min_m z -0.3 -> -0.5 m', ('PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.3)', 'PLAUSIBLE_MIN_M = (-0.6, -0.6, -0.5)'),
                 ('min_m: [-0.6, -0.6, -0.3]', 'min_m: [-0.6, -0.6, -0.5]')),
-    default('tracker: stale_after_s 1 -> 5 s', DRV_SET, ('stale_after_s: float = param(1.0,', 'stale_after_s: float = param(5.0,'),
-            DRV_CFG + 'tracker.yaml', ('stale_after_s: 1.0', 'stale_after_s: 5.0'), [DRV_D + 'test_diagnostics_say_no_frames_after_the_documented_silence']),
-    default('tracker: mtc.rotation conjugate -> as_read', DRV_SET, ("rotation: str = param('conjugate',", "rotation: str = param('as_read',"),
-            DRV_CFG + 'tracker.yaml', ('rotation: conjugate', 'rotation: as_read'), [DRV_D + 'test_a_marker_turning_about_the_tip_gives_the_true_tip']),
-    default('tracker: mtc.template_index_base auto -> 1', DRV_SET, ("template_index_base: str = param('auto',", "template_index_base: str = param('1',"),
-            DRV_CFG + 'tracker.yaml', ('template_index_base: auto', "template_index_base: '1'"),
-            [DRV_D + 'test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from']),
-    default('tracker: mtc.template_index_base auto -> 0', DRV_SET, ("template_index_base: str = param('auto',", "template_index_base: str = param('0',"),
-            DRV_CFG + 'tracker.yaml', ('template_index_base: auto', "template_index_base: '0'"),
-            [DRV_D + 'test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from']),
-    default('tracker: clock.mode auto -> arrival', DRV_SET, ("mode: str = param('auto',", "mode: str = param('arrival',"),
-            DRV_CFG + 'tracker.yaml', ('mode: auto', 'mode: arrival'), [DRV_D + 'test_frames_are_stamped_by_the_documented_clock']),
-    default('tracker: clock.mode auto -> device', DRV_SET, ("mode: str = param('auto',", "mode: str = param('device',"),
-            DRV_CFG + 'tracker.yaml', ('mode: auto', 'mode: device'), [DRV_D + 'test_frames_are_stamped_by_the_documented_clock']),
-    default('tracker: udp.allowed_sources loopback -> any', DRV_SET, ("allowed_sources: list = param(['127.0.0.1'],", "allowed_sources: list = param(['0.0.0.0/0'],"),
-            DRV_CFG + 'tracker.yaml', ('allowed_sources: [127.0.0.1]', 'allowed_sources: [0.0.0.0/0]'), [DRV_D + 'test_only_loopback_senders_are_heard']),
+    field_default('tracker: stale_after_s 1 -> 5 s', DRV_SET, 'stale_after_s', 1.0, 5.0, TRACKER_Y,
+                  [DRV_D + 'test_diagnostics_say_no_frames_after_the_documented_silence']),
+    field_default('tracker: mtc.rotation conjugate -> as_read', DRV_SET, 'rotation', 'conjugate', 'as_read', TRACKER_Y,
+                  [DRV_D + 'test_a_marker_turning_about_the_tip_gives_the_true_tip']),
+    field_default('tracker: mtc.template_index_base auto -> 1', DRV_SET, 'template_index_base', 'auto', '1', TRACKER_Y,
+                  [DRV_D + 'test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from']),
+    field_default('tracker: mtc.template_index_base auto -> 0', DRV_SET, 'template_index_base', 'auto', '0', TRACKER_Y,
+                  [DRV_D + 'test_the_tip_marker_is_found_whichever_base_the_sdk_counts_templates_from']),
+    field_default('tracker: clock.mode auto -> arrival', DRV_SET, 'mode', 'auto', 'arrival', TRACKER_Y,
+                  [DRV_D + 'test_frames_are_stamped_by_the_documented_clock']),
+    field_default('tracker: clock.mode auto -> device', DRV_SET, 'mode', 'auto', 'device', TRACKER_Y,
+                  [DRV_D + 'test_frames_are_stamped_by_the_documented_clock']),
+    field_default('tracker: udp.allowed_sources loopback -> any', DRV_SET, 'allowed_sources', ['127.0.0.1'], ['0.0.0.0/0'], TRACKER_Y,
+                  [DRV_D + 'test_only_loopback_senders_are_heard']),
     default('tracker: units, UDP frames read as millimetres', 'src/chordata_driver/chordata_driver/udp_backend.py',
             ('return Frame(v[0], True, np.array(v[1:4]) * 1000.0, q)', 'return Frame(v[0], True, np.array(v[1:4]), q)'),
             tests=[DRV_D + 'test_tips_outside_the_plausible_box_are_not_published']),
@@ -206,27 +216,24 @@ DEFAULT_MUTANTS = [
             ('return Frame(t.value, True, np.array(shift[:]), q)', 'return Frame(t.value, True, np.array(shift[:]) * 1000.0, q)'),
             tests=[DRV_D + 'test_a_marker_turning_about_the_tip_gives_the_true_tip']),
     # -- the controller (mpc.yaml, reference.yaml) -------------------------------------------------------
-    default('mpc: control_rate_hz 20 -> 10 Hz', CTL_SET, ('control_rate_hz: float = param(20.0,', 'control_rate_hz: float = param(10.0,'),
-            CTL_CFG + 'mpc.yaml', ('control_rate_hz: 20.0', 'control_rate_hz: 10.0'), [SIM_TIME + 'test_the_mpc_commands_at_the_documented_control_rate']),
-    default('mpc: pose_timeout_s 0.5 -> 1.0 s', CTL_SET, ('pose_timeout_s: float = param(0.5,', 'pose_timeout_s: float = param(1.0,'),
-            CTL_CFG + 'mpc.yaml', ('pose_timeout_s: 0.5', 'pose_timeout_s: 1.0'), [SIM_TIME + 'test_the_mpc_stops_planning_after_the_documented_pose_timeout']),
-    default('mpc: on_pose_timeout hold -> vent', CTL_SET, ("on_pose_timeout: str = param('hold',", "on_pose_timeout: str = param('vent',"),
-            CTL_CFG + 'mpc.yaml', ('on_pose_timeout: hold', 'on_pose_timeout: vent'),
-            [SIM_TIME + 'test_the_mpc_holds_the_last_command_then_vents_after_the_documented_hold_timeout']),
-    default('mpc: hold_timeout_s 2 -> 5 s', CTL_SET, ('hold_timeout_s: float = param(2.0,', 'hold_timeout_s: float = param(5.0,'),
-            CTL_CFG + 'mpc.yaml', ('hold_timeout_s: 2.0', 'hold_timeout_s: 5.0'),
-            [SIM_TIME + 'test_the_mpc_holds_the_last_command_then_vents_after_the_documented_hold_timeout']),
-    default('mpc: time_limit_s 20 -> 40 ms', CTL_SET, ('time_limit_s: float = param(0.02,', 'time_limit_s: float = param(0.04,'),
-            CTL_CFG + 'mpc.yaml', ('time_limit_s: 0.02', 'time_limit_s: 0.04'),
-            [MPC_T + '::test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback']),
-    default('mpc: pose_margin_m 0.1 -> 0.2 m', MPC, ('pose_margin_m: float = param(0.1,', 'pose_margin_m: float = param(0.2,'),
-            CTL_CFG + 'mpc.yaml', ('pose_margin_m: 0.1', 'pose_margin_m: 0.2'), tests=[CTL_D + 'test_poses_further_than_the_documented_margin_outside_the_training_range_are_no_pose']),
-    default('mpc: pose_limit_m 2 -> 5 m', MPC, ('pose_limit_m: float = param(2.0,', 'pose_limit_m: float = param(5.0,'),
-            CTL_CFG + 'mpc.yaml', ('pose_limit_m: 2.0', 'pose_limit_m: 5.0'), tests=[CTL_D + 'test_poses_further_than_the_documented_distance_from_the_base_are_no_pose']),
-    default('mpc: u_max_kpa 40 -> 30 kPa', MPC, ('u_max_kpa: float = param(40.0,', 'u_max_kpa: float = param(30.0,'),
-            CTL_CFG + 'mpc.yaml', ('u_max_kpa: 40.0', 'u_max_kpa: 30.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
-    default('mpc: u_min_kpa 0 -> 5 kPa', MPC, ('u_min_kpa: float = param(0.0,', 'u_min_kpa: float = param(5.0,'),
-            CTL_CFG + 'mpc.yaml', ('u_min_kpa: 0.0', 'u_min_kpa: 5.0'), [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
+    field_default('mpc: control_rate_hz 20 -> 10 Hz', CTL_SET, 'control_rate_hz', 20.0, 10.0, MPC_Y,
+                  [SIM_TIME + 'test_the_mpc_commands_at_the_documented_control_rate']),
+    field_default('mpc: pose_timeout_s 0.5 -> 1.0 s', CTL_SET, 'pose_timeout_s', 0.5, 1.0, MPC_Y,
+                  [SIM_TIME + 'test_the_mpc_stops_planning_after_the_documented_pose_timeout']),
+    field_default('mpc: on_pose_timeout hold -> vent', CTL_SET, 'on_pose_timeout', 'hold', 'vent', MPC_Y,
+                  [SIM_TIME + 'test_the_mpc_holds_the_last_command_then_vents_after_the_documented_hold_timeout']),
+    field_default('mpc: hold_timeout_s 2 -> 5 s', CTL_SET, 'hold_timeout_s', 2.0, 5.0, MPC_Y,
+                  [SIM_TIME + 'test_the_mpc_holds_the_last_command_then_vents_after_the_documented_hold_timeout']),
+    field_default('mpc: time_limit_s 20 -> 40 ms', CTL_SET, 'time_limit_s', 0.02, 0.04, MPC_Y,
+                  [MPC_T + '::test_the_nodes_default_20_ms_limit_turns_a_late_solve_into_a_fallback']),
+    field_default('mpc: pose_margin_m 0.1 -> 0.2 m', MPC, 'pose_margin_m', 0.1, 0.2, MPC_Y,
+                  [CTL_D + 'test_poses_further_than_the_documented_margin_outside_the_training_range_are_no_pose']),
+    field_default('mpc: pose_limit_m 2 -> 5 m', MPC, 'pose_limit_m', 2.0, 5.0, MPC_Y,
+                  [CTL_D + 'test_poses_further_than_the_documented_distance_from_the_base_are_no_pose']),
+    field_default('mpc: u_max_kpa 40 -> 30 kPa', MPC, 'u_max_kpa', 40.0, 30.0, MPC_Y,
+                  [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
+    field_default('mpc: u_min_kpa 0 -> 5 kPa', MPC, 'u_min_kpa', 0.0, 5.0, MPC_Y,
+                  [CTL_D + 'test_commands_stay_within_the_documented_pressure_bounds']),
 ]
 MUTANTS += DEFAULT_MUTANTS
 

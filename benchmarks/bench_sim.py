@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from chordata_sim.config import SimConfig
+from chordata_sim.numerics import step_error_m
 from chordata_sim.simulator import Simulator
 
 
@@ -35,19 +35,7 @@ def run(sim_seconds, hold_frames, seed, plant='pcc'):
 
 
 def accuracy(seconds=10.0):
-    def traj(substep):
-        cfg = SimConfig()
-        cfg.integrator.substep_s = substep
-        sim = Simulator(cfg, seed=0)
-        rng = np.random.default_rng(1)
-        out = []
-        for k in range(int(seconds / 0.05)):
-            if k % 10 == 0:
-                sim.command(rng.choice([0.0, 40.0], 9))
-            sim.advance(0.05)
-            out.append(sim.tip())
-        return np.array(out)
-    err = np.linalg.norm(traj(SimConfig().integrator.substep_s) - traj(0.0005), axis=1) * 1e3
+    err = step_error_m(seconds=seconds) * 1e3
     return float(np.sqrt(np.mean(err ** 2))), float(err.max())
 
 

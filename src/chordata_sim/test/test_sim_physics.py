@@ -4,6 +4,7 @@ import pytest
 
 from chordata_sim import workspace
 from chordata_sim.config import SimConfig
+from chordata_sim.numerics import step_error_m
 from chordata_sim.simulator import Simulator
 
 L_TOTAL = 0.45
@@ -237,19 +238,7 @@ def test_tracker_bias_offsets_every_sample_and_not_the_arm():
 def test_integration_error_against_a_fine_step():
     """README, Numerics: 10 s of 40 kPa bang-bang steps, the default 25 ms step against 0.5 ms:
     0.05 mm RMS, 0.12 mm max."""
-    def run(substep):
-        cfg = SimConfig()
-        cfg.integrator.substep_s = substep
-        s = Simulator(cfg, seed=0)
-        rng = np.random.default_rng(1)
-        out = []
-        for k in range(200):
-            if k % 10 == 0:
-                s.command(rng.choice([0.0, 40.0], 9))
-            s.advance(0.05)
-            out.append(s.tip())
-        return np.array(out)
-    err = np.linalg.norm(run(SimConfig().integrator.substep_s) - run(0.0005), axis=1)
+    err = step_error_m()
     assert np.sqrt(np.mean(err ** 2)) == pytest.approx(0.049e-3, abs=0.005e-3)
     assert err.max() == pytest.approx(0.123e-3, abs=0.01e-3)
 
