@@ -66,9 +66,12 @@ def format_info(folder, info):
     return '\n'.join(lines)
 
 
-def main(argv):          # argv: ['info', ...] (tools/bin/ros2 routes the verb)
+def cmd_info(argv):
     ap = argparse.ArgumentParser(prog='ros2 bag info', description='Print information about a bag to the screen')
     ap.add_argument('bag_path', help='Bag to open')
-    args = ap.parse_args(argv[1:])
+    args = ap.parse_args(argv)
     print(format_info(*load_metadata(args.bag_path)))
     sys.stdout.flush()
+
+
+VERBS = {'info': cmd_info}      # tools/bin/ros2 dispatches `ros2 bag info ...`

@@ -1,4 +1,5 @@
 """A short-lived hidden node for one command, and the graph queries around it."""
+import argparse
 import contextlib
 import importlib
 import os
@@ -17,15 +18,32 @@ def add_spin_time(ap):
                     help=f'seconds to wait for discovery at least (default {DEFAULT_SPIN_TIME})')
 
 
-def print_names(found, count=False, show_types=False):
-    """A list verb's answer: the count, or one name per line ('name [type, ...]' with show_types);
-    found: names, or (name, types) pairs."""
-    if count:
+def list_verb(argv, prog, description, noun, query, show_types=False):
+    """A list verb (node list, lifecycle nodes, topic list, service list) with ros2cli's options for its noun
+    ('node', 'topic', 'service'): query(node, spin_time) -> names, or (name, types) pairs, once discovery
+    settled; hidden ones left out unless asked (-a / --include-hidden-NOUNs); one a line ('name [type, ...]'
+    with -t), or their count (-c)."""
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    if noun == 'node':
+        ap.add_argument('-a', '--all', dest='hidden', action='store_true', help='Display all nodes even hidden ones')
+    if show_types:
+        ap.add_argument('-t', '--show-types', action='store_true', help=f'Additionally show the {noun} type')
+    ap.add_argument('-c', f'--count-{noun}s', dest='count', action='store_true',
+                    help=f'Only display the number of {noun}s discovered')
+    if noun != 'node':
+        ap.add_argument(f'--include-hidden-{noun}s', dest='hidden', action='store_true',
+                        help=f'Consider hidden {noun}s as well')
+    add_spin_time(ap)
+    args = ap.parse_args(argv)
+    with graph_node() as node:
+        found = query(node, args.spin_time)
+    found = [item if isinstance(item, tuple) else (item, ()) for item in found]
+    found = [(name, types) for name, types in found if args.hidden or not hidden(name)]
+    if args.count:
         print(len(found))
         return
-    for item in found:
-        name, types = item if isinstance(item, tuple) else (item, ())
-        print(f'{name} [{", ".join(types)}]' if show_types else name)
+    for name, types in found:
+        print(f'{name} [{", ".join(types)}]' if show_types and args.show_types else name)
 
 
 def fail(msg, code=1):
@@ -167,16 +185,17 @@ def hidden(name):
     return any(part.startswith('_') for part in name.split('/') if part)
 
 
-def message_class(type_name):
-    """'pkg/msg/Name' (or 'pkg/Name') -> the rclpy message class."""
+def interface_class(type_name, kind='msg', code=1):
+    """'pkg/msg/Name' (or 'pkg/Name'; kind 'srv': 'pkg/srv/Name') -> the rclpy class; exit `code` when it is not
+    installed."""
     parts = type_name.split('/')
     if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
+        parts = [parts[0], kind, parts[1]]
     try:
         return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
-    except (ImportError, AttributeError, IndexError):
-        fail(f"The passed message type '{type_name}' is invalid (not installed, or the workspace is not "
-             'sourced: eval "$(./dkmpc env)")')
+    except (ImportError, AttributeError, IndexError, ValueError, TypeError):     # TypeError: '/x/y', a relative import
+        fail(f"The passed {'service' if kind == 'srv' else 'message'} type '{type_name}' is invalid (not installed, "
+             'or the workspace is not sourced: eval "$(./dkmpc env)")', code)
 
 
 def topic_type(node, topic, spin_time, wait=True):

@@ -3,7 +3,6 @@ per level), as ros2cli prints it.  Read from share/PKG/{msg,srv}/NAME.{msg,srv} 
 import argparse
 import os
 import re
-import sys
 
 from . import graph
 
@@ -61,14 +60,14 @@ def expand(lines, pkg, depth, comments):
     return out
 
 
-def main(argv):
-    if argv[:1] != ['show']:
-        print('usage: ros2 interface show TYPE', file=sys.stderr)
-        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
+def cmd_show(argv):
     ap = argparse.ArgumentParser(prog='ros2 interface show', description='Output the interface definition')
     ap.add_argument('type', help="Show an interface definition (e.g. 'example_interfaces/msg/String')")
     ap.add_argument('--no-comments', action='store_true', help='Show the definition without comments')
-    args = ap.parse_args(argv[1:])
+    args = ap.parse_args(argv)
     path, pkg = definition_path(args.type)
     with open(path) as f:
         print('\n'.join(expand(f.read().splitlines(), pkg, 0, not args.no_comments)))
+
+
+VERBS = {'show': cmd_show}      # tools/bin/ros2 dispatches `ros2 interface show ...`

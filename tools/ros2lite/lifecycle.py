@@ -1,6 +1,5 @@
 """ros2 lifecycle nodes | get | set, with ros2cli's output, through the lifecycle services of a node."""
 import argparse
-import sys
 
 from . import graph
 
@@ -13,14 +12,7 @@ def lifecycle_nodes(node, spin_time):
 
 
 def cmd_nodes(argv):
-    ap = argparse.ArgumentParser(prog='ros2 lifecycle nodes', description='Output a list of nodes with lifecycle')
-    ap.add_argument('-a', '--all', action='store_true', help='Display all nodes even hidden ones')
-    ap.add_argument('-c', '--count-nodes', action='store_true', help='Only display the number of nodes discovered')
-    graph.add_spin_time(ap)
-    args = ap.parse_args(argv)
-    with graph.graph_node() as node:
-        names = [n for n in lifecycle_nodes(node, args.spin_time) if args.all or not graph.hidden(n)]
-    graph.print_names(names, args.count_nodes)
+    graph.list_verb(argv, 'ros2 lifecycle nodes', 'Output a list of nodes with lifecycle', 'node', lifecycle_nodes)
 
 
 def _lifecycle_node(node, name, spin_time):
@@ -73,11 +65,4 @@ def cmd_set(argv):
     print('Transitioning successful')
 
 
-VERBS = {'nodes': cmd_nodes, 'get': cmd_get, 'set': cmd_set}
-
-
-def main(argv):
-    if not argv or argv[0] not in VERBS:
-        print(f'usage: ros2 lifecycle {{{",".join(VERBS)}}} ...', file=sys.stderr)
-        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
-    return VERBS[argv[0]](argv[1:])
+VERBS = {'nodes': cmd_nodes, 'get': cmd_get, 'set': cmd_set}     # tools/bin/ros2 dispatches them

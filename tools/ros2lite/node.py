@@ -1,20 +1,12 @@
 """ros2 node list | info, with ros2cli's options and output."""
 import argparse
-import sys
 
 from . import graph
 
 
 def cmd_list(argv):
-    ap = argparse.ArgumentParser(prog='ros2 node list', description='Output a list of available nodes')
-    ap.add_argument('-a', '--all', action='store_true', help='Display all nodes even hidden ones')
-    ap.add_argument('-c', '--count-nodes', action='store_true', help='Only display the number of nodes discovered')
-    graph.add_spin_time(ap)
-    args = ap.parse_args(argv)
-    with graph.graph_node() as node:
-        names = graph.wait_discovery(node, args.spin_time, lambda: graph.other_nodes(node))
-    names = [n for n in names if args.all or not graph.hidden(n)]
-    graph.print_names(names, args.count_nodes)
+    graph.list_verb(argv, 'ros2 node list', 'Output a list of available nodes', 'node',
+                    lambda node, spin_time: graph.wait_discovery(node, spin_time, lambda: graph.other_nodes(node)))
 
 
 def cmd_info(argv):
@@ -52,11 +44,4 @@ def cmd_info(argv):
     print('  Action Clients:')
 
 
-VERBS = {'list': cmd_list, 'info': cmd_info}
-
-
-def main(argv):
-    if not argv or argv[0] not in VERBS:
-        print(f'usage: ros2 node {{{",".join(VERBS)}}} ...', file=sys.stderr)
-        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
-    return VERBS[argv[0]](argv[1:])
+VERBS = {'list': cmd_list, 'info': cmd_info}      # tools/bin/ros2 dispatches `ros2 node VERB ...`

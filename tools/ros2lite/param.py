@@ -121,11 +121,4 @@ def cmd_dump(argv):
     print(yaml.safe_dump({fqn: {'ros__parameters': params}}, default_flow_style=False, sort_keys=True), end='')
 
 
-VERBS = {'list': cmd_list, 'get': cmd_get, 'set': cmd_set, 'dump': cmd_dump}
-
-
-def main(argv):
-    if not argv or argv[0] not in VERBS:
-        print(f'usage: ros2 param {{{",".join(VERBS)}}} ...', file=sys.stderr)
-        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
-    return VERBS[argv[0]](argv[1:])
+VERBS = {'list': cmd_list, 'get': cmd_get, 'set': cmd_set, 'dump': cmd_dump}     # tools/bin/ros2 dispatches them

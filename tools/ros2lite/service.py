@@ -1,24 +1,10 @@
 """ros2 service list | type | call, with ros2cli's options and output."""
 import argparse
-import importlib
-import sys
 import time
 
 from . import graph
 from .msg_yaml import FieldError, set_message_fields
 from .topic import parse_values
-
-
-def service_class(type_name):
-    """'pkg/srv/Name' (or 'pkg/Name') -> the rclpy service class; exit 2 when it is not installed."""
-    parts = type_name.split('/')
-    if len(parts) == 2:
-        parts = [parts[0], 'srv', parts[1]]
-    try:
-        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
-    except (ImportError, AttributeError, IndexError, ValueError):
-        graph.fail(f"The passed service type '{type_name}' is invalid (not installed, or the workspace is "
-                   'not sourced: eval "$(./dkmpc env)")', 2)
 
 
 def services(node, spin_time):
@@ -28,16 +14,8 @@ def services(node, spin_time):
 
 
 def cmd_list(argv):
-    ap = argparse.ArgumentParser(prog='ros2 service list', description='Output a list of available services')
-    ap.add_argument('-t', '--show-types', action='store_true', help='Additionally show the service type')
-    ap.add_argument('-c', '--count-services', action='store_true', help='Only display the number of services discovered')
-    ap.add_argument('--include-hidden-services', action='store_true', help='Consider hidden services as well')
-    graph.add_spin_time(ap)
-    args = ap.parse_args(argv)
-    with graph.graph_node() as node:
-        found = [(n, t) for n, t in services(node, args.spin_time)
-                 if args.include_hidden_services or not graph.hidden(n)]
-    graph.print_names(found, args.count_services, args.show_types)
+    graph.list_verb(argv, 'ros2 service list', 'Output a list of available services', 'service', services,
+                    show_types=True)
 
 
 def cmd_type(argv):
@@ -81,7 +59,7 @@ def cmd_call(argv):
             if not types:
                 graph.fail(f"Unknown service '{name}' (give its type to wait for it)")
             type_name = types[0]
-        cls = service_class(type_name)
+        cls = graph.interface_class(type_name, 'srv', code=2)
         try:
             request = set_message_fields(cls.Request(), values, node.get_clock().now().nanoseconds)
         except FieldError as e:
@@ -104,11 +82,4 @@ def cmd_call(argv):
             time.sleep(1.0 / args.rate)
 
 
-VERBS = {'list': cmd_list, 'type': cmd_type, 'call': cmd_call}
-
-
-def main(argv):
-    if not argv or argv[0] not in VERBS:
-        print(f'usage: ros2 service {{{",".join(VERBS)}}} ...', file=sys.stderr)
-        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
-    return VERBS[argv[0]](argv[1:])
+VERBS = {'list': cmd_list, 'type': cmd_type, 'call': cmd_call}     # tools/bin/ros2 dispatches them

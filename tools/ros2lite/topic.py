@@ -1,7 +1,6 @@
 """ros2 topic list | echo | hz | info, with ros2cli's options and output."""
 import argparse
 import math
-import sys
 import time
 
 from . import graph
@@ -13,16 +12,10 @@ def _topic(name):
 
 
 def cmd_list(argv):
-    ap = argparse.ArgumentParser(prog='ros2 topic list', description='Output a list of available topics')
-    ap.add_argument('-t', '--show-types', action='store_true', help='Additionally show the topic type')
-    ap.add_argument('-c', '--count-topics', action='store_true', help='Only display the number of topics discovered')
-    ap.add_argument('--include-hidden-topics', action='store_true', help='Consider hidden topics as well')
-    graph.add_spin_time(ap)
-    args = ap.parse_args(argv)
-    with graph.graph_node() as node:
-        topics = graph.wait_discovery(node, args.spin_time, lambda: sorted(node.get_topic_names_and_types()))
-    topics = [(n, t) for n, t in topics if args.include_hidden_topics or not graph.hidden(n)]
-    graph.print_names(topics, args.count_topics, args.show_types)
+    graph.list_verb(argv, 'ros2 topic list', 'Output a list of available topics', 'topic',
+                    lambda node, spin_time: graph.wait_discovery(node, spin_time,
+                                                                 lambda: sorted(node.get_topic_names_and_types())),
+                    show_types=True)
 
 
 def cmd_echo(argv):
@@ -47,7 +40,7 @@ def cmd_echo(argv):
         # the publishers first, then the QoS from them (a latched topic read volatile printed nothing)
         types = graph.topic_type(node, topic, args.spin_time)
         type_name = args.message_type or types[0]
-        cls = graph.message_class(type_name)
+        cls = graph.interface_class(type_name)
         count = [0]
 
         def cb(msg):
@@ -94,7 +87,7 @@ def cmd_hz(argv):
     topic = _topic(args.topic_name)
     rate = _Rate(args.window)
     with graph.graph_node() as node:
-        cls = graph.message_class(graph.topic_type(node, topic, args.spin_time)[0])
+        cls = graph.interface_class(graph.topic_type(node, topic, args.spin_time)[0])
         node.create_subscription(cls, topic, lambda _raw: rate.add(time.monotonic()),
                                  graph.adapted_qos(node, topic, depth=100), raw=True)
         last = [time.monotonic()]
@@ -195,7 +188,7 @@ def cmd_pub(argv):
     if wait_subs is None:
         wait_subs = 1 if times else 0
     topic = _topic(args.topic_name)
-    cls = graph.message_class(args.message_type)
+    cls = graph.interface_class(args.message_type)
     values = parse_values(args.values)
     with graph.graph_node() as node:
         try:
@@ -227,11 +220,4 @@ def cmd_pub(argv):
             pub.wait_for_all_acked(timeout=__import__('rclpy').duration.Duration(seconds=2.0))
 
 
-VERBS = {'list': cmd_list, 'echo': cmd_echo, 'hz': cmd_hz, 'info': cmd_info, 'pub': cmd_pub}
-
-
-def main(argv):
-    if not argv or argv[0] not in VERBS:
-        print(f'usage: ros2 topic {{{",".join(VERBS)}}} ...', file=sys.stderr)
-        sys.exit(0 if argv[:1] in (['-h'], ['--help']) else 2)
-    return VERBS[argv[0]](argv[1:])
+VERBS = {'list': cmd_list, 'echo': cmd_echo, 'hz': cmd_hz, 'info': cmd_info, 'pub': cmd_pub}   # tools/bin/ros2 dispatches them

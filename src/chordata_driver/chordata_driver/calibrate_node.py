@@ -14,15 +14,11 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from rclpy.node import Node
-
 from chordata_driver import calibration as cal
-from chordata_driver.arm_protocol import HARD_MAX_KPA, run_plan
-from chordata_driver.ros_arm import RosArm, read_bag
+from chordata_driver.arm_protocol import HARD_MAX_KPA
+from chordata_driver.ros_arm import ArmToolNode, read_bag
 from chordata_driver.settings import ArmToolSettings
-from dkmpc_ros import topics
 from dkmpc_ros.node_main import run_node
-from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
 
 
@@ -39,19 +35,17 @@ class CalibrateSettings(ArmToolSettings):
                              hi=10.0, unit='s')
     arm_length_m: float = param(0.45, 'rest tip distance from the base origin along the axis (with the marker)',
                                 lo=0.05, hi=3.0, unit='m')
-    tip_topic: str = param(topics.TIP, 'tip input (PointStamped in camera_frame_id)')
     camera_frame_id: str = param('camera', 'frame the tips must be in (the tracker run with frame_id:=camera)')
     node_name: str = param('tracker', 'node name in the written params file')
 
 
-class CalibrateNode(Node):
+class CalibrateNode(ArmToolNode):
     def __init__(self):
-        super().__init__('calibrate')
-        self.s = declare_settings(self, CalibrateSettings)
+        super().__init__('calibrate', CalibrateSettings)
         if len(self.s.channels) < 3:
             raise ValueError('channels: give the three channels of one segment at least, e.g. [0, 1, 2]')
-        self.arm = None if self.s.bag else RosArm(self, self.s.n_channels, self.s.command_topic,
-                                                   self.s.tip_topic, self.s.camera_frame_id)
+        if not self.s.bag:
+            self.connect(self.s.camera_frame_id)
 
     def run(self):
         s, log = self.s, self.get_logger()
@@ -61,15 +55,12 @@ class CalibrateNode(Node):
                            s.camera_frame_id)
             source = s.bag
         else:
-            why = self.arm.wait_ready(s.wait_s)
-            if why:
-                log.error(f'not starting: {why}')
-                return 1
             steps = cal.plan(s.channels, s.pressure_kpa, s.ramp_s, s.hold_s, s.rest_s)
-            log.info(f'moving channels {list(s.channels)} one at a time to {s.pressure_kpa:g} kPa '
-                     f'(about {sum(x.rest_s + x.ramp_s + x.hold_s for x in steps):.0f} s)')
-            rec = run_plan(self.arm, steps)
-            self.arm.vent()
+            rec = self.run_when_ready(steps, f'moving channels {list(s.channels)} one at a time to '
+                                      f'{s.pressure_kpa:g} kPa (about '
+                                      f'{sum(x.rest_s + x.ramp_s + x.hold_s for x in steps):.0f} s)')
+            if rec is None:
+                return 1
             source = ''
         try:
             res = cal.estimate(cal.moves_from_recording(rec, s.average_s), s.arm_length_m, s.bellows_phase_deg)
@@ -81,10 +72,6 @@ class CalibrateNode(Node):
         log.info(f'wrote {s.output}: load it after tracker.yaml (--params-file tracker.yaml --params-file {s.output})')
         for n in res.notes:
             log.warn(n)
-
-    def on_exit(self):
-        if self.arm is not None:
-            self.arm.vent_at_exit()
 
 
 # what --help says, for users (the module docstring above is for developers)

@@ -12,15 +12,10 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from rclpy.node import Node
-
 from chordata_driver import bringup_check as bc
-from chordata_driver.arm_protocol import run_plan
-from chordata_driver.ros_arm import RosArm
+from chordata_driver.ros_arm import ArmToolNode
 from chordata_driver.settings import ArmToolSettings
-from dkmpc_ros import topics
 from dkmpc_ros.node_main import run_node
-from dkmpc_ros.params import declare_settings
 from dkmpc_ros.settings import param
 
 
@@ -35,27 +30,22 @@ class CheckSettings(ArmToolSettings):
     min_move_mm: float = param(1.0, 'a channel that moves the tip less than this is dead', lo=0.1, hi=50.0, unit='mm')
     direction_tol_deg: float = param(30.0, 'largest accepted direction error', lo=1.0, hi=60.0, unit='deg')
     slow_after_s: float = param(0.5, 'a delay over this is flagged slow', lo=0.01, hi=5.0, unit='s')
-    tip_topic: str = param(topics.TIP, 'tip input (PointStamped in frame_id)')
     frame_id: str = param('chordata_base', 'frame the tips must be in (a calibrated tracker)')
     report: str = param('', 'also write the report to this file')
 
 
-class CheckNode(Node):
+class CheckNode(ArmToolNode):
     def __init__(self):
-        super().__init__('check')
-        self.s = declare_settings(self, CheckSettings)
-        self.arm = RosArm(self, self.s.n_channels, self.s.command_topic, self.s.tip_topic, self.s.frame_id)
+        super().__init__('check', CheckSettings)
+        self.connect(self.s.frame_id)
 
     def run(self):
-        s, log = self.s, self.get_logger()
-        why = self.arm.wait_ready(s.wait_s)
-        if why:
-            log.error(f'not starting: {why}')
-            return 1
+        s = self.s
         steps = bc.plan(s.channels, s.pressure_kpa, s.pulse_s, s.rest_s)
-        log.info(f'pulsing channels {list(s.channels)} one at a time at {s.pressure_kpa:g} kPa')
-        rec = run_plan(self.arm, steps, max_kpa=20.0)
-        self.arm.vent()
+        rec = self.run_when_ready(steps, f'pulsing channels {list(s.channels)} one at a time at {s.pressure_kpa:g} kPa',
+                                  max_kpa=20.0)
+        if rec is None:
+            return 1
         results = bc.analyse(rec, s.average_s, s.min_move_mm, s.direction_tol_deg, s.bellows_phase_deg,
                              s.slow_after_s)
         text = bc.report(results)
@@ -63,9 +53,6 @@ class CheckNode(Node):
         if s.report:
             Path(s.report).write_text(text + '\n')
         return 0 if results and all(r.ok for r in results) and len(results) == len(s.channels) else 1
-
-    def on_exit(self):
-        self.arm.vent_at_exit()
 
 
 # what --help says, for users (the module docstring above is for developers)

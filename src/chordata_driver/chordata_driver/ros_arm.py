@@ -1,12 +1,15 @@
 """The real arm for the calibrate and check tools: commands on /chordata/pressure_cmd, tips from the
-tracker; and the same recording read from a rosbag2 bag (rosbags, no rclpy for that part)."""
+tracker; the node both tools are (ArmToolNode); and the same recording read from a rosbag2 bag
+(rosbags, no rclpy for that part)."""
 import time
 from pathlib import Path
 
 import numpy as np
+from rclpy.node import Node
 
-from chordata_driver.arm_protocol import Recording
+from chordata_driver.arm_protocol import Recording, run_plan
 from dkmpc_ros import topics
+from dkmpc_ros.params import declare_settings
 
 
 class RosArm:
@@ -78,6 +81,36 @@ class RosArm:
             self.vent()
         except Exception:          # noqa: BLE001
             pass
+
+
+class ArmToolNode(Node):
+    """The node of a bring-up tool (calibrate, check): its settings (an ArmToolSettings) declared as
+    parameters, the arm once connect()ed, a plan run on it when it is ready, and a vent whatever the end."""
+
+    def __init__(self, name, settings_cls):
+        super().__init__(name)
+        self.s = declare_settings(self, settings_cls)
+        self.arm = None
+
+    def connect(self, frame_id):
+        """The arm on the settings' topics, taking tips in frame_id."""
+        self.arm = RosArm(self, self.s.n_channels, self.s.command_topic, self.s.tip_topic, frame_id)
+
+    def run_when_ready(self, steps, what, **plan_args):
+        """The recording of steps run on the arm (run_plan; plan_args: its max_kpa ...) once the valves
+        subscribe and tips come in (wait_s), vented after; None, logged, when they do not."""
+        why = self.arm.wait_ready(self.s.wait_s)
+        if why:
+            self.get_logger().error(f'not starting: {why}')
+            return None
+        self.get_logger().info(what)
+        rec = run_plan(self.arm, steps, **plan_args)
+        self.arm.vent()
+        return rec
+
+    def on_exit(self):
+        if self.arm is not None:
+            self.arm.vent_at_exit()
 
 
 def read_bag(path, tip_topic=topics.resolved(topics.TIP), command_topic=topics.resolved(topics.PRESSURE_CMD),

@@ -30,6 +30,8 @@ class ArmToolSettings:
                                     unit='deg')
     n_channels: int = param(9, 'channels of the valve driver', lo=1, hi=32)
     command_topic: str = param(topics.PRESSURE_CMD, 'PressureCommand output')
+    tip_topic: str = param(topics.TIP, 'geometry_msgs/PointStamped tip input from the tracker, in the tool\'s frame '
+                           '(calibrate: camera_frame_id, check: frame_id)')
     wait_s: float = param(20.0, 'wait this long for the valves node and the first tips', lo=0.5, hi=600.0, unit='s')
 
 

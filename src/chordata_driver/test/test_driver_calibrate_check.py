@@ -157,3 +157,28 @@ def test_check_sees_a_tube_moved_to_another_bellows():
                                                          bc.plan([0, 2]), max_kpa=20.0))}
     assert results[0].flags == ['moves like 1']
     assert Recording().tip_arrays()[1].shape == (0, 3)
+
+
+@pytest.mark.graph
+def test_the_check_node_refuses_without_valves_then_pulses_the_simulated_arm_and_vents(launch, ros_node):
+    """The tools' shared node (ros_arm.ArmToolNode) over DDS: with nothing subscribed to the commands it
+    does not start (exit 1, the reason); with the simulator as the arm it pulses each channel in turn,
+    reports them unflagged and vents at the end (its last commands 0 kPa)."""
+    import dkmpc_testing
+    from dkmpc_msgs.msg import PressureCommand
+    args = ['--ros-args', '-p', 'channels:=[0, 4]', '-p', 'rest_s:=1.0', '-p', 'pulse_s:=1.0', '-p', 'average_s:=0.3']
+    proc = launch('chordata_driver', 'check', *args, '-p', 'wait_s:=1.0')
+    assert proc.wait(timeout=60) == 1, proc.output()
+    assert 'not starting: nothing subscribes to the pressure commands' in proc.output()
+    commands = []
+    ros_node.create_subscription(PressureCommand, topics.resolved(topics.PRESSURE_CMD),
+                                 lambda m: commands.append(list(m.pressures_kpa)), 100)
+    launch('chordata_sim', 'sim')
+    proc = launch('chordata_driver', 'check', *args)
+    dkmpc_testing.spin_until(ros_node, lambda: not proc.alive(), 90)
+    assert proc.wait(timeout=5) == 0, proc.output()
+    assert 'pulsing channels [0, 4] one at a time at 10 kPa' in proc.output()
+    assert 'flagged' not in proc.output(), proc.output()
+    peak = np.max(commands, axis=0)
+    assert peak[0] == peak[4] == 10.0 and np.count_nonzero(peak) == 2
+    assert commands[-1] == [0.0] * 9
