@@ -83,3 +83,36 @@ def test_the_graph_is_not_complete_while_a_participant_is_unseen():
     assert not graph.graph_complete(node, expected=3)        # a third participant's port is bound
     node.names.remove('valves')                              # its writer seen, its name not yet
     assert not graph.graph_complete(node, expected=2)
+
+
+def test_an_answer_found_is_returned_at_once_without_waiting_for_the_rest_of_the_graph():
+    # find_node: the node seen is the answer; the graph that keeps arriving does not hold it back
+    node = ScriptedGraph(['/mpc'])
+    calls = []
+
+    def query():
+        calls.append(1)
+        if len(calls) == 3:
+            node.names.append('/sim')
+        return graph.other_nodes(node)
+
+    assert graph.wait_discovery(node, 0.0, query, ready=lambda _a: True, found=lambda a: '/mpc' in a) == ['/mpc']
+    # not found yet: the wait goes on as without it (the answer settles, then is checked again)
+    node = ScriptedGraph([])
+    calls.clear()
+    assert graph.wait_discovery(node, 0.0, query, ready=lambda _a: True, found=lambda a: '/mpc' in a) == ['/sim']
+
+
+class Client:
+    def __init__(self, ready_after):
+        self.looks, self.ready_after = 0, ready_after
+
+    def service_is_ready(self):
+        self.looks += 1
+        return self.looks > self.ready_after
+
+
+def test_a_service_is_asked_for_until_it_is_there_or_the_time_is_up():
+    c = Client(ready_after=3)
+    assert graph.service_ready(c, 5.0) and c.looks == 4
+    assert not graph.service_ready(Client(ready_after=10 ** 9), 0.05)

@@ -59,7 +59,7 @@ def test_a_node_list_takes_all_and_count_nodes(no_graph, capsys):
 
 
 def test_the_list_verbs_have_ros2clis_options(no_graph, capsys, monkeypatch):
-    monkeypatch.setattr(graph, 'wait_discovery', lambda n, s, query, ready=None: [])
+    monkeypatch.setattr(graph, 'wait_discovery', lambda n, s, query, ready=None, found=None: [])
     for verbs, argv in [(topic.VERBS, ['list', '-t', '-c', '--include-hidden-topics']),
                         (service.VERBS, ['list', '-t', '-c', '--include-hidden-services']),
                         (node.VERBS, ['list', '-a', '-c']), (lifecycle.VERBS, ['nodes', '-a', '-c'])]:

@@ -111,13 +111,15 @@ def graph_complete(node, expected):
     return len(participants) >= expected - 1 and named
 
 
-def wait_discovery(node, spin_time, query, ready=None):
+def wait_discovery(node, spin_time, query, ready=None, found=None):
     """query()'s answer once discovery has settled: after at least spin_time s, when neither the answer
     nor the set of nodes changed for SETTLE_S, and ready(answer) holds (default: graph_complete, every
     participant of this computer and each of their nodes seen); at most spin_time + MAX_EXTRA_S.
-    Discovery runs in the middleware's threads (no spinning needed); participants answer a new one over
-    0.3-1.5 s on a loaded machine, with gaps of a second between them, so a fixed spin or a quiet time
-    alone answered half a graph."""
+    found(answer): an answer discovery can only confirm (a node or a service seen, its type), returned
+    as soon as it holds, without the floor or the quiet time.
+    Discovery runs in the middleware's threads (no spinning needed); a new participant learns of the
+    others over 0.1-0.8 s (with fastdds.xml's 0.5 s announcements; Fast DDS's 3 s: up to 3 s, in bursts),
+    so a fixed spin or a quiet time alone answered half a graph."""
     if ready is None:
         expected = local_participants()
         ready = lambda _answer: graph_complete(node, expected)
@@ -125,6 +127,8 @@ def wait_discovery(node, spin_time, query, ready=None):
     last = (other_nodes(node), query())
     last_change = start
     while True:
+        if found is not None and found(last[1]):
+            return last[1]
         now = time.monotonic()
         if now - start >= spin_time + MAX_EXTRA_S:
             return last[1]
@@ -156,8 +160,8 @@ def split_node_name(fqn):
 def find_node(node, name, spin_time):
     """The node's fully qualified name once discovery sees it, or exit 1 with ros2cli's 'Node not found'."""
     fqn = absolute(name)
-    found = wait_discovery(node, spin_time, lambda: fqn in other_nodes(node), ready=lambda seen: seen)
-    if not found:
+    seen = wait_discovery(node, spin_time, lambda: fqn in other_nodes(node), ready=lambda s: s, found=lambda s: s)
+    if not seen:
         fail('Node not found')
     return fqn
 
@@ -168,7 +172,7 @@ def call_service(node, srv_type, name, request, timeout=5.0, wait=5.0, retries=0
     import rclpy
     client = node.create_client(srv_type, name)
     try:
-        if not client.wait_for_service(timeout_sec=wait):
+        if not service_ready(client, wait):
             return None
         for _ in range(retries + 1):
             future = client.call_async(request)
@@ -179,6 +183,17 @@ def call_service(node, srv_type, name, request, timeout=5.0, wait=5.0, retries=0
         return None
     finally:
         node.destroy_client(client)
+
+
+def service_ready(client, timeout):
+    """Whether the client's service is there within timeout s, asked every 10 ms (rclpy's wait_for_service
+    sleeps 0.25 s between looks: up to 0.25 s late on every call)."""
+    deadline = time.monotonic() + timeout
+    while not client.service_is_ready():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def hidden(name):

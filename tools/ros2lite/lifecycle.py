@@ -4,11 +4,11 @@ import argparse
 from . import graph
 
 
-def lifecycle_nodes(node, spin_time):
+def lifecycle_nodes(node, spin_time, found=None):
     def query():
         return sorted(n.rsplit('/', 1)[0] for n, t in node.get_service_names_and_types()
                       if n.endswith('/get_state') and 'lifecycle_msgs/srv/GetState' in t)
-    return graph.wait_discovery(node, spin_time, query)
+    return graph.wait_discovery(node, spin_time, query, found=found)
 
 
 def cmd_nodes(argv):
@@ -17,7 +17,8 @@ def cmd_nodes(argv):
 
 def _lifecycle_node(node, name, spin_time):
     fqn = graph.find_node(node, name, spin_time)
-    if fqn not in lifecycle_nodes(node, 0.0):
+    # its get_state service seen: at once; a node without one: once the graph has settled
+    if fqn not in lifecycle_nodes(node, 0.0, found=lambda names: fqn in names):
         graph.fail(f'Node not found (no lifecycle node {fqn}: ros2 lifecycle nodes lists them)')
     return fqn
 

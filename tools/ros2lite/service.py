@@ -27,7 +27,7 @@ def cmd_type(argv):
     with graph.graph_node() as node:
         types = graph.wait_discovery(node, args.spin_time,
                                      lambda: dict(node.get_service_names_and_types()).get(name),
-                                     ready=lambda t: bool(t))
+                                     ready=lambda t: bool(t), found=lambda t: bool(t))
     if not types:
         graph.fail(f"Unknown service '{name}'")
     for t in types:
@@ -55,7 +55,7 @@ def cmd_call(argv):
         if type_name is None:
             types = graph.wait_discovery(node, args.spin_time,
                                          lambda: dict(node.get_service_names_and_types()).get(name),
-                                         ready=lambda t: bool(t))
+                                         ready=lambda t: bool(t), found=lambda t: bool(t))
             if not types:
                 graph.fail(f"Unknown service '{name}' (give its type to wait for it)")
             type_name = types[0]
@@ -65,9 +65,9 @@ def cmd_call(argv):
         except FieldError as e:
             graph.fail(f'Failed to populate field: {e}', 2)
         client = node.create_client(cls, name)
-        if not client.wait_for_service(timeout_sec=1.0):
+        if not graph.service_ready(client, 1.0):
             print('waiting for service to become available...', flush=True)
-            while not client.wait_for_service(timeout_sec=1.0):
+            while not graph.service_ready(client, 1.0):
                 pass
         while True:
             print(f'requester: making request: {request!r}\n', flush=True)
