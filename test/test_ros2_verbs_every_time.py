@@ -2,8 +2,8 @@
 
 The verbs of the issue's goal (node list, topic list, topic echo --once latched and streaming, param get,
 service call) run DKMPC_VERB_REPEATS (20) times each; every other verb DKMPC_VERB_REPEATS_OTHER (5) times,
-which keeps the test near 8 minutes on a 2-core machine (20 of each took 17).  The time of each call is
-printed (-s); the goal is 3 s each on this machine."""
+which kept the test near 8 minutes on a 2-core machine (20 of each took 17; since fastdds.xml's 0.5 s
+announcements about 5).  The time of each call is printed (-s); the goal is 3 s each on this machine."""
 import json
 import os
 import statistics

@@ -31,7 +31,8 @@ def executable_path(pkg, exe):
 
 
 def fastdds_profiles_file():
-    """The workspace's Fast DDS XML profile (the writers' heartbeat; see dkmpc_ros/qos.py), or None."""
+    """The workspace's Fast DDS XML profile (the writers' heartbeat, see dkmpc_ros/qos.py; the participants'
+    announcement period), or None."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
     try:
         path = Path(get_package_share_directory('dkmpc_ros')) / 'config' / 'fastdds.xml'
