@@ -5,9 +5,10 @@
      often does not hear the others' answer to its first announcement and learns of each only at its
      next periodic one; Fast DDS's default period, 3 s, made `ros2 node list` wait up to 3 s for
      nodes that were running all along.  0.5 s bounds that wait (./dkmpc bench discovery, 5 idle
-     nodes, 20 fresh participants: all seen after median 0.32 s, max 0.49 s, against 2.29 s and 2.49 s
-     with the 3 s period) for about 0.1 % of a core per idle node; the lease (how long a silent
-     participant counts as alive) stays Fast DDS's 20 s. -->
+     nodes, 20 fresh participants, two runs on a loaded 2-core machine: all seen after median
+     0.32-0.51 s, max 0.49-0.87 s, against 1.95-2.29 s and 2.49-3.66 s with the 3 s period), for
+     0.15 % of a core per idle node instead of 0.04 %; the lease (how long a silent participant
+     counts as alive) stays Fast DDS's 20 s. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="dkmpc_default_participant" is_default_profile="true">
     <rtps>
