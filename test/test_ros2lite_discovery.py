@@ -35,17 +35,21 @@ def test_a_node_that_arrives_while_readiness_is_checked_is_in_the_answer():
     assert answer == ['/encoder', '/mpc', '/sim']
 
 
-def test_the_answer_waits_for_the_graph_to_settle():
-    node = ScriptedGraph(['/mpc'])
+def arriving(node, name, at_call):
+    """node list's query, on a graph where `name` arrives at the at_call-th look."""
     calls = []
 
     def query():
         calls.append(1)
-        if len(calls) == 5:
-            node.names.append('/sim')
+        if len(calls) == at_call:
+            node.names.append(name)
         return graph.other_nodes(node)
+    return query
 
-    assert graph.wait_discovery(node, 0.0, query, ready=lambda _a: True) == ['/mpc', '/sim']
+
+def test_the_answer_waits_for_the_graph_to_settle():
+    node = ScriptedGraph(['/mpc'])
+    assert graph.wait_discovery(node, 0.0, arriving(node, '/sim', 5), ready=lambda _a: True) == ['/mpc', '/sim']
 
 
 def test_never_ready_returns_the_latest_answer_after_the_cap(monkeypatch):
@@ -88,19 +92,12 @@ def test_the_graph_is_not_complete_while_a_participant_is_unseen():
 def test_an_answer_found_is_returned_at_once_without_waiting_for_the_rest_of_the_graph():
     # find_node: the node seen is the answer; the graph that keeps arriving does not hold it back
     node = ScriptedGraph(['/mpc'])
-    calls = []
-
-    def query():
-        calls.append(1)
-        if len(calls) == 3:
-            node.names.append('/sim')
-        return graph.other_nodes(node)
-
-    assert graph.wait_discovery(node, 0.0, query, ready=lambda _a: True, found=lambda a: '/mpc' in a) == ['/mpc']
+    assert graph.wait_discovery(node, 0.0, arriving(node, '/sim', 3), ready=lambda _a: True,
+                                found=lambda a: '/mpc' in a) == ['/mpc']
     # not found yet: the wait goes on as without it (the answer settles, then is checked again)
     node = ScriptedGraph([])
-    calls.clear()
-    assert graph.wait_discovery(node, 0.0, query, ready=lambda _a: True, found=lambda a: '/mpc' in a) == ['/sim']
+    assert graph.wait_discovery(node, 0.0, arriving(node, '/sim', 3), ready=lambda _a: True,
+                                found=lambda a: '/mpc' in a) == ['/sim']
 
 
 class Client:
