@@ -1,4 +1,5 @@
 """A short-lived hidden node for one command, and the graph queries around it."""
+import argparse
 import contextlib
 import importlib
 import os
@@ -17,15 +18,32 @@ def add_spin_time(ap):
                     help=f'seconds to wait for discovery at least (default {DEFAULT_SPIN_TIME})')
 
 
-def print_names(found, count=False, show_types=False):
-    """A list verb's answer: the count, or one name per line ('name [type, ...]' with show_types);
-    found: names, or (name, types) pairs."""
-    if count:
+def list_verb(argv, prog, description, noun, query, show_types=False):
+    """A list verb (node list, lifecycle nodes, topic list, service list) with ros2cli's options for its noun
+    ('node', 'topic', 'service'): query(node, spin_time) -> names, or (name, types) pairs, once discovery
+    settled; hidden ones left out unless asked (-a / --include-hidden-NOUNs); one a line ('name [type, ...]'
+    with -t), or their count (-c)."""
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    if noun == 'node':
+        ap.add_argument('-a', '--all', dest='hidden', action='store_true', help='Display all nodes even hidden ones')
+    if show_types:
+        ap.add_argument('-t', '--show-types', action='store_true', help=f'Additionally show the {noun} type')
+    ap.add_argument('-c', f'--count-{noun}s', dest='count', action='store_true',
+                    help=f'Only display the number of {noun}s discovered')
+    if noun != 'node':
+        ap.add_argument(f'--include-hidden-{noun}s', dest='hidden', action='store_true',
+                        help=f'Consider hidden {noun}s as well')
+    add_spin_time(ap)
+    args = ap.parse_args(argv)
+    with graph_node() as node:
+        found = query(node, args.spin_time)
+    found = [item if isinstance(item, tuple) else (item, ()) for item in found]
+    found = [(name, types) for name, types in found if args.hidden or not hidden(name)]
+    if args.count:
         print(len(found))
         return
-    for item in found:
-        name, types = item if isinstance(item, tuple) else (item, ())
-        print(f'{name} [{", ".join(types)}]' if show_types else name)
+    for name, types in found:
+        print(f'{name} [{", ".join(types)}]' if show_types and args.show_types else name)
 
 
 def fail(msg, code=1):
@@ -93,13 +111,15 @@ def graph_complete(node, expected):
     return len(participants) >= expected - 1 and named
 
 
-def wait_discovery(node, spin_time, query, ready=None):
+def wait_discovery(node, spin_time, query, ready=None, found=None):
     """query()'s answer once discovery has settled: after at least spin_time s, when neither the answer
     nor the set of nodes changed for SETTLE_S, and ready(answer) holds (default: graph_complete, every
     participant of this computer and each of their nodes seen); at most spin_time + MAX_EXTRA_S.
-    Discovery runs in the middleware's threads (no spinning needed); participants answer a new one over
-    0.3-1.5 s on a loaded machine, with gaps of a second between them, so a fixed spin or a quiet time
-    alone answered half a graph."""
+    found(answer): an answer discovery can only confirm (a node or a service seen, its type), returned
+    as soon as it holds, without the floor or the quiet time.
+    Discovery runs in the middleware's threads (no spinning needed); a new participant learns of the
+    others over 0.1-0.8 s (with fastdds.xml's 0.5 s announcements; Fast DDS's 3 s: up to 3 s, in bursts),
+    so a fixed spin or a quiet time alone answered half a graph."""
     if ready is None:
         expected = local_participants()
         ready = lambda _answer: graph_complete(node, expected)
@@ -107,6 +127,8 @@ def wait_discovery(node, spin_time, query, ready=None):
     last = (other_nodes(node), query())
     last_change = start
     while True:
+        if found is not None and found(last[1]):
+            return last[1]
         now = time.monotonic()
         if now - start >= spin_time + MAX_EXTRA_S:
             return last[1]
@@ -138,8 +160,8 @@ def split_node_name(fqn):
 def find_node(node, name, spin_time):
     """The node's fully qualified name once discovery sees it, or exit 1 with ros2cli's 'Node not found'."""
     fqn = absolute(name)
-    found = wait_discovery(node, spin_time, lambda: fqn in other_nodes(node), ready=lambda seen: seen)
-    if not found:
+    seen = wait_discovery(node, spin_time, lambda: fqn in other_nodes(node), ready=lambda s: s, found=lambda s: s)
+    if not seen:
         fail('Node not found')
     return fqn
 
@@ -150,7 +172,7 @@ def call_service(node, srv_type, name, request, timeout=5.0, wait=5.0, retries=0
     import rclpy
     client = node.create_client(srv_type, name)
     try:
-        if not client.wait_for_service(timeout_sec=wait):
+        if not service_ready(client, wait):
             return None
         for _ in range(retries + 1):
             future = client.call_async(request)
@@ -163,20 +185,32 @@ def call_service(node, srv_type, name, request, timeout=5.0, wait=5.0, retries=0
         node.destroy_client(client)
 
 
+def service_ready(client, timeout):
+    """Whether the client's service is there within timeout s, asked every 10 ms (rclpy's wait_for_service
+    sleeps 0.25 s between looks: up to 0.25 s late on every call)."""
+    deadline = time.monotonic() + timeout
+    while not client.service_is_ready():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def hidden(name):
     return any(part.startswith('_') for part in name.split('/') if part)
 
 
-def message_class(type_name):
-    """'pkg/msg/Name' (or 'pkg/Name') -> the rclpy message class."""
+def interface_class(type_name, kind='msg', code=1):
+    """'pkg/msg/Name' (or 'pkg/Name'; kind 'srv': 'pkg/srv/Name') -> the rclpy class; exit `code` when it is not
+    installed."""
     parts = type_name.split('/')
     if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
+        parts = [parts[0], kind, parts[1]]
     try:
         return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
-    except (ImportError, AttributeError, IndexError):
-        fail(f"The passed message type '{type_name}' is invalid (not installed, or the workspace is not "
-             'sourced: eval "$(./dkmpc env)")')
+    except (ImportError, AttributeError, IndexError, ValueError, TypeError):     # TypeError: '/x/y', a relative import
+        fail(f"The passed {'service' if kind == 'srv' else 'message'} type '{type_name}' is invalid (not installed, "
+             'or the workspace is not sourced: eval "$(./dkmpc env)")', code)
 
 
 def topic_type(node, topic, spin_time, wait=True):
