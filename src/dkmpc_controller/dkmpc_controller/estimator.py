@@ -90,7 +90,8 @@ class IntegralEstimator(PlainEstimator):
     def take_state(self, old):
         self.integral = np.clip(old.integral, -self.limit_m, self.limit_m)   # within the new bound
 
-    def update(self, z_m, y_m, before, after, fresh, reach=True, tip_err_m=None):
+    def integrate(self, tip_err_m, reach=True):
+        """The integral's step on the tip error (reference - tip, m)."""
         e = np.asarray(tip_err_m, dtype=float)
         if self.window_m > 0:            # a bounded increment: no wind-up in transients
             n = float(np.linalg.norm(e))
@@ -98,6 +99,9 @@ class IntegralEstimator(PlainEstimator):
                 e = e * (self.window_m / n)
         if reach:                        # anti-windup: no integration towards an unreachable reference
             self.integral = np.clip(self.integral + self.gain * e, -self.limit_m, self.limit_m)
+
+    def update(self, z_m, y_m, before, after, fresh, reach=True, tip_err_m=None):
+        self.integrate(tip_err_m, reach)
         est = super().update(z_m, y_m, before, after, fresh)
         est.ref_shift_m = self.integral.copy()
         return est

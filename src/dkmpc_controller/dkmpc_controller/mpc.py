@@ -25,7 +25,7 @@ import numpy as np
 
 from dkmpc_common.arm_geometry import PlausibleVolume, read_as_millimetres
 from dkmpc_common.settings import from_flat, param
-from dkmpc_model.models.state import StateBuffer, StateSpec
+from dkmpc_model.models.state import StateSpec
 
 from .condense import CondensedQP, MPCProblem, as_diag, clip
 from .estimator import (
@@ -37,6 +37,7 @@ from .estimator import (
     PlainEstimator,
     encoder_noise_cov,
 )
+from .lean import SOLVED, DeepChain, LeanStep, StepBuffer, affine_of
 from .solvers import BACKENDS, SolverSettings, make_solver
 from .status import Status, StepReport
 from .targets import TargetCalculator
@@ -186,6 +187,7 @@ class Tuning:
     estimator: object = None       # None: the running estimator is kept
     targets: object = None
     warnings: list = field(default_factory=list)
+    lean: object = None            # the lean step of this QP and estimator (lean.py); None: the general path
 
 
 @dataclass
@@ -243,6 +245,8 @@ class KoopmanMPC:
         a = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_min_kpa)), dtype=float)
         b = np.asarray(model.normalize_u(np.full(self.n_u, cfg.u_max_kpa)), dtype=float)
         self.lo, self.hi = np.minimum(a, b), np.maximum(a, b)
+        # kPa = a + s u_n: the one conversion of the commands and plans (the lean step's too), or None
+        self._u_inv = affine_of(model.denormalize_u, self.n_u)
         self.tip_cost = cfg.cost == 'tip'
         self.warnings = []
         if self.tip_cost and not (self.history or self.n_pressure or self.input_history):
@@ -262,12 +266,20 @@ class KoopmanMPC:
         # the hot path's constants, made once: the one-state encoder (buffers, no per-call checks) and
         # the reach test's span
         self._encode = model.state_encoder() if hasattr(model, 'state_encoder') else model.encode
+        # a deep model's encoder as one chain of arrays, in the QP's coordinates (lean.py)
+        self._chain = DeepChain.of(model, self.T) if self.tip_cost else None
         self._tip_span = np.maximum(self.tip_hi - self.tip_lo, 1e-12)
+        # reachable: |2 (p - lo) / span - 1| <= 1 + margin, as two bounds on p
+        half_margin = 0.5 * cfg.reach_margin * self._tip_span
+        self._reach_lo, self._reach_hi = self.tip_lo - half_margin, self.tip_lo + self._tip_span + half_margin
+        self._reach_lo_h, self._reach_hi_h = (np.tile(b, (cfg.horizon, 1)) for b in (self._reach_lo, self._reach_hi))
         self._last_u = (None, None)          # (the input kPa object last normalised, it normalised)
+        self._shift_rows = np.minimum(np.arange(1, cfg.horizon + 1), cfg.horizon - 1)
+        self.estimator = self.targets = None
         t = self._build(cfg, None)
         self.warnings += t.warnings
         self.problem, self.condensed, self.solver = t.problem, t.condensed, t.solver
-        self.estimator, self.targets = t.estimator, t.targets
+        self.estimator, self.targets, self.lean = t.estimator, t.targets, t.lean
         self.reset()
 
     def _build(self, cfg, old):
@@ -294,7 +306,11 @@ class KoopmanMPC:
             estimator, targets = None, None          # unchanged: the swap keeps the running one
         else:
             estimator, targets = self._estimator(self.model, cfg, problem, warnings)
-        return Tuning(cfg, problem, condensed, solver, estimator, targets, warnings)
+        lean = None
+        if self.tip_cost and hasattr(solver, 'solve_f'):
+            est, tg = (estimator, targets) if estimator is not None else (self.estimator, self.targets)
+            lean = LeanStep(self, cfg, problem, condensed, solver, est, tg)
+        return Tuning(cfg, problem, condensed, solver, estimator, targets, warnings, lean)
 
     def retune(self, cfg):
         """A Tuning for the config ``cfg`` (an MPCConfig differing from the running one only in fields
@@ -313,7 +329,7 @@ class KoopmanMPC:
             tuning.estimator.take_state(self.estimator)
             self.estimator, self.targets = tuning.estimator, tuning.targets
         self.problem, self.condensed, self.solver = tuning.problem, tuning.condensed, tuning.solver
-        self.cfg = tuning.cfg
+        self.cfg, self.lean = tuning.cfg, tuning.lean
 
     def _estimator(self, model, cfg, problem, warnings):
         """The estimator of offset_free and, for kalman, its target calculation (estimator.py, targets.py)."""
@@ -402,46 +418,52 @@ class KoopmanMPC:
     def reset(self):
         """Forget the plan, the state buffer and the estimator's state."""
         keep = self.cfg.delay_steps if self.cfg.delay_source == 'fixed' else max(self.cfg.delay_steps, MAX_DELAY)
-        self.buffer = StateBuffer(self.spec, self.initial_command_kpa(), keep_inputs=keep)
+        self.buffer = StepBuffer(self.spec, self.initial_command_kpa(), keep_inputs=keep)
         self.state = _State()
         self.estimator.reset()
         self._stale = 0          # poses planned on again since the last fresh one
 
     # -- helpers ---------------------------------------------------------------------------------
-    def _refs(self, ref_points):
+    def _refs(self, ref_points, check_finite=True):
         R = np.asarray(ref_points, dtype=float)
-        if R.ndim == 1:
-            R = R[None, :]
-        if R.ndim != 2 or R.shape[1] != self.n_tip or R.shape[0] not in (1, self.horizon):
-            raise ValueError(f'ref_points: expected ({self.horizon}, {self.n_tip}) or ({self.n_tip},), '
-                             f'got {np.shape(ref_points)}')
-        if R.shape[0] == 1:
-            R = np.repeat(R, self.horizon, axis=0)
-        if not np.isfinite(R).all():
+        if R.shape != (self.horizon, self.n_tip):
+            if R.ndim == 1:
+                R = R[None, :]
+            if R.ndim != 2 or R.shape[1] != self.n_tip or R.shape[0] not in (1, self.horizon):
+                raise ValueError(f'ref_points: expected ({self.horizon}, {self.n_tip}) or ({self.n_tip},), '
+                                 f'got {np.shape(ref_points)}')
+            if R.shape[0] == 1:
+                R = np.repeat(R, self.horizon, axis=0)
+        if check_finite and not np.isfinite(R).all():
             raise ValueError('ref_points contain NaN or inf')
         return R
 
     def _to_kpa(self, u_n):
-        u = np.asarray(self.model.denormalize_u(clip(u_n, self.lo, self.hi)), dtype=float)
+        u = clip(u_n, self.lo, self.hi)
+        if self._u_inv is None:
+            u = np.asarray(self.model.denormalize_u(u), dtype=float)
+        else:
+            u = np.multiply(u, self._u_inv[1])
+            u += self._u_inv[0]
         return clip(u, self.cfg.u_min_kpa, self.cfg.u_max_kpa)
 
     def _shifted_plan(self):
-        s = self.state
-        if s.plan is None:
-            return np.repeat(self.last_input_n[None, :], self.horizon, axis=0)
-        warm = np.empty_like(s.plan)
-        warm[:-1] = s.plan[1:]
-        warm[-1] = s.plan[-1]
-        return warm
+        plan = self.state.plan
+        if plan is None:
+            return np.repeat(self._last_input()[None, :], self.horizon, axis=0)
+        return plan.take(self._shift_rows, axis=0)        # rows 1..H-1, then H-1 again
 
     def reachable(self, points):
         """True where tip points (m, (..., n_tip)) lie within the training data's range (+ margin)."""
         pts = np.asarray(points, dtype=float)
-        if self.n_pressure or self.input_history or self.tip_cost:   # the tip's own range
-            xn = 2.0 * (pts - self.tip_lo) / self._tip_span - 1.0
-            return (np.abs(xn) <= 1.0 + self.cfg.reach_margin).all(axis=-1)
+        if self._tip_reach:                               # the tip's own range
+            return ((pts >= self._reach_lo) & (pts <= self._reach_hi)).all(axis=-1)
         xn = np.asarray(self.model.normalize_x(np.concatenate([pts] * (self.history + 1), axis=-1)))
         return np.all(np.abs(xn) <= 1.0 + self.cfg.reach_margin, axis=-1)
+
+    @property
+    def _tip_reach(self):
+        return bool(self.n_pressure or self.input_history or self.tip_cost)
 
     def _norm_u(self, inputs_kpa):
         return [np.asarray(self.model.normalize_u(u), dtype=float) for u in inputs_kpa]
@@ -470,6 +492,14 @@ class KoopmanMPC:
             parts.append(useq[K - j:K - j + self.horizon])
         return np.hstack(parts)
 
+    def keep_plan(self, U, u_kpa):
+        """What a step keeps of its plan U (H, n_u) normalised: the plan (the next warm start), its first
+        input u_kpa as sent (the state buffer) and, as the last input normalised, U[0] itself (u_kpa is
+        U[0] in kPa: no normalising back)."""
+        self.state.plan = U
+        self.buffer.push_input(u_kpa)
+        self._last_u = (self.buffer.inputs[-1], U[0].copy())
+
     def notify_applied(self, u_kpa):
         """Tell the controller what was really sent when it was not the step's output (hold, vent)."""
         self.buffer.push_input(np.asarray(u_kpa, dtype=float))
@@ -493,10 +523,16 @@ class KoopmanMPC:
         frame): it is not appended to the tip history again.
         """
         t0 = time.perf_counter()
-        R = self._refs(ref_points)
-        x = np.asarray(x_tip, dtype=float).reshape(-1)
+        R = self._refs(ref_points, check_finite=False)
+        reach = bool(self.reachable(R).all()) if not self._tip_reach else \
+            bool(np.count_nonzero((R >= self._reach_lo_h) & (R <= self._reach_hi_h)) == R.size)
+        if not reach and not np.isfinite(R).all():        # a NaN is never within the range
+            raise ValueError('ref_points contain NaN or inf')
+        x = np.asarray(x_tip, dtype=float)
         if x.shape != (self.n_tip,):
-            raise ValueError(f'x_tip: expected ({self.n_tip},), got {np.shape(x_tip)}')
+            x = x.reshape(-1)
+            if x.shape != (self.n_tip,):
+                raise ValueError(f'x_tip: expected ({self.n_tip},), got {np.shape(x_tip)}')
         if self.n_pressure:
             pressure = np.asarray(pressure if pressure is not None else np.full(self.n_pressure, np.nan),
                                   dtype=float).reshape(-1)
@@ -505,41 +541,48 @@ class KoopmanMPC:
         delay = self.cfg.delay_steps if delay is None else int(delay)
         delay = min(max(delay, 0), len(self.buffer.inputs) - 1)
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
-        finite = bool(np.isfinite(x).all())
-        err = float(np.linalg.norm(x - r_now)) if finite else float('nan')
-        reach = bool(self.reachable(R).all())
-        u_prev = self.last_input_n
-        warm = self._shifted_plan()
-        info = StepReport(Status('solved'), tracking_error_m=err, reference_reachable=reach)
+        dx = x - r_now
+        e2 = float(dx.dot(dx))              # |x - r_now|^2: finite only if x is (np.linalg.norm's sum)
+        finite = math.isfinite(e2) or bool(np.isfinite(x).all())
+        err = math.sqrt(e2) if finite else math.nan
+        u_prev = self._last_input()
+        info = StepReport(SOLVED, tracking_error_m=err, reference_reachable=reach)
 
-        if not finite:
-            plan = self._held(warm, 'non-finite tip')
-        elif self.n_pressure and not np.isfinite(pressure).all():
-            plan = self._held(warm, 'no finite pressure state')
+        if not finite or (self.n_pressure and not np.isfinite(pressure).all()):
+            held = self._held(self._shifted_plan(), 'non-finite tip' if not finite else 'no finite pressure state')
+            U, u_kpa, status = held.U, held.u_kpa, held.status
+        elif self.lean is not None and self.lean.usable(self, self._stale + 1, delay):
+            U, u_kpa, status = self.lean.step(self, x, R, r_now, delay, fresh, pressure, reach, u_prev, info, t0)
         else:
-            z_m, y_m = self.measure(x, pressure, delay, fresh)
-            t1 = time.perf_counter()
-            est = self.estimate(z_m, y_m, delay, fresh, reach, r_now - x)
-            t2 = time.perf_counter()
-            targets = self.lifted_targets(R, r_now, est, warm, delay, pressure, u_prev)
-            info.target_reachable = targets.reachable
-            t3 = time.perf_counter()
-            plan = self.solve(est.z0, targets, est.d_latent, u_prev, warm)
-            info.iterations, info.solve_time_s, info.cost = plan.iterations, plan.solve_time_s, plan.cost
-            info.encode_time_s, info.estimate_time_s, info.target_time_s = t1 - t0, t2 - t1, t3 - t2
-            info.qp_time_s = time.perf_counter() - t3
-        status = plan.status
-        if plan.fallback:
+            plan = self._general_step(x, R, r_now, pressure, delay, fresh, reach, u_prev, info, t0)
+            U, u_kpa, status = plan.U, plan.u_kpa, plan.status
+        if status.word == 'fallback':
             info.fallback = True
             self.state.fallbacks += 1
         if info.target_reachable is False:
             status = status.with_note('target unreachable: its steady-state inputs are clipped to the bounds')
-        self.state.plan = plan.U
-        self.buffer.push_input(plan.u_kpa)
+        self.keep_plan(U, u_kpa)
         self.state.steps += 1
         info.status = status
         info.step_time_s = time.perf_counter() - t0
-        return plan.u_kpa, info
+        return u_kpa, info
+
+    def _general_step(self, x, R, r_now, pressure, delay, fresh, reach, u_prev, info, t0):
+        """The step's parts called one by one (measure, estimate, lifted_targets, solve) -> the Plan: what
+        the lean step (lean.py) does not serve, and the reference it is tested against."""
+        warm = self._shifted_plan()
+        z_m, y_m = self.measure(x, pressure, delay, fresh)
+        t1 = time.perf_counter()
+        est = self.estimate(z_m, y_m, delay, fresh, reach, r_now - x)
+        t2 = time.perf_counter()
+        targets = self.lifted_targets(R, r_now, est, warm, delay, pressure, u_prev)
+        info.target_reachable = targets.reachable
+        t3 = time.perf_counter()
+        plan = self.solve(est.z0, targets, est.d_latent, u_prev, warm)
+        info.iterations, info.solve_time_s, info.cost = plan.iterations, plan.solve_time_s, plan.cost
+        info.encode_time_s, info.estimate_time_s, info.target_time_s = t1 - t0, t2 - t1, t3 - t2
+        info.qp_time_s = time.perf_counter() - t3
+        return plan
 
     # -- the estimator: the state buffer, encode, the disturbance observer and the latency roll-out ---
     def measure(self, x, pressure, delay, fresh):
@@ -610,10 +653,13 @@ class KoopmanMPC:
     @property
     def last_input_n(self):
         """The input applied last, normalised (clipped to the bounds)."""
+        return self._last_input().copy()
+
+    def _last_input(self):
         u = self.buffer.inputs[-1]
         if u is not self._last_u[0]:      # each push is a new array: normalise it once, not per use
             self._last_u = (u, clip(np.asarray(self.model.normalize_u(u), float), self.lo, self.hi))
-        return self._last_u[1].copy()
+        return self._last_u[1]
 
     def plan_kpa(self):
         """The last plan (H, n_u) in kPa, or None before the first step."""

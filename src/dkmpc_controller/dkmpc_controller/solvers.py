@@ -6,6 +6,7 @@ applied input, an optional latent disturbance d and a warm start (the shifted pr
 
     solver = make_solver('daqp', problem, SolverSettings())
     res = solver.solve(z0, Zr, u_prev, d=None, warm_U=None, u_ref=None)   # QPResult
+    res = solver.solve_f(f, warm_U=None)     # the condensed backends: the linear term itself (lean.py)
 
 Backends:
 - 'daqp'            condensed QP, box bounds, DAQP dual active-set (exact); warm start = the
@@ -14,6 +15,7 @@ Backends:
                     update(q, l, u) + shifted primal warm start.
 - 'osqp_condensed'  the condensed QP in OSQP (kept for comparison; slower, less accurate).
 """
+import math
 import time
 from dataclasses import dataclass
 
@@ -92,13 +94,16 @@ class DAQPSolver(QPSolver):
 
     def _sense(self, warm_U):
         u = np.asarray(warm_U, dtype=float).reshape(-1)
-        sense = np.zeros(u.size, dtype=np.intc)
-        sense[u >= self._ub_near] = self._ACTIVE
-        sense[u <= self._lb_near] = self._ACTIVE | self._LOWER
+        # ACTIVE at the upper bound, ACTIVE | LOWER (3) at the lower: the two never both hold
+        sense = np.multiply(u <= self._lb_near, self._ACTIVE | self._LOWER, dtype=np.intc)
+        sense += u >= self._ub_near
         return sense
 
     def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None):
-        f = self.c.linear_term(z0, Zr, u_prev, d, u_ref)
+        return self.solve_f(self.c.linear_term(z0, Zr, u_prev, d, u_ref), warm_U)
+
+    def solve_f(self, f, warm_U=None):
+        """The solve for the linear term f (H n_u,) itself (the lean step folds it, lean.py)."""
         t0 = time.perf_counter()
         if warm_U is not None:
             self.model.update(f=f, sense=self._sense(warm_U))
@@ -106,7 +111,7 @@ class DAQPSolver(QPSolver):
             self.model.update(f=f)
         x, _fval, flag, info = self.model.solve()
         dt = time.perf_counter() - t0
-        ok = flag > 0 and x is not None and bool(np.isfinite(x).all())
+        ok = flag > 0 and x is not None and math.isfinite(x.dot(x))    # |x|^2 finite: every x finite (|x| ~ 1)
         status = 'solved' if ok else f'daqp exitflag {flag} ({self.EXIT_FLAGS.get(flag, "unknown")})'
         if ok and self._timed_out(dt):
             ok, status = False, f'timeout {dt * 1e3:.2f} ms'
@@ -203,7 +208,9 @@ class OSQPCondensedSolver(_OSQPBase):
                         sp.eye(n, format='csc'), self.c.lb, self.c.ub, **self._osqp_settings())
 
     def solve(self, z0, Zr, u_prev, d=None, warm_U=None, u_ref=None):
-        f = self.c.linear_term(z0, Zr, u_prev, d, u_ref)
+        return self.solve_f(self.c.linear_term(z0, Zr, u_prev, d, u_ref), warm_U)
+
+    def solve_f(self, f, warm_U=None):
         t0 = time.perf_counter()
         self.prob.update(q=f)
         if warm_U is not None:

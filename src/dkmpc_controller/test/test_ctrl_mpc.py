@@ -32,13 +32,19 @@ def test_step_returns_bounded_kpa_and_status(backend):
 
 
 class RawPlans:
-    """Wraps a solver: keeps the QP's own plans (before the controller's clip)."""
+    """Wraps a solver: keeps the QP's own plans (before the controller's clip), from the general path's
+    solve and the lean step's solve_f alike."""
 
     def __init__(self, solver):
         self.solver, self.plans = solver, []
 
     def solve(self, *args, **kw):
         res = self.solver.solve(*args, **kw)
+        self.plans.append(res.U)
+        return res
+
+    def solve_f(self, *args, **kw):
+        res = self.solver.solve_f(*args, **kw)
         self.plans.append(res.U)
         return res
 
@@ -315,8 +321,7 @@ def test_step_is_the_estimator_the_target_and_the_solve_composed():
         np.testing.assert_allclose(again.U, plan.U, atol=1e-9)
         np.testing.assert_array_equal(plan.u_kpa, u)
         assert plan.cost == pytest.approx(info.cost) and plan.iterations > 0
-        mpc.state.plan = plan.U                       # what step() does after the solve
-        mpc.buffer.push_input(plan.u_kpa)
+        mpc.keep_plan(plan.U, plan.u_kpa)             # what step() does after the solve
         np.testing.assert_allclose(mpc.plan_kpa(), by_step.plan_kpa())
     assert by_parts.state.steps == 0 and by_step.state.steps == 3
 
