@@ -235,6 +235,11 @@ class LeanStep:
         # (condense.cost; with a tail the last tip errors weigh 0 and the tail weighs the last latent)
         tip_rows = (np.arange(H)[:, None] * nz + np.arange(nt)[None, :]).reshape(-1)
         self.Gt = np.ascontiguousarray(condensed.Gamma[tip_rows])
+        # the condensed maps on the references' nonzero entries (the tips; with a tail the last latent),
+        # for _plan_terms: products over H n_z rows of mostly zeros made the shapes slow to build
+        c = condensed
+        self.F_tip, self.F_last, self.F_psi = c.F_zr[:, tip_rows], c.F_zr[:, -nz:], c.F_zr @ c.Psi
+        self.Phi_tip, self.Psi_tip, self.Phi_last, self.Psi_last = c.Phi[tip_rows], c.Psi[tip_rows], c.Phi[-nz:], c.Psi[-nz:]
         self.r = np.empty(H * nt + 2 * H * nu + n_tail)
         self.w = np.concatenate([condensed.Qb[tip_rows], condensed.Rb, condensed.Sb, np.ones(n_tail)])
         self.wr = np.empty_like(self.r)
@@ -253,8 +258,10 @@ class LeanStep:
             self.Us = np.empty((H, nu))
             self.PKu = np.ascontiguousarray(targets.P @ targets.Ku)
             self.pr = np.empty(targets.P.shape[0])
+        # the usual shape made now (a fresh pose one sample after the last, the delay of the latency
+        # counted from stamps or fixed); any other when first met, 1-3 ms once (none made per step)
         self.shapes = {}
-        for delay in sorted({int(cfg.delay_steps), 0, 1, 2}):     # the usual shapes, made now (off the step)
+        for delay in sorted({int(cfg.delay_steps), 1}):
             self.shape(delay, 1, fresh=True, first=False)
 
     # -- the shapes ------------------------------------------------------------------------------
@@ -349,23 +356,37 @@ class LeanStep:
         if self.mode == 'integral':
             R = R + g['shift'][None]
         Y = R / self.ts - self.y_off[None, :, None] * one[None]
-        Zr = np.zeros((H, nz, one.shape[1]))
-        Zr[:, :nt] = Y if tip_offset is None else Y - tip_offset[None]
-        if self.tail:           # targets.latent, but for its part from the clipped target (Lu u_s,H-1)
-            Zr[-1] = tg.Lz @ z + tg.Ly @ Y[-1]
+        # the references Zr (H, n_z): the tips (less the tip offset) and zeros, the last with a tail the
+        # target's latent z_L (targets.latent, but for its part from the clipped target, Lu u_s,H-1);
+        # zr = Zr - Psi d_lat, and the linear term F_zr zr on Zr's nonzero entries alone
+        Yt = Y if tip_offset is None else Y - tip_offset[None]
+        head = H - 1 if self.tail else H              # the rows of Zr that are tips
+        k = one.shape[1]
+        if self.tail:
+            zL = tg.Lz @ z + tg.Ly @ Y[-1]
             if tg.n_d:
-                Zr[-1] += tg.Ld @ d
-        zr = Zr.reshape(H * nz, -1)
+                zL = zL + tg.Ld @ d
+            tips = np.vstack([Yt[:head].reshape(head * nt, k), zL[:nt]])
+        else:
+            tips = Yt.reshape(H * nt, k)
+        f = c.F_z0 @ z0 + self.F_tip[:, :head * nt] @ tips[:head * nt] + c.F_up @ up
+        e_tip = self.Phi_tip @ z0 - tips             # (Phi z0 - zr) on the tip rows
+        if self.tail:
+            f = f + self.F_last @ zL
+            e_last = self.Phi_last @ z0 - zL
         if d_lat is not None:
-            zr = zr - c.Psi @ d_lat
-        rows = [c.F_z0 @ z0 + c.F_zr @ zr + c.F_up @ up]
+            f = f - self.F_psi @ d_lat
+            e_tip = e_tip + self.Psi_tip @ d_lat
+            if self.tail:
+                e_last = e_last + self.Psi_last @ d_lat
+        rows = [f]
         if tg is not None:
             rows.append(self.MyTs.reshape(-1, 1) * one)
             cu = tg.Nz @ z + tg.Nuu @ up - (self.y_off @ tg.MyT)[:, None] * one
             if tg.n_d:
                 cu = cu + tg.Md @ d
             rows.append(cu)
-        rows.append((c.Phi @ z0 - zr).reshape(H, nz, -1)[:, :nt].reshape(H * nt, -1))
+        rows.append(e_tip)
         if tg is not None:
             rhs = np.vstack([np.zeros((nz, one.shape[1])), Y[-1]])
             if tg.n_d:
@@ -373,7 +394,7 @@ class LeanStep:
                 rhs[nz:] -= tg.Cd @ d
             rows.append(tg.P @ rhs)
         if self.tail:
-            rows.append(self.C[:, :nz] @ (c.Phi[-nz:] @ z0 - zr[-nz:]))
+            rows.append(self.C[:, :nz] @ e_last)
         return np.vstack(rows)
 
     # -- the step --------------------------------------------------------------------------------
