@@ -179,7 +179,8 @@ class _Shape:
         self.inp = self.s[sl['before'].start:sl['after'].stop]
         self.n_rows = (sl['after'].stop - sl['before'].start) // len(self.up)   # input rows, oldest first
         self.out = np.empty(out.n)
-        self.f_lin, self.e0, self.prhs, self.tail = (self.out[out.sl[k]] for k in ('f', 'e0', 'prhs', 'tail'))
+        self.f_lin, self.prhs = self.out[out.sl['f']], self.out[out.sl['prhs']]
+        self.e0t = self.out[out.sl['e0'].start:out.sl['tail'].stop]      # the cost's [tip errors | tail] at U = 0
         self.M = self.out[out.sl['My'].start:out.sl['c'].stop].reshape(nt + 1, -1)
 
 
@@ -227,25 +228,28 @@ class LeanStep:
             GL = condensed.Gamma[-nz:]
             Ct = self.C[:, :nz] @ GL
             Ct[:, -nu:] += self.C[:, nz:]
-            self.Ct = np.ascontiguousarray(Ct)                                # C [e_H; u_H-1 - u_s] = Ct U + ...
-            self.Kc = np.ascontiguousarray(self.C[:, :nz] @ targets.Lu + self.C[:, nz:])   # ... - Kc u_s,H-1
-            self.Kt = np.ascontiguousarray(condensed.F_zr[:, -nz:] @ targets.Lu - condensed.F_us)
-            self.ft, self.tt = np.empty(H * nu), np.empty(n_tail)
+            # C [e_H; u_H-1 - u_s] = Ct U + (from G2) - Kc u_s,H-1; f's part Kt u_s,H-1; one product: K
+            Kc = self.C[:, :nz] @ targets.Lu + self.C[:, nz:]
+            Kt = condensed.F_zr[:, -nz:] @ targets.Lu - condensed.F_us
+            self.K_last = np.ascontiguousarray(np.vstack([Kt, Kc]))
+            self.k_last = np.empty(H * nu + n_tail)
+            self.ft, self.tt = self.k_last[:H * nu], self.k_last[H * nu:]
         # the cost on the plan: r = [tip errors | u - u_ref | u_k - u_(k-1) | C (tail)], J = r' (w * r)
         # (condense.cost; with a tail the last tip errors weigh 0 and the tail weighs the last latent)
         tip_rows = (np.arange(H)[:, None] * nz + np.arange(nt)[None, :]).reshape(-1)
-        self.Gt = np.ascontiguousarray(condensed.Gamma[tip_rows])
+        self.Gt = np.ascontiguousarray(np.vstack([condensed.Gamma[tip_rows]] + ([Ct] if self.tail else [])))
         # the condensed maps on the references' nonzero entries (the tips; with a tail the last latent),
         # for _plan_terms: products over H n_z rows of mostly zeros made the shapes slow to build
         c = condensed
         self.F_tip, self.F_last, self.F_psi = c.F_zr[:, tip_rows], c.F_zr[:, -nz:], c.F_zr @ c.Psi
         self.Phi_tip, self.Psi_tip, self.Phi_last, self.Psi_last = c.Phi[tip_rows], c.Psi[tip_rows], c.Phi[-nz:], c.Psi[-nz:]
-        self.r = np.empty(H * nt + 2 * H * nu + n_tail)
-        self.w = np.concatenate([condensed.Qb[tip_rows], condensed.Rb, condensed.Sb, np.ones(n_tail)])
+        n_e = H * nt + n_tail                  # r = [tip errors | tail | u - u_ref | u_k - u_(k-1)]
+        self.r = np.empty(n_e + 2 * H * nu)
+        self.w = np.concatenate([condensed.Qb[tip_rows], np.ones(n_tail), condensed.Rb, condensed.Sb])
         self.wr = np.empty_like(self.r)
-        self.r_e, self.r_u = self.r[:H * nt], self.r[H * nt:H * nt + H * nu]
-        self.r_d = self.r[H * nt + H * nu:H * nt + 2 * H * nu]
-        self.r_t = self.r[H * nt + 2 * H * nu:]
+        self.r_e, self.r_t = self.r[:n_e], self.r[H * nt:n_e]
+        self.r_u, self.r_d = self.r[n_e:n_e + H * nu], self.r[n_e + H * nu:]
+        self.r_d0, self.r_d1 = self.r_d[:nu], self.r_d[nu:]
         self.m2Rb = -2.0 * condensed.Rb
         self.f = np.empty(H * nu)
         self.lb, self.ub = condensed.lb, condensed.ub
@@ -258,11 +262,13 @@ class LeanStep:
             self.Us = np.empty((H, nu))
             self.PKu = np.ascontiguousarray(targets.P @ targets.Ku)
             self.pr = np.empty(targets.P.shape[0])
-        # the usual shape made now (a fresh pose one sample after the last, the delay of the latency
-        # counted from stamps or fixed); any other when first met, 1-3 ms once (none made per step)
+        # the usual shapes made now: at the usual delay d (1 from stamps: the tracker's latency; fixed:
+        # delay_steps) a fresh pose one sample after the last, a dropped frame (its pose again at d + 1),
+        # the fresh pose after it (two samples); any other when first met (1-3 ms, once)
         self.shapes = {}
-        for delay in sorted({int(cfg.delay_steps), 1}):
-            self.shape(delay, 1, fresh=True, first=False)
+        d = int(cfg.delay_steps) if cfg.delay_source == 'fixed' else 1
+        for delay, n_before, fresh in ((d, 1, True), (d + 1, 1, False), (d, 2, True)):
+            self.shape(delay, n_before, fresh=fresh, first=False)
 
     # -- the shapes ------------------------------------------------------------------------------
     def key(self, delay, n_before, fresh, first):
@@ -291,8 +297,8 @@ class LeanStep:
                        ('after', delay * nu), ('e_new', ne), ('up', nu), ('R', H * (nt + 1)),
                        ('shift', nt if self.mode == 'integral' else 0), ('one2', 1)])
         n_t = nu if self.targets is not None else 0
-        out = _Layout([('f', H * nu), ('My', nt * n_t), ('c', n_t), ('e0', H * nt),
-                       ('prhs', n_p), ('tail', nz + nu if self.tail else 0)])
+        out = _Layout([('f', H * nu), ('My', nt * n_t), ('c', n_t), ('prhs', n_p), ('e0', H * nt),
+                       ('tail', nz + nu if self.tail else 0)])
         eye = np.eye(lay.n)           # the folds applied to every unit vector: the matrices' columns
         g = {name: eye[sl] for name, sl in lay.sl.items()}
         n1 = lay.sl['before'].stop
@@ -331,7 +337,8 @@ class LeanStep:
         return g['e']
 
     def _plan_terms(self, g, delay):
-        """From the estimator's new state, the references and the inputs (columns g): the rows of out.
+        """From the estimator's new state, the references and the inputs (columns g): the rows of out, in
+        _make's order (f, My, c, prhs, e0, tail).
         The arithmetic of the general path's estimate (the roll-out), lifted_targets and the condensed
         linear term, for a block."""
         est, c, tg = self.est, self.c, self.targets
@@ -386,13 +393,12 @@ class LeanStep:
             if tg.n_d:
                 cu = cu + tg.Md @ d
             rows.append(cu)
-        rows.append(e_tip)
-        if tg is not None:
             rhs = np.vstack([np.zeros((nz, one.shape[1])), Y[-1]])
             if tg.n_d:
                 rhs[:nz] += tg.Bd @ d
                 rhs[nz:] -= tg.Cd @ d
             rows.append(tg.P @ rhs)
+        rows.append(e_tip)
         if self.tail:
             rows.append(self.C[:, :nz] @ e_last)
         return np.vstack(rows)
@@ -466,7 +472,8 @@ class LeanStep:
             np.multiply(Us, self.m2Rb, out=f)
             f += sh.f_lin
             if self.tail:
-                f += np.dot(self.Kt, last, out=self.ft)
+                np.dot(self.K_last, last, out=self.k_last)
+                f += self.ft
             tg = self.targets
             if inside or not tg.exact:
                 info.target_reachable = tg.exact
@@ -503,16 +510,14 @@ class LeanStep:
         the inputs against their targets, the input rates and the tail, weighed."""
         nu = self.nu
         np.dot(self.Gt, U, out=self.r_e)
-        self.r_e += sh.e0
+        self.r_e += sh.e0t
         if self.tail:
-            np.dot(self.Ct, U, out=self.r_t)
-            self.r_t += sh.tail
-            self.r_t -= np.dot(self.Kc, Us[-nu:], out=self.tt)
+            self.r_t -= self.tt                  # Kc u_s,H-1, made with f's part (step)
         if Us is None:
             self.r_u[:] = U
         else:
             np.subtract(U, Us, out=self.r_u)
-        np.subtract(U[nu:], U[:-nu], out=self.r_d[nu:])
-        np.subtract(U[:nu], u_prev, out=self.r_d[:nu])
+        np.subtract(U[nu:], U[:-nu], out=self.r_d1)
+        np.subtract(U[:nu], u_prev, out=self.r_d0)
         np.multiply(self.r, self.w, out=self.wr)
         return float(np.dot(self.wr, self.r))
