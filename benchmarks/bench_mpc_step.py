@@ -15,6 +15,9 @@ reference the lean step is tested against, and what serves cost latent and the s
 --floor: also time the deep encoder's chain alone (lean path) and print the floor of the lean step's
 design, encoder + estimate stage (the two folded products and their fills) + QP; the wrapper that
 times the encoder adds about 0.2 us to the step.
+--cpu: also the thread CPU time of each step and of each solve (time.thread_time around
+KoopmanMPC.step and the solver's solve_f / solve), p50 / p99 and their ratio: on a shared machine the
+wall-time p99 is another process's time slice (a few ms), the CPU time's is the step's own.
 
 Models: the arguments, else the demo's cached DK-MPC and K-MPC (runs/cache/seed0-n45607/
 dkmpc-h2i2.npz, kmpc-h2i2.npz; else dkmpc.npz, kmpc.npz), else it says how to make them.
@@ -57,6 +60,34 @@ def general_path():
 
 
 @contextlib.contextmanager
+def cpu_times(steps, solves):
+    """The thread CPU time of every KoopmanMPC.step into `steps` and of every solve into `solves` (s)."""
+    from dkmpc_controller import solvers
+    from dkmpc_controller.mpc import KoopmanMPC
+    patched = []
+
+    def timed(cls, name, into):
+        f = getattr(cls, name)
+
+        def wrapper(*args, **kw):
+            t0 = time.thread_time()
+            out = f(*args, **kw)
+            into.append(time.thread_time() - t0)
+            return out
+        setattr(cls, name, wrapper)
+        patched.append((cls, name, f))
+    timed(KoopmanMPC, 'step', steps)
+    for cls in (solvers.DAQPSolver, solvers.OSQPCondensedSolver):
+        timed(cls, 'solve_f', solves)
+    timed(solvers.OSQPSparseSolver, 'solve', solves)
+    try:
+        yield
+    finally:
+        for cls, name, f in patched:
+            setattr(cls, name, f)
+
+
+@contextlib.contextmanager
 def timed_encoder(times):
     """DeepChain.encode timed into `times` (s)."""
     from dkmpc_controller.lean import DeepChain
@@ -82,6 +113,7 @@ def main(argv=None):
     ap.add_argument('--solvers', default='daqp,osqp,osqp_condensed')
     ap.add_argument('--paths', default='lean', help='lean, general or both (comma-separated)')
     ap.add_argument('--floor', action='store_true', help="time the encoder's chain alone: the lean step's floor")
+    ap.add_argument('--cpu', action='store_true', help='also the thread CPU time of the steps and the solves')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE', help='controller setting')
     args = ap.parse_args(argv)
     paths_run = args.paths.split(',')
@@ -106,7 +138,8 @@ def main(argv=None):
           f'other settings: {default_config_path()}; load average {os.getloadavg()[0]:.1f}')
     print(f'{"model":<24}{"H":>4}{"solver":>16}{"path":>9}{"step p50":>10}{"step p99":>10}{"QP p50":>8}{"QP p99":>8}'
           f'{"ratio p50":>10}{"p99":>6}{"iters":>7}{"fallbk":>7}{"err mm":>8}   p50 of the stages (us): '
-          'encode estimate target qp' + ('; encoder alone, floor' if args.floor else ''))
+          'encode estimate target qp' + ('; encoder alone, floor' if args.floor else '')
+          + ('; CPU time p50 / p99: step, solve, ratios' if args.cpu else ''))
     for path in paths:
         m = load_model(path)
         for H in (int(h) for h in args.horizons.split(',')):
@@ -114,11 +147,15 @@ def main(argv=None):
                 for which in paths_run:
                     cfg = type(base)(**{**base.to_dict(), 'horizon': H, 'solver': solver})
                     enc: list[float] = []
+                    cpu_step: list[float] = []
+                    cpu_qp: list[float] = []
                     with contextlib.ExitStack() as stack:
                         if which == 'general':
                             stack.enter_context(general_path())
                         elif args.floor:
                             stack.enter_context(timed_encoder(enc))
+                        if args.cpu:
+                            stack.enter_context(cpu_times(cpu_step, cpu_qp))
                         r = run_in_process(m, traj, cfg, seed=args.seed, reference_lead_s=lead)
                     mt = r.metrics()
                     q = np.percentile(r.solve_s * 1e6, [50, 99])
@@ -131,6 +168,10 @@ def main(argv=None):
                         e = float(np.percentile(enc, 50) * 1e6)
                         floor = e + st['estimate'] + q[0]
                         line += f'; {e:.0f}, {floor:.0f} = {floor / q[0]:.2f} x QP'
+                    if cpu_step and cpu_qp:
+                        a, b = (np.percentile(np.asarray(v) * 1e6, [50, 99]) for v in (cpu_step, cpu_qp))
+                        line += (f'; {a[0]:.0f} / {a[1]:.0f}, {b[0]:.0f} / {b[1]:.0f}, '
+                                 f'{a[0] / b[0]:.2f} / {a[1] / b[1]:.2f}')
                     print(line, flush=True)
     return 0
 
