@@ -78,7 +78,7 @@ def cpu_times(steps, solves):
         patched.append((cls, name, f))
     timed(KoopmanMPC, 'step', steps)
     for cls in (solvers.DAQPSolver, solvers.OSQPCondensedSolver):
-        timed(cls, 'solve_f', solves)
+        timed(cls, 'solve_f', solves)       # both paths solve through it (solve computes f, then solve_f)
     timed(solvers.OSQPSparseSolver, 'solve', solves)
     try:
         yield

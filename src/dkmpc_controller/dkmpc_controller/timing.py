@@ -1,10 +1,13 @@
 """Where a control step's time goes, over a window of ticks: per stage p50 / p99 / max, the tick
 period's jitter and the missed deadlines (no rclpy; the mpc node publishes it on /diagnostics).
 
-Stages (StepReport fields, seconds): encode (state buffer and encoder), estimate (the observer and the
-latency roll-out), target (references and the steady-state target), qp (the QP's vector update and
-solve, and the plan's cost), solve (the solver alone, inside qp), step (the whole KoopmanMPC.step), and
-the node's publish (the command and the status).  A deadline is missed when a tick comes more than half
+Stages (StepReport fields, seconds): encode (the checks of the step's inputs, the state buffer and the
+encoder), estimate (the observer and the latency roll-out; in the lean step, lean.py, the two folded
+products, which hold the targets before their clip and the QP's linear term too), target (references
+and the steady-state target; lean: the targets' clip, their check and their term in the linear term),
+qp (the QP's vector update and solve, the plan's clip and cost, the command in kPa), solve (the solver
+alone, inside qp), step (the whole KoopmanMPC.step), and the node's publish (the command and the
+status).  A deadline is missed when a tick comes more than half
 a period late (its interval to the previous tick is above 1.5 periods: the arm kept the old command for
 that slot).  The level is WARN when the step's p99 passes step_warn_fraction of the period or the
 missed-deadline rate passes missed_warn_rate.
