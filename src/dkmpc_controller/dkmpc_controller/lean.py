@@ -3,16 +3,18 @@ No ROS imports.
 
 With ``cost: tip`` everything a step computes after the encoder is affine in one stacked vector
 
-    s = [the estimator's state | z_m | the tip | the inputs sent (kPa, newest first) | u_prev | the
-         references (m) | the integral's shift | 1]
+    s = [the estimator's state | the tip | 1 | z_m | the inputs sent (kPa, oldest first) | the
+         estimator's new state | u_prev | the references (m, rows [R_k, 1]) | the integral's shift | 1]
 
 but for the clips (of the steady-state targets and of the plan) and the QP itself: the observer's
 prediction and correction, the latency roll-out, the targets before their clip, the QP's linear term
-and the cost's constant part.  So one matrix G applied to s gives them all (``LeanStep._fold``: the
-same arithmetic as the estimator's update, the target calculation and the condensed linear term,
-written for a block of column vectors and applied to the identity).  G depends on the step's shape
-(the delay, the samples since the previous fresh pose, whether the observer has started): made once
-per shape, when first needed, and kept.
+(the terminal tail's included) and the cost's constant part.  So two products give them all: the
+estimator's new state e_new = G1 s[:k1], written into s, then G2 s[k2:] (``_Shape``).  The matrices
+are the arithmetic of the general path (the estimator's update, the target calculation, the condensed
+linear term) written for a block of column vectors and applied to the identity (``LeanStep._update``,
+``LeanStep._plan_terms``).  They depend on the step's shape (the delay, the samples since the previous
+fresh pose, whether the observer has started): the usual shapes are made with the LeanStep, any other
+when first met (1-3 ms, once), and kept.
 
 The encoder of a deep model is one chain of contiguous arrays: the state's scaling folded into the
 first layer, the MPC's coordinates (T) into the last, each bias an extra row of its layer (h = [x, 1]
@@ -21,9 +23,9 @@ encodes with its own ``state_encoder`` / ``encode``, then T.
 
 What the lean step does not serve goes through KoopmanMPC's general path (its estimator's update,
 the target calculation and the condensed linear term, one call each): ``cost: latent``, the sparse
-OSQP backend, a tick whose inputs reach past the buffer, and any part (solver, estimator) a test
+OSQP backend, a tick whose state reaches past the inputs kept, and any part (solver, estimator) a test
 replaced.  The general path is the reference the lean step is tested against: test_ctrl_lean.py
-replays recorded closed loops through both and asserts the same commands and plans to 1e-9.
+replays recorded closed loops through both and asserts the same commands, plans and costs to 1e-9.
 """
 import math
 import time
@@ -158,8 +160,9 @@ class _Shape:
     (the inputs oldest first, as StepBuffer.input_rows holds them: one copy; R as rows [R_k, 1])
     holds both products' inputs: the estimator's update e_new = G1 s[:before's end] (written into s),
     then out = G2 s[k:] (k: z_m, or the inputs after for the observer, whose plan starts from e_new) =
-    [the QP's linear term before the targets' term | My / ts and the targets' common part c (M: the
-    targets are [R_k, 1] M) | the tip errors of a zero plan | P rhs (the clipped target's residual)]."""
+    [the QP's linear term before the targets' terms | My / ts and the targets' common part c (M: the
+    targets are [R_k, 1] M) | P rhs (the clipped target's residual) | the cost's tip errors and its
+    tail's C [e_H; -u_s] (less C Lu u_s) for a zero plan]."""
 
     def __init__(self, lay, G1, G2, out, n1, k2):
         self.lay = lay
@@ -187,8 +190,8 @@ class _Shape:
 class LeanStep:
     """The lean step for one tuning (built with it, KoopmanMPC._build; swapped in with it)."""
 
-    def __init__(self, mpc, cfg, problem, condensed, solver, estimator, targets):
-        self.mpc, self.p, self.c, self.solver = mpc, problem, condensed, solver
+    def __init__(self, mpc, cfg, problem, condensed, estimator, targets):
+        self.p, self.c = problem, condensed      # no reference to the mpc: it holds this, not the other way
         self.est, self.targets = estimator, targets
         H, nz, nu, nt = problem.horizon, problem.n_z, problem.n_u, mpc.n_tip
         self.H, self.nz, self.nu, self.nt = H, nz, nu, nt

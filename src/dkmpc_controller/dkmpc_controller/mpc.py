@@ -14,6 +14,10 @@ Per step, three parts (``step`` composes them):
   shifted previous plan, the plan clipped to the bounds, the first input in kPa.  A failed or late
   solve returns the shifted previous plan (clipped) with a Status with the word 'fallback'.
 
+Where it serves (cost tip, the condensed backends), ``step`` runs the same arithmetic as the lean step
+(lean.py: after the encoder, two matrix products folded from these parts); otherwise, and as the
+reference it is tested against, the parts one by one (``_general_step``).
+
 Works with any object exposing the artifact API (kind, model_id, n_x, n_u, n_z, A, B,
 encode, normalize_u, denormalize_u, normalize_x).
 """
@@ -309,7 +313,7 @@ class KoopmanMPC:
         lean = None
         if self.tip_cost and hasattr(solver, 'solve_f'):
             est, tg = (estimator, targets) if estimator is not None else (self.estimator, self.targets)
-            lean = LeanStep(self, cfg, problem, condensed, solver, est, tg)
+            lean = LeanStep(self, cfg, problem, condensed, est, tg)
         return Tuning(cfg, problem, condensed, solver, estimator, targets, warnings, lean)
 
     def retune(self, cfg):
@@ -512,7 +516,8 @@ class KoopmanMPC:
 
     def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None, fresh=True):
         """One control step -> (u_kpa (n_u,), StepReport): the estimator (measure, estimate), the
-        target calculation (lifted_targets) and the QP (solve), composed.
+        target calculation (lifted_targets) and the QP (solve), composed (folded: the lean step,
+        lean.py, where it serves).
 
         x_tip: measured tip (n_tip,) m.  ref_points: the references for z_1..z_H, (H, n_tip) m, or one
         point (a set-point).  ref_now: the reference at the measurement's time (for the tracking
