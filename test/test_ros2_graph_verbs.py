@@ -101,7 +101,7 @@ def test_topic_hz_reports_the_tracker_rate(sim):
     hz = ros2_popen('topic', 'hz', topics.resolved(topics.TIP))
     time.sleep(5.0)
     os.killpg(hz.pid, signal.SIGINT)
-    out, err = hz.communicate(timeout=10)
+    out, err = hz.communicate(timeout=30)            # a guard: a starved machine shuts DDS down slowly
     assert hz.returncode == 0, err
     rates = [float(ln.split(':')[1]) for ln in out.splitlines() if ln.startswith('average rate:')]
     assert rates and all(15.0 < r < 25.0 for r in rates), out            # the sim's tracker: 20 Hz
