@@ -118,7 +118,7 @@ def main(argv=None):
     start('mpc', 'dkmpc_controller', 'mpc', *sim_time, '-p', f'model:={args.model}')
     try:
         deadline = time.monotonic() + 120
-        while not all(f'recording {t}' in procs['record'].output() for t in TOPICS):
+        while not all(f'recording {topics.resolved(t)}' in procs['record'].output() for t in TOPICS):
             if time.monotonic() > deadline or not all(p.alive() for p in procs.values()):
                 raise SystemExit('soak: the graph did not come up:\n' +
                                  '\n'.join(f'--- {k}\n{p.output()[-1500:]}' for k, p in procs.items()))
