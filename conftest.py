@@ -71,12 +71,22 @@ def _run_model_tool(cwd, exe, *args):
     return r
 
 
+def _fixture_key(*args):
+    """What a cached bag or model depends on: the packages that collect and train, the arguments, and
+    the versions of the libraries that compute them (dkmpc_testing.cached_fixture)."""
+    from importlib.metadata import version
+    return dkmpc_testing.source_digest(('chordata_sim', 'dkmpc_model', 'dkmpc_common', 'dkmpc_ros', 'dkmpc_msgs'),
+                                       *args, version('numpy'), version('torch'))
+
+
 @pytest.fixture(scope='session')
 def small_bag(tmp_path_factory):
     """A small simulator dataset: 8,000 tuples from `collect_sim` (seed 3; tip, pressure commands and
-    pressure states, about 5 s).  Built once per test session; the path of the bag."""
-    d = tmp_path_factory.mktemp('small_bag')
-    _run_model_tool(d, 'collect_sim', '--tuples', 8000, '--out', d / 'bag', '--seed', 3, '--no-progress')
+    pressure states, about 5 s).  Built once per digest of its sources and kept (dkmpc_testing.cached_fixture:
+    runs/cache/test-fixtures/); the path of the bag."""
+    args = ('--tuples', 8000, '--seed', 3, '--no-progress')
+    d = dkmpc_testing.cached_fixture('small_bag', _fixture_key(*args), lambda d: _run_model_tool(
+        d, 'collect_sim', '--out', d / 'bag', *args))
     return d / 'bag'
 
 
@@ -85,9 +95,9 @@ def small_models(tmp_path_factory, small_bag):
     """The small simulator dataset (`small_bag`) and a deep (DK-MPC) model trained on it.
 
     The deep model trains for 20 epochs of the default schedule (about 25 s on one core).  Shared by every test that needs
-    real models; built once per test session.  Returns a dict of paths: bag, deep.
+    real models; built once per digest of its sources and kept, like the bag.  Returns a dict of paths: bag, deep.
     """
-    d = tmp_path_factory.mktemp('small_models')
-    _run_model_tool(d, 'train', small_bag, '--kind', 'deep', '--out', d / 'deep.npz', '--no-progress',
-                    '--epochs', 20, '--threads', 1)
+    args = ('--kind', 'deep', '--no-progress', '--epochs', 20, '--threads', 1)
+    d = dkmpc_testing.cached_fixture('small_models', _fixture_key(small_bag, *args), lambda d: _run_model_tool(
+        d, 'train', small_bag, '--out', d / 'deep.npz', *args))
     return {'bag': small_bag, 'deep': d / 'deep.npz'}

@@ -4,13 +4,20 @@ Tests that need several processes start the installed executables with subproces
 launch_testing would do on a full ROS install) and talk to them over DDS on loopback.
 """
 import fcntl
+import hashlib
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 LOCK_DIR = Path(os.environ.get('DKMPC_LOCK_DIR', '/tmp/dkmpc-domain-locks'))
 BENCHMARKS = Path(__file__).resolve().parents[2] / 'benchmarks'
+REPO = Path(__file__).resolve().parents[2]
+# Session fixtures that take tens of seconds (a collected bag, a trained model) are kept here, one
+# folder per digest of the sources that make them, so the unit and the graph lanes of one suite and
+# the next run build each once; a change to any of those sources builds it again.
+FIXTURE_CACHE = Path(os.environ.get('DKMPC_TEST_CACHE', REPO / 'runs' / 'cache' / 'test-fixtures'))
 
 
 def load_benchmark(name):
@@ -69,6 +76,38 @@ def claim_domain_id(first=1, last=101):
         f.flush()
         return DomainClaim(did, f)
     raise RuntimeError(f'no free ROS_DOMAIN_ID in {first}..{last} (locks in {LOCK_DIR})')
+
+
+def source_digest(packages, *extra):
+    """A digest of the non-test sources (.py, .yaml, .msg, .srv, .xml) of src/PKG for each of
+    `packages`, and of `extra` (arguments, versions): what a cached fixture depends on."""
+    h = hashlib.sha256()
+    for pkg in packages:
+        base = REPO / 'src' / pkg
+        for f in sorted(base.rglob('*')):
+            rel = f.relative_to(base)
+            if (f.is_file() and f.suffix in ('.py', '.yaml', '.msg', '.srv', '.xml')
+                    and 'test' not in rel.parts and '__pycache__' not in rel.parts):
+                h.update(f'{pkg}/{rel}\0'.encode() + f.read_bytes() + b'\0')
+    for e in extra:
+        h.update(f'{e}\0'.encode())
+    return h.hexdigest()[:16]
+
+
+def cached_fixture(name, key, build):
+    """The folder FIXTURE_CACHE/NAME-KEY, made by build(folder) the first time (under a lock, so
+    concurrent test runs build it once; a build that failed or was cut off is built again)."""
+    FIXTURE_CACHE.mkdir(parents=True, exist_ok=True)
+    folder = FIXTURE_CACHE / f'{name}-{key}'
+    done = folder / '.complete'
+    with open(FIXTURE_CACHE / f'{name}-{key}.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            build(folder)
+            done.write_text('')
+    return folder
 
 
 def __getattr__(name):

@@ -2,8 +2,8 @@
 
 Starts `chordata_sim sim`, `dkmpc_controller mpc` (given the same parameter files and --set values
 as the in-process run loads) and `dkmpc_controller reference`, records /chordata/tip,
-/dkmpc/reference, /dkmpc/status and the commands in this process, and scores the run as the in-process
-runner does.  Children get DDS on loopback and the caller's ROS_DOMAIN_ID (or one chosen here).
+/dkmpc/reference, /dkmpc/status, the commands and the mpc's step-timing diagnostics (its ticks and missed
+deadlines since it started, as of its last report) in this process, and scores the run as the in-process runner does.  Children get DDS on loopback and the caller's ROS_DOMAIN_ID (or one chosen here).
 real_time_factor N > 1: the simulator publishes /clock N times faster than real time, and the mpc, the
 reference and the recorder run on it (use_sim_time); the result's t_u (the commands' stamps) shows
 whether the mpc kept its rate in simulated time.
@@ -24,6 +24,7 @@ from .reference_track import ReferenceTrack
 from .status import Status
 
 STARTUP_S = 3.0
+TIMING_STATUS = ': step timing'     # the mpc node's DiagnosticStatus (mpc_node.publish_diagnostics)
 
 
 def mpc_args(model_path, param_files, sets):
@@ -40,6 +41,7 @@ def run_over_dds(model_path, model, traj_name, param_files, sets, seed, settle_s
     env = loopback_env()
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'])
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PointStamped
     from nav_msgs.msg import Path as PathMsg
     from rclpy.parameter import Parameter
@@ -59,6 +61,13 @@ def run_over_dds(model_path, model, traj_name, param_files, sets, seed, settle_s
                              lambda m: tips.append((cv.stamp_s(m), cv.point_to_array(m.point))), qos.STREAM_IN)
     node.create_subscription(ControllerStatus, topics.STATUS, status.append, qos.STATUS)
     node.create_subscription(PathMsg, topics.REFERENCE, paths.append, qos.LATCHED)
+    timing = {}         # the mpc's last step-timing diagnostics: its ticks and missed deadlines so far
+
+    def on_diagnostics(msg):
+        for st in msg.status:
+            if st.name.endswith(TIMING_STATUS):
+                timing.update({kv.key: kv.value for kv in st.values})
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, qos.DIAGNOSTICS)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
 
@@ -108,4 +117,5 @@ def run_over_dds(model_path, model, traj_name, param_files, sets, seed, settle_s
     u = np.array([c for _, c in cmds]).reshape(-1, model.n_u)
     return ClosedLoopResult(t=stamps[keep] - track.start, tip=xyz[keep], ref=track.sample(stamps[keep]),
                             true_tip=np.full((int(keep.sum()), 3), np.nan), u=u[in_cmd],
-                            t_u=t_u[in_cmd] - track.start, step_s=steps, statuses=words, preview_s=preview_s)
+                            t_u=t_u[in_cmd] - track.start, step_s=steps, statuses=words, preview_s=preview_s,
+                            deadlines={k: int(timing[k]) for k in ('ticks', 'missed_deadlines') if k in timing})

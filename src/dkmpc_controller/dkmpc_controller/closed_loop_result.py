@@ -20,6 +20,8 @@ class ClosedLoopResult:
     # how far ahead the controller saw the reference (horizon x period + lead), s: it may leave a
     # set-point this long before the next step, which is no failure to settle
     preview_s: float = 0.0
+    # over DDS: the mpc node's own count since it started (timing.StepTiming), {'ticks', 'missed_deadlines'}
+    deadlines: dict = field(default_factory=dict)
 
     @property
     def error(self):
@@ -95,5 +97,6 @@ class ClosedLoopResult:
             'commands_per_s': float(np.sum((self.t_u >= self.t[0]) & (self.t_u < self.t[-1])) / (self.t[-1] - self.t[0]))
             if len(self.t) > 1 and self.t[-1] > self.t[0] else float('nan'),
             'fallbacks': int(self.statuses.get('fallback', 0)),
+            **self.deadlines,
             **self.step_metrics(),
         }

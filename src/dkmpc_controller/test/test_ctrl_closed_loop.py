@@ -99,3 +99,6 @@ def test_the_graph_faster_than_real_time_keeps_the_control_rate(small_models, tm
     (row,) = json.loads((tmp_path / 'results.json').read_text())
     assert 17.0 <= row['commands_per_s'] <= 21.0, row
     assert row['mean_error_mm'] < 3.5, row
+    # the mpc's own tick count (its /diagnostics): about one tick per command; missed deadlines a count of them
+    assert 0.8 * row['commands_per_s'] * (row['samples'] / 20.0) <= row['ticks'], row
+    assert 0 <= row['missed_deadlines'] <= row['ticks'], row

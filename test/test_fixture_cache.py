@@ -1,0 +1,51 @@
+"""The cache of the slow session fixtures (dkmpc_testing.cached_fixture): built once per digest of the
+sources, built again after a failed build, and the digest follows every source but the tests."""
+import pytest
+
+import dkmpc_testing
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setattr(dkmpc_testing, 'FIXTURE_CACHE', tmp_path / 'cache')
+    monkeypatch.setattr(dkmpc_testing, 'REPO', tmp_path / 'repo')
+    (tmp_path / 'repo' / 'src' / 'pkg' / 'pkg').mkdir(parents=True)
+    (tmp_path / 'repo' / 'src' / 'pkg' / 'test').mkdir()
+    return tmp_path
+
+
+def test_a_fixture_is_built_once_per_key_and_again_after_a_failed_build(cache):
+    builds = []
+
+    def build(folder):
+        builds.append(folder)
+        (folder / 'model.npz').write_text('m')
+    a = dkmpc_testing.cached_fixture('m', 'k1', build)
+    assert dkmpc_testing.cached_fixture('m', 'k1', build) == a and len(builds) == 1
+    assert (a / 'model.npz').read_text() == 'm'
+    dkmpc_testing.cached_fixture('m', 'k2', build)
+    assert len(builds) == 2
+
+    def broken(folder):
+        (folder / 'half').write_text('')
+        raise RuntimeError('cut off')
+    with pytest.raises(RuntimeError):
+        dkmpc_testing.cached_fixture('m', 'k3', broken)
+    b = dkmpc_testing.cached_fixture('m', 'k3', build)
+    assert not (b / 'half').exists() and (b / 'model.npz').exists()
+
+
+def test_the_digest_follows_the_sources_and_the_arguments_not_the_tests(cache):
+    src = cache / 'repo' / 'src' / 'pkg'
+    (src / 'pkg' / 'core.py').write_text('x = 1\n')
+    (src / 'test' / 'test_core.py').write_text('t = 1\n')
+    d0 = dkmpc_testing.source_digest(['pkg'], 'seed 3')
+    assert dkmpc_testing.source_digest(['pkg'], 'seed 3') == d0
+    assert dkmpc_testing.source_digest(['pkg'], 'seed 4') != d0
+    (src / 'test' / 'test_core.py').write_text('t = 2\n')
+    assert dkmpc_testing.source_digest(['pkg'], 'seed 3') == d0
+    (src / 'pkg' / 'core.py').write_text('x = 2\n')
+    assert dkmpc_testing.source_digest(['pkg'], 'seed 3') != d0
+    (src / 'pkg' / 'core.py').write_text('x = 1\n')
+    (src / 'pkg' / 'settings.yaml').write_text('a: 1\n')
+    assert dkmpc_testing.source_digest(['pkg'], 'seed 3') != d0
