@@ -71,6 +71,7 @@ LAYERS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('layer', sorted(LAYERS))
 def test_layer_imports(layer):
     blocked, modules = LAYERS[layer]

@@ -322,6 +322,7 @@ def test_a_process_that_dies_is_reported_and_respawn_starts_it_again(tmp_path):
     assert out.count('[ERROR] [once-2]') == 1                     # not respawned
 
 
+@pytest.mark.slow
 def test_on_exit_shutdown_ends_the_launch_and_a_failure_is_exit_1(tmp_path):
     (tmp_path / 'child.py').write_text(CHILD)
     log = tmp_path / 'stops.log'

@@ -66,6 +66,7 @@ def test_calibration_needs_a_segment_and_refuses_a_mirrored_one():
         cal.estimate(cal.moves_from_recording(rec))
 
 
+@pytest.mark.slow
 def test_calibration_from_a_bag_and_the_calibrate_cli(tmp_path, launch):
     """The same recording written as a rosbag2 bag (as `ros2 bag record` would) and read back by
     `ros2 run chordata_driver calibrate -p bag:=...`: the params file it writes is the tracker's."""

@@ -120,6 +120,7 @@ def test_streaming_mode_is_read_back_and_reported(libmtc, mtc_camera, tmp_path, 
 
 # --- device clock --------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_device_clock_drift_is_reported_and_warned_in_device_mode(libmtc, mtc_camera, tmp_path, monkeypatch):
     """A device clock 5 % fast: clock_drift_ppm shows it; in mode device the stamps drift and
     /diagnostics warns; the default mode for mtc is arrival (host time)."""
@@ -174,6 +175,7 @@ def test_udp_accepts_only_the_allowed_sources_and_counts_the_rest():
 
 # --- lifecycle -----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_tracker_lifecycle_configure_reads_activate_publishes(ros_node):
     from chordata_driver.tracker_node import TrackerNode
     node = TrackerNode(context=ros_node.context, parameter_overrides=params(

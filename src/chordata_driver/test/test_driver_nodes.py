@@ -154,6 +154,7 @@ def test_tracker_publishes_calibrated_tip_pose_and_diagnostics(ros_node):
     assert np.isfinite(float(cv.diagnostic_values(diags[-1], 'chordata_driver: tracker')['latency_median_ms']))
 
 
+@pytest.mark.slow
 def test_tracker_does_not_publish_millimetres_as_metres(ros_node):
     """`t 0 0 450` (a MicronTracker's mm streamed as metres): nothing published, /diagnostics WARN
     naming the value and the mistake; then silence: 0 Hz, not the last frame rate."""

@@ -7,6 +7,7 @@ commands: NaN, inf, huge values, wrong lengths, bursts, and gaps that trip the w
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -76,6 +77,7 @@ class CoreOnly:
         return core.step(t)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(lim=limits(), events=st.lists(event, min_size=1, max_size=60))
 def test_core_output_stays_within_limits_rates_and_watchdog(lim, events):
@@ -102,6 +104,7 @@ class ThroughSerial:
         return state.setpoints_kpa
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(lim=limits(), events=st.lists(event, min_size=1, max_size=40), seed=st.integers(0, 2**16))

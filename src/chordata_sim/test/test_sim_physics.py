@@ -127,6 +127,7 @@ def test_pneumatic_dead_time_lag_and_saturation():
     assert np.std(meas) == pytest.approx(cfg.sensor_noise_kpa, rel=0.1)
 
 
+@pytest.mark.slow
 def test_hysteresis_up_down_sweep_differs():
     s = Simulator(seed=0)
     up, down = [], []
@@ -194,6 +195,7 @@ def test_dynamic_tip_inside_documented_envelope():
     assert np.all(np.linalg.norm(T, axis=1) <= L_TOTAL + 1e-12)
 
 
+@pytest.mark.slow
 def test_tracker_noise_latency_and_dropouts():
     s = Simulator(seed=4)
     s.command(np.tile([10.0, 30.0, 0.0], 3))
@@ -235,6 +237,7 @@ def test_tracker_bias_offsets_every_sample_and_not_the_arm():
     assert np.array_equal(tip0, tip1)
 
 
+@pytest.mark.slow
 def test_integration_error_against_a_fine_step():
     """README, Numerics: 10 s of 40 kPa bang-bang steps, the default 25 ms step against 0.5 ms:
     0.05 mm RMS, 0.12 mm max."""

@@ -24,6 +24,7 @@ def rbf_artifact(path, seed):
     return str(path)
 
 
+@pytest.mark.slow
 def test_evaluate_writes_rows_tables_and_plots(tmp_path, capsys):
     a, b = rbf_artifact(tmp_path / 'a.npz', 0), rbf_artifact(tmp_path / 'b.npz', 1)
     csv = tmp_path / 'short.csv'

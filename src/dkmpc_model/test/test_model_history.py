@@ -52,6 +52,7 @@ def test_artifact_records_history_and_stacks_states(tmp_path):
                          (np.zeros(3), np.ones(3)), (np.zeros(2), np.ones(2)), meta={'history': 1})
 
 
+@pytest.mark.slow
 def test_history_state_predicts_the_simulated_arm_better(sim_trajs):
     """The measured reason for the option: one past sample tells the model how the tip moves."""
     results = {}

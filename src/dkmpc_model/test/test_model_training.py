@@ -82,6 +82,7 @@ def test_scoring_windows_and_persistence_on_hand_made_segments():
         score(persist, [seg], steps=5)
 
 
+@pytest.mark.slow
 def test_short_training_lowers_the_loss_and_beats_persistence(sim_splits, tmp_path):
     train, val, test = sim_splits
     scalers = train.fit_scalers()
@@ -131,6 +132,7 @@ def run_exe(exe, *args):
     return subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=240)
 
 
+@pytest.mark.slow
 def test_train_and_score_executables_on_bags(tmp_path):
     bag = write_sim_bag(tmp_path / 'train_bag', 1500, seed=2)
     other = write_sim_bag(tmp_path / 'other_bag', 400, seed=3)
@@ -226,6 +228,7 @@ def test_the_default_schedule_anneals_over_its_updates_and_no_clock_stops_it(sim
     assert TrainConfig().time_limit_s == 0 and TrainConfig().schedule == 'cosine'
 
 
+@pytest.mark.slow
 def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim_splits, monkeypatch):
     """Scripted validation scores: epoch 3 is the best but improves by less than 0.1 %, so from
     epoch 3 on there is no progress: the rate halves after epoch 5 (3 epochs), training stops after

@@ -7,6 +7,8 @@ import struct
 import subprocess
 import termios
 
+import pytest
+
 import dkmpc_testing
 from dkmpc_model import progress
 
@@ -59,6 +61,7 @@ def run(cmd, on_tty, cwd):
     return out.decode(), err.decode(errors='replace')
 
 
+@pytest.mark.slow
 def test_collect_sim_and_train_draw_bars_only_on_a_terminal(tmp_path):
     collect = str(dkmpc_testing.executable_path('dkmpc_model', 'collect_sim'))
     train = str(dkmpc_testing.executable_path('dkmpc_model', 'train'))
