@@ -1,5 +1,8 @@
 """The cache of the slow session fixtures (dkmpc_testing.cached_fixture): built once per digest of the
 sources, built again after a failed build, and the digest follows every source but the tests."""
+import os
+import time
+
 import pytest
 
 import dkmpc_testing
@@ -49,3 +52,16 @@ def test_the_digest_follows_the_sources_and_the_arguments_not_the_tests(cache):
     (src / 'pkg' / 'core.py').write_text('x = 1\n')
     (src / 'pkg' / 'settings.yaml').write_text('a: 1\n')
     assert dkmpc_testing.source_digest(['pkg'], 'seed 3') != d0
+
+
+def test_a_build_removes_the_folders_of_its_name_unused_for_a_day(cache):
+    make = lambda folder: (folder / 'bag').write_text('b')
+    old = dkmpc_testing.cached_fixture('bag', 'old', make)
+    used = dkmpc_testing.cached_fixture('bag', 'used', make)
+    other = dkmpc_testing.cached_fixture('model', 'old', make)
+    two_days_ago = time.time() - 2 * 86400
+    for f in (old, used, other):
+        os.utime(f / '.complete', (two_days_ago, two_days_ago))
+    assert dkmpc_testing.cached_fixture('bag', 'used', make) == used        # a use marks it used
+    dkmpc_testing.cached_fixture('bag', 'new', make)
+    assert not old.exists() and used.exists() and other.exists()

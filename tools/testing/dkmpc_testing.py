@@ -94,19 +94,27 @@ def source_digest(packages, *extra):
     return h.hexdigest()[:16]
 
 
-def cached_fixture(name, key, build):
+def cached_fixture(name, key, build, keep_unused_s=86400.0):
     """The folder FIXTURE_CACHE/NAME-KEY, made by build(folder) the first time (under a lock, so
-    concurrent test runs build it once; a build that failed or was cut off is built again)."""
+    concurrent test runs build it once; a build that failed or was cut off is built again).  Each use
+    marks it used; a build removes the other NAME-* folders unused for keep_unused_s (a day), so
+    edits to the sources do not pile them up."""
     FIXTURE_CACHE.mkdir(parents=True, exist_ok=True)
     folder = FIXTURE_CACHE / f'{name}-{key}'
     done = folder / '.complete'
     with open(FIXTURE_CACHE / f'{name}-{key}.lock', 'w') as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not done.exists():
-            shutil.rmtree(folder, ignore_errors=True)
-            folder.mkdir()
-            build(folder)
-            done.write_text('')
+        if done.exists():
+            done.touch()
+            return folder
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir()
+        build(folder)
+        done.write_text('')
+    for old in FIXTURE_CACHE.glob(f'{name}-*/.complete'):
+        if old != done and time.time() - old.stat().st_mtime > keep_unused_s:
+            shutil.rmtree(old.parent, ignore_errors=True)
+            (FIXTURE_CACHE / f'{old.parent.name}.lock').unlink(missing_ok=True)
     return folder
 
 
