@@ -12,8 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 LOCK_DIR = Path(os.environ.get('DKMPC_LOCK_DIR', '/tmp/dkmpc-domain-locks'))
-BENCHMARKS = Path(__file__).resolve().parents[2] / 'benchmarks'
 REPO = Path(__file__).resolve().parents[2]
+BENCHMARKS = REPO / 'benchmarks'
 # Session fixtures that take tens of seconds (a collected bag, a trained model) are kept here, one
 # folder per digest of the sources that make them, so the unit and the graph lanes of one suite and
 # the next run build each once; a change to any of those sources builds it again.

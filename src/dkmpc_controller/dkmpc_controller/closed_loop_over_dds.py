@@ -2,8 +2,9 @@
 
 Starts `chordata_sim sim`, `dkmpc_controller mpc` (given the same parameter files and --set values
 as the in-process run loads) and `dkmpc_controller reference`, records /chordata/tip,
-/dkmpc/reference, /dkmpc/status, the commands and the mpc's step-timing diagnostics (its ticks and missed
-deadlines since it started, as of its last report) in this process, and scores the run as the in-process runner does.  Children get DDS on loopback and the caller's ROS_DOMAIN_ID (or one chosen here).
+/dkmpc/reference, /dkmpc/status, the commands and the mpc's step-timing diagnostics (its ticks and
+missed deadlines since it started, as of its last report) in this process, and scores the run as the
+in-process runner does.  Children get DDS on loopback and the caller's ROS_DOMAIN_ID (or one chosen here).
 real_time_factor N > 1: the simulator publishes /clock N times faster than real time, and the mpc, the
 reference and the recorder run on it (use_sim_time); the result's t_u (the commands' stamps) shows
 whether the mpc kept its rate in simulated time.

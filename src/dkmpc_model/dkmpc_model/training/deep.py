@@ -144,8 +144,9 @@ def train_deep(train, val, scalers, config=None, progress=True, log=print, devic
         fw = fw.to(device) if fw is not None else None
     if cfg.schedule not in SCHEDULES:
         raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {cfg.schedule!r}")
-    # foreach: Adam's update as one call over all parameters, not a Python loop over them; the same
-    # arithmetic per element (the same model, to the bit) and, on the CPU, 25 % off an epoch (measured).
+    # foreach: Adam's update as one call over all parameters, not a Python loop over them: the same
+    # arithmetic per element (the same model, to the bit), and the default training 125.4 -> 119.9 s
+    # on a quiet 2-core machine (docs/results.md, "What a model costs").
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, foreach=True)
     gen = torch.Generator().manual_seed(cfg.seed)
     n = len(Xtr)
