@@ -71,6 +71,17 @@ def _run_model_tool(cwd, exe, *args):
     return r
 
 
+NEEDS_A_TRAINED_MODEL = ('small_bag', 'small_models')
+
+
+def pytest_collection_modifyitems(items):
+    """A test that needs the small bag or model is slow (pytest.ini): built from nothing they take
+    about 40 s, so `./dkmpc test --fast` leaves such tests out rather than build them."""
+    for item in items:
+        if any(name in getattr(item, 'fixturenames', ()) for name in NEEDS_A_TRAINED_MODEL):
+            item.add_marker(pytest.mark.slow)
+
+
 def _fixture_key(*args):
     """What a cached bag or model depends on: the packages that collect and train, the arguments, and
     the versions of the libraries that compute them (dkmpc_testing.cached_fixture)."""

@@ -65,3 +65,11 @@ def test_a_build_removes_the_folders_of_its_name_unused_for_a_day(cache):
     assert dkmpc_testing.cached_fixture('bag', 'used', make) == used        # a use marks it used
     dkmpc_testing.cached_fixture('bag', 'new', make)
     assert not old.exists() and used.exists() and other.exists()
+
+
+def test_every_test_that_needs_the_trained_model_is_marked_slow(request):
+    """conftest's hook: `--fast` never builds the small bag or model (about 40 s from nothing)."""
+    needs = [item for item in request.session.items
+             if {'small_bag', 'small_models'} & set(getattr(item, 'fixturenames', ()))]
+    assert all(item.get_closest_marker('slow') for item in needs), [i.nodeid for i in needs
+                                                                    if not i.get_closest_marker('slow')]

@@ -23,7 +23,6 @@ def small_deep_model(small_models):
     return load_model(str(small_models['deep']))
 
 
-@pytest.mark.slow
 def test_dkmpc_tracks_O_on_the_simulator(small_deep_model):
     m = small_deep_model
     assert m.kind == 'deep'

@@ -14,7 +14,6 @@ from dkmpc_controller.mpc import MPCConfig
 from dkmpc_controller.trajectories import make_trajectory
 
 
-@pytest.mark.slow
 def test_a_pcc_trained_dkmpc_tracks_O_on_the_rod(small_models):
     pytest.importorskip('elastica')
     from dkmpc_model.models.koopman_model import load_model

@@ -102,6 +102,7 @@ def test_short_training_lowers_the_loss_and_beats_persistence(sim_splits, tmp_pa
     assert np.isfinite(r['rmse_by_step_mm']).all()
 
 
+@pytest.mark.slow
 def test_rbf_fit_on_simulator_data_beats_persistence(sim_splits):
     train, val, test = sim_splits
     model, info, _ = fit('rbf', train, val, RBFConfig(n_centers=50), log=lambda s: None)
@@ -184,6 +185,7 @@ def test_train_and_score_executables_on_bags(tmp_path):
     assert r.returncode == 2 and 'no_bag' in r.stderr
 
 
+@pytest.mark.slow
 def test_time_limit_and_early_stopping_end_training(sim_splits):
     train, val, _ = sim_splits
     scalers = train.fit_scalers()
@@ -198,6 +200,7 @@ def test_time_limit_and_early_stopping_end_training(sim_splits):
     assert len(res.history) == 2 and 'early stop' in res.stopped and res.best_epoch <= 2
 
 
+@pytest.mark.slow
 def test_the_default_schedule_anneals_over_its_updates_and_no_clock_stops_it(sim_splits, monkeypatch):
     """cosine: as many epochs as the update budget takes, the rate from lr down to lr * lr_final along
     a half cosine, every update; validation never stops it early; past warn_after_s the log says so
@@ -254,6 +257,7 @@ def test_lr_halves_without_progress_and_the_best_epochs_weights_are_returned(sim
     assert not all(torch.equal(final[k], snapshots[-1][k]) for k in final)
 
 
+@pytest.mark.slow
 def test_training_is_deterministic_for_a_seed(sim_splits):
     """Every figure in the READMEs relies on it: same data and seed, the same weights, bit for bit."""
     import torch

@@ -40,7 +40,6 @@ def test_cuda_without_a_gpu_is_one_line_and_exit_2_before_reading_bags(tmp_path,
     assert not (tmp_path / 'm.npz').exists()
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not NO_GPU, reason='this machine has a GPU')
 def test_auto_trains_on_the_cpu_here_and_gives_the_cpu_model(small_bag, tmp_path, capsys):
     from dkmpc_model import train_cli
