@@ -91,7 +91,7 @@ def _fixture_key(*args):
 
 
 @pytest.fixture(scope='session')
-def small_bag(tmp_path_factory):
+def small_bag():
     """A small simulator dataset: 8,000 tuples from `collect_sim` (seed 3; tip, pressure commands and
     pressure states, about 5 s).  Built once per digest of its sources and kept (dkmpc_testing.cached_fixture:
     runs/cache/test-fixtures/); the path of the bag."""
@@ -102,7 +102,7 @@ def small_bag(tmp_path_factory):
 
 
 @pytest.fixture(scope='session')
-def small_models(tmp_path_factory, small_bag):
+def small_models(small_bag):
     """The small simulator dataset (`small_bag`) and a deep (DK-MPC) model trained on it.
 
     The deep model trains for 20 epochs of the default schedule (about 25 s on one core).  Shared by every test that needs

@@ -23,9 +23,9 @@ from dkmpc_ros.processes import ExecutableNotFound, Process, loopback_env
 from .closed_loop_result import ClosedLoopResult
 from .reference_track import ReferenceTrack
 from .status import Status
+from .timing import STATUS_NAME
 
 STARTUP_S = 3.0
-TIMING_STATUS = ': step timing'     # the mpc node's DiagnosticStatus (mpc_node.publish_diagnostics)
 
 
 def mpc_args(model_path, param_files, sets):
@@ -66,7 +66,7 @@ def run_over_dds(model_path, model, traj_name, param_files, sets, seed, settle_s
 
     def on_diagnostics(msg):
         for st in msg.status:
-            if st.name.endswith(TIMING_STATUS):
+            if st.name.endswith(f': {STATUS_NAME}'):
                 timing.update({kv.key: kv.value for kv in st.values})
     node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, qos.DIAGNOSTICS)
     ex = rclpy.executors.SingleThreadedExecutor(context=ctx)

@@ -39,7 +39,7 @@ from .control_loop import ControlLoop, pressure_max_age_for
 from .mpc import KoopmanMPC
 from .reference_track import ReferenceTrack
 from .settings import MPCNodeSettings
-from .timing import StepTiming
+from .timing import STATUS_NAME, StepTiming
 
 
 def controller_status(t_ns, controller, report):
@@ -167,7 +167,7 @@ class MPCNode(Node):
         if t_ns == 0:
             return
         level, message, values = self.timing.summary()
-        self.diag_pub.publish(cv.diagnostic_array(f'{self.get_name()}: step timing', self.name_text, level, message,
+        self.diag_pub.publish(cv.diagnostic_array(f'{self.get_name()}: {STATUS_NAME}', self.name_text, level, message,
                                                   values, t_ns))
 
 

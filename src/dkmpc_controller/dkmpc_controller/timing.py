@@ -17,6 +17,7 @@ from collections import deque
 import numpy as np
 
 STAGES = ('encode', 'estimate', 'target', 'qp', 'solve', 'step', 'publish')
+STATUS_NAME = 'step timing'   # the DiagnosticStatus is 'NODE: step timing' (the node's name first)
 STEP_WARN_FRACTION = 0.5      # of the control period
 MISSED_WARN_RATE = 0.001      # missed deadlines per tick (0.1 %)
 
