@@ -8,7 +8,11 @@ import os
 import pytest
 
 import dkmpc_testing
+from dkmpc_ros.processes import sigint_as_ctrl_c
 
+# a run started in the background (`./dkmpc test &`, a CI runner) arrives with SIGINT ignored, and every
+# child a test starts with subprocess would inherit that and shrug off the SIGINT that stops it
+sigint_as_ctrl_c()
 _claim = dkmpc_testing.claim_domain_id()
 os.environ['ROS_DOMAIN_ID'] = str(_claim.domain_id)
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -71,10 +72,23 @@ def peer_env(peers, domain_id=None):
     return env
 
 
+def sigint_as_ctrl_c():
+    """Make SIGINT interrupt this process (and so, after exec, its children) if it arrived ignored.
+
+    A non-interactive shell starts a background command (`cmd &`, CI runners, nohup) with SIGINT ignored,
+    and exec passes an ignored signal on: every node this process starts would then ignore the SIGINT
+    that stop() and `ros2 launch` send, die by SIGKILL after the timeout, and leave its DDS participant
+    in the graph until its lease ran out (measured: the graph tests took 17 min instead of 10, three failed).
+    Only the main thread may set a handler; elsewhere this does nothing."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 class Process:
     """A child process with its output in a log file, stopped with SIGINT then SIGKILL."""
 
     def __init__(self, cmd, log_path, env=None):
+        sigint_as_ctrl_c()
         self.cmd = [str(c) for c in cmd]
         self.log_path = Path(log_path)
         self._log = open(self.log_path, 'wb')
