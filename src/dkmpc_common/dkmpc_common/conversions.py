@@ -134,6 +134,56 @@ def path_to_arrays(msg):
     return t, points_to_array([p.pose.position for p in msg.poses])
 
 
+_CDR_LE = b'\x00\x01\x00\x00'      # the encapsulation header of little-endian plain CDR (what Fast DDS writes)
+_POSE_DOUBLES = 7                   # geometry_msgs/Pose: position x, y, z, orientation x, y, z, w
+
+
+def path_cdr_to_arrays(raw: bytes):
+    """A serialized nav_msgs/Path (a raw subscription's bytes) -> path_to_arrays' (times, points), read in
+    place with numpy; None where the layout is not the plain one (not little-endian CDR, frame ids of
+    different lengths): deserialize it and use path_to_arrays then.
+
+    rclpy builds a Python object per pose: a 3000-pose lap took it 50-100 ms, which the mpc's executor
+    spent instead of ticking (a lost control tick at real time, ten at a real-time factor of 10)."""
+    if raw[:4] != _CDR_LE or len(raw) < 20:
+        return None
+
+    def u32(offset):
+        return int.from_bytes(raw[offset:offset + 4], 'little')
+
+    def align(offset, size):            # CDR aligns a primitive to its size, counted from the payload (4)
+        return offset + (4 - offset) % size
+
+    def element(start):                 # a PoseStamped: its start, its pose's doubles, its end
+        start = align(start, 4)         # stamp (sec, nanosec), frame_id (length with its NUL, bytes)
+        doubles = align(start + 12 + u32(start + 8), 8)
+        return start, doubles, doubles + 8 * _POSE_DOUBLES
+    offset = 4 + 8                      # the path's own header: stamp, frame_id
+    offset = align(offset + 4 + u32(offset), 4)
+    n = u32(offset)
+    if n == 0:
+        return np.zeros(0), np.zeros((0, 3))
+    try:
+        start, doubles, end = element(offset + 4)
+        stamps = [np.ndarray((1, 2), '<u4', raw, start)]
+        points = [np.ndarray((1, 3), '<f8', raw, doubles)]
+        if n > 1:                       # the second on start 8-aligned: equal frame ids, one stride
+            start, doubles, end = element(end)
+            stride = end - start
+            end = start + stride * (n - 1)
+            if np.any(np.ndarray((n - 1,), '<u4', raw, start + 8, (stride,)) != u32(start + 8)):
+                return None
+            stamps.append(np.ndarray((n - 1, 2), '<u4', raw, start, (stride, 4)))
+            points.append(np.ndarray((n - 1, 3), '<f8', raw, doubles, (stride, 8)))
+    except (TypeError, ValueError):     # numpy: the buffer is too small (a truncated message)
+        return None
+    if end > len(raw):                  # the orientation of the last pose is cut off
+        return None
+    sec_nsec = np.vstack(stamps).astype(np.int64)
+    sec = sec_nsec[:, 0].astype(np.uint32).view(np.int32).astype(np.int64)    # Time.sec is signed
+    return (sec * 1_000_000_000 + sec_nsec[:, 1]) * 1e-9, np.vstack(points).astype(np.float64)
+
+
 def path(times_s, xyz, t_ns: int, frame_id: str, types=None):
     """Absolute times (s) and points (N, 3) m -> nav_msgs/Path, one pose stamped per point."""
     pose_cls = msg_class('geometry_msgs/msg/PoseStamped', types)

@@ -72,3 +72,30 @@ def test_diagnostics_levels_and_values():
     st = cv.diagnostic_status(msg, 'drv')
     assert cv.diagnostic_level(st) == cv.WARN and st.hardware_id == 'hw'
     assert cv.diagnostic_values(msg, 'drv') == {'a': '1', 'b': 'x'} and cv.diagnostic_values(msg, 'x') == {}
+
+
+@pytest.mark.parametrize('n', [0, 1, 2, 7, 3000])
+@pytest.mark.parametrize('frame_id', ['', 'a', 'abc', 'abcdefg', 'chordata_base'])
+def test_a_serialized_path_reads_in_place_as_its_deserialized_message(n, frame_id):
+    from nav_msgs.msg import Path
+    from rclpy.serialization import deserialize_message, serialize_message
+    rng = np.random.default_rng(n)
+    t = 1.7e9 + np.arange(n) * 0.05 + 0.0123 - (n == 2) * 2e9          # a negative second too
+    raw = serialize_message(cv.path(t, rng.uniform(-0.1, 0.5, (n, 3)), T_NS, frame_id))
+    got = cv.path_cdr_to_arrays(raw)
+    want = cv.path_to_arrays(deserialize_message(raw, Path))
+    assert got is not None
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    assert got[1].shape == (n, 3) and got[1].dtype == np.float64
+
+
+def test_a_serialized_path_not_in_the_plain_layout_is_left_to_rclpy():
+    from rclpy.serialization import serialize_message
+    msg = cv.path(np.arange(4) * 0.1, np.zeros((4, 3)), T_NS, 'a')
+    raw = serialize_message(msg)
+    for cut in (1, 8, 30, 60):                     # truncated, down into the last pose
+        assert cv.path_cdr_to_arrays(raw[:-cut]) is None, cut
+    assert cv.path_cdr_to_arrays(b'\x00\x00\x00\x00' + raw[4:]) is None   # big-endian
+    msg.poses[2].header.frame_id = 'abcdef'        # frame ids of different lengths: no single stride
+    assert cv.path_cdr_to_arrays(serialize_message(msg)) is None

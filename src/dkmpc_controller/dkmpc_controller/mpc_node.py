@@ -26,6 +26,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from dkmpc_common import conversions as cv
@@ -71,7 +72,7 @@ class MPCNode(Node):
         self.timing = StepTiming(dt)
         self.create_timer(s.diagnostics_period_s, self.publish_diagnostics)
         self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.STREAM_IN)
-        self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED)
+        self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED, raw=True)
         self.create_subscription(PressureState, s.pressure_state_topic, self.on_pressure_state, qos.STREAM_IN)
         self.timer = self.create_timer(dt, self.on_timer)
         self._encoder_seen = False
@@ -132,15 +133,17 @@ class MPCNode(Node):
         if self.loop.channel_mismatch and not before:
             self.get_logger().error(f'no commands sent: {self.loop.channel_mismatch}')
 
-    def on_path(self, msg):
+    def on_path(self, raw):
+        """The path as bytes (raw subscription): read in place, the lap's poses do not stall the ticks."""
+        times, points = cv.path_cdr_to_arrays(raw) or cv.path_to_arrays(deserialize_message(raw, Path))
         try:
-            track = ReferenceTrack(*cv.path_to_arrays(msg)) if msg.poses else None
+            track = ReferenceTrack(times, points) if len(times) else None
         except ValueError as e:
             self.get_logger().error(f'reference path rejected: {e}')
             return
         self.loop.on_reference(track)
         self.get_logger().info('reference cleared' if track is None else
-                               f'reference: {len(msg.poses)} poses, {track.end - track.start:.1f} s')
+                               f'reference: {len(times)} poses, {track.end - track.start:.1f} s')
 
     def on_timer(self):
         t_ns = self.now_ns()
