@@ -53,6 +53,36 @@ class SimNodeSettings:
 
 MAX_CHUNK_S = 0.5   # the most simulated time one tick advances (keeps callbacks short)
 QUANTUM_S = 0.005   # simulated time advances in steps of 5 ms
+MAX_TICK_S = 0.01   # a sample goes out within ~10 ms of its delivery time
+MIN_TICK_S = 0.0005
+CLOCK_LAG_PERIODS = 3   # /clock catches up one period per tick until it is this far behind, then jumps
+
+
+def next_clock_ns(clock_ns, sim_ns, period_ns):
+    """The simulated time a tick publishes on /clock after clock_ns (< 0: none yet), or None.
+
+    /clock moves by one tracker period per tick: a sim-time timer of that period (the mpc's, at the
+    tracker rate) then fires once per message.  A clock that moved by the ticks' 45-55 ms lost a control
+    tick whenever one step spanned two of the timer's deadlines (19.05 commands per simulated second at
+    factor 10 instead of 20), and a clock on the periods' grid that jumped two periods after a late tick
+    still lost one each time (19.2).  rclpy's /clock subscription keeps only the latest message, so the
+    periods go out one per tick, not as a burst; a clock CLOCK_LAG_PERIODS behind the simulation (a
+    starved machine) jumps to it."""
+    period_start = sim_ns - sim_ns % period_ns
+    if period_start <= clock_ns:
+        return None
+    if clock_ns < 0 or period_start - clock_ns >= CLOCK_LAG_PERIODS * period_ns:
+        return period_start
+    return clock_ns + period_ns
+
+
+def tick_period_s(tracker_period_s, rtf):
+    """Wall seconds between ticks: at most MAX_TICK_S, and above real time a whole fraction of a tracker
+    period's wall time, so that each period starts between the same two ticks of its cycle."""
+    if rtf <= 1.0:
+        return MAX_TICK_S
+    period_wall = tracker_period_s / rtf
+    return max(period_wall / math.ceil(period_wall / MAX_TICK_S - 1e-9), MIN_TICK_S)
 
 
 class SimNode(Node):
@@ -65,9 +95,10 @@ class SimNode(Node):
         self.rtf = p.real_time_factor
         self.frame = p.frame_id
         self.epoch_ns = time.time_ns()           # ROS time of sim.t = 0
-        self.wall0 = time.monotonic()
         self.published = 0
-        self.next_state_s = 0.0
+        self.period_ns = cv.to_ns(self.sim.tracker_period)
+        self.next_state_ns = 0
+        self.clock_ns = -1                       # simulated time last published on /clock
         self.good_commands = 0
         self.last_reject = ''
         self.status = 'vented: no command yet'
@@ -77,8 +108,12 @@ class SimNode(Node):
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) if self.rtf > 1.0 else None
         self.pub_markers = self.create_publisher(MarkerArray, p.marker_topic, 1) if p.publish_markers else None
         self.create_subscription(PressureCommand, p.command_topic, self.on_command, qos.STREAM_IN)
-        # tick often enough that a sample goes out within ~10 ms of its delivery time
-        self.create_timer(max(min(0.01, self.sim.tracker_period / self.rtf), 0.0005), self.tick)
+        tick_s = tick_period_s(self.sim.tracker_period, self.rtf)
+        self.create_timer(tick_s, self.tick)
+        # sim.t = 0 half a tick after the timer starts: the tracker periods, on which /clock moves (tick),
+        # then fall mid-way between two ticks, and a tick late or early by less than half a tick still
+        # publishes each period once
+        self.wall0 = time.monotonic() + 0.5 * tick_s
         self.diag_last = (time.monotonic(), 0.0)
         self.create_timer(p.diagnostics_period_s, self.publish_diagnostics)
         modes = '' if p.plant == 'rod' else \
@@ -109,11 +144,15 @@ class SimNode(Node):
         self.catch_up()
         if not self.context.ok():
             return
-        now = self.ros_ns(self.sim.t)
-        if self.pub_clock is not None:
-            self.pub_clock.publish(cv.clock(now))
-        if self.sim.t + 1e-9 >= self.next_state_s:
-            self.next_state_s = self.sim.t + self.sim.tracker_period
+        t_ns = cv.to_ns(self.sim.t)
+        now = self.epoch_ns + t_ns
+        period_start_ns = t_ns - t_ns % self.period_ns
+        clock_ns = next_clock_ns(self.clock_ns, t_ns, self.period_ns)
+        if self.pub_clock is not None and clock_ns is not None:
+            self.clock_ns = clock_ns
+            self.pub_clock.publish(cv.clock(self.epoch_ns + clock_ns))
+        if t_ns >= self.next_state_ns:           # one state per tracker period, on the periods' grid
+            self.next_state_ns = period_start_ns + self.period_ns
             self.pub_state.publish(cv.pressure_state(self.sim.pressures_kpa(), self.sim.setpoints_kpa(), now,
                                                      self.good_commands == 0, self.status))
             if self.pub_markers is not None:

@@ -1,0 +1,40 @@
+"""The sim node's tick period (at most 10 ms; above real time a whole fraction of a tracker period) and
+the simulated time each tick publishes on /clock."""
+import math
+
+import pytest
+
+from chordata_sim.sim_node import CLOCK_LAG_PERIODS, MAX_TICK_S, MIN_TICK_S, next_clock_ns, tick_period_s
+
+
+@pytest.mark.parametrize('rtf', [1.5, 2.0, 3.0, 4.0, 7.3, 10.0, 20.0, 99.0])
+def test_above_real_time_the_ticks_divide_a_tracker_period(rtf):
+    tick = tick_period_s(0.05, rtf)
+    per_period = 0.05 / rtf / tick
+    assert tick <= MAX_TICK_S + 1e-12
+    assert per_period == pytest.approx(round(per_period), abs=1e-9) and round(per_period) >= 1
+    # the fewest ticks that keep within MAX_TICK_S: no busier than it must be
+    assert round(per_period) == math.ceil(0.05 / rtf / MAX_TICK_S - 1e-9)
+
+
+def test_at_real_time_and_beyond_the_ceiling_the_bounds_hold():
+    assert tick_period_s(0.05, 1.0) == MAX_TICK_S and tick_period_s(0.05, 0.5) == MAX_TICK_S
+    assert tick_period_s(0.05, 200.0) == MIN_TICK_S
+
+
+P = 50_000_000
+
+
+def test_the_clock_moves_one_tracker_period_per_tick_on_the_periods_grid():
+    assert next_clock_ns(-1, 123_000_000, P) == 100_000_000            # the first: the period begun
+    assert next_clock_ns(100_000_000, 149_999_999, P) is None          # not a new period yet
+    assert next_clock_ns(100_000_000, 150_000_000, P) == 150_000_000
+    # a late tick finds the simulation two periods on: one period now, the next at the next tick
+    assert next_clock_ns(100_000_000, 205_000_000, P) == 150_000_000
+    assert next_clock_ns(150_000_000, 230_000_000, P) == 200_000_000
+
+
+def test_a_clock_far_behind_the_simulation_jumps_to_it():
+    behind = CLOCK_LAG_PERIODS * P
+    assert next_clock_ns(100_000_000, 100_000_000 + behind + 7, P) == 100_000_000 + behind
+    assert next_clock_ns(100_000_000, 100_000_000 + behind - 1, P) == 150_000_000
