@@ -27,6 +27,7 @@ from dkmpc_model.models.readout import tip_readout
 from dkmpc_model.models.residuals import residual_cov
 from dkmpc_model.models.stability import project_stable
 
+from . import numerics
 from .device import resolve_device
 from .scoring import format_table, score
 
@@ -93,6 +94,7 @@ def fit(kind, train, val, config=None, state=PAPER_STATE, device='cpu', progress
         result = deep.train_deep(train, val, (x_scaler, u_scaler), cfg, progress, log, device=dev)
         history = result.history
         info = {'seconds': result.seconds, 'best_epoch': result.best_epoch, 'stopped': result.stopped, 'device': dev,
+                'cpu_kernels': numerics.in_effect(),
                 'epochs_run': len(history), 'config': cfg.to_dict(),
                 'history': [{k: h[k] for k in ('epoch', 'time_s', 'train_total', 'val_score')} for h in history]}
         arrays, meta = result.net.file_entries(x_scaler, u_scaler, meta)
@@ -175,7 +177,8 @@ def train_model(bags, out, kind='deep', config=None, *, state=DEFAULT_STATE,
         curve = plot_history(history, out.with_suffix('.png'), f'deep Koopman {model.model_id}')
     log(f"\ntrained {model.kind} model {model.model_id} in {info['seconds']:.1f} s"
         + (f" ({info['epochs_run']} epochs, best {info['best_epoch']}; {info['stopped']})"
-           if kind == 'deep' else '') + f"; spectral radius of A {info['spectral_radius']:.5f}")
+           if kind == 'deep' else '') + f"; spectral radius of A {info['spectral_radius']:.5f}"
+        + (f"; torch's CPU kernels {info['cpu_kernels']}" if info.get('device') == 'cpu' else ''))
     log('test split:\n' + format_table(metrics))
     log(f'model written to {out}' + (f', training curve {curve}' if curve else ''))
     return {'model': str(out), 'model_id': model.model_id, 'kind': model.kind,
