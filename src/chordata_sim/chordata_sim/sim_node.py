@@ -55,25 +55,22 @@ MAX_CHUNK_S = 0.5   # the most simulated time one tick advances (keeps callbacks
 QUANTUM_S = 0.005   # simulated time advances in steps of 5 ms
 MAX_TICK_S = 0.01   # a sample goes out within ~10 ms of its delivery time
 MIN_TICK_S = 0.0005
-CLOCK_LAG_PERIODS = 3   # /clock catches up one period per tick until it is this far behind, then jumps
+CLOCK_BURST = 20   # the most tracker periods one tick publishes (a reader of depth 20 sees every one)
 
 
-def next_clock_ns(clock_ns, sim_ns, period_ns):
-    """The simulated time a tick publishes on /clock after clock_ns (< 0: none yet), or None.
+def clock_steps_ns(clock_ns, sim_ns, period_ns):
+    """The simulated times a tick publishes on /clock after clock_ns (< 0: none yet), oldest first.
 
-    /clock moves by one tracker period per tick: a sim-time timer of that period (the mpc's, at the
-    tracker rate) then fires once per message.  A clock that moved by the ticks' 45-55 ms lost a control
-    tick whenever one step spanned two of the timer's deadlines (19.05 commands per simulated second at
-    factor 10 instead of 20), and a clock on the periods' grid that jumped two periods after a late tick
-    still lost one each time (19.2).  rclpy's /clock subscription keeps only the latest message, so the
-    periods go out one per tick, not as a burst; a clock CLOCK_LAG_PERIODS behind the simulation (a
-    starved machine) jumps to it."""
+    /clock moves by whole tracker periods, each period once, on the tracker's grid: a node that acts on
+    each step (the mpc on sim time, reading /clock at depth 20) ticks once per period.  A clock that
+    moved by the ticks' 45-55 ms lost a control tick whenever one step spanned two 50 ms deadlines
+    (19.05 commands per simulated second at factor 10 instead of 20).  A tick that comes late publishes
+    the periods it missed, one message each (at most CLOCK_BURST; beyond, the latest)."""
     period_start = sim_ns - sim_ns % period_ns
-    if period_start <= clock_ns:
-        return None
-    if clock_ns < 0 or period_start - clock_ns >= CLOCK_LAG_PERIODS * period_ns:
-        return period_start
-    return clock_ns + period_ns
+    if clock_ns < 0:
+        return [period_start]
+    first = max(clock_ns + period_ns, period_start - (CLOCK_BURST - 1) * period_ns)
+    return list(range(first, period_start + 1, period_ns))
 
 
 def tick_period_s(tracker_period_s, rtf):
@@ -105,7 +102,7 @@ class SimNode(Node):
         self.pub_tip = self.create_publisher(PointStamped, p.tip_topic, qos.STREAM_OUT)
         self.pub_state = self.create_publisher(PressureState, p.state_topic, qos.STREAM_OUT)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
-        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) if self.rtf > 1.0 else None
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, CLOCK_BURST) if self.rtf > 1.0 else None
         self.pub_markers = self.create_publisher(MarkerArray, p.marker_topic, 1) if p.publish_markers else None
         self.create_subscription(PressureCommand, p.command_topic, self.on_command, qos.STREAM_IN)
         tick_s = tick_period_s(self.sim.tracker_period, self.rtf)
@@ -147,10 +144,10 @@ class SimNode(Node):
         t_ns = cv.to_ns(self.sim.t)
         now = self.epoch_ns + t_ns
         period_start_ns = t_ns - t_ns % self.period_ns
-        clock_ns = next_clock_ns(self.clock_ns, t_ns, self.period_ns)
-        if self.pub_clock is not None and clock_ns is not None:
-            self.clock_ns = clock_ns
-            self.pub_clock.publish(cv.clock(self.epoch_ns + clock_ns))
+        if self.pub_clock is not None:
+            for clock_ns in clock_steps_ns(self.clock_ns, t_ns, self.period_ns):
+                self.pub_clock.publish(cv.clock(self.epoch_ns + clock_ns))
+                self.clock_ns = clock_ns
         if t_ns >= self.next_state_ns:           # one state per tracker period, on the periods' grid
             self.next_state_ns = period_start_ns + self.period_ns
             self.pub_state.publish(cv.pressure_state(self.sim.pressures_kpa(), self.sim.setpoints_kpa(), now,

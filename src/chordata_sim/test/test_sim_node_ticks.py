@@ -2,9 +2,10 @@
 the simulated time each tick publishes on /clock."""
 import math
 
+import numpy as np
 import pytest
 
-from chordata_sim.sim_node import CLOCK_LAG_PERIODS, MAX_TICK_S, MIN_TICK_S, next_clock_ns, tick_period_s
+from chordata_sim.sim_node import CLOCK_BURST, MAX_TICK_S, MIN_TICK_S, clock_steps_ns, tick_period_s
 
 
 @pytest.mark.parametrize('rtf', [1.5, 2.0, 3.0, 4.0, 7.3, 10.0, 20.0, 99.0])
@@ -25,16 +26,14 @@ def test_at_real_time_and_beyond_the_ceiling_the_bounds_hold():
 P = 50_000_000
 
 
-def test_the_clock_moves_one_tracker_period_per_tick_on_the_periods_grid():
-    assert next_clock_ns(-1, 123_000_000, P) == 100_000_000            # the first: the period begun
-    assert next_clock_ns(100_000_000, 149_999_999, P) is None          # not a new period yet
-    assert next_clock_ns(100_000_000, 150_000_000, P) == 150_000_000
-    # a late tick finds the simulation two periods on: one period now, the next at the next tick
-    assert next_clock_ns(100_000_000, 205_000_000, P) == 150_000_000
-    assert next_clock_ns(150_000_000, 230_000_000, P) == 200_000_000
+def test_the_clock_steps_each_tracker_period_once_on_the_periods_grid():
+    assert clock_steps_ns(-1, 123_000_000, P) == [100_000_000]              # the first: the period begun
+    assert clock_steps_ns(100_000_000, 149_999_999, P) == []                # not a new period yet
+    assert clock_steps_ns(100_000_000, 150_000_000, P) == [150_000_000]
+    # a late tick finds the simulation two periods on: both, in order
+    assert clock_steps_ns(100_000_000, 205_000_000, P) == [150_000_000, 200_000_000]
 
 
-def test_a_clock_far_behind_the_simulation_jumps_to_it():
-    behind = CLOCK_LAG_PERIODS * P
-    assert next_clock_ns(100_000_000, 100_000_000 + behind + 7, P) == 100_000_000 + behind
-    assert next_clock_ns(100_000_000, 100_000_000 + behind - 1, P) == 150_000_000
+def test_a_clock_far_behind_the_simulation_publishes_the_latest_periods():
+    steps = clock_steps_ns(0, 100 * P + 3, P)
+    assert len(steps) == CLOCK_BURST and steps[-1] == 100 * P and np.all(np.diff(steps) == P)

@@ -27,6 +27,7 @@ from geometry_msgs.msg import PointStamped
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from dkmpc_common import conversions as cv
@@ -74,7 +75,15 @@ class MPCNode(Node):
         self.create_subscription(PointStamped, s.tip_topic, self.on_tip, qos.STREAM_IN)
         self.create_subscription(Path, s.reference_topic, self.on_path, qos.LATCHED, raw=True)
         self.create_subscription(PressureState, s.pressure_state_topic, self.on_pressure_state, qos.STREAM_IN)
-        self.timer = self.create_timer(dt, self.on_timer)
+        if self.get_parameter('use_sim_time').value:
+            # on sim time the control tick follows /clock message by message (ticks_due), not an rclpy
+            # timer: the timer sees rclpy's depth-1 /clock reader, which merged steps that came close
+            # together faster than real time, and each merge lost a tick.  Created after the tip's
+            # subscription: a tip and the clock step after it, ready together, are taken in that order.
+            self._period_ns, self._next_tick_ns = round(dt * 1e9), None
+            self.create_subscription(Clock, topics.CLOCK, self.on_clock, qos.CLOCK_TICKS)
+        else:
+            self.timer = self.create_timer(dt, self.on_timer)
         self._encoder_seen = False
         self.create_subscription(String, s.model_info_topic, self.on_model_info, qos.LATCHED)
         self._check_timer = self.create_timer(max(s.encoder_check_timeout_s, 0.01), self.check_encoder)
@@ -145,8 +154,15 @@ class MPCNode(Node):
         self.get_logger().info('reference cleared' if track is None else
                                f'reference: {len(times)} poses, {track.end - track.start:.1f} s')
 
-    def on_timer(self):
-        t_ns = self.now_ns()
+    def on_clock(self, msg):
+        t_ns = cv.time_to_ns(msg.clock)
+        due, self._next_tick_ns = ticks_due(self._next_tick_ns, t_ns, self._period_ns)
+        if due:
+            self.on_timer(t_ns)
+
+    def on_timer(self, t_ns=None):
+        """One control tick at t_ns (default: now)."""
+        t_ns = self.now_ns() if t_ns is None else t_ns
         if t_ns == 0:         # use_sim_time before the first /clock
             return
         self.timing.tick(t_ns * 1e-9)
@@ -172,6 +188,18 @@ class MPCNode(Node):
         level, message, values = self.timing.summary()
         self.diag_pub.publish(cv.diagnostic_array(f'{self.get_name()}: {STATUS_NAME}', self.name_text, level, message,
                                                   values, t_ns))
+
+
+def ticks_due(next_ns, t_ns, period_ns):
+    """A clock step to t_ns: (whether a control tick is due, the next tick's time).  The first step ticks;
+    a tick every period_ns after it, once per step however many periods it spans (a tick is for now, not
+    for a past deadline), as an rclpy timer does; a clock that went back (a bag replayed from its start)
+    starts again."""
+    if next_ns is None or t_ns < next_ns - period_ns:
+        return True, t_ns + period_ns
+    if t_ns < next_ns:
+        return False, next_ns
+    return True, next_ns + period_ns * ((t_ns - next_ns) // period_ns + 1)
 
 
 # what --help says, for users (the module docstring above is for developers)

@@ -116,9 +116,9 @@ def sim_time_run(tmp_path_factory):
             super().on_path(msg)
             self.paths += 1
 
-        def on_timer(self):
-            t = self.now_ns()
-            super().on_timer()
+        def on_timer(self, t_ns=None):
+            t = self.now_ns() if t_ns is None else t_ns
+            super().on_timer(t_ns)
             if t:
                 self.ticks.append(t)
 

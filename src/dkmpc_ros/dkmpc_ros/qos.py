@@ -17,6 +17,10 @@ different profiles on purpose; a reliable writer matches best-effort and reliabl
 - LATCHED: data a late joiner needs once (the reference path, the model identity).
   Reliable, transient-local, depth 1: the last message is kept for subscribers that join later.
 - DIAGNOSTICS: /diagnostics, reliable, as diagnostic_aggregator expects.
+- CLOCK_TICKS: a node whose work follows simulated time message by message (the mpc on sim time):
+  reliable, depth 20, so that it sees every /clock step in order.  rclpy's own /clock reader keeps
+  only the newest (best effort, depth 1): at a real-time factor of 10 two steps 5 ms apart often
+  reached the mpc as one, and the control tick of the first was lost.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -29,3 +33,4 @@ STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Relia
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+CLOCK_TICKS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE)
