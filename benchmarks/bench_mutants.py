@@ -68,6 +68,8 @@ MUTANTS = [
     Mutant('sim: no corrector step', SIM + 'plant.py', [('self._x = xp + G1 @ (r1 - r0)', 'self._x = xp')], [PHYS]),
     Mutant('sim: tracker noise +30 %', SIM + 'config.py', [('noise_std_m: float = _p(2.5e-4,', 'noise_std_m: float = _p(3.25e-4,')], [PHYS]),
     Mutant('sim: tracker bias not applied', SIM + 'tracker.py', [('self.source() + self.bias + self.noise', 'self.source() + self.noise')], [PHYS]),
+    Mutant('sim: /clock at the present, off the tracker grid', SIM + 'sim_node.py', [('                self.pub_clock.publish(cv.clock(self.epoch_ns + clock_ns))', '                self.pub_clock.publish(cv.clock(now))')], ['src/chordata_sim/test/test_sim_node_graph.py', '-k', 'faster']),
+    Mutant('sim: a late tick jumps /clock over the periods it missed', SIM + 'sim_node.py', [('    first = max(clock_ns + period_ns, period_start - (CLOCK_BURST - 1) * period_ns)', '    first = period_start')], ['src/chordata_sim/test/test_sim_node_ticks.py']),
     # -- the alignment rule (dataset, collect_sim, the control loop) -----------------------------
     Mutant('alignment: gap boundary exclusive (1.5x is a dropout)', AL, [('return np.asarray(gap_ns) <= limit_ns', 'return np.asarray(gap_ns) < limit_ns')], [DS_T, AL_T]),
     Mutant('alignment: off by one (command <= t_{k+1})', AL, [("= 'left' if align == 'before_next' else 'right'", "= 'right'")], [DS_T, AL_T]),
@@ -91,6 +93,10 @@ MUTANTS = [
     Mutant('evaluate: reference taken one frame late', 'src/dkmpc_controller/dkmpc_controller/closed_loop_in_process.py', [('ref = track.sample(t_s[keep])', 'ref = track.sample(t_s[keep] + dt)')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     Mutant('evaluate: the plant changes run on the base plant', 'src/dkmpc_controller/dkmpc_controller/plant_changes.py', [('run_plan(plan, plant, ctx', 'run_plan(plan, base, ctx')], ['src/dkmpc_controller/test/test_ctrl_evaluate.py']),
     # -- ROS glue --------------------------------------------------------------------------------
+    Mutant('mpc node: on sim time a step over several periods ticks each', 'src/dkmpc_controller/dkmpc_controller/mpc_node.py', [('    return True, next_ns + period_ns * ((t_ns - next_ns) // period_ns + 1)', '    return True, next_ns + period_ns')], ['src/dkmpc_controller/test/test_ctrl_sim_time_ticks.py']),
+    Mutant('conversions: a path read in place aligns from the buffer, not the payload', 'src/dkmpc_common/dkmpc_common/conversions.py', [('        return offset + (4 - offset) % size', '        return offset + (-offset) % size')], ['src/dkmpc_common/test/test_conversions.py']),
+    Mutant('processes: children inherit an ignored SIGINT', 'src/dkmpc_ros/dkmpc_ros/processes.py', [('        sigint_as_ctrl_c()\n        self.cmd', '        self.cmd')], ['src/dkmpc_ros/test/test_processes_sigint.py']),
+    Mutant('train: torch on the CPU\'s own kernel path', 'src/dkmpc_model/dkmpc_model/training/__init__.py', [('\npin_before_torch()\n', '\n')], ['src/dkmpc_model/test/test_training_numerics.py']),
     Mutant('qos: stream writers best effort', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE', 'STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.BEST_EFFORT')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
     Mutant('qos: latched topics volatile', 'src/dkmpc_ros/dkmpc_ros/qos.py', [('                     durability=DurabilityPolicy.TRANSIENT_LOCAL)', '                     durability=DurabilityPolicy.VOLATILE)')], ['src/dkmpc_controller/test/test_ctrl_nodes_graph.py', '-k', 'time_limit']),
     Mutant('record: latched when any publisher is', 'src/dkmpc_model/dkmpc_model/record_cli.py', [('latched = bool(endpoints) and all(', 'latched = bool(endpoints) and any(')], ['src/dkmpc_model/test/test_data_record_graph.py', '-k', 'subscription_qos']),
