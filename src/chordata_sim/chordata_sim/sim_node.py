@@ -93,7 +93,6 @@ class SimNode(Node):
         self.frame = p.frame_id
         self.epoch_ns = time.time_ns()           # ROS time of sim.t = 0
         self.published = 0
-        self.period_ns = cv.to_ns(self.sim.tracker_period)
         self.next_state_ns = 0
         self.clock_ns = -1                       # simulated time last published on /clock
         self.good_commands = 0
@@ -143,13 +142,13 @@ class SimNode(Node):
             return
         t_ns = cv.to_ns(self.sim.t)
         now = self.epoch_ns + t_ns
-        period_start_ns = t_ns - t_ns % self.period_ns
+        period_start_ns = t_ns - t_ns % self.sim.period_ns
         if self.pub_clock is not None:
-            for clock_ns in clock_steps_ns(self.clock_ns, t_ns, self.period_ns):
+            for clock_ns in clock_steps_ns(self.clock_ns, t_ns, self.sim.period_ns):
                 self.pub_clock.publish(cv.clock(self.epoch_ns + clock_ns))
                 self.clock_ns = clock_ns
         if t_ns >= self.next_state_ns:           # one state per tracker period, on the periods' grid
-            self.next_state_ns = period_start_ns + self.period_ns
+            self.next_state_ns = period_start_ns + self.sim.period_ns
             self.pub_state.publish(cv.pressure_state(self.sim.pressures_kpa(), self.sim.setpoints_kpa(), now,
                                                      self.good_commands == 0, self.status))
             if self.pub_markers is not None:

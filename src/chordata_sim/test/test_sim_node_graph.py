@@ -84,8 +84,8 @@ def test_faster_than_real_time_publishes_clock_and_markers(launch, ros_node):
     c0 = cv.time_to_ns(clocks[-1].clock)
     assert dkmpc_testing.spin_until(ros_node, lambda: cv.time_to_ns(clocks[-1].clock) > c0 + 2_000_000_000, 30)
     t = np.array([cv.time_to_ns(c.clock) for c in clocks])
-    # /clock moves by whole tracker periods (50 ms; the tracker's samples are on the same grid), mostly one
-    # per message: a sim-time timer at the tracker rate fires once per message (the control rate held at any real-time factor)
+    # /clock moves by whole tracker periods (50 ms), on the tracker samples' grid, mostly one per message:
+    # the mpc on sim time ticks once per message (the control rate held at any real-time factor)
     steps = np.diff(t)
     assert np.all(steps > 0) and np.all((t - cv.stamp_ns(probe.tips[0])) % 50_000_000 == 0), np.unique(steps)
     assert np.mean(steps == 50_000_000) > 0.5, np.unique(steps, return_counts=True)
