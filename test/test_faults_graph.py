@@ -133,10 +133,14 @@ def test_tracker_dies_the_controller_holds_then_vents_and_the_valves_follow(ros_
     w = Watch(ros_node)
     sim = launch('chordata_sim', 'sim', '--ros-args', '-p', 'seed:=6')
     start_valves(launch)
-    start_controller(launch, small_models['deep'], '-p', 'hold_timeout_s:=1.0')
+    # 2 s: the hold must show in the statuses although the mpc, starved on a loaded machine (3 test workers
+    # on 2 cores), once went 2.3 s between two ticks just after its first solve
+    start_controller(launch, small_models['deep'], '-p', 'hold_timeout_s:=2.0')
     publish_setpoint_path(ros_node, (0.03, 0.0, 0.447))
+    # running steadily (1 s of solves), not just started, when the tracker dies
     assert w.spin_until(lambda: w.valve_state and max(w.valve_state[-1][1].setpoints_kpa) > 1.0
-                        and w.status and w.status[-1][1].qp_status.startswith('solved'), 90), sim.output()
+                        and sum(m.qp_status.startswith('solved') for _, m in w.status) > 20
+                        and w.status[-1][1].qp_status.startswith('solved'), 90), sim.output()
     sim.signal(signal.SIGSTOP)                               # the tracker goes silent
     t_stop = time.monotonic()
     assert w.spin_until(lambda: any(m.qp_status.startswith('vent: no pose for') and 'hold_timeout_s' in m.qp_status

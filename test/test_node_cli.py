@@ -78,7 +78,7 @@ def test_a_mistyped_parameter_is_one_line_and_exit_2(launch, pkg, exe, arg, word
     extra = ['-p', 'backend:=null'] if exe == 'valves' else []
     proc = launch(pkg, exe, '--ros-args', '-p', arg, *extra)
     assert proc.wait(timeout=30) == 2, proc.output()
-    out = proc.output()
+    out = dkmpc_testing.without_dds_log(proc.output())
     assert words in out and 'Traceback' not in out, out
     assert len([line for line in out.splitlines() if line.strip()]) == 1, out
 
@@ -100,7 +100,7 @@ def test_reference_help_lists_every_trajectory(launch):
 
 def one_line_exit_2(proc):
     assert proc.wait(timeout=30) == 2, proc.output()
-    out = proc.output()
+    out = dkmpc_testing.without_dds_log(proc.output())
     assert 'Traceback' not in out and len([line for line in out.splitlines() if line.strip()]) == 1, out
     return out
 

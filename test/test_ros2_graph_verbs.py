@@ -1,4 +1,5 @@
 """The workspace's ros2 topic / node / bag verbs against running nodes (the sim, and this test's node)."""
+import fcntl
 import os
 import signal
 import subprocess
@@ -40,6 +41,30 @@ def sim(tmp_path_factory):
         time.sleep(0.5)
     yield p
     p.stop()
+
+
+def test_fast_dds_errors_stay_off_a_verbs_stdout():
+    # Fast DDS prints its errors on stdout; a verb's stdout is its answer only (YAML, names).  The fault: the
+    # shared-memory port of every participant id the verb may take is locked, as a port lock left by a
+    # participant that timed out while many started at once (eProsima/Fast-DDS#6117)
+    d = int(os.environ['ROS_DOMAIN_ID'])
+    held = []
+    for participant in range(8):
+        f = open(f'/dev/shm/fastrtps_port{7400 + 250 * d + 11 + 2 * participant}_el', 'a')
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            held.append(f)
+        except OSError:        # a live participant's (the module's sim, if it runs)
+            f.close()
+    try:
+        r = ros2('topic', 'list')
+    finally:
+        for f in held:
+            f.close()
+    assert 'open_and_lock_file failed' in r.stderr, r.stderr          # the fault happened
+    assert r.returncode == 0 and '/rosout' in r.stdout.split(), r.stdout + r.stderr
+    assert 'Error' not in r.stdout and '\x1b' not in r.stdout, r.stdout
+    assert dkmpc_testing.without_dds_log(r.stderr).strip() == '', r.stderr
 
 
 def test_topic_list_shows_the_sims_topics_and_types(sim):

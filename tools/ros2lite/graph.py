@@ -51,6 +51,18 @@ def fail(msg, code=1):
     sys.exit(code)
 
 
+def dds_log_to_stderr():
+    """Point the C-level stdout at stderr and keep Python's stdout on the real one: Fast DDS prints its
+    errors on stdout (its XML <log> adds a consumer but keeps that one), and one transient shared-memory
+    error (a port lock that timed out while many participants started at once, eProsima/Fast-DDS#6117)
+    made `ros2 topic echo --once` print text no YAML reader takes.  Only for verbs that start no process,
+    which would inherit the swapped descriptor."""
+    sys.stdout.flush()
+    out = os.dup(1)
+    os.dup2(2, 1)
+    sys.stdout = open(out, 'w', buffering=1, encoding=sys.stdout.encoding, errors=sys.stdout.errors)
+
+
 @contextlib.contextmanager
 def graph_node():
     """A hidden node ('_' name: ros2 node list leaves it out, as ros2cli's own) in a fresh context.
@@ -59,6 +71,7 @@ def graph_node():
     a quiet exit 0 (with the handler on, a wait ended in "RCLError: context is invalid")."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
+    dds_log_to_stderr()
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f'{LITE_NODE_PREFIX}{os.getpid()}', start_parameter_services=False)
     try:

@@ -6,6 +6,7 @@ launch_testing would do on a full ROS install) and talk to them over DDS on loop
 import fcntl
 import hashlib
 import os
+import re
 import shutil
 import time
 from dataclasses import dataclass
@@ -18,6 +19,17 @@ BENCHMARKS = REPO / 'benchmarks'
 # folder per digest of the sources that make them, so the unit and the graph lanes of one suite and
 # the next run build each once; a change to any of those sources builds it again.
 FIXTURE_CACHE = Path(os.environ.get('DKMPC_TEST_CACHE', REPO / 'runs' / 'cache' / 'test-fixtures'))
+
+
+# a line of Fast DDS's own log ("... [RTPS_TRANSPORT_SHM Error] Failed init_port ..."), colours and all
+_DDS_LOG_LINE = re.compile(r'\[(\x1b\[[0-9;]*m)*[A-Z][A-Z0-9_]*(\x1b\[[0-9;]*m)* (Error|Warning)\]')
+
+
+def without_dds_log(text):
+    """`text` without Fast DDS's own log lines: a node's refusal is judged on what the node printed.  Fast
+    DDS may log a transient shared-memory error as a participant starts while many others do
+    (eProsima/Fast-DDS#6117, seen with the graph suite on 4 workers)."""
+    return '\n'.join(line for line in text.splitlines() if not _DDS_LOG_LINE.search(line))
 
 
 def load_benchmark(name):

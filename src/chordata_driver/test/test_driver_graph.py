@@ -172,7 +172,7 @@ def test_tracker_refuses_a_bad_calibration_quaternion(launch, q, words):
     proc = launch('chordata_driver', 'tracker', '--ros-args', '-p', 'backend:=udp', '-p', 'udp.port:=0',
                   '-p', 'calibration.translation_m:=[0.0, 0.0, 0.8]', '-p', f'calibration.rotation_xyzw:={q}')
     assert proc.wait(timeout=30) == 2, proc.output()
-    out = proc.output()
+    out = dkmpc_testing.without_dds_log(proc.output())
     assert f'calibration.rotation_xyzw {q} {words}' in out and 'Traceback' not in out, out
     assert len([line for line in out.splitlines() if line.strip()]) == 1, out
 

@@ -151,7 +151,7 @@ def test_reference_node_refuses_a_csv_in_millimetres(launch, tmp_path):
     csv.write_text('t,x,y,z\n0,0.0,0.0,448.5\n10,20.0,0.0,449.3\n')           # mm read as m
     proc = launch('dkmpc_controller', 'reference', '--ros-args', '-p', f'trajectory:={csv}')
     assert proc.wait(timeout=30) == 2
-    out = proc.output()
+    out = dkmpc_testing.without_dds_log(proc.output())
     assert 'point 0 at [0, 0, 448.5] m is outside the plausible volume' in out and 'millimetres' in out, out
     assert len(out.strip().splitlines()) == 1, out
 

@@ -100,7 +100,7 @@ def test_the_encoder_does_not_start_without_a_model(tmp_path, launch, model, wor
     args = [] if model is None else ['-p', f'model:={tmp_path / model}']
     proc = launch('dkmpc_model', 'encoder', '--ros-args', *args, '-p', 'info_topic:=/enc_test/info')
     assert proc.wait(timeout=30) == 2, proc.output()
-    out = proc.output()
+    out = dkmpc_testing.without_dds_log(proc.output())
     assert words in out and 'Traceback' not in out, out
     assert len([line for line in out.splitlines() if line.strip()]) == 1, out
 
