@@ -66,15 +66,6 @@ def launch(tmp_path):
         p.stop()
 
 
-def _run_model_tool(cwd, exe, *args):
-    """Run an installed dkmpc_model executable (as `ros2 run` would); it must exit 0."""
-    import subprocess
-    cmd = [str(dkmpc_testing.executable_path('dkmpc_model', exe)), *map(str, args)]
-    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, f'{cmd} failed:\n{r.stdout}\n{r.stderr}'
-    return r
-
-
 NEEDS_A_TRAINED_MODEL = ('small_bag', 'small_models')
 
 
@@ -86,33 +77,17 @@ def pytest_collection_modifyitems(items):
             item.add_marker(pytest.mark.slow)
 
 
-def _fixture_key(*args):
-    """What a cached bag or model depends on: the packages that collect and train, the arguments, and
-    the versions of the libraries that compute them (dkmpc_testing.cached_fixture)."""
-    from importlib.metadata import version
-    return dkmpc_testing.source_digest(('chordata_sim', 'dkmpc_model', 'dkmpc_common', 'dkmpc_ros', 'dkmpc_msgs'),
-                                       *args, version('numpy'), version('torch'))
-
-
 @pytest.fixture(scope='session')
 def small_bag():
     """A small simulator dataset: 8,000 tuples from `collect_sim` (seed 3; tip, pressure commands and
-    pressure states, about 5 s).  Built once per digest of its sources and kept (dkmpc_testing.cached_fixture:
-    runs/cache/test-fixtures/); the path of the bag."""
-    args = ('--tuples', 8000, '--seed', 3, '--no-progress')
-    d = dkmpc_testing.cached_fixture('small_bag', _fixture_key(*args), lambda d: _run_model_tool(
-        d, 'collect_sim', '--out', d / 'bag', *args))
-    return d / 'bag'
+    pressure states, about 5 s); the path of the bag (dkmpc_testing.small_bag: built once per digest of
+    its sources and kept in runs/cache/test-fixtures/)."""
+    return dkmpc_testing.small_bag()
 
 
 @pytest.fixture(scope='session')
 def small_models(small_bag):
-    """The small simulator dataset (`small_bag`) and a deep (DK-MPC) model trained on it.
-
-    The deep model trains for 20 epochs of the default schedule (about 25 s on one core).  Shared by every test that needs
-    real models; built once per digest of its sources and kept, like the bag.  Returns a dict of paths: bag, deep.
-    """
-    args = ('--kind', 'deep', '--no-progress', '--epochs', 20, '--threads', 1)
-    d = dkmpc_testing.cached_fixture('small_models', _fixture_key(small_bag, *args), lambda d: _run_model_tool(
-        d, 'train', small_bag, '--out', d / 'deep.npz', *args))
-    return {'bag': small_bag, 'deep': d / 'deep.npz'}
+    """The small simulator dataset (`small_bag`) and a deep (DK-MPC) model trained on it, 20 epochs of
+    the default schedule (about 25 s on one core; dkmpc_testing.small_models, kept like the bag).  Shared
+    by every test that needs a real model.  Returns a dict of paths: bag, deep."""
+    return dkmpc_testing.small_models()

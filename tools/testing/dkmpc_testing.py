@@ -130,6 +130,44 @@ def cached_fixture(name, key, build, keep_unused_s=86400.0):
     return folder
 
 
+def _run_model_tool(cwd, exe, *args):
+    """Run an installed dkmpc_model executable (as `ros2 run` would); it must exit 0."""
+    import subprocess
+    from dkmpc_ros.processes import executable_path
+    cmd = [str(executable_path('dkmpc_model', exe)), *map(str, args)]
+    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, f'{cmd} failed:\n{r.stdout}\n{r.stderr}'
+    return r
+
+
+def _fixture_key(*args):
+    """What a cached bag or model depends on: the packages that collect and train, the arguments, and
+    the versions of the libraries that compute them (cached_fixture)."""
+    from importlib.metadata import version
+    return source_digest(('chordata_sim', 'dkmpc_model', 'dkmpc_common', 'dkmpc_ros', 'dkmpc_msgs'),
+                         *args, version('numpy'), version('torch'))
+
+
+def small_bag():
+    """The tests' small simulator dataset: 8,000 tuples from `collect_sim` (seed 3), built once per
+    digest of its sources (cached_fixture); the path of the bag (conftest's `small_bag`)."""
+    args = ('--tuples', 8000, '--seed', 3, '--no-progress')
+    d = cached_fixture('small_bag', _fixture_key(*args), lambda d: _run_model_tool(
+        d, 'collect_sim', '--out', d / 'bag', *args))
+    return d / 'bag'
+
+
+def small_models():
+    """The small bag and a deep model trained on it (20 epochs, one thread), built once per digest like the
+    bag: {'bag': path, 'deep': path} (conftest's `small_models`).  `./dkmpc test` builds them beside the
+    lint stage (`python tools/testing/dkmpc_testing.py`), so the unit tests find them made."""
+    bag = small_bag()
+    args = ('--kind', 'deep', '--no-progress', '--epochs', 20, '--threads', 1)
+    d = cached_fixture('small_models', _fixture_key(bag, *args), lambda d: _run_model_tool(
+        d, 'train', bag, '--out', d / 'deep.npz', *args))
+    return {'bag': bag, 'deep': d / 'deep.npz'}
+
+
 def __getattr__(name):
     """Process and executable_path: the one process harness (dkmpc_ros.processes), loaded on use so
     that claiming a domain id works before the workspace is built."""
@@ -180,3 +218,7 @@ def wait_for_subscribers(node, publisher, count=1, timeout=10.0):
 
 def wait_for_publishers(node, topic, count=1, timeout=10.0):
     return spin_until(node, lambda: node.count_publishers(topic) >= count, timeout)
+
+
+if __name__ == '__main__':
+    print(f"test fixtures ready: {small_models()['deep']}")

@@ -346,3 +346,23 @@ def test_train_options_choose_the_schedule_and_the_papers_hyperparameters_are_on
     assert (paper.schedule, paper.lr, paper.batch_size, paper.patience) == ('plateau', 1e-3, 64, 6)
     assert cfg('--paper-hyperparameters', '--lr', '2e-3').lr == 2e-3          # a given option still wins
     assert cfg('--epochs', '5').epochs == 5 and cfg('--updates', '100').updates == 100
+
+
+def test_training_flushes_denormals_inside_and_leaves_the_callers_setting(sim_splits):
+    """Denormals are flushed while the net trains (4x faster epochs late in a training) and the CPU flag,
+    global to the thread, is the caller's again after: left set, it broke hypothesis in a later test."""
+    import torch
+
+    from dkmpc_model.training import deep
+    train, val, _ = sim_splits
+    small = NetConfig(encoder_widths=(8,), decoder_widths=(8,))
+    seen = []
+    for before in (False, True):
+        torch.set_flush_denormal(before)
+        try:
+            train_deep(train, val, train.fit_scalers(), TrainConfig(epochs=1, m=2, threads=1, net=small),
+                       progress=False, log=lambda s: seen.append(deep.flushing_denormals()))
+            assert deep.flushing_denormals() is before
+        finally:
+            torch.set_flush_denormal(False)
+    assert seen and all(seen)          # each epoch's log line was written with denormals flushed

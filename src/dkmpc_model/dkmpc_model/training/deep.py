@@ -20,6 +20,7 @@ No wall clock decides the model: ``time_limit_s`` (0: none, the default) is a gu
 for, and the report then says that the model depends on the machine's speed; past
 ``warn_after_s`` the log says so once and training goes on.
 """
+import contextlib
 import copy
 import math
 import time
@@ -121,17 +122,39 @@ def _progress(iterable, enabled, **kw):
     return iterate(iterable, enabled, **kw)
 
 
+def flushing_denormals():
+    """Whether this thread's CPU flushes denormal floats to zero now (torch.set_flush_denormal has no getter)."""
+    return bool((torch.tensor([1e-320], dtype=torch.float64) * 1.0 == 0).item())
+
+
+@contextlib.contextmanager
+def denormals_flushed():
+    """Denormal floats flushed to zero inside, the caller's setting restored after: the flag is the CPU's,
+    for the whole thread, and left set it broke whatever ran next in the process (hypothesis refuses to
+    draw floats when subnormals vanish: a test that ran after an in-process training failed)."""
+    was = flushing_denormals()
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(was)
+
+
 def train_deep(train, val, scalers, config=None, progress=True, log=print, device='cpu'):
     """Train on `train`, early-stop on `val`. scalers: (x, u) scaling.MinMaxScaler fitted on the
     training split (train.fit_scalers()). device: 'cpu' or 'cuda' (device.resolve_device); the returned
     network is on the CPU either way. Returns TrainResult."""
+    # As the losses fall, gradients reach denormal floats, which x86 CPUs compute up to 4x
+    # slower (measured: epochs went from 3 s to 12 s after epoch 7); flush them to zero.
+    with denormals_flushed():
+        return _train_deep(train, val, scalers, config, progress, log, device)
+
+
+def _train_deep(train, val, scalers, config, progress, log, device):
     cfg = copy.deepcopy(config or TrainConfig())
     torch.manual_seed(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
-    # As the losses fall, gradients reach denormal floats, which x86 CPUs compute up to 4x
-    # slower (measured: epochs went from 3 s to 12 s after epoch 7); flush them to zero.
-    torch.set_flush_denormal(True)
     Xtr, Utr = normalise_windows(scalers, *_windows(train, cfg.m))
     Xva, Uva = normalise_windows(scalers, *_windows(val, cfg.m))
     net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
