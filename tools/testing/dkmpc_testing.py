@@ -133,6 +133,7 @@ def cached_fixture(name, key, build, keep_unused_s=86400.0):
 def _run_model_tool(cwd, exe, *args):
     """Run an installed dkmpc_model executable (as `ros2 run` would); it must exit 0."""
     import subprocess
+
     from dkmpc_ros.processes import executable_path
     cmd = [str(executable_path('dkmpc_model', exe)), *map(str, args)]
     r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
