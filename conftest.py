@@ -86,7 +86,7 @@ def small_bag():
 
 
 @pytest.fixture(scope='session')
-def small_models(small_bag):
+def small_models():
     """The small simulator dataset (`small_bag`) and a deep (DK-MPC) model trained on it, 20 epochs of
     the default schedule (about 25 s on one core; dkmpc_testing.small_models, kept like the bag).  Shared
     by every test that needs a real model.  Returns a dict of paths: bag, deep."""

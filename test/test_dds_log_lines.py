@@ -18,3 +18,19 @@ def test_fast_dds_lines_are_dropped_and_the_nodes_own_lines_kept():
 def test_a_text_without_dds_lines_is_unchanged():
     assert dkmpc_testing.without_dds_log(OURS) == OURS
     assert dkmpc_testing.without_dds_log('') == ''
+
+
+def test_the_verbs_swap_of_stdout_keeps_pythons_output_on_stdout_even_twice():
+    """ros2lite.graph.dds_log_to_stderr: C-level writes to fd 1 go to stderr, Python's print to stdout,
+    and a second call changes nothing (a second swap sent print to stderr as well)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    tools = Path(__file__).resolve().parents[1] / 'tools'
+    code = ('import os; from ros2lite import graph; graph.dds_log_to_stderr(); graph.dds_log_to_stderr(); '
+            'os.write(1, b"from C\\n"); print("answer")')
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=30,
+                       env={**os.environ, 'PYTHONPATH': str(tools)})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == 'answer\n' and r.stderr == 'from C\n', (r.stdout, r.stderr)

@@ -10,6 +10,7 @@ DEFAULT_SPIN_TIME = 0.5      # at least this long, as ros2cli without its daemon
 SETTLE_S = 0.25              # ... and until the graph has not changed for this long
 LITE_NODE_PREFIX = '_ros2cli_lite_'   # this tool's own hidden node, one per command
 MAX_EXTRA_S = 5.5            # ... but at most this much longer: a loaded 2-core machine took 3 s to see 4 nodes
+_dds_log_swapped = False     # dds_log_to_stderr ran in this process
 
 
 def add_spin_time(ap):
@@ -56,11 +57,16 @@ def dds_log_to_stderr():
     errors on stdout (its XML <log> adds a consumer but keeps that one), and one transient shared-memory
     error (a port lock that timed out while many participants started at once, eProsima/Fast-DDS#6117)
     made `ros2 topic echo --once` print text no YAML reader takes.  Only for verbs that start no process,
-    which would inherit the swapped descriptor."""
+    which would inherit the swapped descriptor.  Once per process: a second swap would send Python's
+    stdout to stderr too."""
+    global _dds_log_swapped
+    if _dds_log_swapped:
+        return
     sys.stdout.flush()
     out = os.dup(1)
     os.dup2(2, 1)
     sys.stdout = open(out, 'w', buffering=1, encoding=sys.stdout.encoding, errors=sys.stdout.errors)
+    _dds_log_swapped = True
 
 
 @contextlib.contextmanager
