@@ -306,8 +306,11 @@ def test_ctrl_c_stops_the_processes_one_at_a_time_last_started_first(tmp_path):
 
 def test_a_process_that_dies_is_reported_and_respawn_starts_it_again(tmp_path):
     counter = tmp_path / 'n'
+    # the count is written to a temporary file and renamed: the test, polling it, never reads a half-written
+    # one (write_text truncates first: a loaded machine once showed the poll an empty file)
     code = (f"import pathlib, sys; p = pathlib.Path({str(counter)!r}); n = int(p.read_text()) if p.exists() else 0; "
-            "p.write_text(str(n + 1)); print('run', n + 1, flush=True); sys.exit(3)")
+            "t = p.with_suffix('.tmp'); t.write_text(str(n + 1)); t.replace(p); print('run', n + 1, flush=True); "
+            "sys.exit(3)")
     specs = (f"[ProcessSpec('dies-1', [PY, '-c', {code!r}], respawn=True, respawn_delay=0.2), "
              "ProcessSpec('once-2', [PY, '-c', 'import sys; sys.exit(5)'])]")
     sup = supervisor_proc(tmp_path, specs)
