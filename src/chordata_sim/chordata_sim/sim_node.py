@@ -55,7 +55,8 @@ MAX_CHUNK_S = 0.5   # the most simulated time one tick advances (keeps callbacks
 QUANTUM_S = 0.005   # simulated time advances in steps of 5 ms
 MAX_TICK_S = 0.01   # a sample goes out within ~10 ms of its delivery time
 MIN_TICK_S = 0.0005
-CLOCK_BURST = 20   # the most tracker periods one tick publishes (a reader of depth 20 sees every one)
+# the most tracker periods one tick publishes: as many as a /clock reader that acts on each (qos.CLOCK_TICKS) keeps
+CLOCK_BURST = qos.CLOCK_TICKS.depth
 
 
 def clock_steps_ns(clock_ns, sim_ns, period_ns):
