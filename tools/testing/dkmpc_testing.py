@@ -169,6 +169,41 @@ def small_models():
     return {'bag': bag, 'deep': d / 'deep.npz'}
 
 
+def pyelastica_stepper(arm):
+    """PyElastica's own stepping of a RodArm's rod (PositionVerlet on a collection with OneEndFixedBC,
+    GravityForces and AnalyticalLinearDamper): (collection, stepper), what rod_kernels.advance is
+    checked against, to the bit (test_rod_plant)."""
+    import elastica as ea
+
+    class Collection(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
+        pass
+    sim = Collection()
+    sim.append(arm.rod)
+    sim.constrain(arm.rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,),
+                                 constrained_director_idx=(0,))
+    sim.add_forcing_to(arm.rod).using(ea.GravityForces, acc_gravity=arm.gravity)
+    sim.dampen(arm.rod).using(ea.AnalyticalLinearDamper, uniform_damping_constant=arm.alpha,
+                              time_step=arm.dt)
+    sim.finalize()
+    return sim, ea.PositionVerlet()
+
+
+def compile_rod_kernels():
+    """Compile (or load from numba's disk cache) the rod's kernels and PyElastica's stepper of the same
+    rod: about 30 s on one core the first time on a machine, which `./dkmpc test` spends beside the
+    lint stage instead of inside one unit-test worker."""
+    import numpy as np
+
+    from chordata_sim.config import N_CHANNELS, SimConfig
+    from chordata_sim.rod_arm import RodArm
+    arm = RodArm(SimConfig())
+    arm.run(1, arm.rest_curvature(np.zeros(N_CHANNELS)))
+    theirs = RodArm(SimConfig())
+    sim, stepper = pyelastica_stepper(theirs)
+    stepper.step(sim, 0.0, theirs.dt)
+    return 'rod kernels compiled'
+
+
 def __getattr__(name):
     """Process and executable_path: the one process harness (dkmpc_ros.processes), loaded on use so
     that claiming a domain id works before the workspace is built."""
@@ -222,4 +257,8 @@ def wait_for_publishers(node, topic, count=1, timeout=10.0):
 
 
 if __name__ == '__main__':
-    print(f"test fixtures ready: {small_models()['deep']}")
+    import sys
+    if sys.argv[1:] == ['rod-kernels']:
+        print(compile_rod_kernels())
+    else:
+        print(f"test fixtures ready: {small_models()['deep']}")

@@ -7,6 +7,7 @@ about 30 s, later ones load in about 2 s); the plants are built once per module.
 import numpy as np
 import pytest
 
+import dkmpc_testing
 from chordata_sim.config import SimConfig
 from chordata_sim.simulator import Simulator
 
@@ -42,27 +43,15 @@ def pcc():
 def test_the_fused_step_is_pyelasticas_position_verlet():
     """rod_kernels.advance == BaseSystemCollection + PositionVerlet + OneEndFixedBC + GravityForces
     + AnalyticalLinearDamper, to the bit (the implicit bending damping off: PyElastica has none)."""
-    import elastica as ea
-
     from chordata_sim.rod_arm import RodArm
     cfg = SimConfig()
     ours, theirs = RodArm(cfg), RodArm(cfg)
     ours.chol, ours.m_free = np.zeros((3, 0)), np.zeros(0)
-
-    class Collection(ea.BaseSystemCollection, ea.Constraints, ea.Forcing, ea.Damping):
-        pass
-    sim = Collection()
-    sim.append(theirs.rod)
-    sim.constrain(theirs.rod).using(ea.OneEndFixedBC, constrained_position_idx=(0,),
-                                    constrained_director_idx=(0,))
-    sim.add_forcing_to(theirs.rod).using(ea.GravityForces, acc_gravity=theirs.gravity)
-    sim.dampen(theirs.rod).using(ea.AnalyticalLinearDamper, uniform_damping_constant=theirs.alpha,
-                                 time_step=theirs.dt)
-    sim.finalize()
+    sim, stepper = dkmpc_testing.pyelastica_stepper(theirs)
     kappa = ours.rest_curvature(np.r_[40.0, 0, 0, 0, 25.0, 0, 0, 0, 30.0])
     ours.kappa_now = kappa
     theirs.rod.rest_kappa[:] = kappa
-    stepper, t = ea.PositionVerlet(), 0.0
+    t = 0.0
     for _ in range(400):
         t = stepper.step(sim, t, theirs.dt)
     ours.run(400, kappa)
