@@ -24,8 +24,10 @@ def fake_prefix(tmp_path):
     return tmp_path
 
 
-def ros2(*args, prefix=None):
+def ros2(*args, prefix=None, buffered=False):
     env = os.environ.copy()
+    if buffered:                    # as in a shell without PYTHONUNBUFFERED: the output waits in buffers
+        env.pop('PYTHONUNBUFFERED', None)
     if prefix is not None:
         env['AMENT_PREFIX_PATH'] = f'{prefix}:{env.get("AMENT_PREFIX_PATH", "")}'
     return subprocess.run([sys.executable, str(ROS2), *args], capture_output=True, text=True, env=env, timeout=30)
@@ -64,6 +66,21 @@ def test_other_verbs_say_they_need_full_ros(verb):
     r = ros2(*verb)
     assert r.returncode != 0
     assert 'needs a full ROS 2 Jazzy install' in r.stderr
+
+
+def test_a_verb_ends_with_its_exit_code_and_all_its_output_through_a_pipe():
+    """The verbs exit without the interpreter's teardown (tools/bin/ros2: exit_now): what they printed
+    still arrives whole through a pipe, and a refusal keeps its message and exit code."""
+    r = ros2('interface', 'show', 'dkmpc_msgs/msg/ControllerStatus', buffered=True)
+    assert r.returncode == 0, r.stderr
+    fields = [line for line in (ROOT / 'src/dkmpc_msgs/msg/ControllerStatus.msg').read_text().splitlines()
+              if line and not line.startswith('#')]
+    shown = [line for line in r.stdout.splitlines() if line and not line.startswith(('#', '\t'))]
+    assert shown == fields                      # every field, the last one included
+    r = ros2('interface', 'show', 'dkmpc_msgs/msg/NoSuchMessage', buffered=True)
+    assert r.returncode == 1 and 'NoSuchMessage' in r.stderr and not r.stdout
+    r = ros2('interface', 'show', '--no-such-option', 'std_msgs/msg/String')
+    assert r.returncode == 2 and 'unrecognized arguments' in r.stderr    # argparse's own exit code
 
 
 def test_help_lists_every_verb_it_has():
