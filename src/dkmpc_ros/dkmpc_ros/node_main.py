@@ -15,9 +15,13 @@
 - A node may define ``run()`` (its own spin loop; an int it returns is the exit code) and
   ``on_exit()`` (venting, final commands, reader threads), called in that order before it is
   destroyed.
+- Run as its process's entry point (``args`` None: the console script calls ``main()``), the node
+  ends the process once it is destroyed and rclpy is shut down, without the interpreter's teardown
+  (``exit_process``); called with arguments (tests, tools) it returns the exit code.
 """
 import os
 import sys
+import threading
 
 from dkmpc_common.settings import SettingsError
 from dkmpc_common.settings_help import help_lines
@@ -46,7 +50,26 @@ def missing_params_files(argv):
     return missing
 
 
+def exit_process(code):
+    """sys.exit(code) without the interpreter's teardown, when only the main thread is left (else a
+    plain sys.exit, which waits for the others).  What that teardown does after a node's clean end is
+    Fast DDS's static teardown, with a fixed 0.1 s sleep in it: 0.17 s of every process's stop, which
+    a launch or a test pays once per node."""
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.exit(code)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 def run_node(prog, factory, settings, description, args=None, signal_handler_options=None):
+    rc = _run_node(prog, factory, settings, description, args, signal_handler_options)
+    if args is None:
+        exit_process(rc)
+    return rc
+
+
+def _run_node(prog, factory, settings, description, args, signal_handler_options):
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args

@@ -166,3 +166,44 @@ def test_a_missing_params_file_is_one_line_and_exit_2(capsys, tmp_path):
     assert run_node('ros2 run pkg demo', lambda: made.append(1), [Demo], '',
                     ['demo', '--ros-args', '--params-file', 'config/nope.yaml']) == 2
     assert capsys.readouterr().err.startswith('demo: parameter file config/nope.yaml not found (relative to /')
+
+
+# A node as its process's entry point (run_node with args None): its run() prints without a flush and
+# returns 3, or leaves a worker thread that writes a file a moment later.
+ENTRY_POINT = '''
+import os, sys, threading, time
+from pathlib import Path
+from rclpy.node import Node
+from dkmpc_ros.node_main import run_node
+
+class Demo(Node):
+    def __init__(self):
+        super().__init__('demo_entry_point')
+
+    def run(self):
+        if os.environ['DEMO_CASE'] == 'thread':
+            out = Path(os.environ['DEMO_FILE'])
+            threading.Thread(target=lambda: (time.sleep(0.3), out.write_text('done'))).start()
+        print('last words', end='')
+        return 3
+
+sys.argv = ['demo']
+run_node('ros2 run pkg demo', Demo, [], '')
+print('never here: run_node ended the process')
+'''
+
+
+@pytest.mark.parametrize('case', ['plain', 'thread'])
+def test_as_the_entry_point_the_node_ends_its_process_with_its_code_and_output(case, tmp_path):
+    """run_node ends the process without the interpreter's teardown (exit_process): the exit code and
+    what was printed (through a buffered pipe) arrive; a worker thread still running is waited for."""
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONUNBUFFERED'}
+    env.update(DEMO_CASE=case, DEMO_FILE=str(tmp_path / 'thread.txt'))
+    r = subprocess.run([sys.executable, '-c', ENTRY_POINT],
+                       capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 3, r.stderr
+    assert r.stdout == 'last words'
+    assert (tmp_path / 'thread.txt').exists() == (case == 'thread')
