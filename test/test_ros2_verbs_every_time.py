@@ -3,7 +3,7 @@
 The verbs of the issue's goal (node list, topic list, topic echo --once latched and streaming, param get,
 service call) run DKMPC_VERB_REPEATS (20) times each; every other verb DKMPC_VERB_REPEATS_OTHER (5) times,
 which kept the test near 8 minutes on a 2-core machine (20 of each took 17; since fastdds.xml's 0.5 s
-announcements about 5).  The time of each call is printed (-s); the goal is 3 s each on this machine."""
+announcements about 3).  The time of each call is printed (-s); the goal is 3 s each on this machine."""
 import json
 import os
 import statistics
@@ -18,7 +18,9 @@ import yaml
 import dkmpc_testing
 from dkmpc_common import topics
 
-pytestmark = pytest.mark.graph
+# one worker runs the whole module (./dkmpc test: --dist loadgroup), so its module fixture starts the graph
+# once (split in two halves on two workers, the calls slowed each other: 256 s of verb calls against 208)
+pytestmark = [pytest.mark.graph, pytest.mark.xdist_group('ros2_verbs')]
 ROOT = Path(__file__).resolve().parents[1]
 ROS2 = ROOT / 'tools' / 'bin' / 'ros2'
 REPEATS = int(os.environ.get('DKMPC_VERB_REPEATS', '20'))

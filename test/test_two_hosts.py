@@ -14,7 +14,9 @@ import two_hosts
 
 from dkmpc_common import topics
 
-pytestmark = pytest.mark.graph
+# one worker runs the whole module (./dkmpc test: --dist loadgroup), so its module fixtures start their
+# processes once
+pytestmark = [pytest.mark.graph, pytest.mark.xdist_group('two_hosts')]
 
 VALVE_STATE = '/valves/pressure_state'
 DURATION_S = 12.0          # "O" (40 mm) in 12 s instead of 25 s: the suite's time budget

@@ -14,7 +14,9 @@ from dkmpc_common import topics
 from dkmpc_model.data import bag_io
 from dkmpc_ros import qos
 
-pytestmark = pytest.mark.graph
+# one worker runs the whole module (./dkmpc test: --dist loadgroup), so its module fixtures start their
+# processes once
+pytestmark = [pytest.mark.graph, pytest.mark.xdist_group('play')]
 # best effort as the nodes subscribe, but deep: a test process slowed by a busy CPU drops nothing
 DEEP_SENSOR = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
 DELAY = ('--delay', '5')         # seconds play waits for discovery (see spin_while_playing)
