@@ -235,9 +235,10 @@ def test_recorder_sigterm_leaves_a_bag_with_every_message(ros_node, launch, tmp_
     rec = launch('dkmpc_model', 'record', '-o', str(bag), '/fault/tip')
     pub = ros_node.create_publisher(PointStamped, '/fault/tip', RELIABLE)
     assert dkmpc_testing.wait_for_subscribers(ros_node, pub, timeout=60), rec.output()
+    # 300 messages at about 100 Hz, SIGTERM after the 200th: counted, not timed (a 3 s window ended
+    # before the 200th on a loaded machine, no SIGTERM was sent, and the recorder looked hung)
     sent = 0
-    t_end = time.monotonic() + 3.0
-    while time.monotonic() < t_end:                          # 100 Hz; SIGTERM arrives mid-stream
+    while sent < 300:
         msg = PointStamped()
         msg.header.stamp = ros_node.get_clock().now().to_msg()
         msg.point.x = float(sent)
