@@ -9,6 +9,7 @@ process's memory (RSS) at start and end, the recorder's lost tips (the tracker's
 so every 50 ms of simulated time has one tip: a gap is a lost message), fallbacks and vents.
 
     ./dkmpc bench soak [--model M.npz] [--sim-hours 1] [--rtf 10] [--out DIR] [--json FILE]
+                       [--mpc-fifo-priority N]   (the mpc under `chrt -f N`: SCHED_FIFO, needs root)
 """
 import argparse
 import csv
@@ -94,6 +95,8 @@ def main(argv=None):
     ap.add_argument('--rtf', type=float, default=10.0)
     ap.add_argument('--out', default=None, help='folder for the bag and logs (default: a temporary one)')
     ap.add_argument('--json', default=None, help='also write the report here')
+    ap.add_argument('--mpc-fifo-priority', type=int, default=0,
+                    help='run the mpc under chrt -f N (SCHED_FIFO real-time priority, 1-99; 0: the default scheduler)')
     args = ap.parse_args(argv)
     args.model = args.model or default_model()
     import graph_bags
@@ -108,7 +111,8 @@ def main(argv=None):
 
     def start(key, pkg, exe, *a):
         log = out / f'{key}.log'
-        procs[key] = Process([executable_path(pkg, exe), *a], log, env)
+        rt = ['chrt', '-f', str(args.mpc_fifo_priority)] if key == 'mpc' and args.mpc_fifo_priority else []
+        procs[key] = Process([*rt, executable_path(pkg, exe), *a], log, env)
 
     sim_time = ['--ros-args', '-p', 'use_sim_time:=true']
     start('record', 'dkmpc_model', 'record', '-o', str(out / 'bag'), *TOPICS)

@@ -30,7 +30,9 @@ TIMES = {}
 
 def ros2(*args, timeout=60):
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, str(ROS2), *args], capture_output=True, text=True, timeout=timeout)
+    # a call that hangs says where: its threads' stacks on stderr, 15 s before this timeout (tools/bin/ros2)
+    env = {**os.environ, 'DKMPC_ROS2_TRACEBACK_AFTER_S': str(timeout - 15)}
+    r = subprocess.run([sys.executable, str(ROS2), *args], capture_output=True, text=True, timeout=timeout, env=env)
     return r, time.monotonic() - t0
 
 

@@ -65,8 +65,12 @@ class Run:
         logs = '\n'.join(p.output()[-1500:] for p in (rec_c, rec_r, sim, valves, mpc))
         assert ready, logs
         self.t_ready = time.time_ns()
-        control.start('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p',
-                      f'duration_s:={DURATION_S}', '-p', f'start_delay_s:={START_DELAY_S}')
+        ref = control.start('dkmpc_controller', 'reference', '--ros-args', '-p', 'trajectory:=O', '-p',
+                            f'duration_s:={DURATION_S}', '-p', f'start_delay_s:={START_DELAY_S}')
+        # the path starts START_DELAY_S after the reference publishes it, which a loaded host's Python start
+        # can put seconds after this launch: the cut and the end are timed from the publication (timed from
+        # the launch, the graph was stopped before the path ended, and its teardown read as vents)
+        assert wait_output(ref, ["trajectory 'O' lap 0"], 60), ref.output()
         t_path = time.monotonic() + START_DELAY_S
         self.t_cut = self.t_restore = None
         if cut:
@@ -87,7 +91,7 @@ class Run:
         self.control_bag = graph_bags.read_bag(out / 'control_bag')
         path = self.control_bag[topics.resolved(topics.REFERENCE)][-1].msg
         stamps = [p.header.stamp.sec * 10**9 + p.header.stamp.nanosec for p in path.poses]
-        self.t0, self.t1 = stamps[0], stamps[-1]
+        self.t0, self.t1 = stamps[0], min(stamps[-1], self.t_stop)     # while the whole graph ran
 
     def status(self, lo=None, hi=None):
         lo, hi = lo or self.t0, hi or self.t1
@@ -213,7 +217,8 @@ def test_link_cut_vents_the_valves_reports_the_lost_pose_and_tracking_resumes(cu
     after = r.status(r.t_restore + int(1.0 / S), r.t1)
     assert after and all(m.qp_status.startswith('solved') and m.pose_fresh for m in after), \
         [m.qp_status for m in after]
-    assert not [m for m in r.valve_states(r.t_restore + int(1.0 / S), r.t1) if m.vented]
+    states_after = r.valve_states(r.t_restore + int(1.0 / S), r.t1)
+    assert states_after and not [m.status for m in states_after if m.vented]
     before, resumed = r.mean_error_mm(r.t0, r.t_cut), r.mean_error_mm(r.t_restore + int(2.0 / S), r.t1)
     assert resumed < 2.0 * before + 2.0, (before, resumed)
 

@@ -3,6 +3,7 @@
 import json
 import sys
 import time
+from pathlib import Path
 
 import rclpy
 from geometry_msgs.msg import Point
@@ -11,6 +12,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from dkmpc_common import topics
 from dkmpc_msgs.msg import ControllerStatus, PressureCommand, PressureState
 from dkmpc_msgs.srv import Decode, Encode
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'tools' / 'testing'))   # pytest's pythonpath
+from dkmpc_testing import call_service
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 20
 TIMEOUT = 30.0
@@ -38,13 +42,9 @@ def main():
     out['last_status'] = seen['status'][-1] if seen['status'] else None
     if enc.wait_for_service(timeout_sec=10.0):
         req = Encode.Request(points=[Point(x=1.0, y=2.0, z=3.0), Point(x=-1.0, y=0.5, z=0.0)])
-        fut = enc.call_async(req)
-        rclpy.spin_until_future_complete(node, fut, timeout_sec=10.0)
-        r = fut.result()
+        r = call_service(node, enc, req, timeout=10.0)
         out['encode'] = {'success': r.success, 'latent': list(r.latent), 'dim': r.latent_dim, 'model_id': r.model_id}
-        dfut = dec.call_async(Decode.Request(latent=list(r.latent), latent_dim=r.latent_dim))
-        rclpy.spin_until_future_complete(node, dfut, timeout_sec=10.0)
-        d = dfut.result()
+        d = call_service(node, dec, Decode.Request(latent=list(r.latent), latent_dim=r.latent_dim), timeout=10.0)
         out['decode'] = {'success': d.success, 'points': [[p.x, p.y, p.z] for p in d.points]}
     print(json.dumps(out), flush=True)
     node.destroy_node()

@@ -233,6 +233,20 @@ def spin_until(node, predicate, timeout, period=0.01, others=()):
             executor.remove_node(n)
 
 
+def call_service(node, client, request, timeout=30.0, tries=3, retry_after=5.0):
+    """Send an idempotent request and spin for its answer; the response. A service is discovered as soon
+    as its request reader matches this client, which can be before its response writer has matched
+    this client's reader: that first answer is lost (seen under load in CI), so the request goes again
+    after `retry_after` s without one, the last try waiting `timeout`."""
+    assert client.wait_for_service(timeout_sec=timeout), f'{client.srv_name} not available'
+    for k in range(tries):
+        future = client.call_async(request)
+        if spin_until(node, future.done, timeout if k == tries - 1 else retry_after):
+            return future.result()
+        client.remove_pending_request(future)
+    raise AssertionError(f'{client.srv_name}: no response to {tries} requests')
+
+
 def spin_both(node, other, predicate, timeout):
     """spin_until with a second node (the node under test, created in the test process)."""
     return spin_until(node, predicate, timeout, others=[other])

@@ -57,7 +57,9 @@ class ValvesNode(LifecycleNode):
         self.driver = driver
         self._handles = [
             self.create_subscription(PressureCommand, s.command_topic, self.on_command, qos.STREAM_IN),
-            self.create_publisher(PressureState, s.state_topic, qos.STREAM_OUT),
+            # a state each tick and, with write_on_command, one per command (commands come slower than ticks)
+            self.create_publisher(PressureState, s.state_topic,
+                                  qos.stream_out(s.rate_hz * (2 if s.write_on_command else 1))),
             self.create_timer(1.0 / s.rate_hz, self.on_tick),
         ]
         self.state_pub = self._handles[1]
@@ -104,13 +106,26 @@ class ValvesNode(LifecycleNode):
 
     # -- data ----------------------------------------------------------------------------------
     def on_command(self, msg):
+        if self._accept(msg) and self.s.write_on_command:
+            self.on_tick()
+
+    def _accept(self, msg):
         verdict = self.driver.command(cv.command_to_array(msg), self.now_s())
         if not verdict.accepted:
             self.get_logger().warn(verdict.reason, throttle_duration_sec=2.0)
-        elif self.s.write_on_command:
-            self.on_tick()
+        return verdict.accepted
+
+    def _take_waiting_commands(self):
+        """rclpy's executor runs a ready timer before a ready subscription: after this process stalled
+        past the watchdog timeout (a loaded host), the tick would vent although a fresh command already
+        waits in the queue. The tick takes those first; a stalled controller or link still vents."""
+        sub = self._handles[0]
+        with sub.handle:
+            while (taken := sub.handle.take_message(sub.msg_type, sub.raw)) is not None:
+                self._accept(taken[0])
 
     def on_tick(self):
+        self._take_waiting_commands()
         trips = self.driver.core.counters['watchdog_trips']
         state = self.driver.tick(self.now_s())
         if self.driver.core.counters['watchdog_trips'] > trips:    # on the console, not only in /diagnostics

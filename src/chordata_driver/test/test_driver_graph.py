@@ -121,14 +121,8 @@ def test_valves_lifecycle_through_its_services(ros_node, launch):
     from lifecycle_msgs.srv import ChangeState, GetState
 
     def call(client, request, tries=1):
-        # a service can be discovered before its response writer has matched this client's reader: the
-        # first answer may be lost (seen twice in full-suite runs), so an idempotent request is sent again
-        assert client.wait_for_service(timeout_sec=30), client.srv_name
-        for k in range(tries):
-            future = client.call_async(request)
-            if dkmpc_testing.spin_until(ros_node, future.done, 30 if k == tries - 1 else 5):
-                return future.result()
-        raise AssertionError(f'no answer from {client.srv_name}')
+        # only idempotent requests go more than once (see dkmpc_testing.call_service)
+        return dkmpc_testing.call_service(ros_node, client, request, tries=tries)
 
     def change(transition_id):
         return call(change_client, ChangeState.Request(transition=Transition(id=transition_id))).success

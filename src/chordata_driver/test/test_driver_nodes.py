@@ -111,6 +111,45 @@ def test_valves_vent_on_lifecycle_shutdown_under_pressure(ros_node):
             node.destroy_node()
 
 
+def test_a_stalled_valve_driver_does_not_vent_on_a_command_that_waits_in_its_queue(ros_node):
+    """The process stalls past the watchdog timeout while a fresh command arrives: rclpy would run the
+    tick before the subscription; the tick takes the waiting command first and does not vent."""
+    node = ValvesNode(context=ros_node.context, parameter_overrides=params(
+        backend='null', rate_hz=20.0, watchdog_timeout_s=0.2, max_rate_kpa_s=1000.0))
+    try:
+        pub = ros_node.create_publisher(PressureCommand, topics.resolved(topics.PRESSURE_CMD), 5)
+        node.trigger_configure()
+        node.trigger_activate()
+        assert spin_both(ros_node, node, lambda: pub.get_subscription_count() > 0, 10.0)
+        core = node.driver.core
+        pub.publish(cv.pressure_command([12.0] * 9, time.time_ns()))
+        assert spin_both(ros_node, node, lambda: core.counters['accepted'] == 1, 5.0)
+        for _ in range(3):
+            pub.publish(cv.pressure_command([12.0] * 9, time.time_ns()))
+            time.sleep(0.35)                               # the stall: nothing spins, the command waits
+            assert spin_both(ros_node, node, lambda: core.counters['accepted'] > 1 and core.setpoints.any(), 5.0)
+        assert core.counters['watchdog_trips'] == 0 and not core.vented, core.status
+        time.sleep(0.35)                                   # no command at all: the watchdog still vents
+        assert spin_both(ros_node, node, lambda: core.vented, 5.0) and core.counters['watchdog_trips'] == 1
+    finally:
+        node.on_exit()
+        node.destroy_node()
+
+
+def test_the_valve_state_writer_keeps_a_second_of_states_for_repairs(ros_node):
+    """A reliable reader across a lossy link (the control host's recorder) gets a lost state repaired
+    only while it is still in the writer's history: 1 s of the ticks and the writes per command."""
+    for write_on_command, depth in ((True, 100), (False, 50)):
+        node = ValvesNode(context=ros_node.context, parameter_overrides=params(
+            backend='null', rate_hz=50.0, write_on_command=write_on_command))
+        try:
+            node.trigger_configure()
+            assert node.state_pub.qos_profile.depth == depth
+        finally:
+            node.on_exit()
+            node.destroy_node()
+
+
 def test_valves_configure_fails_cleanly(ros_node):
     node = ValvesNode(context=ros_node.context, parameter_overrides=params(
         backend='serial', serial__port='/dev/nonexistent-valves'))

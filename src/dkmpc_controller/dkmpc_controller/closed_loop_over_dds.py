@@ -10,6 +10,7 @@ reference and the recorder run on it (use_sim_time); the result's t_u (the comma
 whether the mpc kept its rate in simulated time.
 """
 import os
+import shutil
 import tempfile
 import time
 
@@ -48,6 +49,7 @@ def run_over_dds(model_path, model, traj_name, param_files, sets, seed, settle_s
     from rclpy.parameter import Parameter
 
     from dkmpc_msgs.msg import ControllerStatus, PressureCommand
+    own_logs = log_dir is None        # a temporary folder: kept only when the run fails (the error names it)
     log_dir = log_dir or tempfile.mkdtemp(prefix='dkmpc-eval-graph-')
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -105,6 +107,8 @@ def run_over_dds(model_path, model, traj_name, param_files, sets, seed, settle_s
             p.stop()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
+    if own_logs:
+        shutil.rmtree(log_dir, ignore_errors=True)
     stamps = np.array([s for s, _ in tips])
     xyz = np.array([p for _, p in tips])
     keep = (stamps >= track.start) & (stamps <= track.end)

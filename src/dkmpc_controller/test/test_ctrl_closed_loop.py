@@ -87,15 +87,20 @@ def test_settling_ends_where_the_controller_sees_the_next_step():
 
 
 @pytest.mark.graph
-def test_the_graph_faster_than_real_time_keeps_the_control_rate(small_models, tmp_path):
+def test_the_graph_faster_than_real_time_keeps_the_control_rate(small_models, tmp_path, monkeypatch):
     """evaluate --graph --real-time-factor 4: the sim publishes /clock 4x faster than real time, the mpc and
     the reference run on it; the arm still gets 20 commands per simulated second (a count, not a wall-clock
     figure: the mpc's timer once fired at 1/4-1/8 of its rate here), and "O" is tracked."""
     import json
+    import tempfile
 
     from dkmpc_controller import evaluate_cli
+    own_tmp = tmp_path / 'tmp'
+    own_tmp.mkdir()
+    monkeypatch.setattr(tempfile, 'tempdir', str(own_tmp))
     assert evaluate_cli.main(['--model', str(small_models['deep']), '--trajectory', 'O', '--graph',
                               '--real-time-factor', '4', '--no-plots', '--out', str(tmp_path)]) == 0
+    assert not list(own_tmp.iterdir())            # the processes' logs of a run that worked are not left behind
     (row,) = json.loads((tmp_path / 'results.json').read_text())
     assert 17.0 <= row['commands_per_s'] <= 21.0, row
     assert row['mean_error_mm'] < 3.5, row

@@ -8,6 +8,7 @@ import pytest
 import dkmpc_testing
 from dkmpc_common import topics
 from dkmpc_model.models.koopman_model import KoopmanModel
+from dkmpc_testing import call_service
 
 pytestmark = pytest.mark.graph
 
@@ -23,13 +24,6 @@ def small_model(tmp_path):
                           (np.array([-0.1, -0.1, 0.3]), np.array([0.1, 0.1, 0.45])),
                           (np.zeros(9), np.full(9, 40.0)))
     return m, m.save(tmp_path / 'enc_model.npz')
-
-
-def call(node, client, request, timeout=20.0):
-    assert client.wait_for_service(timeout_sec=timeout), f'{client.srv_name} not available'
-    future = client.call_async(request)
-    assert dkmpc_testing.spin_until(node, future.done, timeout), f'{client.srv_name}: no response'
-    return future.result()
 
 
 def latched_info(node, topic, timeout=20.0):
@@ -55,13 +49,13 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
 
     X = np.array([[0.01, -0.02, 0.40], [0.05, 0.03, 0.35], [-0.08, 0.0, 0.44]])
     req = Encode.Request(points=[Point(x=a, y=b, z=c) for a, b, c in X])
-    res = call(ros_node, enc, req, timeout=30.0)
+    res = call_service(ros_node, enc, req)
     assert res.success, res.message + '\n' + proc.output()
     assert res.model_id == model.model_id and res.latent_dim == 12
     Z = np.array(res.latent).reshape(3, 12)
     assert np.allclose(Z, model.encode(X))
 
-    res = call(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=12))
+    res = call_service(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=12))
     assert res.success, res.message
     assert np.allclose([[p.x, p.y, p.z] for p in res.points], model.decode(Z))
 
@@ -72,21 +66,21 @@ def test_encoder_service_round_trip_and_bad_requests(tmp_path, launch, ros_node)
     assert info['tip_range_m'] == {'lo': [-0.1, -0.1, 0.3], 'hi': [0.1, 0.1, 0.45]}   # the training range
 
     # Bad requests: an error response each, and the node keeps serving.
-    bad = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=math.nan, z=0.4)]))
+    bad = call_service(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=math.nan, z=0.4)]))
     assert not bad.success and 'not finite' in bad.message and not bad.latent
-    bad = call(ros_node, dec, Decode.Request(latent=[0.0] * 12, latent_dim=6))
+    bad = call_service(ros_node, dec, Decode.Request(latent=[0.0] * 12, latent_dim=6))
     assert not bad.success and 'latent_dim = 6' in bad.message and 'n_z = 12' in bad.message
-    bad = call(ros_node, dec, Decode.Request(latent=[0.0] * 13, latent_dim=12))
+    bad = call_service(ros_node, dec, Decode.Request(latent=[0.0] * 13, latent_dim=12))
     assert not bad.success and 'whole rows' in bad.message
-    bad = call(ros_node, dec, Decode.Request(latent=[math.inf] + [0.0] * 11, latent_dim=12))
+    bad = call_service(ros_node, dec, Decode.Request(latent=[math.inf] + [0.0] * 11, latent_dim=12))
     assert not bad.success and 'not finite' in bad.message
-    bad = call(ros_node, enc, Encode.Request(points=req.points + req.points[:1]))   # max_batch = 3
+    bad = call_service(ros_node, enc, Encode.Request(points=req.points + req.points[:1]))   # max_batch = 3
     assert not bad.success and bad.message == 'batch of 4 is above max_batch = 3' and not bad.latent
-    bad = call(ros_node, dec, Decode.Request(latent=[0.0] * 48, latent_dim=12))
+    bad = call_service(ros_node, dec, Decode.Request(latent=[0.0] * 48, latent_dim=12))
     assert not bad.success and bad.message == 'batch of 4 is above max_batch = 3' and not bad.points
-    empty = call(ros_node, enc, Encode.Request(points=[]))
+    empty = call_service(ros_node, enc, Encode.Request(points=[]))
     assert empty.success and list(empty.latent) == []
-    again = call(ros_node, enc, req)
+    again = call_service(ros_node, enc, req)
     assert again.success and np.allclose(np.array(again.latent).reshape(3, 12), Z)
     assert proc.alive(), proc.output()
 
@@ -110,7 +104,7 @@ def set_model(node, path, timeout=20.0):
     from rclpy.parameter import Parameter
     client = node.create_client(SetParameters, '/encoder/set_parameters')
     msg = Parameter('model', value=str(path)).to_parameter_msg()
-    res = call(node, client, SetParameters.Request(parameters=[msg]), timeout)
+    res = call_service(node, client, SetParameters.Request(parameters=[msg]), timeout)
     node.destroy_client(client)
     return res.results[0]
 
@@ -124,10 +118,10 @@ def test_a_model_that_does_not_load_at_run_time_keeps_the_old_one(tmp_path, laun
                   '-p', 'encode_service:=/enc_test/encode', '-p', 'info_topic:=/enc_test/info')
     enc = ros_node.create_client(Encode, '/enc_test/encode')
     req = Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)])
-    assert call(ros_node, enc, req, timeout=30.0).model_id == model.model_id
+    assert call_service(ros_node, enc, req).model_id == model.model_id
     bad = set_model(ros_node, tmp_path / 'nope.npz')
     assert not bad.successful and 'missing' in bad.reason
-    res = call(ros_node, enc, req)
+    res = call_service(ros_node, enc, req)
     assert res.success and res.model_id == model.model_id            # still the old model
     assert latched_info(ros_node, '/enc_test/info')['model_id'] == model.model_id
     other = KoopmanModel.rbf(np.zeros((4, 3)), 0.5, np.eye(7), np.zeros((7, 9)),
@@ -135,7 +129,7 @@ def test_a_model_that_does_not_load_at_run_time_keeps_the_old_one(tmp_path, laun
                              (np.full(3, -0.2), np.full(3, 0.5)), (np.zeros(9), np.full(9, 40.0)))
     good = set_model(ros_node, other.save(tmp_path / 'other.npz'))
     assert good.successful, good.reason
-    assert call(ros_node, enc, req).model_id == other.model_id
+    assert call_service(ros_node, enc, req).model_id == other.model_id
     assert latched_info(ros_node, '/enc_test/info')['model_id'] == other.model_id   # published on the change
     assert proc.alive(), proc.output()
 
@@ -156,13 +150,13 @@ def test_encoder_with_a_history_model_takes_groups_of_points(tmp_path, launch, r
     enc = ros_node.create_client(Encode, '/hist/encode')
     dec = ros_node.create_client(Decode, '/hist/decode')
     P = np.array([[0.01, 0.0, 0.40], [0.0, 0.0, 0.41], [0.02, 0.01, 0.39], [0.02, 0.0, 0.39]])
-    res = call(ros_node, enc, Encode.Request(points=[Point(x=a, y=b, z=c) for a, b, c in P]), 30.0)
+    res = call_service(ros_node, enc, Encode.Request(points=[Point(x=a, y=b, z=c) for a, b, c in P]))
     assert res.success, res.message
     Z = np.array(res.latent).reshape(2, 11)
     assert np.allclose(Z, model.encode(P.reshape(2, 6)))
-    bad = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)] * 3))
+    bad = call_service(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)] * 3))
     assert not bad.success and 'groups of 2 points' in bad.message
-    back = call(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=11))
+    back = call_service(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=11))
     assert back.success and np.allclose([[p.x, p.y, p.z] for p in back.points], P)
     info = latched_info(ros_node, '/hist/info')
     assert (info['history'], info['n_tip'], info['n_x']) == (1, 3, 6)
@@ -200,16 +194,16 @@ def test_encoder_takes_full_states_and_refuses_a_wrong_size_by_name(tmp_path, la
     enc = ros_node.create_client(Encode, topics.resolved(topics.ENCODE))
     dec = ros_node.create_client(Decode, topics.resolved(topics.DECODE))
     S = rng.uniform(lo, hi, size=(2, n_x))
-    res = call(ros_node, enc, Encode.Request(states=S.ravel().tolist()), timeout=30.0)
+    res = call_service(ros_node, enc, Encode.Request(states=S.ravel().tolist()))
     assert res.success, res.message
     Z = np.array(res.latent).reshape(2, 12)
     assert np.allclose(Z, model.encode(S))
-    back = call(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=12))
+    back = call_service(ros_node, dec, Decode.Request(latent=Z.ravel().tolist(), latent_dim=12))
     assert back.success and back.state_dim == n_x and len(back.points) == 2
     assert np.allclose(np.array(back.states).reshape(2, n_x), model.decode(Z))
-    bad = call(ros_node, enc, Encode.Request(states=S.ravel().tolist()[:-1]))
+    bad = call_service(ros_node, enc, Encode.Request(states=S.ravel().tolist()[:-1]))
     assert not bad.success and 'states has 41 values' in bad.message and 'n_x = 21' in bad.message
-    pts = call(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)]))
+    pts = call_service(ros_node, enc, Encode.Request(points=[Point(x=0.0, y=0.0, z=0.4)]))
     assert not pts.success and 'send it in states' in pts.message
     info = latched_info(ros_node, topics.resolved(topics.MODEL_INFO))
     assert info['n_pressure'] == 9 and info['input_history'] == 1

@@ -96,7 +96,9 @@ def spin_while_playing(node, play, done, topics=(TIP, CMD, STATE)):
 
 
 class Sink:
-    """Raw subscriptions to the three topics with the QoS the nodes use; arrival times kept."""
+    """Raw subscriptions to the three topics with the QoS the nodes use; with each message the time play
+    wrote it (its DDS source timestamp, s): what play's timing is, without this process's own latency
+    in taking it (a loaded machine delayed the first ones here by 25-55 ms)."""
 
     def __init__(self, node, topics=(TIP, CMD, STATE)):
         from geometry_msgs.msg import PointStamped
@@ -108,7 +110,7 @@ class Sink:
                                               raw=True) for t in topics]
 
     def cb(self, topic):
-        return lambda raw: self.got[topic].append((time.monotonic(), bytes(raw)))
+        return lambda raw, info: self.got[topic].append((info['source_timestamp'] * 1e-9, bytes(raw)))
 
     def count(self):
         return sum(len(v) for v in self.got.values())

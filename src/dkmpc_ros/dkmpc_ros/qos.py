@@ -7,7 +7,10 @@ different profiles on purpose; a reliable writer matches best-effort and reliabl
   Reliable so that a reader that wants every sample (the recorder) can have a lost one repaired;
   keep-last so that the writer never blocks on a slow or cut-off reader.  The repair comes on the
   writer's next heartbeat: the workspace's Fast DDS profile (config/fastdds.xml) makes that 50 ms
-  instead of Fast DDS's 3 s, well inside the 1 s of history.
+  instead of Fast DDS's 3 s, well inside the 1 s of history.  A faster writer takes
+  stream_out(rate_hz), the same 1 s at its rate: the valves' state (50 Hz ticks and a write per
+  command) kept 20 samples, 0.29 s, and a repair that took 0.3 s on a loaded host with 2 % loss
+  came after its sample had left the history (the control host's recorder missed it).
 - STREAM_IN (a reader that acts on the newest sample: the controller's tip and pressure state, the
   valves' and the simulator's commands): best effort, depth 5.  A lost sample is replaced by the
   next one 50 ms later; a reliable reader would hold every later sample back until the lost one is
@@ -22,10 +25,20 @@ different profiles on purpose; a reliable writer matches best-effort and reliabl
   only the newest (best effort, depth 1): at a real-time factor of 10 two steps 5 ms apart often
   reached the mpc as one, and the control tick of the first was lost.
 """
+import math
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 STREAM_OUT = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+
+
+def stream_out(rate_hz: float) -> QoSProfile:
+    """STREAM_OUT for a writer of rate_hz samples a second: at least 1 s of history."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(STREAM_OUT.depth, math.ceil(rate_hz)),
+                      reliability=STREAM_OUT.reliability, durability=STREAM_OUT.durability)
+
+
 STREAM_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,

@@ -1,6 +1,4 @@
 """Training: the pipeline from bags to a model file, the deep and RBF fits, scoring.
 
-Importing it pins torch's CPU kernels to one path (numerics.py) before torch is loaded."""
-from .numerics import pin_before_torch
-
-pin_before_torch()
+torch's CPU kernels are pinned to one path before torch loads: dkmpc_common.cpu_kernels, which importing
+this package (dkmpc_model) runs first."""

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dkmpc_common import topics
+from dkmpc_common import cpu_kernels, topics
 from dkmpc_model.data import alignment
 from dkmpc_model.models.koopman_model import KoopmanModel
 from dkmpc_model.models.liftings import LIFTINGS
@@ -27,7 +27,6 @@ from dkmpc_model.models.readout import tip_readout
 from dkmpc_model.models.residuals import residual_cov
 from dkmpc_model.models.stability import project_stable
 
-from . import numerics
 from .device import resolve_device
 from .scoring import format_table, score
 
@@ -94,7 +93,7 @@ def fit(kind, train, val, config=None, state=PAPER_STATE, device='cpu', progress
         result = deep.train_deep(train, val, (x_scaler, u_scaler), cfg, progress, log, device=dev)
         history = result.history
         info = {'seconds': result.seconds, 'best_epoch': result.best_epoch, 'stopped': result.stopped, 'device': dev,
-                'cpu_kernels': numerics.in_effect(),
+                'cpu_kernels': cpu_kernels.torch_in_effect(),
                 'epochs_run': len(history), 'config': cfg.to_dict(),
                 'history': [{k: h[k] for k in ('epoch', 'time_s', 'train_total', 'val_score')} for h in history]}
         arrays, meta = result.net.file_entries(x_scaler, u_scaler, meta)
