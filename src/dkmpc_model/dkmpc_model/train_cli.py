@@ -58,7 +58,7 @@ def deep_config(args, state=None):
     base = TrainConfig.paper() if args.paper_hyperparameters else TrainConfig()
     chosen = {k: (getattr(base, k) if v is None else v) for k, v in chosen.items()}
     return TrainConfig(**chosen, m=args.m, seed=args.seed, threads=args.threads, time_limit_s=args.time_limit,
-                       decoded_metric=args.decoded_metric, weights=weights, net=net)
+                       decoded_metric=args.decoded_metric, reconstruct=args.reconstruct, weights=weights, net=net)
 
 
 def rbf_config(args):
@@ -123,6 +123,9 @@ def build_parser():
     d.add_argument('--decoded-metric', choices=('normalised', 'physical'), default='normalised',
                    help='units of the decoded term: normalised (per-axis min-max) or physical '
                    '(weighted by the squared axis ranges: the Euclidean tip error)')
+    d.add_argument('--reconstruct', choices=('state', 'tips'), default='state',
+                   help='what the reconstruction and decoded terms weigh: the whole state (default) or its tips '
+                   'alone (not the past inputs: for a long --input-history)')
     d.add_argument('--paper-loss', action='store_true', help='the paper\'s loss only (lambda-decoded 0)')
     d.add_argument('--patience', type=int, default=None, help='plateau: early-stopping patience, epochs (default 6)')
     d.add_argument('--device', choices=device.CHOICES, default='auto',

@@ -132,3 +132,34 @@ def test_physical_decoded_weights_follow_the_axis_ranges():
     assert w.mean() == pytest.approx(1.0)
     with pytest.raises(ValueError, match='decoded_metric'):
         decoded_weights('mm', scaling)
+
+
+def test_reconstructing_the_tips_weighs_only_the_first_features_of_recon_and_decoded():
+    """--reconstruct tips: recon and decoded see the state's first k features (the tips) alone; the
+    latent terms and the encoder's input stay the whole state."""
+    torch.manual_seed(0)
+    net = DeepKoopman(NetConfig(n_x=8, n_u=2, n_z=6))
+    Xw, Uw = torch.randn(16, 4, 8), torch.randn(16, 3, 2)
+    full = koopman_losses(net, Xw, Uw)
+    tips = koopman_losses(net, Xw, Uw, reconstructed=3)
+    with torch.no_grad():
+        Z = net.encode(Xw)
+        x0 = net.decode(Z[:, 0])
+        Zh = net.rollout(Z[:, 0], Uw)
+        dec = net.decode(Zh)
+    assert tips['recon'].item() == pytest.approx(((Xw[:, 0, :3] - x0[:, :3]) ** 2).sum(-1).mean().item(), rel=1e-6)
+    assert tips['decoded'].item() == pytest.approx(((Xw[:, 1:, :3] - dec[..., :3]) ** 2).sum(-1).mean().item(), rel=1e-6)
+    assert tips['recon'] < full['recon'] and tips['decoded'] < full['decoded']
+    for term in ('linear', 'pred', 'l2'):
+        assert tips[term].item() == full[term].item()
+
+
+def test_reconstructed_features_follow_the_option_and_the_tips_width():
+    from dkmpc_model.training.deep import decoded_weights, reconstructed_features
+    assert reconstructed_features('state', 15, 87) is None
+    assert reconstructed_features('tips', 15, 87) == 15
+    assert reconstructed_features('tips', 3, 3) is None          # the paper's state: the tip is the state
+    with pytest.raises(ValueError, match='reconstruct'):
+        reconstructed_features('inputs', 15, 87)
+    scaling = MinMaxScaler(np.zeros(4), np.array([0.2, 0.2, 0.02, 40.0]))
+    assert decoded_weights('physical', scaling, 3).shape == (3,)

@@ -346,6 +346,7 @@ def test_train_options_choose_the_schedule_and_the_papers_hyperparameters_are_on
     assert (paper.schedule, paper.lr, paper.batch_size, paper.patience) == ('plateau', 1e-3, 64, 6)
     assert cfg('--paper-hyperparameters', '--lr', '2e-3').lr == 2e-3          # a given option still wins
     assert cfg('--epochs', '5').epochs == 5 and cfg('--updates', '100').updates == 100
+    assert default.reconstruct == 'state' and cfg('--reconstruct', 'tips').reconstruct == 'tips'
 
 
 def test_training_flushes_denormals_inside_and_leaves_the_callers_setting(sim_splits):
@@ -366,3 +367,23 @@ def test_training_flushes_denormals_inside_and_leaves_the_callers_setting(sim_sp
         finally:
             torch.set_flush_denormal(False)
     assert seen and all(seen)          # each epoch's log line was written with denormals flushed
+
+
+def test_reconstructing_the_tips_trains_through_fit_on_a_state_with_past_inputs(sim_splits):
+    """fit hands train_deep the state's tip width: with --reconstruct tips the validation recon term is
+    over the tips (now and D earlier) alone, so it is smaller than the same net's term over the state."""
+    from dkmpc_model.models.state import with_state
+    from dkmpc_model.training.deep import reconstructed_features
+    from dkmpc_model.training.pipeline import StateChoice
+    train, val, _ = (with_state(s, 1, 2) for s in sim_splits)
+    small = NetConfig(n_z=6, encoder_widths=(16,), decoder_widths=(16,))
+    runs = {}
+    for rec in ('state', 'tips'):
+        model, info, history = fit('deep', train, val, TrainConfig(epochs=1, m=2, threads=1, net=small, reconstruct=rec),
+                                   state=StateChoice(1, 2, None), progress=False, log=lambda *a: None)
+        runs[rec] = history[-1]
+        assert info['config']['reconstruct'] == rec
+    assert reconstructed_features('tips', 6, train.n_x) == 6 and train.n_x == 6 + 18
+    assert runs['tips']['val_recon'] < runs['state']['val_recon']
+    with pytest.raises(ValueError, match='tip width'):
+        train_deep(train, val, train.fit_scalers(), TrainConfig(epochs=1, m=2, threads=1, net=small, reconstruct='tips'))

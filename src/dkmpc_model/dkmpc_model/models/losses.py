@@ -12,6 +12,9 @@ the paper's ||.||_2^2), averaged over the samples of the batch. On a batch of wi
 - ``decoded`` (not in the paper): ||x_{k+j} - phi^-1(z_hat_j)||^2 averaged over j = 1..m. The
   latent-only terms can be driven to zero by shrinking the latent scale without the model
   predicting well (koopman-notes.md); this term measures the prediction where it matters;
+- with ``reconstructed`` (``train --reconstruct tips``), recon and decoded weigh the tips alone, not
+  the past inputs a longer state holds: a latent of 32 cannot give back 8 past inputs of 9 channels,
+  and the tips are all the MPC reads of it (its linear tip readout);
 - ``l2``      (lambda4 ||W||^2): the sum of squares of the encoder and decoder weight matrices
   (not the biases, not A and B: shrinking A would bias the dynamics towards zero).
 
@@ -56,21 +59,24 @@ def l2_penalty(weights):
     return sum((w ** 2).sum() for w in weights)
 
 
-def koopman_losses(net, Xw, Uw, weights=None, decoded_feature_weights=None):
+def koopman_losses(net, Xw, Uw, weights=None, decoded_feature_weights=None, reconstructed=None):
     """All terms and the weighted total, as a dict of scalar tensors.
 
     Xw: (b, m+1, n_x), Uw: (b, m, n_u), normalised. Terms with weight 0 are still computed
     (they are reported), except the decoded one, which is skipped to save the decoder passes.
+    reconstructed: recon and decoded weigh only the state's first features (the tips; None: all of
+    them); decoded_feature_weights, if given, has that many entries.
     """
     w = weights or LossWeights()
+    k = reconstructed
     Z = net.encode(Xw)                                   # (b, m+1, n_z)
-    out = {'recon': recon_loss(Xw[:, 0], net.decode(Z[:, 0]))}
+    out = {'recon': recon_loss(Xw[:, 0, :k], net.decode(Z[:, 0])[..., :k])}
     one_step = net.step(Z[:, :-1], Uw)                   # (b, m, n_z): A z_j + B u_j
     out['linear'] = linear_loss(Z[:, 1:], one_step)
     Z_hat = net.rollout(Z[:, 0], Uw)                     # (b, m, n_z)
     out['pred'] = pred_loss(Z[:, -1], Z_hat[:, -1])
     if w.decoded:
-        err2 = (Xw[:, 1:] - net.decode(Z_hat)) ** 2
+        err2 = (Xw[:, 1:, :k] - net.decode(Z_hat)[..., :k]) ** 2
         if decoded_feature_weights is not None:
             err2 = err2 * decoded_feature_weights
         out['decoded'] = err2.sum(dim=-1).mean()

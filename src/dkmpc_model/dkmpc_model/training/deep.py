@@ -54,6 +54,7 @@ class TrainConfig:
     time_limit_s: float = 0.0       # 0: none; else stop before an epoch that would end past it
     warn_after_s: float = 300.0     # say once that training runs past the 5-minute budget
     decoded_metric: str = 'normalised'   # 'normalised' | 'physical' (weights by squared ranges)
+    reconstruct: str = 'state'      # 'state' | 'tips': what recon and decoded weigh (losses.py)
     weights: LossWeights = field(default_factory=LossWeights)
     net: NetConfig = field(default_factory=NetConfig)
 
@@ -91,25 +92,41 @@ def normalise_windows(scalers, Xw, Uw):
             torch.from_numpy(u_scaler.transform(Uw).astype(np.float32)))
 
 
-def decoded_weights(metric, x_scaler):
-    """Per-feature weights of the decoded term: None (normalised units) or, for 'physical', the
-    squared half-ranges over their mean, so the term is the Euclidean tip error (rescaled)."""
+RECONSTRUCT = ('state', 'tips')
+
+
+def reconstructed_features(reconstruct, tip_width, n_x):
+    """How many of the state's first features recon and decoded weigh: None (all) for 'state', the
+    tips' (tip_width: the state's tips, newest first, come first) for 'tips'."""
+    if reconstruct not in RECONSTRUCT:
+        raise ValueError(f"reconstruct must be one of {', '.join(RECONSTRUCT)}, got {reconstruct!r}")
+    if reconstruct == 'tips' and not tip_width:
+        raise ValueError("reconstruct 'tips' needs the state's tip width (train_deep's tip_width)")
+    if reconstruct == 'state' or tip_width >= n_x:
+        return None
+    return int(tip_width)
+
+
+def decoded_weights(metric, x_scaler, k=None):
+    """Per-feature weights of the decoded term over the first k features (None: all): None (normalised
+    units) or, for 'physical', the squared half-ranges over their mean, so the term is the Euclidean
+    tip error (rescaled)."""
     if metric == 'normalised':
         return None
     if metric != 'physical':
         raise ValueError(f"decoded_metric must be 'normalised' or 'physical', got {metric!r}")
-    half2 = x_scaler.half_range ** 2
+    half2 = x_scaler.half_range[:k] ** 2
     return torch.tensor(half2 / half2.mean(), dtype=torch.float32)
 
 
 @torch.no_grad()
-def evaluate(net, Xw, Uw, weights, batch=4096, fw=None):
+def evaluate(net, Xw, Uw, weights, batch=4096, fw=None, reconstructed=None):
     """Mean of every loss term over windows (tensors), weighted by batch size."""
     net.eval()
     sums = dict.fromkeys(TERMS, 0.0)
     n = len(Xw)
     for s in range(0, n, batch):
-        out = koopman_losses(net, Xw[s:s + batch], Uw[s:s + batch], weights, fw)
+        out = koopman_losses(net, Xw[s:s + batch], Uw[s:s + batch], weights, fw, reconstructed)
         k = len(Xw[s:s + batch])
         for t in TERMS:
             sums[t] += float(out[t]) * k
@@ -140,17 +157,18 @@ def denormals_flushed():
         torch.set_flush_denormal(was)
 
 
-def train_deep(train, val, scalers, config=None, progress=True, log=print, device='cpu'):
+def train_deep(train, val, scalers, config=None, progress=True, log=print, device='cpu', tip_width=None):
     """Train on `train`, early-stop on `val`. scalers: (x, u) scaling.MinMaxScaler fitted on the
     training split (train.fit_scalers()). device: 'cpu' or 'cuda' (device.resolve_device); the returned
-    network is on the CPU either way. Returns TrainResult."""
+    network is on the CPU either way. tip_width: the state's tip features (its first), which
+    ``reconstruct: tips`` weighs alone. Returns TrainResult."""
     # As the losses fall, gradients reach denormal floats, which x86 CPUs compute up to 4x
     # slower (measured: epochs went from 3 s to 12 s after epoch 7); flush them to zero.
     with denormals_flushed():
-        return _train_deep(train, val, scalers, config, progress, log, device)
+        return _train_deep(train, val, scalers, config, progress, log, device, tip_width)
 
 
-def _train_deep(train, val, scalers, config, progress, log, device):
+def _train_deep(train, val, scalers, config, progress, log, device, tip_width):
     cfg = copy.deepcopy(config or TrainConfig())
     torch.manual_seed(cfg.seed)
     if cfg.threads:
@@ -160,7 +178,8 @@ def _train_deep(train, val, scalers, config, progress, log, device):
     net_cfg = NetConfig(**dict(asdict(cfg.net), n_x=Xtr.shape[-1], n_u=Utr.shape[-1]))
     cfg.net = net_cfg
     net = DeepKoopman(net_cfg)      # initialised on the CPU: the same weights for a seed on any device
-    fw = decoded_weights(cfg.decoded_metric, scalers[0])
+    rec = reconstructed_features(cfg.reconstruct, tip_width, net_cfg.n_x)
+    fw = decoded_weights(cfg.decoded_metric, scalers[0], rec)
     if device != 'cpu':
         net = net.to(device)
         Xtr, Utr, Xva, Uva = (t.to(device) for t in (Xtr, Utr, Xva, Uva))
@@ -199,7 +218,7 @@ def _train_deep(train, val, scalers, config, progress, log, device):
                 for g in opt.param_groups:
                     g['lr'] = cosine_lr((epoch - 1) * n_batches + i)
             idx = perm[i * cfg.batch_size:(i + 1) * cfg.batch_size]
-            out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights, fw)
+            out = koopman_losses(net, Xtr[idx], Utr[idx], cfg.weights, fw, rec)
             opt.zero_grad(set_to_none=True)
             out['total'].backward()
             opt.step()
@@ -211,7 +230,7 @@ def _train_deep(train, val, scalers, config, progress, log, device):
                                 pred=f"{running['pred'] / k:.1e}", dec=f"{running['decoded'] / k:.1e}",
                                 refresh=False)
         train_terms = {t: v / n_batches for t, v in running.items()}
-        val_terms = evaluate(net, Xva, Uva, cfg.weights, fw=fw)
+        val_terms = evaluate(net, Xva, Uva, cfg.weights, fw=fw, reconstructed=rec)
         score = val_terms['total'] - cfg.weights.l2 * val_terms['l2']   # the data terms
         elapsed = time.monotonic() - t0
         history.append({'epoch': epoch, 'time_s': elapsed, 'lr': opt.param_groups[0]['lr'],

@@ -90,7 +90,8 @@ def fit(kind, train, val, config=None, state=PAPER_STATE, device='cpu', progress
         from . import deep
         cfg = config or deep.TrainConfig()
         dev = resolve_device(device)
-        result = deep.train_deep(train, val, (x_scaler, u_scaler), cfg, progress, log, device=dev)
+        result = deep.train_deep(train, val, (x_scaler, u_scaler), cfg, progress, log, device=dev,
+                                 tip_width=(D + 1) * meta['n_tip'])
         history = result.history
         info = {'seconds': result.seconds, 'best_epoch': result.best_epoch, 'stopped': result.stopped, 'device': dev,
                 'cpu_kernels': cpu_kernels.torch_in_effect(),
