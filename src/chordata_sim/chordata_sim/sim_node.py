@@ -74,6 +74,13 @@ def clock_steps_ns(clock_ns, sim_ns, period_ns):
     return list(range(first, period_start + 1, period_ns))
 
 
+def stream_qos(tracker_rate_hz, rtf):
+    """The tip's and the pressure state's writers: a second of wall-clock history at the rate they are
+    written, rtf times the tracker's above real time (STREAM_OUT's 20 samples were 0.1 s at factor 10,
+    too short for a loaded recorder's repair: qos.stream_out)."""
+    return qos.stream_out(tracker_rate_hz * max(1.0, rtf))
+
+
 def tick_period_s(tracker_period_s, rtf):
     """Wall seconds between ticks: at most MAX_TICK_S, and above real time a whole fraction of a tracker
     period's wall time, so that each period starts between the same two ticks of its cycle."""
@@ -84,8 +91,8 @@ def tick_period_s(tracker_period_s, rtf):
 
 
 class SimNode(Node):
-    def __init__(self):
-        super().__init__('chordata_sim')
+    def __init__(self, **kwargs):
+        super().__init__('chordata_sim', **kwargs)
         p = self.p = declare_settings(self, SimNodeSettings, last=False)
         base = SimConfig.from_yaml(p.config_file) if p.config_file else SimConfig()
         self.cfg = declare_settings(self, SimConfig, defaults=base).validate('chordata_sim')
@@ -99,8 +106,9 @@ class SimNode(Node):
         self.good_commands = 0
         self.last_reject = ''
         self.status = 'vented: no command yet'
-        self.pub_tip = self.create_publisher(PointStamped, p.tip_topic, qos.STREAM_OUT)
-        self.pub_state = self.create_publisher(PressureState, p.state_topic, qos.STREAM_OUT)
+        stream = stream_qos(self.cfg.tracker.rate_hz, self.rtf)
+        self.pub_tip = self.create_publisher(PointStamped, p.tip_topic, stream)
+        self.pub_state = self.create_publisher(PressureState, p.state_topic, stream)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, CLOCK_BURST) if self.rtf > 1.0 else None
         self.pub_markers = self.create_publisher(MarkerArray, p.marker_topic, 1) if p.publish_markers else None

@@ -10,7 +10,8 @@ different profiles on purpose; a reliable writer matches best-effort and reliabl
   instead of Fast DDS's 3 s, well inside the 1 s of history.  A faster writer takes
   stream_out(rate_hz), the same 1 s at its rate: the valves' state (50 Hz ticks and a write per
   command) kept 20 samples, 0.29 s, and a repair that took 0.3 s on a loaded host with 2 % loss
-  came after its sample had left the history (the control host's recorder missed it).
+  came after its sample had left the history (the control host's recorder missed it); the
+  simulator's tip and state above real time (factor 10: 200 a wall second, chordata_sim.sim_node).
 - STREAM_IN (a reader that acts on the newest sample: the controller's tip and pressure state, the
   valves' and the simulator's commands): best effort, depth 5.  A lost sample is replaced by the
   next one 50 ms later; a reliable reader would hold every later sample back until the lost one is
