@@ -10,6 +10,8 @@ so every 50 ms of simulated time has one tip: a gap is a lost message), fallback
 
     ./dkmpc bench soak [--model M.npz] [--sim-hours 1] [--rtf 10] [--out DIR] [--json FILE]
                        [--mpc-fifo-priority N]   (the mpc under `chrt -f N`: SCHED_FIFO, needs root)
+                       [--mpc-cpu N]             (the mpc alone on core N, every other process on the
+                                                  other cores: `taskset -c`)
 """
 import argparse
 import csv
@@ -97,7 +99,13 @@ def main(argv=None):
     ap.add_argument('--json', default=None, help='also write the report here')
     ap.add_argument('--mpc-fifo-priority', type=int, default=0,
                     help='run the mpc under chrt -f N (SCHED_FIFO real-time priority, 1-99; 0: the default scheduler)')
+    ap.add_argument('--mpc-cpu', type=int, default=None,
+                    help='run the mpc alone on this core and every other process of the graph on the others '
+                    '(taskset -c; default: the scheduler places them)')
     args = ap.parse_args(argv)
+    cores = sorted(os.sched_getaffinity(0))
+    if args.mpc_cpu is not None and (args.mpc_cpu not in cores or len(cores) < 2):
+        raise SystemExit(f'soak: --mpc-cpu {args.mpc_cpu}: needs one of the cores {cores} and another to spare')
     args.model = args.model or default_model()
     import graph_bags
 
@@ -112,6 +120,9 @@ def main(argv=None):
     def start(key, pkg, exe, *a):
         log = out / f'{key}.log'
         rt = ['chrt', '-f', str(args.mpc_fifo_priority)] if key == 'mpc' and args.mpc_fifo_priority else []
+        if args.mpc_cpu is not None:
+            mine = [args.mpc_cpu] if key == 'mpc' else [c for c in cores if c != args.mpc_cpu]
+            rt = ['taskset', '-c', ','.join(map(str, mine)), *rt]
         procs[key] = Process([*rt, executable_path(pkg, exe), *a], log, env)
 
     sim_time = ['--ros-args', '-p', 'use_sim_time:=true']
@@ -187,6 +198,7 @@ def analyse(bag, wall, args, mem0, mem1, alive):
     return {
         'sim_time_s': round(sim_span, 1), 'wall_s': round(wall, 1),
         'real_time_factor_held': round(sim_span / wall, 2) if wall else None, 'target_rtf': args.rtf,
+        'mpc_cpu': args.mpc_cpu, 'mpc_fifo_priority': args.mpc_fifo_priority,
         'commands_per_sim_s': round(len(cmds) / sim_span, 2) if sim_span else None,
         'commands_per_wall_s': round(len(cmds) / cmd_wall, 1) if cmd_wall else None,
         'step_p99_ms': round(float(np.percentile(steps_ms[planning], 99)), 2) if planning.any() else None,

@@ -116,6 +116,11 @@ class TrackerConfig:
                              0.0, 0.9, '')
     dropout_mean_frames: float = _p(1.5, 'mean length of a dropout in frames (geometric)',
                                     1.0, 100.0, 'frames')
+    stall_rate: float = _p(0.0, 'probability that a frame starts a stall of the delivery (a starved '
+                           'driver or host): that frame and the next ones come late and together, in order; '
+                           '0: none', 0.0, 1.0, '', estimate=False)
+    stall_max_frames: int = _p(3, 'a stall holds its first frame back 1 to this many periods (uniform), '
+                               'each later frame one period less', 1, 100, 'frames', estimate=False)
     bias_m: list = _p(
         [0.0, 0.0, 0.0], 'constant calibration error added to every reported tip sample (x, y, z '
         'in chordata_base), after the true tip and before the noise; 0: a calibrated tracker',

@@ -73,6 +73,7 @@ class Simulator:
         self.plant.reset(seed)
         self.tracker.reset(seed)
         self._pending = deque()
+        self._last_due = 0                 # the latest delivery time given (ns): delivery in order
         self._next_frame_ns = 0
         self.stats = dict(frames=0, dropouts=0, commands=0, clamped=0, clamped_channels=0,
                           rejected=0, substeps=0)
@@ -111,11 +112,16 @@ class Simulator:
         while self._next_frame_ns <= self.plant.t_ns:
             stamp_ns = self._next_frame_ns
             s = self.tracker.sample(stamp_ns / NS)
+            # a stall holds the delivery back; frames are delivered in the order measured
+            due = stamp_ns + self.latency_ns + self.tracker.stall_frames() * self.period_ns
+            due = self._last_due = max(due, self._last_due)
             self.stats['frames'] += 1
             if s is None:
                 self.stats['dropouts'] += 1
             else:
-                self._pending.append((stamp_ns + self.latency_ns, s))
+                if due != stamp_ns + self.latency_ns:
+                    s = s._replace(available=due / NS)
+                self._pending.append((due, s))
             self._next_frame_ns += self.period_ns
 
     # -- state ---------------------------------------------------------------------------------

@@ -23,7 +23,10 @@ class Tracker:
     whether or not it is dropped, so one seed gives the same noise sequence whatever happens.
     Dropouts: a frame starts one with probability ``dropout_rate``; a dropout lasts a
     geometric number of frames with mean ``dropout_mean_frames``.  Every reported position is
-    the true tip plus ``bias_m`` (a calibration error, constant) plus the noise.
+    the true tip plus ``bias_m`` (a calibration error, constant) plus the noise.  Stalls
+    (``stall_frames``, from a stream of their own, so that they change no noise or dropout): a frame
+    starts one with probability ``stall_rate``; its delivery is held 1 to ``stall_max_frames``
+    periods, each later frame one period less, which delivers them late and together.
     """
 
     def __init__(self, config: TrackerConfig, source: Callable[[], np.ndarray], seed=0):
@@ -35,15 +38,31 @@ class Tracker:
         self.latency = float(config.latency_s)
         self.p_start = float(config.dropout_rate)
         self.p_continue = 1.0 - 1.0 / float(config.dropout_mean_frames)
+        self.stall_rate = float(config.stall_rate)
+        self.stall_max = int(config.stall_max_frames)
         self.reset(seed)
 
     def reset(self, seed=None):
         if seed is not None or not hasattr(self, '_rng'):
             self._rng = np.random.default_rng(np.random.SeedSequence(
                 [0 if seed is None else int(seed), 2]))
+            self._stall_rng = np.random.default_rng(np.random.SeedSequence(
+                [0 if seed is None else int(seed), 3]))
         self._in_dropout = False
+        self._stall = 0
         self.frames = 0
         self.dropouts = 0
+        self.stalls = 0
+
+    def stall_frames(self) -> int:
+        """The periods this frame's delivery is held back (0 but in a stall); once per frame."""
+        u = self._stall_rng.random()
+        k = int(self._stall_rng.integers(1, self.stall_max + 1))
+        if u < self.stall_rate:
+            self._stall = k
+            self.stalls += 1
+        held, self._stall = self._stall, max(self._stall - 1, 0)
+        return held
 
     def sample(self, t) -> TipSample | None:
         """The frame measured at time t, or None if the marker is not seen in it."""

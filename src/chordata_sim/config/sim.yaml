@@ -105,6 +105,12 @@
       dropout_rate: 0.01
       # mean length of a dropout in frames (geometric) [frames]
       dropout_mean_frames: 1.5
+      # probability that a frame starts a stall of the delivery (a starved driver or host): that
+      # frame and the next ones come late and together, in order; 0: none
+      stall_rate: 0.0
+      # a stall holds its first frame back 1 to this many periods (uniform), each later frame one
+      # period less [frames]
+      stall_max_frames: 3
       # constant calibration error added to every reported tip sample (x, y, z in chordata_base),
       # after the true tip and before the noise; 0: a calibrated tracker [m]
       bias_m: [0.0, 0.0, 0.0]

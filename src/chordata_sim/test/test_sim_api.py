@@ -68,6 +68,37 @@ def test_samples_every_period_with_latency(sim):
     assert sim.stats['frames'] == 41
 
 
+def test_tracker_stalls_deliver_frames_late_together_and_in_order_and_change_nothing_else():
+    """tracker.stall_rate: a stalled frame and the next ones come late (1 to stall_max_frames periods, each
+    later frame one less), all of them, in the order measured, with the same stamps, noise and dropouts
+    as without stalls (their own random stream)."""
+    def run(**tracker):
+        cfg = SimConfig()
+        for k, v in tracker.items():
+            setattr(cfg.tracker, k, v)
+        sim = Simulator(cfg, seed=4)
+        sim.command(np.full(9, 20.0))
+        got = []
+        for _ in range(400):
+            got += [(s, sim.t) for s in sim.advance(0.05)]
+        return got, sim
+    plain, _ = run()
+    stalled, sim = run(stall_rate=0.3, stall_max_frames=4)
+    n = min(len(plain), len(stalled)) - 5                   # the last ones may still be held back
+    assert [s.stamp for s, _ in stalled[:n]] == [s.stamp for s, _ in plain[:n]]
+    assert np.array_equal([s.position for s, _ in stalled[:n]], [s.position for s, _ in plain[:n]])
+    late = np.array([s.available - s.stamp - 0.05 for s, _ in stalled[:n]])
+    assert np.all(late > -1e-9) and np.all(late < 4 * 0.05 + 1e-9)
+    assert 0.2 < np.mean(late > 1e-9) < 0.9 and np.max(late) > 3 * 0.05 - 1e-9
+    arrivals = np.array([s.available for s, _ in stalled])
+    assert np.all(np.diff(arrivals) >= -1e-12)              # in order (to the float rounding of a stamp)
+    assert any(np.sum(np.isclose(arrivals, a)) >= 3 for a in arrivals)     # several delivered together
+    assert all(s.available <= t + 1e-9 for s, t in stalled)                # never before it is due
+    assert sim.tracker.stalls > 50
+    again, _ = run(stall_rate=0.3, stall_max_frames=4)
+    assert [s.available for s, _ in again] == [s.available for s, _ in stalled]
+
+
 def test_advance_chunking_does_not_change_samples():
     a, b = Simulator(seed=5), Simulator(seed=5)
     p = np.linspace(0, 40, 9)

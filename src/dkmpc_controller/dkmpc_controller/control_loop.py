@@ -226,12 +226,19 @@ class ControlLoop:
         # A pose planned on before (a dropped tracker frame): the state is as of that pose, and the
         # inputs sent since are predicted over, as for latency (and it is not a new history sample).
         self._stale = self._stale + 1 if stamp == self._planned_stamp else 0
-        self._planned_stamp = stamp
+        previous, self._planned_stamp = self._planned_stamp, stamp
+        since = None
         if self.delay_source == 'stamps':
             delay = alignment.inputs_sent_since(self.sent, stamp)
+            if self._stale == 0 and previous is not None:
+                # the model steps between the two poses, by their stamps: a pose delivered late, after
+                # ticks without one, follows the previous by fewer periods than ticks (a starved tracker
+                # or simulator); the estimator predicts over that many (alignment.periods_between)
+                since = alignment.periods_between(previous, stamp, self.dt)
         else:
             delay = self.delay_steps + self._stale
-        u, info = self.mpc.step(x, refs, ref_now=ref_now, pressure=pressure, delay=delay, fresh=self._stale == 0)
+        u, info = self.mpc.step(x, refs, ref_now=ref_now, pressure=pressure, delay=delay, fresh=self._stale == 0,
+                                since_previous=since)
         self._sent(now_s, u)
         self.planning = True
         self.last_cmd = u

@@ -187,7 +187,27 @@ class KalmanEstimator:
                              f'{tuning.disturbance} ({e})') from None
         S = self.Ca @ P @ self.Ca.T + Va
         self.L = np.linalg.solve(S, self.Ca @ P).T            # (n_z + n_d, n_z + n_tip)
+        self._Wa, self._Va = Wa, Va
+        self._P_post = P - self.L @ self.Ca @ P               # the steady state's covariance after a correction
+        self._gains = {1: self.L}
         self.reset()
+
+    def gain(self, n):
+        """The Kalman gain for a measurement n >= 1 predictions after the previous one (a dropped frame,
+        ticks without a new pose): the steady state's covariance predicted over n steps.  The steady-state
+        gain L is for n = 1 alone: after a gap of 2-4 steps it grew the estimate's error (the spectral
+        radius of (I - L C) A^n was 1.03, 2.1 and 2.4 on the demo's model) and a run of such gaps made
+        the estimate diverge (a soak on a starved core: docs/results.md, "The observer after a gap")."""
+        n = max(int(n), 1)
+        L = self._gains.get(n)
+        if L is None:
+            P = self._P_post
+            for _ in range(n):
+                P = self.Aa @ P @ self.Aa.T + self._Wa
+            P = 0.5 * (P + P.T)
+            S = self.Ca @ P @ self.Ca.T + self._Va
+            L = self._gains[n] = np.linalg.solve(S, self.Ca @ P).T
+        return L
 
     def reset(self):
         self.x = None
@@ -204,7 +224,7 @@ class KalmanEstimator:
             for u in before:              # predict over the samples since the previous measurement
                 x = self.Aa @ x + self.Ba @ u
             innov = np.concatenate([z_m, y_m]) - self.Ca @ x
-            self.x = x + self.L @ innov
+            self.x = x + self.gain(len(before)) @ innov
         z, d = self.x[:n_z], self.x[n_z:]
         d_lat = self.Bd @ d
         return Estimate(z.copy(), rollout(self.A, self.B, z, after, d_lat), d_latent=d_lat,

@@ -331,7 +331,7 @@ class LeanStep:
             xa = g['e']
             for u in before:
                 xa = est.Aa @ xa + est.Ba @ u
-            return xa + est.L @ (np.vstack([zm, ym]) - est.Ca @ xa)
+            return xa + est.gain(len(before)) @ (np.vstack([zm, ym]) - est.Ca @ xa)
         if self.mode == 'latent':
             d, z_prev = g['e'][:nz], g['e'][nz:]
             if fresh:                                   # here: the filter has a previous latent
@@ -416,7 +416,7 @@ class LeanStep:
     def step(self, mpc, x, R, r_now, delay, fresh, pressure, reach, u_prev, info, t0):
         """One planning step (a finite tip, the inputs checked by KoopmanMPC.step) -> (U, u_kpa, status)."""
         est, buf = self.est, mpc.buffer
-        n_new = mpc._stale + 1
+        n_new = mpc._n_new
         mpc._stale = 0 if fresh else mpc._stale + 1
         mode = self.mode
         if mode == 'kalman':

@@ -426,6 +426,7 @@ class KoopmanMPC:
         self.state = _State()
         self.estimator.reset()
         self._stale = 0          # poses planned on again since the last fresh one
+        self._n_new = 1          # this step's inputs since the previous fresh pose (step)
 
     # -- helpers ---------------------------------------------------------------------------------
     def _refs(self, ref_points, check_finite=True):
@@ -514,7 +515,7 @@ class KoopmanMPC:
     def needs_pressure(self):
         return self.n_pressure > 0
 
-    def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None, fresh=True):
+    def step(self, x_tip, ref_points, ref_now=None, pressure=None, delay=None, fresh=True, since_previous=None):
         """One control step -> (u_kpa (n_u,), StepReport): the estimator (measure, estimate), the
         target calculation (lifted_targets) and the QP (solve), composed (folded: the lean step,
         lean.py, where it serves).
@@ -525,7 +526,10 @@ class KoopmanMPC:
         with the pose, for a model whose state has them (required then).  delay: how many of the
         inputs already sent were sent at or after the measurement (ControlLoop counts them from the
         stamps); default delay_steps.  fresh: False for a pose already planned on (a dropped tracker
-        frame): it is not appended to the tip history again.
+        frame): it is not appended to the tip history again.  since_previous: for a fresh pose, how many
+        inputs were sent between the previous fresh pose's stamp and this one's, which the estimator
+        predicts over (ControlLoop counts them from the stamps: a pose delivered late after ticks
+        without one follows the previous by fewer inputs than ticks); default: the ticks since then.
         """
         t0 = time.perf_counter()
         R = self._refs(ref_points, check_finite=False)
@@ -545,6 +549,8 @@ class KoopmanMPC:
                 raise ValueError(f'pressure: expected ({self.n_pressure},) kPa, got {pressure.shape}')
         delay = self.cfg.delay_steps if delay is None else int(delay)
         delay = min(max(delay, 0), len(self.buffer.inputs) - 1)
+        # the inputs between the previous fresh pose and this one (estimate, lean.py)
+        self._n_new = max(int(since_previous), 1) if fresh and since_previous is not None else self._stale + 1
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
         dx = x - r_now
         e2 = float(dx.dot(dx))              # |x - r_now|^2: finite only if x is (np.linalg.norm's sum)
@@ -556,7 +562,7 @@ class KoopmanMPC:
         if not finite or (self.n_pressure and not np.isfinite(pressure).all()):
             held = self._held(self._shifted_plan(), 'non-finite tip' if not finite else 'no finite pressure state')
             U, u_kpa, status = held.U, held.u_kpa, held.status
-        elif self.lean is not None and self.lean.usable(self, self._stale + 1, delay):
+        elif self.lean is not None and self.lean.usable(self, self._n_new, delay):
             U, u_kpa, status = self.lean.step(self, x, R, r_now, delay, fresh, pressure, reach, u_prev, info, t0)
         else:
             plan = self._general_step(x, R, r_now, pressure, delay, fresh, reach, u_prev, info, t0)
@@ -603,7 +609,7 @@ class KoopmanMPC:
     def estimate(self, z_m, y_m, delay, fresh, reach, tip_err_m):
         """The measurement through the estimator (offset_free): an Estimate with the lifted state the
         plan starts from (predicted over the inputs sent after the measurement) and the disturbance."""
-        n_new = self._stale + 1       # samples since the previous fresh one (dropped frames between)
+        n_new = self._n_new           # inputs since the previous fresh pose (dropped frames, late poses)
         self._stale = 0 if fresh else self._stale + 1
         before = self._norm_u(self.buffer.inputs_before(delay, n_new)[::-1])
         after = self._norm_u(self.buffer.inputs_after(delay))

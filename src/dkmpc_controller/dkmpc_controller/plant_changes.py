@@ -52,6 +52,10 @@ PLANT_CHANGES = (
     PlantChange('latency', 'latency 80 ms + dead time 40 ms',
                 lambda c: {'tracker.latency_s': 0.08, 'pneumatics.dead_time_s': 0.04}),
     PlantChange('tip_offset', 'tip offset 3 mm (x)', lambda c: {'tracker.bias_m': list(TIP_OFFSET_M)}),
+    # a starved tracker driver or host: poses late and in bursts (tracker.stall_*; the observer's gain
+    # after a gap, docs/results.md "The observer after a gap")
+    PlantChange('stalls', 'tracker stalls (30 % of frames, up to 4 frames late)',
+                lambda c: {'tracker.stall_rate': 0.3, 'tracker.stall_max_frames': 4}),
 )
 BY_NAME = {c.name: c for c in PLANT_CHANGES}
 

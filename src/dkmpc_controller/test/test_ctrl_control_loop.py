@@ -155,3 +155,33 @@ def test_a_channel_count_mismatch_sends_nothing():
                                     'wrong model or command topic at training?')
     loop.on_channels(9)
     assert loop.tick(0.1)[1].status.text() == 'solved'
+
+
+def test_a_pose_delivered_late_is_predicted_over_the_periods_between_the_stamps_not_the_ticks():
+    """A starved tracker (or simulator faster than real time) delivers a pose after ticks without one:
+    the estimator predicts from the previous pose over the periods between their stamps, while the
+    inputs sent since the new pose's stamp are the latency.  A dropped frame is two periods."""
+    loop, m = make_loop(delay_source='stamps')
+    calls = []
+    step = loop.mpc.step
+
+    def spy(*a, **kw):
+        calls.append((kw['delay'], kw['fresh'], kw['since_previous']))
+        return step(*a, **kw)
+    loop.mpc.step = spy
+    x = m.denormalize_x(np.zeros(3))
+    loop.on_reference(ReferenceTrack([0.0], [x]))
+    t = [0.05 * k for k in range(12)]
+    loop.on_pose(t[0], x, t[1])
+    loop.tick(t[1])                          # the first pose: nothing before it, nothing sent yet
+    loop.on_pose(t[1], x, t[2])
+    loop.tick(t[2])                          # the usual: one period, the command at t[1] is the latency
+    loop.tick(t[3])
+    loop.tick(t[4])                          # no new pose: planned on again
+    loop.on_pose(t[2], x, t[5])
+    loop.tick(t[5])                          # late: one period after the previous, 3 commands since
+    loop.tick(t[6])
+    loop.on_pose(t[5], x, t[7])
+    loop.tick(t[7])                          # the poses of t[3], t[4] dropped: three periods
+    assert calls == [(0, True, None), (1, True, 1), (2, False, None), (3, False, None), (3, True, 1),
+                     (4, False, None), (2, True, 3)]

@@ -71,6 +71,22 @@ def test_the_kalman_gain_is_a_stable_observer_and_detectability_is_checked():
         KalmanEstimator(A, B, 3, W, V, ObserverTuning('everything'))
 
 
+def test_the_gain_after_a_gap_keeps_the_observer_stable_where_the_steady_state_gain_does_not(small_models):
+    """A correction n predictions after the previous one (dropped frames, a pose delivered late) takes
+    the gain of the steady state's covariance predicted over n steps.  On a trained model the steady-state
+    gain alone grows the estimate's error after a gap of several steps (on the demo's model the spectral
+    radius of (I - L C) A^n was 1.03, 2.1 and 2.4 for n = 2, 3, 4); with gain(n) every n is stable but for
+    the disturbance's integrator (1 to rounding)."""
+    from dkmpc_model.models.koopman_model import load_model
+    est = KoopmanMPC(load_model(small_models['deep']), MPCConfig()).estimator
+    assert est.gain(1) is est.L
+    Aa, Ca, eye = est.Aa, est.Ca, np.eye(len(est.Aa))
+    for n in range(1, 9):
+        error = (eye - est.gain(n) @ Ca) @ np.linalg.matrix_power(Aa, n)
+        assert max(abs(np.linalg.eigvals(error))) < 1.0 + 1e-6, n
+    assert est.gain(3) is est.gain(3)                  # made once
+
+
 def test_the_latency_rollout_starts_the_plan_after_the_inputs_sent_since():
     m = FakeKoopmanModel(n_z=4, seed=3)
     est = KalmanEstimator(m.A, m.B, 3, 1e-4 * np.eye(4), 1e-5 * np.eye(4), ObserverTuning('output'))

@@ -129,7 +129,8 @@ def test_every_plant_change_builds_its_simulator():
               'damping': {('arm', 'damping_ratio'): 0.075},
               'valves': {('pneumatics', 'tau_fill_s'): 0.18, ('pneumatics', 'tau_vent_s'): 0.24},
               'latency': {('tracker', 'latency_s'): 0.08, ('pneumatics', 'dead_time_s'): 0.04},
-              'tip_offset': {('tracker', 'bias_m'): [0.003, 0.0, 0.0]}}
+              'tip_offset': {('tracker', 'bias_m'): [0.003, 0.0, 0.0]},
+              'stalls': {('tracker', 'stall_rate'): 0.3, ('tracker', 'stall_max_frames'): 4}}
     assert [c.name for c in plant_changes.PLANT_CHANGES] == list(expect)
     base = SimConfig().to_dict()
     for change in plant_changes.PLANT_CHANGES:
@@ -160,7 +161,8 @@ def test_plant_changes_run_each_changed_plant_and_compare_to_nominal(tmp_path, c
     for r in rows[1:]:                           # every change was applied: another plant, another run
         assert r['plant_overrides'] and r['mean_error_mm'] != nominal, r['plant_change']
         assert r['ratio_mean_error'] == pytest.approx(r['mean_error_mm'] / nominal)
-    assert rows[-1]['plant_overrides'] == {'tracker.bias_m': [0.003, 0.0, 0.0]}
+    assert rows[-2]['plant_overrides'] == {'tracker.bias_m': [0.003, 0.0, 0.0]}
+    assert rows[-1]['plant_overrides'] == {'tracker.stall_rate': 0.3, 'tracker.stall_max_frames': 4}
     assert (tmp_path / 'o' / 'plant_changes.md').read_text().count('| K-MPC |') == len(PLANT_CHANGES)
     assert (tmp_path / 'o' / 'tip_offset' / 'series' / 'K-MPC_short.csv').exists()
     # the same seed gives the same table (in-process, no wall clock)

@@ -60,8 +60,9 @@ def config(mode):
 def record(model, cfg, seconds=8.0, seed=3):
     """A closed loop on the simulator (the general path driving it), as the calls into the MPC:
     ('step', kwargs) and ('notify', u).  A reference that leaves the reachable set (clipped targets,
-    plans at the bounds), every 9th tracker frame dropped (a stale pose planned on again), and a
-    second without poses (hold, then planning again)."""
+    plans at the bounds), every 9th tracker frame dropped (a stale pose planned on again), a second
+    without poses (hold, then planning again), and 0.6 s of poses delivered two ticks late (a starved
+    tracker: ticks without a pose, then poses one period apart with the latency of three)."""
     from chordata_sim.simulator import Simulator
     sim = Simulator(seed=seed)
     dt = sim.tracker_period
@@ -83,15 +84,21 @@ def record(model, cfg, seconds=8.0, seed=3):
     path = np.c_[0.06 * np.cos(t), 0.06 * np.sin(t), 0.44 - 0.02 * np.sin(0.5 * t)]
     path[40:50] = [0.3, 0.0, 0.45]                  # beyond the workspace for a while
     loop.on_reference(ReferenceTrack(t, path))
-    frame = 0
+    frame, late = 0, []
     for _ in range(int(seconds / dt)):
         now = sim.t
+        while late and late[0][0] <= now + 1e-9:
+            _, s = late.pop(0)
+            loop.on_pose(s.stamp, s.position, now)
         u, _ = loop.tick(now)
         if u is not None:
             sim.command(u)
         for s in sim.advance(dt):
             frame += 1
             if frame % 9 == 0 or 5.0 <= s.stamp < 6.0:
+                continue
+            if 3.0 <= s.stamp < 3.6:
+                late.append((s.available + 2 * dt, s))
                 continue
             loop.on_pose(s.stamp, s.position, s.available)
     return events
@@ -181,7 +188,9 @@ def test_the_lean_step_is_the_general_step_over_a_recorded_closed_loop(model, re
     kw = [arg for kind, arg in events if kind == 'step']
     reps = [r for _, _, r in general]
     assert any(not k['fresh'] for k in kw) and any(kind == 'notify' for kind, _ in events)
-    assert {k['delay'] for k in kw} >= ({0} if cfg.delay_source == 'fixed' else {1, 2})
+    assert {k['delay'] for k in kw} >= ({0} if cfg.delay_source == 'fixed' else {1, 2, 3})
+    if cfg.delay_source == 'stamps':        # late poses: one period after the previous, three commands since
+        assert any(k['fresh'] and k['since_previous'] == 1 and k['delay'] == 3 for k in kw)
     assert sum(r.fallback for r in reps) == len(fail_at) + 1           # the injected failures, the NaN tip
     lo, hi = KoopmanMPC(model, cfg).lo, KoopmanMPC(model, cfg).hi
     at_bounds = sum(bool(np.any((p <= lo) | (p >= hi))) for _, p, _ in general)

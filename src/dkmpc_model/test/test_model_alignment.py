@@ -54,6 +54,13 @@ def test_the_latency_counts_the_commands_sent_at_or_after_the_stamp():
     assert alignment.inputs_sent_since(sent, 1.05) == 0 and alignment.inputs_sent_since(sent, 0.0) == len(sent)
 
 
+def test_the_model_steps_between_two_samples_are_the_periods_between_their_stamps():
+    assert alignment.periods_between(1.0, 1.05, 0.05) == 1
+    assert alignment.periods_between(1.0, 1.15 + 1e-7, 0.05) == 3          # a float stamp's rounding
+    assert alignment.periods_between(1.0, 1.10 + 0.004, 0.05) == 2         # a tracker's jitter
+    assert alignment.periods_between(1.0, 1.0, 0.05) == 1                  # never fewer than one step
+
+
 def test_online_and_offline_forms_pair_alike_on_random_stamps():
     rng = np.random.default_rng(3)
     cmd = np.sort(rng.integers(0, 2000, 60)) * MS

@@ -92,6 +92,13 @@ def inputs_sent_since(sent_s: Iterable[float], stamp_s: float) -> int:
     return sum(1 for t in sent_s if t >= stamp_s - STAMP_TOLERANCE_S)
 
 
+def periods_between(stamp_prev_s: float, stamp_s: float, period_s: float) -> int:
+    """The model steps from a sample stamped stamp_prev_s to one stamped stamp_s (at least 1): the
+    tracker periods between them, which the controller's estimator predicts over (one step per period,
+    as training's tuples are; ticks without a new sample do not count)."""
+    return max(1, round((stamp_s - stamp_prev_s) / period_s))
+
+
 def paired_pressure(pressures: Sequence[tuple[Any, ...]], stamp_s: float,
                     max_age_s: float) -> NDArray[np.float64] | None:
     """The pressures paired with a sample stamped stamp_s, or None: of (stamp_s, pressures, ...) in the
