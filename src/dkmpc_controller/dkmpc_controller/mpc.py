@@ -426,7 +426,7 @@ class KoopmanMPC:
         self.state = _State()
         self.estimator.reset()
         self._stale = 0          # poses planned on again since the last fresh one
-        self._n_new = 1          # this step's inputs since the previous fresh pose (step)
+        self._n_new = 1          # this step's model steps since the previous fresh pose (step)
 
     # -- helpers ---------------------------------------------------------------------------------
     def _refs(self, ref_points, check_finite=True):
@@ -526,10 +526,10 @@ class KoopmanMPC:
         with the pose, for a model whose state has them (required then).  delay: how many of the
         inputs already sent were sent at or after the measurement (ControlLoop counts them from the
         stamps); default delay_steps.  fresh: False for a pose already planned on (a dropped tracker
-        frame): it is not appended to the tip history again.  since_previous: for a fresh pose, how many
-        inputs were sent between the previous fresh pose's stamp and this one's, which the estimator
-        predicts over (ControlLoop counts them from the stamps: a pose delivered late after ticks
-        without one follows the previous by fewer inputs than ticks); default: the ticks since then.
+        frame): it is not appended to the tip history again.  since_previous: for a fresh pose, the model
+        steps (tracker periods) from the previous fresh pose to this one, which the estimator predicts
+        over (ControlLoop: alignment.periods_between of their stamps; a pose delivered late after ticks
+        without one follows the previous by fewer periods than ticks); default: the ticks since then.
         """
         t0 = time.perf_counter()
         R = self._refs(ref_points, check_finite=False)
@@ -549,7 +549,7 @@ class KoopmanMPC:
                 raise ValueError(f'pressure: expected ({self.n_pressure},) kPa, got {pressure.shape}')
         delay = self.cfg.delay_steps if delay is None else int(delay)
         delay = min(max(delay, 0), len(self.buffer.inputs) - 1)
-        # the inputs between the previous fresh pose and this one (estimate, lean.py)
+        # the model steps from the previous fresh pose to this one (estimate, lean.py)
         self._n_new = max(int(since_previous), 1) if fresh and since_previous is not None else self._stale + 1
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
         dx = x - r_now
@@ -609,7 +609,7 @@ class KoopmanMPC:
     def estimate(self, z_m, y_m, delay, fresh, reach, tip_err_m):
         """The measurement through the estimator (offset_free): an Estimate with the lifted state the
         plan starts from (predicted over the inputs sent after the measurement) and the disturbance."""
-        n_new = self._n_new           # inputs since the previous fresh pose (dropped frames, late poses)
+        n_new = self._n_new           # model steps since the previous fresh pose (dropped frames, late poses)
         self._stale = 0 if fresh else self._stale + 1
         before = self._norm_u(self.buffer.inputs_before(delay, n_new)[::-1])
         after = self._norm_u(self.buffer.inputs_after(delay))
