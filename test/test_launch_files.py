@@ -325,6 +325,36 @@ def test_a_process_that_dies_is_reported_and_respawn_starts_it_again(tmp_path):
     assert out.count('[ERROR] [once-2]') == 1                     # not respawned
 
 
+def test_a_process_that_ends_while_another_ones_end_is_reported_is_still_respawned(tmp_path):
+    """The interleaving the respawn test met once: once-2's end is being reported (its last lines read)
+    when dies-1 ends.  The supervisor, polling every process for being alive, took dies-1 for one already
+    reported and stopped without reporting or respawning it."""
+    script = tmp_path / 'sup.py'
+    script.write_text(textwrap.dedent(f'''
+        import sys, threading, time
+        sys.path.insert(0, {str(ROOT / 'tools')!r})
+        from ros2lite.launch_file import ProcessSpec
+        from ros2lite.launch_run import Supervisor
+        PY = {sys.executable!r}
+
+        class SlowReport(Supervisor):
+            def _report_exit(self, proc):
+                ended_cleanly = super()._report_exit(proc)
+                if proc.spec.label == 'once-2':
+                    time.sleep(1.0)                     # dies-1 ends meanwhile (0.3 s after its start)
+                return ended_cleanly
+        sup = SlowReport([ProcessSpec('dies-1', [PY, '-c', 'import sys, time; time.sleep(0.3); sys.exit(3)'],
+                                      respawn=True, respawn_delay=0.2),
+                          ProcessSpec('once-2', [PY, '-c', 'import sys; sys.exit(5)'])])
+        threading.Timer(4.0, lambda: setattr(sup, 'stop_reason', 'SIGINT')).start()
+        sys.exit(sup.run())
+        '''))
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60).stdout
+    assert out.count('[INFO] [dies-1]: process started') >= 2, out              # respawned
+    assert out.count('[ERROR] [dies-1]: process has died [pid ') >= 1, out
+    assert out.count('[ERROR] [once-2]') == 1, out
+
+
 @pytest.mark.slow
 def test_on_exit_shutdown_ends_the_launch_and_a_failure_is_exit_1(tmp_path):
     (tmp_path / 'child.py').write_text(CHILD)

@@ -122,6 +122,69 @@ def test_topic_echo_any_installed_type_with_arrays_truncated_as_ros2cli(ros_node
     assert got['pressures_kpa'] == [float(k) for k in range(128)] + ['...']     # --truncate-length 128
 
 
+def test_topic_echo_starts_over_from_a_new_participant_when_its_reader_gets_nothing(ros_node):
+    """A publisher that sends nothing while only its first reader ever has matched, as a link that
+    never delivers to one participant (a reader got nothing for 45 s once in CI): echo --once says so
+    on stderr, subscribes again from a new participant after RESUBSCRIBE_S and prints the message."""
+    from geometry_msgs.msg import PointStamped
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    from dkmpc_ros import qos
+    matched = []
+    pub = ros_node.create_publisher(PointStamped, '/verbs/deaf', qos.STREAM_OUT, event_callbacks=PublisherEventCallbacks(
+        matched=lambda info: matched.append(info.total_count)))
+    msg = PointStamped()
+    msg.point.z = 0.425
+    echo = ros2_popen('topic', 'echo', '/verbs/deaf', '--once')
+    deadline = time.monotonic() + 40
+    while echo.poll() is None and time.monotonic() < deadline:
+        if matched and max(matched) >= 2:                  # a second reader: the echo started over
+            pub.publish(msg)
+        dkmpc_testing.spin_for(ros_node, 0.05)
+    out, err = echo.communicate(timeout=10)
+    assert echo.returncode == 0, err
+    assert 'nothing from the 1 publisher(s) of /verbs/deaf (1 matched) in 5 s: subscribing again' in err
+    assert yaml.safe_load(out.split('---')[0])['point']['z'] == 0.425
+
+
+def test_service_call_sends_a_request_again_that_got_no_answer(ros_node):
+    """A server whose first answer comes too late (as one lost on a loaded machine): the call sends the
+    request again after --retry-after and prints the second answer; with --retry-after 0 it fails."""
+    import threading
+
+    import rclpy
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.executors import MultiThreadedExecutor
+    from std_srvs.srv import Trigger
+    calls, answered = [], []
+
+    def answer(request, response):
+        calls.append(time.monotonic())
+        response.success, response.message = True, f'answer {len(calls)}'
+        if len(calls) % 2:                                   # every other request: too late for its caller
+            time.sleep(5.0)
+        answered.append(response.message)
+        return response
+    ros_node.create_service(Trigger, '/verbs/slow', answer, callback_group=ReentrantCallbackGroup())
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_node.context)
+    executor.add_node(ros_node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        r = ros2('service', 'call', '/verbs/slow', 'std_srvs/srv/Trigger', '--timeout', '4', '--retry-after', '1')
+        assert r.returncode == 0, r.stderr
+        assert 'response:\nstd_srvs.srv.Trigger_Response(success=True, message=\'answer 2\')' in r.stdout
+        assert 'no response after 1 s, sending the request again' in r.stderr and len(calls) == 2
+        r = ros2('service', 'call', '/verbs/slow', 'std_srvs/srv/Trigger', '--timeout', '4', '--retry-after', '0')
+        assert r.returncode == 1 and 'no response from /verbs/slow within 4.0 s' in r.stderr and len(calls) == 3
+    finally:
+        deadline = time.monotonic() + 10
+        while len(answered) < len(calls) and time.monotonic() < deadline:     # the late answers sent
+            time.sleep(0.05)
+        executor.shutdown(timeout_sec=10)
+        assert rclpy.ok(context=ros_node.context)
+
+
 def test_topic_hz_reports_the_tracker_rate(sim):
     hz = ros2_popen('topic', 'hz', topics.resolved(topics.TIP))
     time.sleep(5.0)

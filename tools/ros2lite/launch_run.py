@@ -38,6 +38,7 @@ class _Proc:
         self.reader = None
         self.respawn_at = None
         self.stopping = False
+        self.reported = False        # its end said ("process has died ...") and acted on, once per start
 
     @property
     def alive(self):
@@ -82,12 +83,13 @@ class Supervisor:
             self.say('ERROR', proc.spec.label, f'could not start {proc.spec.cmd[0]}: {e}')
             self.failed = True
             return
-        proc.stopping = False
+        proc.stopping, proc.reported = False, False
         proc.reader = threading.Thread(target=self._pump, args=(proc, proc.popen.stdout), daemon=True)
         proc.reader.start()
         self.say('INFO', proc.spec.label, f'process started with pid [{proc.popen.pid}]')
 
     def _report_exit(self, proc):
+        proc.reported = True
         if proc.reader is not None:
             proc.reader.join(timeout=2.0)          # its last lines before the verdict
         rc, pid = proc.popen.returncode, proc.popen.pid
@@ -131,7 +133,10 @@ class Supervisor:
                         p.respawn_at = None
                         self.start(p)
                     continue
-                if p.popen.returncode is None and p.popen.poll() is not None:
+                # by its own flag, not by returncode: `alive` below polls too, and a process that ended
+                # between this look and that one was never reported nor respawned (the supervisor
+                # took it for done and stopped, in one run of the respawn test)
+                if not p.reported and p.popen.poll() is not None:
                     if not self._report_exit(p):
                         self.failed = True
                     if p.spec.shutdown_on_exit:
@@ -141,7 +146,7 @@ class Supervisor:
                     if p.spec.respawn:
                         p.respawn_at = now + p.spec.respawn_delay
                         waiting = True
-            if not waiting and not any(p.alive for p in self.procs):
+            if not waiting and all(p.popen is None or p.reported for p in self.procs):
                 return
             time.sleep(0.05)
 
@@ -153,8 +158,7 @@ class Supervisor:
         for p in reversed(self.procs):
             p.respawn_at = None
             if not p.alive:
-                if p.popen is not None and p.popen.returncode is None:
-                    p.popen.poll()
+                if p.popen is not None and not p.reported:
                     self._report_exit(p)
                 continue
             p.stopping = True

@@ -1,5 +1,6 @@
 """ros2 service list | type | call, with ros2cli's options and output."""
 import argparse
+import sys
 import time
 
 from . import graph
@@ -34,6 +35,30 @@ def cmd_type(argv):
         print(t)
 
 
+RETRY_AFTER_S = 2.0
+
+
+def answer(node, client, request, timeout, retry_after):
+    """The service's response within timeout s (None without one); a request unanswered for retry_after s
+    is sent again (0: never).  On a loaded machine a server can answer before its response writer has
+    matched this command's new reader (rmw_fastrtps waits 100 ms for that, then drops the answer): the
+    request arrived, its answer did not, and ros2cli would wait forever.  Sent again a moment later, it is
+    answered: right for the queries services mostly are (encode, decode, parameters); a service that must
+    not run twice is called with --retry-after 0."""
+    import rclpy
+    deadline = time.monotonic() + timeout
+    while True:
+        future = client.call_async(request)
+        left = deadline - time.monotonic()
+        rclpy.spin_until_future_complete(node, future, timeout_sec=min(left, retry_after) if retry_after > 0 else left)
+        if future.done():
+            return future.result()
+        client.remove_pending_request(future)
+        if time.monotonic() >= deadline:
+            return None
+        print(f'requester: no response after {retry_after:g} s, sending the request again', file=sys.stderr, flush=True)
+
+
 def cmd_call(argv):
     ap = argparse.ArgumentParser(prog='ros2 service call', description='Call a service')
     ap.add_argument('service_name', help="Name of the ROS service to call to (e.g. '/add_two_ints')")
@@ -43,13 +68,15 @@ def cmd_call(argv):
                     "format (e.g. '{a: 1, b: 2}')")
     ap.add_argument('-r', '--rate', type=float, help='Repeat the call at a specific rate in Hz')
     ap.add_argument('--timeout', type=float, default=10.0, help='seconds to wait for the response (default 10)')
+    ap.add_argument('--retry-after', type=float, default=RETRY_AFTER_S,
+                    help='seconds without an answer before the request is sent again, within --timeout '
+                         f'(default {RETRY_AFTER_S}; 0: never, as ros2cli)')
     graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     name = graph.absolute(args.service_name)
     if args.service_type and '/' not in args.service_type and args.values == '{}':
         args.values, args.service_type = args.service_type, None          # call NAME 'YAML'
     values = parse_values(args.values, 'request')
-    import rclpy
     with graph.graph_node() as node:
         type_name = args.service_type
         if type_name is None:
@@ -71,12 +98,11 @@ def cmd_call(argv):
                 pass
         while True:
             print(f'requester: making request: {request!r}\n', flush=True)
-            future = client.call_async(request)
-            rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
-            if not future.done():
+            response = answer(node, client, request, args.timeout, args.retry_after)
+            if response is None:
                 graph.fail(f'no response from {name} within {args.timeout} s')
             print('response:')
-            print(f'{future.result()!r}\n', flush=True)
+            print(f'{response!r}\n', flush=True)
             if not args.rate:
                 return
             time.sleep(1.0 / args.rate)

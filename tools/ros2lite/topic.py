@@ -1,6 +1,7 @@
 """ros2 topic list | echo | hz | info, with ros2cli's options and output."""
 import argparse
 import math
+import sys
 import time
 
 from . import graph
@@ -16,6 +17,13 @@ def cmd_list(argv):
                     lambda node, spin_time: graph.wait_discovery(node, spin_time,
                                                                  lambda: sorted(node.get_topic_names_and_types())),
                     show_types=True)
+
+
+# Nothing at all from a topic that has publishers for this long (then twice as long, and so on): the
+# echo starts over from a new participant.  A latched sample comes within a second of subscribing and a
+# stream within its period; in one CI run (2026-12-25, a loaded 2-core machine, the graph tests' processes
+# starting and dying around it) two echoes' new readers got nothing for 45 s within two minutes.
+RESUBSCRIBE_S = 5.0
 
 
 def cmd_echo(argv):
@@ -36,23 +44,42 @@ def cmd_echo(argv):
     args = ap.parse_args(argv)
     topic = _topic(args.topic_name)
     limit = 1 if args.once else args.times
+    count = [0]
+
+    def cb(msg):
+        if limit is not None and count[0] >= limit:
+            return
+        print(message_to_yaml(msg, args.truncate_length, args.no_arr, args.no_str, args.flow_style), end='')
+        print('---', flush=True)
+        count[0] += 1
+
+    quiet_s = RESUBSCRIBE_S
+    while True:
+        silent = _echo_from_one_participant(args, topic, cb, lambda: limit is not None and count[0] >= limit,
+                                            lambda: count[0] == 0, quiet_s)
+        if silent is None:
+            return
+        print(f'nothing from the {silent[0]} publisher(s) of {topic} ({silent[1]} matched) in {quiet_s:g} s: '
+              'subscribing again from a new participant', file=sys.stderr, flush=True)
+        quiet_s *= 2
+
+
+def _echo_from_one_participant(args, topic, cb, finished, nothing_yet, quiet_s):
+    """Subscribe from a new participant and spin until finished(); (publishers, matched) instead when
+    nothing_yet() still holds quiet_s s after subscribing while the topic has publishers."""
     with graph.graph_node() as node:
         # the publishers first, then the QoS from them (a latched topic read volatile printed nothing)
         types = graph.topic_type(node, topic, args.spin_time)
-        type_name = args.message_type or types[0]
-        cls = graph.interface_class(type_name)
-        count = [0]
-
-        def cb(msg):
-            if limit is not None and count[0] >= limit:
-                return
-            print(message_to_yaml(msg, args.truncate_length, args.no_arr, args.no_str, args.flow_style), end='')
-            print('---', flush=True)
-            count[0] += 1
-
+        cls = graph.interface_class(args.message_type or types[0])
         qos = graph.adapted_qos(node, topic, args.qos_reliability, args.qos_durability, args.qos_depth)
-        node.create_subscription(cls, topic, cb, qos)
-        graph.spin_until_interrupted(node, lambda: limit is not None and count[0] >= limit)
+        sub = node.create_subscription(cls, topic, cb, qos)
+        since, stuck = time.monotonic(), [False]
+
+        def done():
+            stuck[0] = nothing_yet() and time.monotonic() - since > quiet_s and node.count_publishers(topic) > 0
+            return stuck[0] or finished()
+        graph.spin_until_interrupted(node, done)
+        return (node.count_publishers(topic), sub.get_publisher_count()) if stuck[0] else None
 
 
 class _Rate:
