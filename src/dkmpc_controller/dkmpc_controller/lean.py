@@ -413,10 +413,10 @@ class LeanStep:
                 and getattr(mpc.solver, 'solve_f', None) is not None
                 and delay + max(n_before, self.K) <= len(mpc.buffer.inputs))
 
-    def step(self, mpc, x, R, r_now, delay, fresh, pressure, reach, u_prev, info, t0):
-        """One planning step (a finite tip, the inputs checked by KoopmanMPC.step) -> (U, u_kpa, status)."""
+    def step(self, mpc, x, R, r_now, delay, fresh, n_new, pressure, reach, u_prev, info, t0):
+        """One planning step (a finite tip, the inputs checked by KoopmanMPC.step) -> (U, u_kpa, status).
+        n_new: the model steps since the previous fresh pose, as KoopmanMPC.estimate takes it."""
         est, buf = self.est, mpc.buffer
-        n_new = mpc._n_new
         mpc._stale = 0 if fresh else mpc._stale + 1
         mode = self.mode
         if mode == 'kalman':

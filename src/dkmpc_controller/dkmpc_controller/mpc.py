@@ -426,7 +426,6 @@ class KoopmanMPC:
         self.state = _State()
         self.estimator.reset()
         self._stale = 0          # poses planned on again since the last fresh one
-        self._n_new = 1          # this step's model steps since the previous fresh pose (step)
 
     # -- helpers ---------------------------------------------------------------------------------
     def _refs(self, ref_points, check_finite=True):
@@ -550,7 +549,7 @@ class KoopmanMPC:
         delay = self.cfg.delay_steps if delay is None else int(delay)
         delay = min(max(delay, 0), len(self.buffer.inputs) - 1)
         # the model steps from the previous fresh pose to this one (estimate, lean.py)
-        self._n_new = max(int(since_previous), 1) if fresh and since_previous is not None else self._stale + 1
+        n_new = max(int(since_previous), 1) if fresh and since_previous is not None else self._stale + 1
         r_now = R[0] if ref_now is None else np.asarray(ref_now, dtype=float).reshape(self.n_tip)
         dx = x - r_now
         e2 = float(dx.dot(dx))              # |x - r_now|^2: finite only if x is (np.linalg.norm's sum)
@@ -562,10 +561,11 @@ class KoopmanMPC:
         if not finite or (self.n_pressure and not np.isfinite(pressure).all()):
             held = self._held(self._shifted_plan(), 'non-finite tip' if not finite else 'no finite pressure state')
             U, u_kpa, status = held.U, held.u_kpa, held.status
-        elif self.lean is not None and self.lean.usable(self, self._n_new, delay):
-            U, u_kpa, status = self.lean.step(self, x, R, r_now, delay, fresh, pressure, reach, u_prev, info, t0)
+        elif self.lean is not None and self.lean.usable(self, n_new, delay):
+            U, u_kpa, status = self.lean.step(self, x, R, r_now, delay, fresh, n_new, pressure, reach, u_prev, info,
+                                              t0)
         else:
-            plan = self._general_step(x, R, r_now, pressure, delay, fresh, reach, u_prev, info, t0)
+            plan = self._general_step(x, R, r_now, pressure, delay, fresh, n_new, reach, u_prev, info, t0)
             U, u_kpa, status = plan.U, plan.u_kpa, plan.status
         if status.word == 'fallback':
             info.fallback = True
@@ -578,13 +578,13 @@ class KoopmanMPC:
         info.step_time_s = time.perf_counter() - t0
         return u_kpa, info
 
-    def _general_step(self, x, R, r_now, pressure, delay, fresh, reach, u_prev, info, t0):
+    def _general_step(self, x, R, r_now, pressure, delay, fresh, n_new, reach, u_prev, info, t0):
         """The step's parts called one by one (measure, estimate, lifted_targets, solve) -> the Plan: what
         the lean step (lean.py) does not serve, and the reference it is tested against."""
         warm = self._shifted_plan()
         z_m, y_m = self.measure(x, pressure, delay, fresh)
         t1 = time.perf_counter()
-        est = self.estimate(z_m, y_m, delay, fresh, reach, r_now - x)
+        est = self.estimate(z_m, y_m, delay, fresh, reach, r_now - x, n_new)
         t2 = time.perf_counter()
         targets = self.lifted_targets(R, r_now, est, warm, delay, pressure, u_prev)
         info.target_reachable = targets.reachable
@@ -606,10 +606,10 @@ class KoopmanMPC:
         y_m = (x - self.tip_mid) / self.tip_scale - self.cy if self.tip_cost else None
         return z_m, y_m
 
-    def estimate(self, z_m, y_m, delay, fresh, reach, tip_err_m):
+    def estimate(self, z_m, y_m, delay, fresh, reach, tip_err_m, n_new=1):
         """The measurement through the estimator (offset_free): an Estimate with the lifted state the
-        plan starts from (predicted over the inputs sent after the measurement) and the disturbance."""
-        n_new = self._n_new           # model steps since the previous fresh pose (dropped frames, late poses)
+        plan starts from (predicted over the inputs sent after the measurement) and the disturbance.
+        n_new: the model steps since the previous fresh pose (dropped frames, late poses; step)."""
         self._stale = 0 if fresh else self._stale + 1
         before = self._norm_u(self.buffer.inputs_before(delay, n_new)[::-1])
         after = self._norm_u(self.buffer.inputs_after(delay))
