@@ -174,7 +174,7 @@ def test_service_call_sends_a_request_again_that_got_no_answer(ros_node):
         r = ros2('service', 'call', '/verbs/slow', 'std_srvs/srv/Trigger', '--timeout', '4', '--retry-after', '1')
         assert r.returncode == 0, r.stderr
         assert 'response:\nstd_srvs.srv.Trigger_Response(success=True, message=\'answer 2\')' in r.stdout
-        assert 'no response after 1 s, sending the request again' in r.stderr and len(calls) == 2
+        assert '/verbs/slow: no response after 1 s, sending the request again' in r.stderr and len(calls) == 2
         r = ros2('service', 'call', '/verbs/slow', 'std_srvs/srv/Trigger', '--timeout', '4', '--retry-after', '0')
         assert r.returncode == 1 and 'no response from /verbs/slow within 4.0 s' in r.stderr and len(calls) == 3
     finally:
@@ -183,6 +183,56 @@ def test_service_call_sends_a_request_again_that_got_no_answer(ros_node):
             time.sleep(0.05)
         executor.shutdown(timeout_sec=10)
         assert rclpy.ok(context=ros_node.context)
+
+
+def test_lifecycle_set_reads_the_nodes_state_when_the_transitions_answer_does_not_come(ros_node):
+    """A lifecycle node that makes the transition but whose answer does not come (held back here, lost
+    on a loaded machine): `lifecycle set` does not send the transition again; it asks the node's state,
+    finds the transition's goal and reports success, long before its 15 s wait for the answer ends."""
+    import threading
+
+    import rclpy
+    from lifecycle_msgs.msg import State, Transition, TransitionDescription
+    from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.executors import MultiThreadedExecutor
+    lc = rclpy.create_node('verbs_lc', context=ros_node.context)
+    current, changes, release = [State(id=1, label='unconfigured')], [], threading.Event()
+    configure = TransitionDescription(transition=Transition(id=1, label='configure'), start_state=current[0],
+                                      goal_state=State(id=2, label='inactive'))
+
+    def change(request, response):
+        changes.append(request.transition.id)
+        current[0] = configure.goal_state
+        release.wait(30.0)                                     # the answer held back
+        response.success = True
+        return response
+
+    def available(request, response):
+        response.available_transitions = [configure] if current[0].id == 1 else []
+        return response
+
+    def state(request, response):
+        response.current_state = current[0]
+        return response
+    group = ReentrantCallbackGroup()
+    lc.create_service(ChangeState, '~/change_state', change, callback_group=group)
+    lc.create_service(GetAvailableTransitions, '~/get_available_transitions', available, callback_group=group)
+    lc.create_service(GetState, '~/get_state', state, callback_group=group)
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_node.context)
+    executor.add_node(lc)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        t0 = time.monotonic()
+        r = ros2('lifecycle', 'set', '/verbs_lc', 'configure', *SPIN)
+        took = time.monotonic() - t0
+        assert r.returncode == 0 and r.stdout == 'Transitioning successful\n', r.stderr
+        assert changes == [1] and took < 14.0, took                 # sent once; not the 15 s wait
+    finally:
+        release.set()
+        time.sleep(0.5)                                          # the held answer sent
+        executor.shutdown(timeout_sec=10)
+        lc.destroy_node()
 
 
 def test_topic_hz_reports_the_tracker_rate(sim):

@@ -185,23 +185,45 @@ def find_node(node, name, spin_time):
     return fqn
 
 
-def call_service(node, srv_type, name, request, timeout=5.0, wait=5.0, retries=0):
-    """request on service `name`; the response, or None when the service is not there or does not answer.
-    retries > 0 only for queries (list, get, describe): sending a query twice is harmless."""
-    import rclpy
+def call_service(node, srv_type, name, request, timeout=5.0, wait=5.0, retries=0, still_waiting=None):
+    """request on service `name`; the response, or None when the service is not there or does not answer
+    within timeout s (sent again after each timeout s, `retries` times: only for queries, such as list,
+    get, describe, which are harmless twice).  still_waiting: as ask's."""
     client = node.create_client(srv_type, name)
     try:
         if not service_ready(client, wait):
             return None
-        for _ in range(retries + 1):
-            future = client.call_async(request)
-            rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
-            if future.done():
-                return future.result()
-            client.remove_pending_request(future)
-        return None
+        return ask(node, client, request, timeout * (retries + 1), timeout if retries else 0, still_waiting)
     finally:
         node.destroy_client(client)
+
+
+def ask(node, client, request, timeout, retry_after=0, still_waiting=None):
+    """The response to request within timeout s, or None; sent again after each retry_after s without
+    one (0: never).  On a loaded machine a server can answer before its response writer has matched this
+    command's new reader (rmw_fastrtps waits 100 ms for that, then drops the answer): the request
+    arrived and its answer did not.  still_waiting(), when given, is asked each second of the wait and
+    may end it with an answer of its own (not None)."""
+    import rclpy
+    deadline = time.monotonic() + timeout
+    while True:
+        future = client.call_async(request)
+        retry_at = time.monotonic() + retry_after if retry_after > 0 else deadline
+        while not future.done() and time.monotonic() < min(deadline, retry_at):
+            left = min(deadline, retry_at) - time.monotonic()
+            rclpy.spin_until_future_complete(node, future, timeout_sec=min(left, 1.0) if still_waiting else left)
+            if not future.done() and still_waiting is not None:
+                verdict = still_waiting()
+                if verdict is not None:
+                    client.remove_pending_request(future)
+                    return verdict
+        if future.done():
+            return future.result()
+        client.remove_pending_request(future)
+        if time.monotonic() >= deadline:
+            return None
+        print(f'{client.srv_name}: no response after {retry_after:g} s, sending the request again',
+              file=sys.stderr, flush=True)
 
 
 def service_ready(client, timeout):

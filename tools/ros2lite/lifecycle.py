@@ -45,7 +45,7 @@ def cmd_set(argv):
     graph.add_spin_time(ap)
     args = ap.parse_args(argv)
     from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions
+    from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
     with graph.graph_node() as node:
         fqn = _lifecycle_node(node, args.node_name, args.spin_time)
         r = graph.call_service(node, GetAvailableTransitions, f'{fqn}/get_available_transitions',
@@ -58,7 +58,14 @@ def cmd_set(argv):
             lines = '\n'.join(f'- {t.label} [{t.id}]' for t in available)
             graph.fail(f'Unknown transition requested, available ones are:\n{lines}', 2)
         req = ChangeState.Request(transition=Transition(id=match[0].id, label=match[0].label))
-        res = graph.call_service(node, ChangeState, f'{fqn}/change_state', req, timeout=15.0)
+        goal = next(t.goal_state.id for t in r.available_transitions if t.transition.id == match[0].id)
+
+        def arrived():
+            """A transition is not sent twice: while its answer is awaited, the node's state says whether
+            it happened (an answer lost on a loaded machine, graph.ask)."""
+            state = graph.call_service(node, GetState, f'{fqn}/get_state', GetState.Request(), timeout=1.0, wait=1.0)
+            return ChangeState.Response(success=True) if state and state.current_state.id == goal else None
+        res = graph.call_service(node, ChangeState, f'{fqn}/change_state', req, timeout=15.0, still_waiting=arrived)
     if res is None:
         graph.fail(f'{fqn}/change_state does not answer')
     if not res.success:

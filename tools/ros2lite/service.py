@@ -1,6 +1,5 @@
 """ros2 service list | type | call, with ros2cli's options and output."""
 import argparse
-import sys
 import time
 
 from . import graph
@@ -35,28 +34,7 @@ def cmd_type(argv):
         print(t)
 
 
-RETRY_AFTER_S = 2.0
-
-
-def answer(node, client, request, timeout, retry_after):
-    """The service's response within timeout s (None without one); a request unanswered for retry_after s
-    is sent again (0: never).  On a loaded machine a server can answer before its response writer has
-    matched this command's new reader (rmw_fastrtps waits 100 ms for that, then drops the answer): the
-    request arrived, its answer did not, and ros2cli would wait forever.  Sent again a moment later, it is
-    answered: right for the queries services mostly are (encode, decode, parameters); a service that must
-    not run twice is called with --retry-after 0."""
-    import rclpy
-    deadline = time.monotonic() + timeout
-    while True:
-        future = client.call_async(request)
-        left = deadline - time.monotonic()
-        rclpy.spin_until_future_complete(node, future, timeout_sec=min(left, retry_after) if retry_after > 0 else left)
-        if future.done():
-            return future.result()
-        client.remove_pending_request(future)
-        if time.monotonic() >= deadline:
-            return None
-        print(f'requester: no response after {retry_after:g} s, sending the request again', file=sys.stderr, flush=True)
+RETRY_AFTER_S = 2.0       # an unanswered request is sent again after this long (graph.ask says why)
 
 
 def cmd_call(argv):
@@ -98,7 +76,7 @@ def cmd_call(argv):
                 pass
         while True:
             print(f'requester: making request: {request!r}\n', flush=True)
-            response = answer(node, client, request, args.timeout, args.retry_after)
+            response = graph.ask(node, client, request, args.timeout, args.retry_after)
             if response is None:
                 graph.fail(f'no response from {name} within {args.timeout} s')
             print('response:')
