@@ -235,6 +235,40 @@ def test_lifecycle_set_reads_the_nodes_state_when_the_transitions_answer_does_no
         lc.destroy_node()
 
 
+def test_param_set_sends_a_request_again_that_got_no_answer(ros_node):
+    """A node whose first set_parameters answer is held back past the verb's 10 s: `param set` asks
+    again after 5 s (setting a value twice leaves it set once) and reports the second answer."""
+    import threading
+
+    import rclpy
+    from rcl_interfaces.msg import SetParametersResult
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.callback_groups import ReentrantCallbackGroup
+    from rclpy.executors import MultiThreadedExecutor
+    node = rclpy.create_node('verbs_param', context=ros_node.context, start_parameter_services=False)
+    calls, release = [], threading.Event()
+
+    def set_parameters(request, response):
+        calls.append([(p.name, p.value.double_value) for p in request.parameters])
+        if len(calls) == 1:
+            release.wait(30.0)                                # the first answer held back
+        response.results = [SetParametersResult(successful=True)]
+        return response
+    node.create_service(SetParameters, '~/set_parameters', set_parameters, callback_group=ReentrantCallbackGroup())
+    executor = MultiThreadedExecutor(num_threads=4, context=ros_node.context)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        r = ros2('param', 'set', '/verbs_param', 'q', '300.0', *SPIN)
+        assert r.returncode == 0 and r.stdout == 'Set parameter successful\n', r.stderr
+        assert calls == [[('q', 300.0)]] * 2 and 'sending the request again' in r.stderr
+    finally:
+        release.set()
+        time.sleep(0.5)                                          # the held answer sent
+        executor.shutdown(timeout_sec=10)
+        node.destroy_node()
+
+
 def test_topic_hz_reports_the_tracker_rate(sim):
     hz = ros2_popen('topic', 'hz', topics.resolved(topics.TIP))
     time.sleep(5.0)

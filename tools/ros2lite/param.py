@@ -87,7 +87,8 @@ def cmd_set(argv):
     with graph.graph_node() as node:
         fqn = graph.find_node(node, args.node_name, args.spin_time)
         req = SetParameters.Request(parameters=[ParameterMsg(name=args.parameter_name, value=value)])
-        r = graph.call_service(node, SetParameters, f'{fqn}/set_parameters', req, timeout=10.0)
+        # sent again after 5 s without an answer (graph.ask): setting a value twice leaves it set once
+        r = graph.call_service(node, SetParameters, f'{fqn}/set_parameters', req, timeout=5.0, retries=1)
     if r is None:
         graph.fail(f"Exception while calling service of node '{fqn}': the parameter services do not answer")
     (res,) = r.results
