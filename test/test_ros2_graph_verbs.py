@@ -1,9 +1,11 @@
 """The workspace's ros2 topic / node / bag verbs against running nodes (the sim, and this test's node)."""
+import contextlib
 import fcntl
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -29,6 +31,22 @@ def ros2(*args, timeout=60):
 def ros2_popen(*args):
     return subprocess.Popen([sys.executable, str(ROS2), *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
+
+
+@contextlib.contextmanager
+def serving(node, release):
+    """node spun on 4 threads for the block, so that a service callback may hold its answer back until
+    the Event release is set (at the block's end: the held answers are sent before the spin stops)."""
+    from rclpy.executors import MultiThreadedExecutor
+    executor = MultiThreadedExecutor(num_threads=4, context=node.context)
+    executor.add_node(node)
+    threading.Thread(target=executor.spin, daemon=True).start()
+    try:
+        yield
+    finally:
+        release.set()
+        time.sleep(0.5)                                          # the held answers sent
+        executor.shutdown(timeout_sec=10)
 
 
 @pytest.fixture(scope='module')
@@ -150,52 +168,34 @@ def test_topic_echo_starts_over_from_a_new_participant_when_its_reader_gets_noth
 def test_service_call_sends_a_request_again_that_got_no_answer(ros_node):
     """A server whose first answer comes too late (as one lost on a loaded machine): the call sends the
     request again after --retry-after and prints the second answer; with --retry-after 0 it fails."""
-    import threading
-
-    import rclpy
     from rclpy.callback_groups import ReentrantCallbackGroup
-    from rclpy.executors import MultiThreadedExecutor
     from std_srvs.srv import Trigger
-    calls, answered = [], []
+    calls, release = [], threading.Event()
 
     def answer(request, response):
         calls.append(time.monotonic())
         response.success, response.message = True, f'answer {len(calls)}'
         if len(calls) % 2:                                   # every other request: too late for its caller
-            time.sleep(5.0)
-        answered.append(response.message)
+            release.wait(5.0)
         return response
     ros_node.create_service(Trigger, '/verbs/slow', answer, callback_group=ReentrantCallbackGroup())
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_node.context)
-    executor.add_node(ros_node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
-    try:
+    with serving(ros_node, release):
         r = ros2('service', 'call', '/verbs/slow', 'std_srvs/srv/Trigger', '--timeout', '4', '--retry-after', '1')
         assert r.returncode == 0, r.stderr
         assert 'response:\nstd_srvs.srv.Trigger_Response(success=True, message=\'answer 2\')' in r.stdout
         assert '/verbs/slow: no response after 1 s, sending the request again' in r.stderr and len(calls) == 2
         r = ros2('service', 'call', '/verbs/slow', 'std_srvs/srv/Trigger', '--timeout', '4', '--retry-after', '0')
         assert r.returncode == 1 and 'no response from /verbs/slow within 4.0 s' in r.stderr and len(calls) == 3
-    finally:
-        deadline = time.monotonic() + 10
-        while len(answered) < len(calls) and time.monotonic() < deadline:     # the late answers sent
-            time.sleep(0.05)
-        executor.shutdown(timeout_sec=10)
-        assert rclpy.ok(context=ros_node.context)
 
 
 def test_lifecycle_set_reads_the_nodes_state_when_the_transitions_answer_does_not_come(ros_node):
     """A lifecycle node that makes the transition but whose answer does not come (held back here, lost
     on a loaded machine): `lifecycle set` does not send the transition again; it asks the node's state,
     finds the transition's goal and reports success, long before its 15 s wait for the answer ends."""
-    import threading
-
     import rclpy
     from lifecycle_msgs.msg import State, Transition, TransitionDescription
     from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
     from rclpy.callback_groups import ReentrantCallbackGroup
-    from rclpy.executors import MultiThreadedExecutor
     lc = rclpy.create_node('verbs_lc', context=ros_node.context)
     current, changes, release = [State(id=1, label='unconfigured')], [], threading.Event()
     configure = TransitionDescription(transition=Transition(id=1, label='configure'), start_state=current[0],
@@ -219,54 +219,37 @@ def test_lifecycle_set_reads_the_nodes_state_when_the_transitions_answer_does_no
     lc.create_service(ChangeState, '~/change_state', change, callback_group=group)
     lc.create_service(GetAvailableTransitions, '~/get_available_transitions', available, callback_group=group)
     lc.create_service(GetState, '~/get_state', state, callback_group=group)
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_node.context)
-    executor.add_node(lc)
-    threading.Thread(target=executor.spin, daemon=True).start()
-    try:
+    with serving(lc, release):
         t0 = time.monotonic()
         r = ros2('lifecycle', 'set', '/verbs_lc', 'configure', *SPIN)
         took = time.monotonic() - t0
         assert r.returncode == 0 and r.stdout == 'Transitioning successful\n', r.stderr
         assert changes == [1] and took < 14.0, took                 # sent once; not the 15 s wait
-    finally:
-        release.set()
-        time.sleep(0.5)                                          # the held answer sent
-        executor.shutdown(timeout_sec=10)
-        lc.destroy_node()
+    lc.destroy_node()
 
 
 def test_param_set_sends_a_request_again_that_got_no_answer(ros_node):
     """A node whose first set_parameters answer is held back past the verb's 10 s: `param set` asks
     again after 5 s (setting a value twice leaves it set once) and reports the second answer."""
-    import threading
-
     import rclpy
     from rcl_interfaces.msg import SetParametersResult
     from rcl_interfaces.srv import SetParameters
     from rclpy.callback_groups import ReentrantCallbackGroup
-    from rclpy.executors import MultiThreadedExecutor
     node = rclpy.create_node('verbs_param', context=ros_node.context, start_parameter_services=False)
     calls, release = [], threading.Event()
 
     def set_parameters(request, response):
         calls.append([(p.name, p.value.double_value) for p in request.parameters])
         if len(calls) == 1:
-            release.wait(30.0)                                # the first answer held back
+            release.wait(30.0)                                 # the first answer held back
         response.results = [SetParametersResult(successful=True)]
         return response
     node.create_service(SetParameters, '~/set_parameters', set_parameters, callback_group=ReentrantCallbackGroup())
-    executor = MultiThreadedExecutor(num_threads=4, context=ros_node.context)
-    executor.add_node(node)
-    threading.Thread(target=executor.spin, daemon=True).start()
-    try:
+    with serving(node, release):
         r = ros2('param', 'set', '/verbs_param', 'q', '300.0', *SPIN)
         assert r.returncode == 0 and r.stdout == 'Set parameter successful\n', r.stderr
         assert calls == [[('q', 300.0)]] * 2 and 'sending the request again' in r.stderr
-    finally:
-        release.set()
-        time.sleep(0.5)                                          # the held answer sent
-        executor.shutdown(timeout_sec=10)
-        node.destroy_node()
+    node.destroy_node()
 
 
 def test_topic_hz_reports_the_tracker_rate(sim):
